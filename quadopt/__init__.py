@@ -1,0 +1,1 @@
+"""quadopt: quadrotor models, C export and optimal control from one CasADi model."""
