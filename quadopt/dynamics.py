@@ -1,0 +1,227 @@
+"""The 6-DOF quadrotor model (seed eqs. 2.16-2.35) as one casadi Function `f(x, u[, p]) -> xdot`.
+
+Frames: NED inertial, body front-right-down. States (DESIGN §3):
+
+- Euler 123: `x y z u v w phi theta psi p q r`  (m, m/s body, rad, rad/s body)
+- Euler 121: `x y z u v w phi1 theta1 psi1 p q r`  (the seed's alternative sequence, §2.1.3)
+- quaternion: `x y z u v w qw qx qy qz p q r`  (Hamilton, scalar first, body -> inertial)
+
+Translation:  d(xyz)/dt = R_b^v uvw;  d(uvw)/dt = F_b/m + R_v^b [0,0,g] - omega x uvw  (eqs. 2.16, 2.22-2.25)
+Rotation:     I d(omega)/dt = m_b - omega x I omega                                   (eq. 2.29)
+Thrust acts along -z_body. The attitude parametrisations share this force and moment code and differ
+only in their kinematics (eqs. 2.18, the 121 inverse, and q' = q (x) (0, omega) / 2).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import propulsion, rotations
+from .errors import QuadoptError
+from .vehicle import Vehicle
+
+POSITION = ("x", "y", "z")
+VELOCITY = ("u", "v", "w")
+RATES = ("p", "q", "r")
+ATTITUDE_STATES = {
+    "euler123": ("phi", "theta", "psi"),
+    "euler121": ("phi1", "theta1", "psi1"),
+    "quaternion": ("qw", "qx", "qy", "qz"),
+}
+INPUT_KINDS = {
+    # kind: (element names pattern, unit)
+    "wrench": (("T", "l", "m", "n"), ("N", "N*m", "N*m", "N*m")),
+    "thrust": ("thrust{i}", "N"),
+    "omega_sq": ("omega{i}_sq", "(rad/s)^2"),
+    "pwm": ("pwm{i}", "us"),
+}
+PARAMETER_NAMES = ("mass_kg", "Ixx_kg_m2", "Iyy_kg_m2", "Izz_kg_m2", "torque_to_thrust_m",
+                   "thrust_coeff_N_per_rpm2")
+
+
+def _choose(registry: dict, name: str, what: str):
+    if name not in registry:
+        raise QuadoptError(f"unknown {what} '{name}'; valid: {', '.join(registry)}")
+    return registry[name]
+
+
+@dataclass(frozen=True)
+class Model:
+    """A quadrotor model: `f(x, u[, p]) -> xdot` with named inputs, bounds and trim.
+
+    `u_lb`/`u_ub` are the rotor limits expressed in the input kind (for `wrench`, the bounding box of
+    the attainable wrenches). `p0` holds the vehicle's parameter values when `p` is symbolic.
+    """
+
+    f: ca.Function
+    wrench: ca.Function  # (u[, p]) -> [T, l, m, n], the one mixer path
+    rotor_thrust: ca.Function  # (u[, p]) -> per-rotor thrust (N); unsaturated allocation for wrench input
+    vehicle: Vehicle
+    attitude: str
+    inputs: str
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    input_units: tuple[str, ...]
+    u_lb: np.ndarray
+    u_ub: np.ndarray
+    u_hover: np.ndarray
+    p0: np.ndarray
+    parameter_names: tuple[str, ...]
+
+    @property
+    def nx(self) -> int:
+        return len(self.state_names)
+
+    @property
+    def nu(self) -> int:
+        return len(self.input_names)
+
+    @property
+    def has_parameters(self) -> bool:
+        return len(self.parameter_names) > 0
+
+    def index(self, name: str) -> int:
+        """Position of a state by name (raises QuadoptError listing the valid names)."""
+        if name not in self.state_names:
+            raise QuadoptError(f"unknown state '{name}'; valid: {', '.join(self.state_names)}")
+        return self.state_names.index(name)
+
+    def x_hover(self, position=(0.0, 0.0, 0.0), yaw: float = 0.0) -> np.ndarray:
+        """Hover state at `position` (m, NED) with heading `yaw` (rad), at rest."""
+        x = np.zeros(self.nx)
+        x[:3] = position
+        if self.attitude == "euler123":
+            x[8] = yaw
+        elif self.attitude == "euler121":
+            x[6:9] = rotations.euler123_to_euler121(np.array([0.0, 0.0, yaw]))
+        else:
+            x[6:10] = rotations.euler123_to_quat(np.array([0.0, 0.0, yaw]))
+        return x
+
+    def attitude_dcm(self, x):
+        """R_v^b (vehicle NED -> body) of a state; numeric or symbolic."""
+        return _DCM[self.attitude](x[6:6 + len(ATTITUDE_STATES[self.attitude])])
+
+
+_DCM = {
+    "euler123": rotations.euler123_to_dcm,
+    "euler121": rotations.euler121_to_dcm,
+    "quaternion": rotations.quat_to_dcm,
+}
+
+
+def _attitude_rates(attitude: str, att, pqr, quaternion_stabilisation: float):
+    if attitude == "euler123":
+        return rotations.euler123_rates(att, pqr)
+    if attitude == "euler121":
+        return rotations.euler121_rates(att, pqr)
+    # Zero on the unit sphere; pulls a drifting norm back at rate `quaternion_stabilisation` (1/s).
+    return rotations.quat_rate(att, pqr) + quaternion_stabilisation * (1 - ca.sumsqr(att)) * att
+
+
+def rigid_body_rhs(attitude: str, x, wrench, mass, inertia, gravity, quaternion_stabilisation=0.0):
+    """xdot for state `x` under body wrench [T, l, m, n] (N, N·m): eqs. 2.16-2.35, any attitude kind."""
+    n_att = len(ATTITUDE_STATES[attitude])
+    pos, uvw, att, pqr = x[0:3], x[3:6], x[6:6 + n_att], x[6 + n_att:9 + n_att]
+    R_vb = _DCM[attitude](att)
+    force_body = ca.vertcat(0, 0, -wrench[0])
+    xyz_dot = ca.mtimes(R_vb.T, uvw)
+    uvw_dot = force_body / mass + ca.mtimes(R_vb, ca.vertcat(0, 0, gravity)) - ca.cross(pqr, uvw)
+    angular_momentum = ca.mtimes(inertia, pqr)
+    net_moment = wrench[1:4] - ca.cross(pqr, angular_momentum)
+    if isinstance(inertia, ca.SX):
+        pqr_dot = ca.solve(inertia, net_moment)
+    else:  # numeric: a sparse inverse keeps the diagonal case free of 0*x terms
+        pqr_dot = ca.mtimes(ca.sparsify(ca.DM(np.linalg.inv(inertia))), net_moment)
+    att_dot = _attitude_rates(attitude, att, pqr, quaternion_stabilisation)
+    return ca.vertcat(xyz_dot, uvw_dot, att_dot, pqr_dot)
+
+
+def build_model(vehicle: Vehicle, attitude: str = "euler123", inputs: str = "thrust",
+                symbolic_params: bool = False, quaternion_stabilisation: float = 0.0) -> Model:
+    """Build the model of `vehicle` as a casadi Function.
+
+    attitude: "euler123" (the seed's), "euler121", or "quaternion" (for flights through theta = ±90°).
+    inputs: "wrench" [T, l, m, n] (N, N·m), "thrust" per rotor (N), "omega_sq" per rotor ((rad/s)^2)
+        or "pwm" per rotor (us). All go through the one mixer.
+    symbolic_params: if True, f takes a third input `p` with PARAMETER_NAMES (mass, diagonal inertia,
+        torque/thrust ratio, thrust coefficient); `Model.p0` holds the file's values.
+    quaternion_stabilisation: gain (1/s) of a term that is zero at unit norm (quaternion only).
+    """
+    att_names = _choose(ATTITUDE_STATES, attitude, "attitude kind")
+    names, units = _choose(INPUT_KINDS, inputs, "input kind")
+    n_rot = vehicle.n_rotors
+    if inputs == "wrench":
+        input_names, input_units = names, units
+    else:
+        input_names = tuple(names.format(i=i + 1) for i in range(n_rot))
+        input_units = (units,) * n_rot
+
+    k_rpm = propulsion.thrust_coeff_N_per_rpm2(vehicle)
+    p0 = np.array([vehicle.mass_kg, *np.diag(vehicle.inertia_kg_m2), vehicle.torque_to_thrust_m, k_rpm])
+    if symbolic_params:
+        p = ca.SX.sym("p", len(PARAMETER_NAMES))
+        mass, kappa, k_rpm_s = p[0], p[4], p[5]
+        inertia = ca.SX(vehicle.inertia_kg_m2 - np.diag(np.diag(vehicle.inertia_kg_m2))) + ca.diag(p[1:4])
+    else:
+        p = None
+        mass, kappa, k_rpm_s, inertia = vehicle.mass_kg, None, k_rpm, vehicle.inertia_kg_m2
+
+    x = ca.SX.sym("x", 6 + len(att_names) + 3)
+    u = ca.SX.sym("u", len(input_names))
+    mixer = ca.DM(propulsion.mixer_matrix(vehicle)) if kappa is None else propulsion.mixer_matrix(vehicle, kappa)
+    if inputs == "wrench":
+        thrust = ca.mtimes(ca.pinv(mixer), u) if kappa is not None else ca.mtimes(
+            ca.DM(propulsion.allocation_matrix(vehicle)), u)
+        wrench = u
+    else:
+        thrust = {
+            "thrust": lambda: u,
+            "omega_sq": lambda: k_rpm_s * propulsion.RPM_PER_RAD_S**2 * u,
+            "pwm": lambda: k_rpm_s * propulsion.pwm_to_rpm(vehicle, u) ** 2,
+        }[inputs]()
+        wrench = ca.mtimes(mixer, thrust)
+    xdot = rigid_body_rhs(attitude, x, wrench, mass, inertia, vehicle.gravity_m_s2, quaternion_stabilisation)
+
+    args, arg_names = ([x, u, p], ["x", "u", "p"]) if symbolic_params else ([x, u], ["x", "u"])
+    f = ca.Function("f", args, [xdot], arg_names, ["xdot"])
+    wrench_fn = ca.Function("wrench", args[1:], [wrench], arg_names[1:], ["wrench"])
+    thrust_fn = ca.Function("rotor_thrust", args[1:], [thrust], arg_names[1:], ["thrust_N"])
+
+    t_lb = np.full(n_rot, vehicle.thrust_min_N)
+    t_ub = np.full(n_rot, vehicle.thrust_max_N)
+    t_hover = propulsion.allocation_matrix(vehicle) @ np.array([vehicle.weight_N, 0, 0, 0])
+    to_input = _thrust_to_input(vehicle, inputs)
+    if inputs == "wrench":
+        u_lb, u_ub = _wrench_box(propulsion.mixer_matrix(vehicle), t_lb, t_ub)
+    else:
+        u_lb, u_ub = to_input(t_lb), to_input(t_ub)
+    return Model(
+        f=f, wrench=wrench_fn, rotor_thrust=thrust_fn, vehicle=vehicle, attitude=attitude, inputs=inputs,
+        state_names=POSITION + VELOCITY + att_names + RATES, input_names=tuple(input_names),
+        input_units=tuple(input_units), u_lb=np.asarray(u_lb, float), u_ub=np.asarray(u_ub, float),
+        u_hover=np.asarray(to_input(t_hover), float).ravel(),
+        p0=p0 if symbolic_params else np.zeros(0),
+        parameter_names=PARAMETER_NAMES if symbolic_params else (),
+    )
+
+
+def _thrust_to_input(vehicle: Vehicle, inputs: str):
+    """Map per-rotor thrust (N, numpy) to the input kind (for trim and bounds)."""
+    mixer = propulsion.mixer_matrix(vehicle)
+    return {
+        "wrench": lambda t: mixer @ t,
+        "thrust": lambda t: np.asarray(t, float),
+        "omega_sq": lambda t: np.asarray(t, float) / propulsion.thrust_coeff_N_per_rad2(vehicle),
+        "pwm": lambda t: np.asarray(propulsion.thrust_to_pwm(vehicle, np.asarray(t, float))),
+    }[inputs]
+
+
+def _wrench_box(mixer: np.ndarray, t_lb: np.ndarray, t_ub: np.ndarray):
+    """Smallest box holding every wrench M t with t_lb <= t <= t_ub (elementwise extreme rows)."""
+    lo = np.where(mixer > 0, mixer * t_lb, mixer * t_ub).sum(axis=1)
+    hi = np.where(mixer > 0, mixer * t_ub, mixer * t_lb).sum(axis=1)
+    return lo, hi

@@ -1,0 +1,130 @@
+"""Propulsion: rotor geometry -> mixer (eq. 2.36), allocation with saturation (eq. 2.37), the dynamic
+thrust formula (eq. 2.38) and the rpm-pwm map.
+
+Rotor i produces thrust T_i (N) along -z_body and a drag reaction torque kappa*T_i about z_body, whose
+sign is the rotor's spin sign (+1 for ccw seen from above). With r_i its position (m, body FRD), the
+mixer column is [1, (r_i x -e_z), spin_i*kappa] * T_i, i.e. wrench = M @ thrust with
+wrench = [T, l, m, n] (N, N·m, body frame). As in PX4, the matrix is derived from geometry, never typed.
+
+Rotor speeds are in rad/s unless a name says rpm. The functions work on floats, numpy arrays and
+casadi expressions alike.
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from .vehicle import Vehicle
+
+RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
+# Constants of the dynamic thrust formula, eq. 2.38 (inches, rpm, m/s -> N).
+_EQ238_GAIN = 4.392399e-8
+_EQ238_SPEED = 4.23333e-4
+
+
+def dynamic_thrust_N(rpm, diameter_in, pitch_in, airspeed_m_s=0.0):
+    """Propeller thrust (N) from eq. 2.38 at `rpm`, for a propeller of `diameter_in` x `pitch_in`
+    inches moving forward at `airspeed_m_s` (m/s, along the thrust axis)."""
+    return (_EQ238_GAIN * rpm * diameter_in**3.5 / pitch_in**0.5
+            * (_EQ238_SPEED * rpm * pitch_in - airspeed_m_s))
+
+
+def thrust_coeff_N_per_rpm2(vehicle: Vehicle) -> float:
+    """Static thrust coefficient k with T = k * rpm^2 (N/rpm^2), from eq. 2.38 at zero airspeed."""
+    return float(dynamic_thrust_N(1.0, vehicle.propeller_diameter_in, vehicle.propeller_pitch_in))
+
+
+def thrust_coeff_N_per_rad2(vehicle: Vehicle) -> float:
+    """The seed's thrust constant c with T = c * omega^2 (N/(rad/s)^2), eq. 2.36."""
+    return thrust_coeff_N_per_rpm2(vehicle) * RPM_PER_RAD_S**2
+
+
+def mixer_matrix(vehicle: Vehicle, torque_to_thrust_m=None):
+    """Mixer M (4 x n_rotors): [T, l, m, n] = M @ per-rotor thrust (N -> N, N·m; body FRD).
+
+    `torque_to_thrust_m` overrides the vehicle's value; pass a casadi symbol to get a symbolic matrix.
+    Numeric input gives a numpy array.
+    """
+    kappa = vehicle.torque_to_thrust_m if torque_to_thrust_m is None else torque_to_thrust_m
+    thrust_axis = ca.DM([0.0, 0.0, -1.0])  # unit force per newton of rotor thrust, body frame
+    columns = []
+    for rotor in vehicle.rotors:
+        moment_arm = ca.cross(ca.DM(rotor.position_m), thrust_axis)
+        # Reaction torque: minus the rotor's angular-velocity direction (spin_sign * thrust_axis).
+        reaction = -rotor.spin_sign * kappa * thrust_axis
+        columns.append(ca.vertcat(1.0, moment_arm + reaction))
+    m = ca.horzcat(*columns)
+    return np.array(m, dtype=float) if isinstance(m, ca.DM) else m
+
+
+def allocation_matrix(vehicle: Vehicle) -> np.ndarray:
+    """Pseudo-inverse of the mixer: per-rotor thrust (N) = A @ [T, l, m, n] (minimum-norm for n > 4)."""
+    return np.linalg.pinv(mixer_matrix(vehicle))
+
+
+def rpm_max(vehicle: Vehicle) -> float:
+    """Rotor speed (rpm) at the maximum thrust, through eq. 2.38."""
+    return math.sqrt(vehicle.thrust_max_N / thrust_coeff_N_per_rpm2(vehicle))
+
+
+def pwm_to_rpm(vehicle: Vehicle, pwm_us):
+    """Linear rpm-pwm map from `rpm_at_pwm_min` at pwm_min to `rpm_max` at pwm_max (assumption)."""
+    span = (rpm_max(vehicle) - vehicle.rpm_at_pwm_min) / (vehicle.pwm_max_us - vehicle.pwm_min_us)
+    return vehicle.rpm_at_pwm_min + span * (pwm_us - vehicle.pwm_min_us)
+
+
+def rpm_to_pwm(vehicle: Vehicle, rpm):
+    """Inverse of `pwm_to_rpm` (us)."""
+    span = (rpm_max(vehicle) - vehicle.rpm_at_pwm_min) / (vehicle.pwm_max_us - vehicle.pwm_min_us)
+    return vehicle.pwm_min_us + (rpm - vehicle.rpm_at_pwm_min) / span
+
+
+def thrust_to_rpm(vehicle: Vehicle, thrust_N):
+    """Rotor speed (rpm) giving `thrust_N` (N >= 0) statically."""
+    return (thrust_N / thrust_coeff_N_per_rpm2(vehicle)) ** 0.5
+
+
+def pwm_to_thrust(vehicle: Vehicle, pwm_us):
+    """Static thrust (N) at a pwm pulse width (us), through the rpm map and eq. 2.38."""
+    return thrust_coeff_N_per_rpm2(vehicle) * pwm_to_rpm(vehicle, pwm_us) ** 2
+
+
+def pwm_to_torque(vehicle: Vehicle, pwm_us):
+    """Rotor drag torque (N·m) at a pwm pulse width (us)."""
+    return vehicle.torque_to_thrust_m * pwm_to_thrust(vehicle, pwm_us)
+
+
+def thrust_to_pwm(vehicle: Vehicle, thrust_N):
+    """Pwm pulse width (us) that gives `thrust_N` statically."""
+    return rpm_to_pwm(vehicle, thrust_to_rpm(vehicle, thrust_N))
+
+
+def shaft_power_W(vehicle: Vehicle, thrust_N, torque_to_thrust_m=None):
+    """Mechanical power of one rotor, Q * omega (W), at static thrust `thrust_N` (N).
+
+    Q = kappa T and omega = sqrt(T / c), so P = kappa T^1.5 / sqrt(c).
+    """
+    kappa = vehicle.torque_to_thrust_m if torque_to_thrust_m is None else torque_to_thrust_m
+    return kappa * thrust_N**1.5 / math.sqrt(thrust_coeff_N_per_rad2(vehicle))
+
+
+def saturate(vehicle: Vehicle, thrust_N):
+    """Clip each rotor's thrust to [thrust_min_N, thrust_max_N]."""
+    return ca.fmin(ca.fmax(thrust_N, vehicle.thrust_min_N), vehicle.thrust_max_N)
+
+
+def allocation_function(vehicle: Vehicle) -> ca.Function:
+    """casadi Function `allocate(wrench) -> (thrust_N, omega_sq, pwm_us)`, eq. 2.37 with saturation.
+
+    wrench = [T, l, m, n] (N, N·m, body FRD) -> per-rotor thrust via the mixer's pseudo-inverse,
+    clipped to the rotor limits, then squared speed ((rad/s)^2) and pwm (us) of each rotor.
+    """
+    wrench = ca.SX.sym("wrench", 4)
+    thrust = saturate(vehicle, ca.mtimes(ca.DM(allocation_matrix(vehicle)), wrench))
+    omega_sq = thrust / thrust_coeff_N_per_rad2(vehicle)
+    pwm = thrust_to_pwm(vehicle, thrust)
+    return ca.Function("allocate", [wrench], [thrust, omega_sq, pwm],
+                       ["wrench"], ["thrust_N", "omega_sq", "pwm_us"])

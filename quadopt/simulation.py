@@ -1,0 +1,183 @@
+"""Simulation: integrate a Model from x0 under an input schedule or a feedback law.
+
+The whole loop is one casadi `mapaccum` over a one-step Function, so it runs in the casadi VM or, when
+`compiled=True`, in compiled C. For the Euler-123 model, the seed's intra-Euler switching (§2.1) is
+part of that step: the state carries a flag saying which sequence its angles use; when |theta| nears
+90° the angles are converted to the 121 sequence, and back once safely away (hysteresis). Position,
+velocity, rates and the physical attitude are continuous across a switch.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from . import rotations
+from .dynamics import Model, build_model
+from .errors import QuadoptError
+from .integrators import discretise
+
+# Switch 123 -> 121 when |theta| exceeds 75°, back below 60°: the 121 sequence is far from its own
+# singularity in between (|sin theta1| >= |cos psi sin theta| ... >= 0.87 there, DESIGN §2).
+SWITCH_TO_121_MARGIN = math.cos(math.radians(75.0))
+SWITCH_TO_123_MARGIN = math.cos(math.radians(60.0))
+
+
+@dataclass
+class Trajectory:
+    """A simulated flight. `t` (s, K+1), `x` (K+1, nx) in the model's state order, `u` (K, nu) held
+    constant over each step. `sequence[k]` is "123" or "121": the Euler sequence of x[k]'s angles
+    (always the model's own for non-switching models)."""
+
+    t: np.ndarray
+    x: np.ndarray
+    u: np.ndarray
+    state_names: tuple[str, ...]
+    input_names: tuple[str, ...]
+    sequence: np.ndarray = field(default_factory=lambda: np.array([]))
+
+    @property
+    def switch_times(self) -> np.ndarray:
+        """Times (s) at which the Euler sequence changed."""
+        if self.sequence.size < 2:
+            return np.array([])
+        return self.t[1:][self.sequence[1:] != self.sequence[:-1]]
+
+    def position(self) -> np.ndarray:
+        return self.x[:, :3]
+
+    def quaternions(self) -> np.ndarray:
+        """Attitude of every sample as a unit quaternion (body -> inertial, scalar first)."""
+        names = self.state_names
+        if "qw" in names:
+            return self.x[:, 6:10]
+        out = np.empty((len(self.t), 4))
+        for k, seq in enumerate(self.sequence):
+            R = (rotations.euler123_to_dcm if seq == "123" else rotations.euler121_to_dcm)(self.x[k, 6:9])
+            out[k] = rotations.dcm_to_quat(R)
+        return out
+
+    def euler123(self) -> np.ndarray:
+        """Attitude of every sample as Euler-123 angles (phi, theta, psi), rad."""
+        return np.array([rotations.quat_to_euler123(q) for q in self.quaternions()])
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write as `.npz` or `.csv` (by suffix), atomically (temporary file, then rename)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        u_padded = np.vstack([self.u, np.full((1, self.u.shape[1]), np.nan)])
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+        os.close(fd)
+        try:
+            if path.suffix == ".npz":
+                with open(tmp, "wb") as fh:
+                    np.savez(fh, t=self.t, x=self.x, u=self.u, state_names=np.array(self.state_names),
+                             input_names=np.array(self.input_names), sequence=self.sequence)
+            elif path.suffix == ".csv":
+                header = ",".join(["t", *self.state_names, *self.input_names, "euler_sequence"])
+                seq = self.sequence if self.sequence.size else np.full(len(self.t), "")
+                with open(tmp, "w") as fh:
+                    fh.write(header + "\n")
+                    for k in range(len(self.t)):
+                        row = [self.t[k], *self.x[k], *u_padded[k]]
+                        fh.write(",".join(f"{v:.17g}" for v in row) + f",{seq[k]}\n")
+            else:
+                raise QuadoptError(f"{path}: trajectory files must end in .npz or .csv")
+            os.replace(tmp, path)
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+        return path
+
+
+def _switching_step(model: Model, method: str, substeps: int) -> ca.Function:
+    """One step of the Euler model with 123/121 switching: z = [x; flag] (flag 0: 123, 1: 121)."""
+    vehicle = model.vehicle
+    F123 = discretise(model.f, method, substeps)
+    F121 = discretise(build_model(vehicle, "euler121", model.inputs).f, method, substeps)
+    z = ca.SX.sym("z", model.nx + 1)
+    u = ca.SX.sym("u", model.nu)
+    h = ca.SX.sym("h")
+    x, flag = z[:model.nx], z[model.nx]
+    on_121 = flag > 0.5
+    x_next = ca.if_else(on_121, F121(x, u, h), F123(x, u, h))
+    att = x_next[6:9]
+    R = ca.if_else(on_121, rotations.euler121_to_dcm(att), rotations.euler123_to_dcm(att))
+    margin_123 = rotations.singularity_margin(R, "123")
+    go_121 = ca.logic_and(ca.logic_not(on_121), margin_123 < SWITCH_TO_121_MARGIN)
+    go_123 = ca.logic_and(on_121, margin_123 > SWITCH_TO_123_MARGIN)
+    att_next = ca.if_else(go_121, rotations.dcm_to_euler121(R),
+                          ca.if_else(go_123, rotations.dcm_to_euler123(R), att))
+    flag_next = ca.if_else(go_121, 1, ca.if_else(go_123, 0, flag))
+    z_next = ca.vertcat(x_next[:6], att_next, x_next[9:], flag_next)
+    return ca.Function("switching_step", [z, u, h], [z_next], ["x", "u", "h"], ["x_next"])
+
+
+def simulate(model: Model, x0, duration_s: float, step_s: float, inputs=None, feedback=None,
+             method: str = "rk4", substeps: int = 1, switching: bool = True,
+             compiled: bool = False) -> Trajectory:
+    """Integrate `model` from `x0` for `duration_s` seconds with fixed steps of `step_s` seconds.
+
+    inputs: None (hover inputs), an array (nu,) held constant, an array (K, nu) with one row per
+        step, or a callable t -> u (evaluated at each step's start).
+    feedback: a casadi Function `(x, t) -> u` evaluated inside the loop (overrides `inputs`). For
+        the switching Euler model it receives the state in the active sequence's angles.
+    switching: for Euler-123 models, switch to the 121 sequence near theta = ±90° (seed §2.1).
+    compiled: run the loop as compiled C (quadopt.codegen) instead of the casadi VM.
+    """
+    if step_s <= 0 or duration_s <= 0:
+        raise QuadoptError(f"duration_s and step_s must be > 0, got {duration_s}, {step_s}")
+    n_steps = int(round(duration_s / step_s))
+    if not math.isclose(n_steps * step_s, duration_s, rel_tol=1e-9, abs_tol=1e-12):
+        raise QuadoptError(f"duration_s = {duration_s} is not a whole number of steps of {step_s}")
+    x0 = np.asarray(x0, float).ravel()
+    if x0.size != model.nx:
+        raise QuadoptError(f"x0 has {x0.size} entries; the model has {model.nx}: {' '.join(model.state_names)}")
+    t = np.arange(n_steps + 1) * step_s
+    u_seq = _input_schedule(model, inputs, t[:-1])
+
+    use_switching = switching and model.attitude == "euler123"
+    step = _switching_step(model, method, substeps) if use_switching else discretise(model.f, method, substeps)
+    nz = model.nx + (1 if use_switching else 0)
+    z = ca.SX.sym("z", nz)
+    uk = ca.SX.sym("uk", model.nu)
+    tk = ca.SX.sym("tk")
+    u_applied = feedback(z[:model.nx], tk) if feedback is not None else uk
+    one = ca.Function("advance", [z, uk, tk], [step(z, u_applied, step_s), u_applied])
+    # mapaccum feeds output 0 back as input 0 and stacks every output over the steps.
+    loop = one.mapaccum("rollout", n_steps)
+    if compiled:
+        from .codegen import compile_function
+
+        loop = compile_function(loop, derivatives="none")
+    z0 = np.append(x0, 0.0) if use_switching else x0
+    z_all, u_all = loop(z0, u_seq.T, t[:-1])
+    z_all = np.hstack([z0[:, None], np.array(z_all)]).T
+    if use_switching:
+        sequence = np.where(z_all[:, -1] > 0.5, "121", "123")
+        x_all = z_all[:, :-1]
+    else:
+        default = {"euler123": "123", "euler121": "121"}.get(model.attitude, "")
+        sequence = np.full(n_steps + 1, default)
+        x_all = z_all
+    return Trajectory(t=t, x=x_all, u=np.array(u_all).T, state_names=model.state_names,
+                      input_names=model.input_names, sequence=sequence)
+
+
+def _input_schedule(model: Model, inputs, times: np.ndarray) -> np.ndarray:
+    if inputs is None:
+        return np.tile(model.u_hover, (len(times), 1))
+    if callable(inputs):
+        return np.array([np.asarray(inputs(tk), float).ravel() for tk in times])
+    arr = np.asarray(inputs, float)
+    if arr.ndim == 1 and arr.size == model.nu:
+        return np.tile(arr, (len(times), 1))
+    if arr.shape == (len(times), model.nu):
+        return arr
+    raise QuadoptError(f"inputs must have shape ({model.nu},) or ({len(times)}, {model.nu}), got {arr.shape}")

@@ -1,0 +1,260 @@
+"""Vehicle parameters: load `models/*.toml`, validate every key, and derive figures.
+
+A vehicle file holds quantities as `{ value = ..., source = "..." }` or
+`{ value = ..., assumption = "..." }`, so every number carries its provenance. Units are part of the
+key name (SI unless the suffix says `_in`, `_us` or `_deg`). The body frame is front-right-down.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .errors import VehicleError
+
+SCHEMA_VERSION = 1
+SPINS = ("ccw", "cw")  # seen from above; ccw rotors push the body's yaw along +z (down)
+
+# section -> key -> (kind, check, expectation). kind "scalar" | "vector3".
+_POSITIVE = (lambda v: v > 0, "a positive number")
+_NONNEG = (lambda v: v >= 0, "a number >= 0")
+_FRACTION = (lambda v: 0 < v <= 1, "a number in (0, 1]")
+_QUANTITIES = {
+    "body": {
+        "mass_kg": ("scalar", *_POSITIVE),
+        "inertia_kg_m2": ("inertia", None, "3 diagonal entries or a 3x3 symmetric positive-definite matrix"),
+        "gravity_m_s2": ("scalar", *_POSITIVE),
+    },
+    "propeller": {
+        "diameter_in": ("scalar", *_POSITIVE),
+        "pitch_in": ("scalar", *_POSITIVE),
+    },
+    "motor": {
+        "thrust_max_N": ("scalar", *_POSITIVE),
+        "thrust_min_N": ("scalar", *_NONNEG),
+        "torque_to_thrust_m": ("scalar", *_POSITIVE),
+        "pwm_min_us": ("scalar", *_POSITIVE),
+        "pwm_max_us": ("scalar", *_POSITIVE),
+        "rpm_at_pwm_min": ("scalar", *_NONNEG),
+        "electrical_efficiency": ("scalar", *_FRACTION),
+    },
+}
+_OPTIONAL = {("motor", "electrical_efficiency")}
+_TOP_KEYS = {"schema_version", "name", "description", "rotors", *_QUANTITIES}
+_ROTOR_KEYS = {"position_m", "spin", "source"}
+
+
+@dataclass(frozen=True)
+class Rotor:
+    """One rotor: position in the body frame (m, FRD) and spin direction seen from above."""
+
+    position_m: tuple[float, float, float]
+    spin: str
+
+    @property
+    def spin_sign(self) -> int:
+        """+1 for counter-clockwise seen from above (angular velocity along -z_body), -1 for clockwise."""
+        return 1 if self.spin == "ccw" else -1
+
+
+@dataclass(frozen=True)
+class Vehicle:
+    """Validated vehicle parameters (SI units; body frame FRD; rotors in file order)."""
+
+    name: str
+    description: str
+    path: str
+    mass_kg: float
+    inertia_kg_m2: np.ndarray  # 3x3, body frame
+    gravity_m_s2: float
+    propeller_diameter_in: float
+    propeller_pitch_in: float
+    thrust_max_N: float
+    thrust_min_N: float
+    torque_to_thrust_m: float
+    pwm_min_us: float
+    pwm_max_us: float
+    rpm_at_pwm_min: float
+    electrical_efficiency: float
+    rotors: tuple[Rotor, ...]
+    provenance: dict = field(default_factory=dict, compare=False)  # "section.key" -> source text
+
+    @property
+    def n_rotors(self) -> int:
+        return len(self.rotors)
+
+    @property
+    def weight_N(self) -> float:
+        return self.mass_kg * self.gravity_m_s2
+
+    def __reduce__(self):  # picklable for process pools: reload from the file
+        return (load_vehicle, (self.path,))
+
+
+def models_dirs() -> list[Path]:
+    """Folders searched for `NAME.toml`: $QUADOPT_MODELS, ./models, then the repository's models/."""
+    dirs = []
+    if os.environ.get("QUADOPT_MODELS"):
+        dirs += [Path(p) for p in os.environ["QUADOPT_MODELS"].split(os.pathsep)]
+    dirs += [Path.cwd() / "models", Path(__file__).resolve().parent.parent / "models"]
+    seen, unique = set(), []
+    for d in dirs:
+        if d.resolve() not in seen:
+            seen.add(d.resolve())
+            unique.append(d)
+    return unique
+
+
+def list_vehicles() -> dict[str, Path]:
+    """Map vehicle name -> file for every `*.toml` in the model folders (first folder wins)."""
+    found: dict[str, Path] = {}
+    for d in models_dirs():
+        for p in sorted(d.glob("*.toml")) if d.is_dir() else []:
+            found.setdefault(p.stem, p)
+    return found
+
+
+def resolve_vehicle_path(name_or_path: str | os.PathLike) -> Path:
+    """A path to an existing file, or a vehicle name looked up in `models_dirs()`."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists() or os.sep in str(name_or_path):
+        if not p.is_file():
+            raise VehicleError(f"{p}: vehicle file not found")
+        return p
+    known = list_vehicles()
+    if str(name_or_path) not in known:
+        raise VehicleError(f"unknown vehicle '{name_or_path}'; known: {', '.join(sorted(known)) or 'none'}")
+    return known[str(name_or_path)]
+
+
+def load_vehicle(name_or_path: str | os.PathLike) -> Vehicle:
+    """Load and validate a vehicle file; raise VehicleError naming the file and key on any mistake."""
+    path = resolve_vehicle_path(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as e:
+        raise VehicleError(f"{path}: not valid TOML: {e}") from None
+    return parse_vehicle(data, str(path))
+
+
+def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
+    """Validate a parsed vehicle table (see module docstring for the format)."""
+
+    def fail(key: str, expected: str) -> VehicleError:
+        return VehicleError(f"{path}: key '{key}': expected {expected}")
+
+    for key in data:
+        if key not in _TOP_KEYS:
+            raise fail(key, f"one of {sorted(_TOP_KEYS)} (unknown key)")
+    if data.get("schema_version") != SCHEMA_VERSION:
+        raise fail("schema_version", f"the integer {SCHEMA_VERSION}")
+    for key in ("name", "description"):
+        if not isinstance(data.get(key), str) or not data[key]:
+            raise fail(key, "a non-empty string")
+
+    values: dict[str, object] = {}
+    provenance: dict[str, str] = {}
+    for section, spec in _QUANTITIES.items():
+        table = data.get(section)
+        if not isinstance(table, dict):
+            raise fail(section, "a table [" + section + "]")
+        for key in table:
+            if key not in spec:
+                raise fail(f"{section}.{key}", f"one of {sorted(spec)} (unknown key)")
+        for key, (kind, check, expectation) in spec.items():
+            full = f"{section}.{key}"
+            if key not in table:
+                if (section, key) in _OPTIONAL:
+                    continue
+                raise fail(full, f"{expectation} (missing key)")
+            entry = table[key]
+            if not isinstance(entry, dict) or "value" not in entry:
+                raise fail(full, "a table { value = ..., source = \"...\" } or { value = ..., assumption = \"...\" }")
+            extra = set(entry) - {"value", "source", "assumption"}
+            if extra:
+                raise fail(f"{full}.{sorted(extra)[0]}", "only 'value', 'source' and 'assumption' (unknown key)")
+            notes = [entry.get("source"), entry.get("assumption")]
+            if not any(isinstance(n, str) and n.strip() for n in notes):
+                raise fail(full, "a 'source' or an 'assumption' string saying where the value comes from")
+            provenance[full] = entry.get("source") or "ASSUMPTION: " + entry["assumption"]
+            v = entry["value"]
+            if kind == "scalar":
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                    raise fail(full, "a finite number")
+                if not check(v):
+                    raise fail(full, f"{expectation}, got {v}")
+                values[key] = float(v)
+            else:
+                values[key] = _inertia(v, lambda e: fail(full, e))
+
+    motor = values
+    if motor["thrust_min_N"] >= motor["thrust_max_N"]:
+        raise fail("motor.thrust_min_N", f"less than motor.thrust_max_N = {motor['thrust_max_N']}")
+    if motor["pwm_min_us"] >= motor["pwm_max_us"]:
+        raise fail("motor.pwm_min_us", f"less than motor.pwm_max_us = {motor['pwm_max_us']}")
+
+    rotors_raw = data.get("rotors")
+    if not isinstance(rotors_raw, list) or len(rotors_raw) < 4:
+        raise fail("rotors", "at least 4 [[rotors]] tables (position_m, spin, source)")
+    rotors = []
+    for i, r in enumerate(rotors_raw, 1):
+        key = f"rotors[{i}]"
+        if not isinstance(r, dict):
+            raise fail(key, "a table with position_m, spin, source")
+        for k in r:
+            if k not in _ROTOR_KEYS:
+                raise fail(f"{key}.{k}", f"one of {sorted(_ROTOR_KEYS)} (unknown key)")
+        pos = r.get("position_m")
+        if (not isinstance(pos, list) or len(pos) != 3
+                or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in pos)):
+            raise fail(f"{key}.position_m", "a list of 3 numbers [x, y, z] in metres, body frame FRD")
+        if r.get("spin") not in SPINS:
+            raise fail(f"{key}.spin", f"one of {list(SPINS)} (seen from above)")
+        if not isinstance(r.get("source"), str) or not r["source"].strip():
+            raise fail(f"{key}.source", "a string saying where the geometry comes from")
+        rotors.append(Rotor(tuple(float(c) for c in pos), r["spin"]))
+
+    vehicle = Vehicle(
+        name=data["name"], description=data["description"], path=path,
+        mass_kg=values["mass_kg"], inertia_kg_m2=values["inertia_kg_m2"], gravity_m_s2=values["gravity_m_s2"],
+        propeller_diameter_in=values["diameter_in"], propeller_pitch_in=values["pitch_in"],
+        thrust_max_N=values["thrust_max_N"], thrust_min_N=values["thrust_min_N"],
+        torque_to_thrust_m=values["torque_to_thrust_m"], pwm_min_us=values["pwm_min_us"],
+        pwm_max_us=values["pwm_max_us"], rpm_at_pwm_min=values["rpm_at_pwm_min"],
+        electrical_efficiency=values.get("electrical_efficiency", 1.0),
+        rotors=tuple(rotors), provenance=provenance,
+    )
+    _check_controllable(vehicle, fail)
+    return vehicle
+
+
+def _inertia(v, fail) -> np.ndarray:
+    try:
+        a = np.array(v, dtype=float)
+    except (TypeError, ValueError):
+        raise fail("3 diagonal entries or a 3x3 matrix of numbers") from None
+    if a.shape == (3,):
+        a = np.diag(a)
+    if a.shape != (3, 3) or not np.all(np.isfinite(a)):
+        raise fail("3 diagonal entries or a 3x3 matrix of numbers")
+    if not np.allclose(a, a.T, rtol=0, atol=1e-12 * np.abs(a).max()):
+        raise fail("a symmetric 3x3 matrix")
+    if np.linalg.eigvalsh(a).min() <= 0:
+        raise fail("a positive-definite inertia (all eigenvalues > 0)")
+    # Rigid bodies obey the triangle inequality on principal moments.
+    ev = np.linalg.eigvalsh(a)
+    if ev[0] + ev[1] < ev[2] * (1 - 1e-12):
+        raise fail("principal moments satisfying the triangle inequality (I1 + I2 >= I3)")
+    return a
+
+
+def _check_controllable(vehicle: Vehicle, fail) -> None:
+    from .propulsion import mixer_matrix  # local: propulsion depends on vehicle
+
+    if np.linalg.matrix_rank(mixer_matrix(vehicle)) < 4:
+        raise fail("rotors", "a rotor geometry that can produce thrust and all three moments (mixer of rank 4)")
