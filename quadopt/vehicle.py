@@ -218,6 +218,7 @@ def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
         if not isinstance(r.get("source"), str) or not r["source"].strip():
             raise fail(f"{key}.source", "a string saying where the geometry comes from")
         rotors.append(Rotor(tuple(float(c) for c in pos), r["spin"]))
+        provenance[key] = r["source"]
 
     vehicle = Vehicle(
         name=data["name"], description=data["description"], path=path,

@@ -1,0 +1,47 @@
+"""`quadopt models` and `quadopt model show NAME|FILE [--json]`."""
+
+from __future__ import annotations
+
+import json
+
+from ..vehicle import list_vehicles, load_vehicle
+from ..vehicle_report import vehicle_report
+
+
+def register(sub) -> None:
+    p = sub.add_parser("models", help="list the vehicle files")
+    p.add_argument("--json", action="store_true", help="print a JSON object name -> file")
+    p.set_defaults(handler=_list)
+
+    p = sub.add_parser("model", help="inspect a vehicle")
+    actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
+    show = actions.add_parser("show", help="print parameters and derived figures")
+    show.add_argument("vehicle", help="vehicle name (see `quadopt models`) or path to a .toml file")
+    show.add_argument("--json", action="store_true", help="machine-readable output")
+    show.set_defaults(handler=_show)
+
+
+def _list(args) -> int:
+    found = list_vehicles()
+    if args.json:
+        print(json.dumps({name: str(path) for name, path in found.items()}, indent=2))
+        return 0
+    for name, path in found.items():
+        print(f"{name:12s} {load_vehicle(path).description}  ({path})")
+    return 0
+
+
+def _show(args) -> int:
+    report = vehicle_report(load_vehicle(args.vehicle))
+    if args.json:
+        print(json.dumps(report, indent=2))
+        return 0
+    print(f"{report['name']}: {report['description']}")
+    print(f"  file: {report['file']}")
+    print("  parameters:")
+    for key, entry in report["parameters"].items():
+        print(f"    {key:32s} {entry['value']!s:40s} {entry['source']}")
+    print("  derived:")
+    for key, value in report["derived"].items():
+        print(f"    {key:32s} {value:.6g}")
+    return 0

@@ -1,0 +1,56 @@
+"""`quadopt simulate NAME|FILE [--out DIR] [--show]`: run a scenario, write trajectory and plot."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from ..scenario import list_scenarios, load_scenario
+from ..simulation import simulate
+
+
+def register(sub) -> None:
+    p = sub.add_parser("simulate", help="simulate a named scenario or a scenario file")
+    p.add_argument("scenario", nargs="?", default="loop",
+                   help="scenario name or .toml path (default: loop); `--list` shows the names")
+    p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.add_argument("--out", default=None, help="output folder (default: results/simulate/NAME)")
+    p.add_argument("--compiled", action="store_true", help="run the loop as compiled C")
+    p.add_argument("--show", action="store_true", help="open the plot in a window")
+    p.add_argument("--json", action="store_true", help="print a JSON summary")
+    p.set_defaults(handler=_run)
+
+
+def _run(args) -> int:
+    if args.list:
+        for name, path in list_scenarios().items():
+            print(f"{name:14s} {load_scenario(path).description}")
+        return 0
+    scenario = load_scenario(args.scenario)
+    model = scenario.model()
+    traj = simulate(model, scenario.x0(model), scenario.duration_s, scenario.step_s,
+                    inputs=scenario.input_schedule(model), method=scenario.method,
+                    substeps=scenario.substeps, switching=scenario.switching, compiled=args.compiled)
+    out = Path(args.out or Path("results") / "simulate" / scenario.name)
+    from ..plotting.simulation import plot_trajectory, save_figure
+
+    traj.save(out / "trajectory.npz")
+    traj.save(out / "trajectory.csv")
+    fig = plot_trajectory(traj, f"{scenario.name}: {scenario.description}",
+                          input_limits=(model.u_lb, model.u_ub), input_unit=model.input_units[0])
+    if args.show:
+        import matplotlib.pyplot as plt
+
+        plt.show()
+    png = save_figure(fig, out / "trajectory.png")
+    summary = {"scenario": scenario.name, "model": model.vehicle.name, "steps": len(traj.t) - 1,
+               "final_position_m": traj.x[-1, :3].tolist(), "switch_times_s": traj.switch_times.tolist(),
+               "output_dir": str(out)}
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{scenario.name}: {len(traj.t) - 1} steps of {scenario.step_s} s, "
+              f"{len(traj.switch_times)} Euler-sequence switches at {[round(float(t), 3) for t in traj.switch_times]} s")
+        print(f"final position {traj.x[-1, :3].round(4).tolist()} m (NED)")
+        print(f"wrote {out / 'trajectory.npz'}, {out / 'trajectory.csv'}, {png}")
+    return 0

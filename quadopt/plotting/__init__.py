@@ -1,0 +1,1 @@
+"""Matplotlib figures (Agg backend unless a window is asked for)."""
