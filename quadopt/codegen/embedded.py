@@ -1,0 +1,481 @@
+"""Generic embedded C export: casadi.Function -> self-contained C99 package (no malloc, no printf).
+
+`export_package(functions, out_dir, precision=..., target=..., package_name=...)` writes::
+
+    out_dir/
+      README.md, Makefile
+      include/<pkg>.h            umbrella header (precision, all function headers)
+      include/<pkg>_<fn>.h       one per function: clean signature, sizes, element docs, work struct
+      src/<pkg>_casadi.c/.h      CasADi-generated code (post-processed, see below)
+      src/<pkg>_math.h           maps sin/cos/... to sinf/cosf/... for float
+      src/<pkg>_<fn>.c           thin wrappers
+      example/main.c
+
+Post-processing of the CasADi output is limited to three textual, verifiable steps:
+``#include <math.h>`` -> ``#include "<pkg>_math.h"``; (float only) an ``f`` suffix on every floating
+literal outside strings/comments; ``(void)param;`` for parameters a function body never names.
+Compile flags are in `compile_flags`; the package must build under ``-Wall -Wextra -Wpedantic
+-Wdouble-promotion -Werror`` (no ``-Wno-unused-parameter``).
+"""
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+
+__all__ = [
+    "ArgDoc", "ExportedFunction", "ExportedSymbol", "EmbeddedPackage", "export_package",
+    "compile_flags", "WARNING_FLAGS", "CORTEX_M4F_FLAGS", "MATH_FUNCTIONS",
+]
+
+PRECISIONS = {"float": "float", "double": "double"}
+TARGETS = ("stm32f4", "host")
+
+WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wdouble-promotion", "-Werror")
+CORTEX_M4F_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard")
+
+# C99 <math.h> double functions CasADi may emit, mapped to their float versions for precision="float".
+MATH_FUNCTIONS = (
+    "sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "asinh", "acosh",
+    "atanh", "exp", "exp2", "expm1", "log", "log2", "log10", "log1p", "pow", "sqrt", "cbrt", "hypot",
+    "fabs", "floor", "ceil", "round", "trunc", "fmod", "remainder", "fmin", "fmax", "copysign",
+    "erf", "erfc", "tgamma", "lgamma",
+)
+
+_IDENT = re.compile(r"^[A-Za-z_][A-Za-z0-9_]*$")
+_C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if inline "
+    "int long register restrict return short signed sizeof static struct switch typedef union unsigned "
+    "void volatile while _Bool _Complex _Imaginary work".split()
+)
+
+
+@dataclass(frozen=True)
+class ArgDoc:
+    """One input or output: C parameter name, number of elements, and (name, unit, meaning) per element."""
+
+    name: str
+    size: int
+    elements: list = field(default_factory=list)
+
+
+@dataclass(frozen=True)
+class ExportedFunction:
+    function: ca.Function
+    doc: str
+    inputs: list
+    outputs: list
+
+
+@dataclass(frozen=True)
+class ExportedSymbol:
+    """What was generated for one function."""
+
+    c_name: str           # wrapper, e.g. fpv250_rk4_step
+    core_name: str        # CasADi entry point it calls, e.g. fpv250_rk4_step_casadi
+    function: ca.Function  # the dense, renamed function that was generated (evaluate it for reference)
+    inputs: tuple
+    outputs: tuple
+    sz_arg: int
+    sz_res: int
+    sz_iw: int
+    sz_w: int
+    header: Path
+    source: Path
+
+    @property
+    def macro(self) -> str:
+        return self.c_name.upper()
+
+    def work_bytes(self, pointer_bytes: int = 4, real_bytes: int = 4) -> int:
+        """sizeof(<c_name>_work_t) on a target with these sizes (int is 4 bytes; no padding for 4/4)."""
+        n = lambda k: max(1, k)  # noqa: E731 - arrays are never zero-length (C99)
+        raw = (n(self.sz_arg) + n(self.sz_res)) * pointer_bytes + n(self.sz_iw) * 4 + n(self.sz_w) * real_bytes
+        align = max(pointer_bytes, real_bytes)
+        return -(-raw // align) * align
+
+
+@dataclass(frozen=True)
+class EmbeddedPackage:
+    out_dir: Path
+    package_name: str
+    precision: str
+    target: str
+    symbols: tuple
+    sources: tuple        # all .c files of the export (generated code + wrappers)
+    include_dirs: tuple
+
+    @property
+    def real_type(self) -> str:
+        return PRECISIONS[self.precision]
+
+    def symbol(self, c_name: str) -> ExportedSymbol:
+        for s in self.symbols:
+            if s.c_name == c_name or s.function.name() == c_name:
+                return s
+        raise KeyError(f"no exported function {c_name!r}; have {[s.c_name for s in self.symbols]}")
+
+    def cflags(self, target: str | None = None) -> list:
+        return compile_flags(self.precision, target or self.target) + [f"-I{d}" for d in self.include_dirs]
+
+
+def compile_flags(precision: str, target: str, *, optimise: str = "-O2") -> list:
+    """Flags the package is meant to be compiled with (the Makefile and the tests use these)."""
+    _check_choice("precision", precision, PRECISIONS)
+    _check_choice("target", target, TARGETS)
+    flags = list(WARNING_FLAGS) + [optimise, "-fno-math-errno"]
+    if precision == "float":
+        flags.append("-fsingle-precision-constant")
+    if target == "stm32f4":
+        flags += list(CORTEX_M4F_FLAGS) + ["-ffunction-sections", "-fdata-sections"]
+    return flags
+
+
+def _check_choice(what, value, valid):
+    if value not in valid:
+        raise ValueError(f"unknown {what} {value!r}; valid: {', '.join(valid)}")
+
+
+def _check_ident(what, name):
+    if not isinstance(name, str) or not _IDENT.match(name) or name in _C_KEYWORDS:
+        raise ValueError(f"{what} {name!r} is not a usable C identifier")
+
+
+# ----------------------------------------------------------------------------------------------
+# preparation of the casadi functions
+
+
+def _dense_renamed(f: ca.Function, name: str, in_names, out_names) -> ca.Function:
+    """Same function under `name`, with dense inputs and outputs (so the C arrays are plain vectors)."""
+    sym = ca.SX.sym if f.is_a("SXFunction") else ca.MX.sym
+    xs = [sym(n, f.size1_in(i), f.size2_in(i)) for i, n in enumerate(in_names)]
+    ys = f.call(xs)
+    return ca.Function(name, xs, [ca.densify(y) for y in ys], list(in_names), list(out_names))
+
+
+def _validate(ef: ExportedFunction):
+    f = ef.function
+    if not isinstance(f, ca.Function):
+        raise TypeError(f"ExportedFunction.function must be a casadi.Function, got {type(f).__name__}")
+    _check_ident("function name", f.name())
+    for kind, docs, n, numel in (("input", ef.inputs, f.n_in(), f.numel_in),
+                                 ("output", ef.outputs, f.n_out(), f.numel_out)):
+        if len(docs) != n:
+            raise ValueError(f"{f.name()}: {len(docs)} {kind} docs for {n} {kind}s")
+        seen = set()
+        for i, d in enumerate(docs):
+            _check_ident(f"{f.name()} {kind} name", d.name)
+            if d.name in seen:
+                raise ValueError(f"{f.name()}: duplicate {kind} name {d.name!r}")
+            seen.add(d.name)
+            if d.size != numel(i):
+                raise ValueError(f"{f.name()} {kind} {d.name!r}: size {d.size} but the function has {numel(i)}")
+            if len(d.elements) != d.size:
+                raise ValueError(f"{f.name()} {kind} {d.name!r}: {len(d.elements)} element docs for size {d.size}")
+            for e in d.elements:
+                if len(e) != 3:
+                    raise ValueError(f"{f.name()} {kind} {d.name!r}: element doc {e!r} is not (name, unit, meaning)")
+    names = [d.name for d in ef.inputs] + [d.name for d in ef.outputs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"{f.name()}: input and output names must differ: {names}")
+
+
+# ----------------------------------------------------------------------------------------------
+# post-processing of the generated code
+
+_STRING_OR_COMMENT = re.compile(r'"(?:\\.|[^"\\\n])*"|/\*.*?\*/|//[^\n]*|^[ \t]*#[^\n]*', re.S | re.M)
+_FLOAT_LITERAL = re.compile(
+    r"(?<![\w.])((?:\d+\.\d*|\.\d+)(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+)(?![\w.])"
+)
+_FUNC_DEF = re.compile(
+    r"^(?!typedef)[A-Za-z_][\w \t\*]*?\b([A-Za-z_]\w*)[ \t]*\(([^()]*)\)[ \t]*\{", re.M
+)
+
+
+def _suffix_float_literals(code: str) -> str:
+    """Append `f` to every floating literal in code (not in strings, comments, preprocessor lines)."""
+    out, pos = [], 0
+    for m in _STRING_OR_COMMENT.finditer(code):
+        out.append(_FLOAT_LITERAL.sub(r"\1f", code[pos:m.start()]))
+        out.append(m.group(0))
+        pos = m.end()
+    out.append(_FLOAT_LITERAL.sub(r"\1f", code[pos:]))
+    return "".join(out)
+
+
+def _matching_brace(code: str, open_idx: int) -> int:
+    depth = 0
+    for j in range(open_idx, len(code)):
+        if code[j] == "{":
+            depth += 1
+        elif code[j] == "}":
+            depth -= 1
+            if depth == 0:
+                return j
+    raise ValueError("unbalanced braces in generated code")
+
+
+def _void_unused_parameters(code: str) -> str:
+    """Insert `(void)p;` at the top of each function body that never uses parameter p."""
+    inserts = []
+    for m in _FUNC_DEF.finditer(code):
+        params = [p.strip() for p in m.group(2).split(",")]
+        if params in ([""], ["void"]):
+            continue
+        body_start = m.end() - 1
+        body = code[body_start + 1:_matching_brace(code, body_start)]
+        unused = []
+        for p in params:
+            pm = re.search(r"([A-Za-z_]\w*)\s*(?:\[[^\]]*\])*$", p)
+            if pm and not re.search(rf"\b{pm.group(1)}\b", body):
+                unused.append(pm.group(1))
+        if unused:
+            inserts.append((m.end(), "\n  " + " ".join(f"(void){u};" for u in unused)))
+    for idx, text in reversed(inserts):
+        code = code[:idx] + text + code[idx:]
+    return code
+
+
+def _work_sizes(code: str, f: ca.Function) -> dict:
+    """sz_arg/res/iw/w as the generated `<name>_work` reports them (CasADi may keep w on the stack)."""
+    m = re.search(rf"int {re.escape(f.name())}_work\([^)]*\)\s*\{{(.*?)\n\}}", code, re.S)
+    got = dict(re.findall(r"\*sz_(arg|res|iw|w)\s*=\s*(\d+)", m.group(1))) if m else {}
+    fallback = {"arg": f.sz_arg(), "res": f.sz_res(), "iw": f.sz_iw(), "w": f.sz_w()}
+    return {k: int(got.get(k, v)) for k, v in fallback.items()}
+
+
+# ----------------------------------------------------------------------------------------------
+# text of the package
+
+
+def _math_header(pkg: str, precision: str) -> str:
+    guard = f"{pkg.upper()}_MATH_H"
+    lines = [f"/* {pkg}_math.h: math functions for the generated code ({precision} precision). */",
+             f"#ifndef {guard}", f"#define {guard}", "#include <math.h>"]
+    if precision == "float":
+        lines.append("/* CasADi emits the double functions; map them to the float ones so that no")
+        lines.append("   soft-double code (__aeabi_d*) is linked on a single-precision FPU. */")
+        for fn in MATH_FUNCTIONS:
+            lines.append(f"#undef {fn}")
+            lines.append(f"#define {fn}(...) {fn}f(__VA_ARGS__)")
+    lines += [f"#endif /* {guard} */", ""]
+    return "\n".join(lines)
+
+
+def _comment_block(text: str, indent: str = " * ") -> list:
+    return [indent + line if line else indent.rstrip() for line in text.strip().splitlines()]
+
+
+def _param_decl(real: str, d: ArgDoc, is_input: bool) -> str:
+    if is_input:
+        return f"{real} {d.name}" if d.size == 1 else f"const {real} {d.name}[{d.size}]"
+    return f"{real} *{d.name}" if d.size == 1 else f"{real} {d.name}[{d.size}]"
+
+
+def _signature(s: ExportedSymbol, real: str) -> str:
+    params = [_param_decl(real, d, True) for d in s.inputs] + [_param_decl(real, d, False) for d in s.outputs]
+    params.append(f"{s.c_name}_work_t *work")
+    return f"int {s.c_name}({', '.join(params)})"
+
+
+def _elem_macro(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_]", "_", name).upper()
+
+
+def _function_header(pkg: str, s: ExportedSymbol, ef: ExportedFunction, real: str, precision: str) -> str:
+    M = s.macro
+    guard = f"{M}_H"
+    L = [f"/* {s.c_name}.h -- generated by quadopt from CasADi function '{ef.function.name()}'.", " *"]
+    L += _comment_block(ef.doc)
+    L += [" *", f" * Precision: {precision} (all arrays are {real}). Matrices are flattened column-major.",
+          " * Calling convention: scalars are passed by value (inputs) or through a pointer (outputs);",
+          " * vectors are caller-owned arrays of the sizes below. Inputs and outputs must not overlap.",
+          f" * Work memory is caller-supplied: one {s.c_name}_work_t per concurrent caller, e.g.",
+          f" *   static {s.c_name}_work_t work;   (no malloc, no global state inside the library)",
+          f" * The function is reentrant given distinct work structs. Returns 0 on success, -1 if work",
+          " * is NULL, otherwise CasADi's nonzero status.", " *", " * Inputs:"]
+    for kind, docs in (("in", s.inputs), ("out", s.outputs)):
+        if kind == "out":
+            L.append(" * Outputs:")
+        for d in docs:
+            L.append(f" *   {d.name}[{d.size}]")
+            for i, (en, unit, meaning) in enumerate(d.elements):
+                L.append(f" *     [{i:2d}] {en:<10s} [{unit}]  {meaning}")
+    L += [" */", f"#ifndef {guard}", f"#define {guard}", "", "#ifdef __cplusplus", 'extern "C" {', "#endif", ""]
+    for d in list(s.inputs) + list(s.outputs):
+        L.append(f"#define {M}_{d.name.upper()}_SIZE {d.size}")
+        for i, (en, _unit, _m) in enumerate(d.elements):
+            L.append(f"#define {M}_{d.name.upper()}_{_elem_macro(en)}_IDX {i}")
+    L += ["", "/* Work sizes reported by CasADi's work(): pointer slots, int and real scratch elements. */",
+          f"#define {M}_SZ_ARG {s.sz_arg}", f"#define {M}_SZ_RES {s.sz_res}",
+          f"#define {M}_SZ_IW {s.sz_iw}", f"#define {M}_SZ_W {s.sz_w}", "",
+          f"/* Scratch memory for one call (array lengths are at least 1, as C99 requires). */",
+          "typedef struct {",
+          f"  const {real} *arg[{max(1, s.sz_arg)}];",
+          f"  {real} *res[{max(1, s.sz_res)}];",
+          f"  int iw[{max(1, s.sz_iw)}];",
+          f"  {real} w[{max(1, s.sz_w)}];",
+          f"}} {s.c_name}_work_t;", "",
+          _signature(s, real) + ";", "", "#ifdef __cplusplus", "}", "#endif", f"#endif /* {guard} */", ""]
+    return "\n".join(L)
+
+
+def _wrapper_source(pkg: str, s: ExportedSymbol, real: str) -> str:
+    L = [f"/* {s.c_name}.c -- thin wrapper over the CasADi-generated {s.core_name}(). */",
+         f'#include "{s.c_name}.h"', f'#include "{pkg}_casadi.h"', "", _signature(s, real) + " {",
+         "  if (!work) return -1;"]
+    for i, d in enumerate(s.inputs):
+        L.append(f"  work->arg[{i}] = {'&' if d.size == 1 else ''}{d.name};")
+    for i, d in enumerate(s.outputs):
+        L.append(f"  work->res[{i}] = {d.name};")
+    L += [f"  return {s.core_name}(work->arg, work->res, work->iw, work->w, 0);", "}", ""]
+    return "\n".join(L)
+
+
+def _umbrella(pkg: str, symbols, precision: str, real: str) -> str:
+    guard = f"{pkg.upper()}_H"
+    L = [f"/* {pkg}.h -- all functions of the {pkg} export. */", f"#ifndef {guard}", f"#define {guard}",
+         f"#define {pkg.upper()}_PRECISION_{precision.upper()} 1", f"typedef {real} {pkg}_real;"]
+    L += [f'#include "{s.c_name}.h"' for s in symbols]
+    L += [f"#endif /* {guard} */", ""]
+    return "\n".join(L)
+
+
+def _example(pkg: str, symbols, real: str, target: str) -> str:
+    L = ["/* Minimal example: call every exported function once on zero inputs. */", f'#include "{pkg}.h"']
+    if target == "host":
+        L.append("#include <stdio.h>")
+    L.append("")
+    for s in symbols:
+        L.append(f"static {s.c_name}_work_t {s.c_name}_work; /* caller-supplied scratch memory */")
+    L += ["", "int main(void) {", "  int status = 0;"]
+    for s in symbols:
+        L.append("  {")
+        for d in s.inputs:
+            L.append(f"    {real} {d.name}{'' if d.size == 1 else f'[{d.size}]'} = {{0}};" if d.size > 1
+                     else f"    {real} {d.name} = 0;")
+        for d in s.outputs:
+            L.append(f"    static {real} {d.name}[{d.size}];")
+        args = [d.name for d in s.inputs] + [d.name for d in s.outputs] + [f"&{s.c_name}_work"]
+        L.append(f"    status |= {s.c_name}({', '.join(args)});")
+        if target == "host":
+            d = s.outputs[0]
+            L.append(f'    printf("{s.c_name}: {d.name}[0] = %g\\n", (double){d.name}[0]);')
+        L.append("  }")
+    L += ["  return status;", "}", ""]
+    return "\n".join(L)
+
+
+def _makefile(pkg: str, symbols, precision: str, target: str) -> str:
+    cc, ar = ("gcc", "ar") if target == "host" else ("arm-none-eabi-gcc", "arm-none-eabi-ar")
+    flags = " ".join(compile_flags(precision, target))
+    srcs = " ".join([f"src/{pkg}_casadi.c"] + [f"src/{s.c_name}.c" for s in symbols])
+    example_rule = ("example/main: example/main.c lib$(PKG).a\n\t$(CC) $(CFLAGS) -o $@ $< -L. -l$(PKG) -lm\n"
+                    if target == "host" else
+                    "example/main: example/main.c lib$(PKG).a\n"
+                    "\t$(CC) $(CFLAGS) --specs=nosys.specs -o $@ $< -L. -l$(PKG) -lm\n")
+    return (f"# Builds lib{pkg}.a ({precision} precision, target {target}).\n"
+            f"PKG = {pkg}\nCC = {cc}\nAR = {ar}\nCFLAGS = {flags} -Iinclude -Isrc\n"
+            f"SRCS = {srcs}\nOBJS = $(SRCS:.c=.o)\n\n"
+            ".PHONY: all clean example\nall: lib$(PKG).a\nexample: example/main\n\n"
+            "lib$(PKG).a: $(OBJS)\n\t$(AR) rcs $@ $^\n\n%.o: %.c\n\t$(CC) $(CFLAGS) -c -o $@ $<\n\n"
+            + example_rule +
+            "\nclean:\n\trm -f $(OBJS) lib$(PKG).a example/main src/*.su\n")
+
+
+def _readme(pkg: str, symbols, precision: str, target: str, real: str, extra: str) -> str:
+    flags = " ".join(compile_flags(precision, target))
+    L = [f"# {pkg}: generated C export", "",
+         f"Generated by quadopt with CasADi {ca.__version__}. C99, {precision} precision (`{real}`), "
+         f"target `{target}`. No dynamic memory, no I/O, no global mutable state: every function takes a "
+         "caller-supplied work struct (declare it `static`).", "",
+         "## Build", "", "```sh", "make            # -> lib" + pkg + ".a", "make example    # example/main", "```", "",
+         "or by hand:", "", "```sh",
+         f"{'gcc' if target == 'host' else 'arm-none-eabi-gcc'} {flags} -Iinclude -Isrc -c src/*.c", "```", ""]
+    if precision == "float":
+        L += ["`src/" + pkg + "_math.h` maps `sin`, `cos`, `sqrt`, ... to `sinf`, `cosf`, `sqrtf`, ... and every "
+              "literal in the generated code carries an `f` suffix; `-fsingle-precision-constant` and "
+              "`-Wdouble-promotion -Werror` guard against any double arithmetic slipping in. Link with `-lm`.", ""]
+    L += ["## Functions", ""]
+    for s in symbols:
+        L += [f"### `{s.c_name}`", "", "```c", _signature(s, real) + ";", "```", "",
+              f"Work struct `{s.c_name}_work_t`: sz_arg={s.sz_arg}, sz_res={s.sz_res}, sz_iw={s.sz_iw}, "
+              f"sz_w={s.sz_w} (macros `{s.macro}_SZ_*`; {s.work_bytes(4, 4 if precision == 'float' else 8)} bytes on "
+              "a 32-bit target).", "",
+              "| argument | size | elements |", "|---|---|---|"]
+        for kind, docs in (("in", s.inputs), ("out", s.outputs)):
+            for d in docs:
+                el = "; ".join(f"{n} [{u}]" for n, u, _ in d.elements)
+                L.append(f"| {d.name} ({kind}) | {d.size} | {el} |")
+        L += ["", f"See `include/{s.c_name}.h` for the meaning of each element.", ""]
+    L += ["## Example", "", "```c", f'#include "{pkg}.h"',
+          f"static {symbols[0].c_name}_work_t work;", "/* ... fill inputs ... */",
+          f"int status = {symbols[0].c_name}(/* inputs, outputs, */ &work);", "```", ""]
+    if extra:
+        L += [extra.strip(), ""]
+    return "\n".join(L)
+
+
+# ----------------------------------------------------------------------------------------------
+
+
+def export_package(functions, out_dir, *, precision: str = "float", target: str = "stm32f4",
+                   package_name: str, readme_extra: str = "") -> EmbeddedPackage:
+    """Write a self-contained C99 package for `functions` (a list of ExportedFunction) into out_dir."""
+    _check_choice("precision", precision, PRECISIONS)
+    _check_choice("target", target, TARGETS)
+    _check_ident("package_name", package_name)
+    if not functions:
+        raise ValueError("export_package needs at least one ExportedFunction")
+    for ef in functions:
+        _validate(ef)
+    names = [ef.function.name() for ef in functions]
+    if len(set(names)) != len(names):
+        raise ValueError(f"duplicate function names: {names}")
+    pkg, real = package_name, PRECISIONS[precision]
+    out = Path(out_dir)
+    (out / "include").mkdir(parents=True, exist_ok=True)
+    (out / "src").mkdir(exist_ok=True)
+    (out / "example").mkdir(exist_ok=True)
+
+    prepared = []
+    cg = ca.CodeGenerator(f"{pkg}_casadi.c", {"casadi_real": real, "casadi_int": "int", "with_header": True,
+                                              "with_mem": False, "main": False, "verbose": False})
+    for ef in functions:
+        c_name = f"{pkg}_{ef.function.name()}"
+        g = _dense_renamed(ef.function, f"{c_name}_casadi", [d.name for d in ef.inputs],
+                           [d.name for d in ef.outputs])
+        cg.add(g)
+        prepared.append((ef, c_name, g))
+    cg.generate(str(out / "src") + "/")
+
+    csrc = out / "src" / f"{pkg}_casadi.c"
+    code = csrc.read_text()
+    if "#include <math.h>" not in code:
+        raise RuntimeError("unexpected CasADi output: no '#include <math.h>' to redirect")
+    code = code.replace("#include <math.h>", f'#include "{pkg}_math.h"', 1)
+    if precision == "float":
+        code = _suffix_float_literals(code)
+    code = _void_unused_parameters(code)
+    csrc.write_text(code)
+    (out / "src" / f"{pkg}_math.h").write_text(_math_header(pkg, precision))
+
+    symbols = []
+    for ef, c_name, g in prepared:
+        ws = _work_sizes(code, g)
+        s = ExportedSymbol(c_name=c_name, core_name=g.name(), function=g, inputs=tuple(ef.inputs),
+                           outputs=tuple(ef.outputs), sz_arg=ws["arg"], sz_res=ws["res"], sz_iw=ws["iw"],
+                           sz_w=ws["w"], header=out / "include" / f"{c_name}.h", source=out / "src" / f"{c_name}.c")
+        s.header.write_text(_function_header(pkg, s, ef, real, precision))
+        s.source.write_text(_wrapper_source(pkg, s, real))
+        symbols.append(s)
+
+    (out / "include" / f"{pkg}.h").write_text(_umbrella(pkg, symbols, precision, real))
+    (out / "example" / "main.c").write_text(_example(pkg, symbols, real, target))
+    (out / "Makefile").write_text(_makefile(pkg, symbols, precision, target))
+    (out / "README.md").write_text(_readme(pkg, symbols, precision, target, real, readme_extra))
+    return EmbeddedPackage(out_dir=out, package_name=pkg, precision=precision, target=target,
+                           symbols=tuple(symbols), sources=(csrc,) + tuple(s.source for s in symbols),
+                           include_dirs=(out / "include", out / "src"))
