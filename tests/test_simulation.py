@@ -1,0 +1,118 @@
+"""Simulation: the 123<->121 switch through theta = 90°, agreement with DOP853, saved trajectories."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from quadopt.dynamics import build_model
+from quadopt.errors import ProblemError, QuadoptError
+from quadopt.scenario import load_scenario
+from quadopt.simulation import simulate
+from quadopt.vehicle import load_vehicle
+
+V = load_vehicle("fpv250")
+
+
+def _loop(model, dt=1e-3):
+    x0 = model.x_hover((0, 0, -10))
+    x0[model.index("q")] = 2 * np.pi  # one pitch revolution per second
+    x0[model.index("p")], x0[model.index("r")] = 0.3, -0.2  # off-axis rates: not a planar loop
+    return simulate(model, x0, 1.0, dt, inputs=np.full(4, 1.2))
+
+
+def test_pitch_loop_through_90_deg_matches_the_quaternion_model():
+    euler = _loop(build_model(V, "euler123", "thrust"))
+    quat = _loop(build_model(V, "quaternion", "thrust"))
+    assert len(euler.switch_times) >= 2 and set(euler.sequence) == {"123", "121"}
+    assert np.abs(euler.position() - quat.position()).max() < 1e-6
+    # The attitude agrees as a rotation (q and -q are the same).
+    qe, qq = euler.quaternions(), quat.quaternions()
+    assert np.minimum(np.abs(qe - qq).max(1), np.abs(qe + qq).max(1)).max() < 1e-6
+
+
+def test_switching_is_what_keeps_the_euler_model_accurate_near_90_deg():
+    model = build_model(V, "euler123", "thrust")
+    switched = _loop(model)
+    free = simulate(model, switched.x[0], 1.0, 1e-3, inputs=np.full(4, 1.2), switching=False)
+    quat = _loop(build_model(V, "quaternion", "thrust"))
+    err_switched = np.abs(switched.position() - quat.position()).max()
+    err_free = np.abs(free.position() - quat.position())
+    # tan(theta) blows up near 90 deg: stepping across it costs orders of magnitude in accuracy.
+    assert not np.all(np.isfinite(err_free)) or np.nanmax(err_free) > 100 * err_switched
+
+
+def test_state_is_continuous_across_a_switch():
+    traj = _loop(build_model(V, "euler123", "thrust"))
+    q = traj.quaternions()
+    steps = np.minimum(np.linalg.norm(np.diff(q, axis=0), axis=1), np.linalg.norm(q[1:] + q[:-1], axis=1))
+    switch = np.isin(traj.t[1:], traj.switch_times)
+    # A switch changes the angles, not the rotation: the quaternion moves no more than in any step.
+    assert steps[switch].max() <= 1.01 * steps[~switch].max()
+    jumps = np.abs(np.diff(traj.x[:, :6], axis=0))
+    assert jumps[switch].max() <= 1.01 * jumps[~switch].max()
+
+
+def test_rk4_agrees_with_dop853_on_the_model():
+    m = build_model(V, "quaternion", "thrust")
+    u = np.array([0.9, 0.8, 0.85, 0.82])
+    x0 = m.x_hover((0, 0, -2))
+    x0[10:] = [0.5, -0.3, 0.2]
+    traj = simulate(m, x0, 0.5, 2e-4, inputs=u)
+    ref = solve_ivp(lambda t, x: np.array(m.f(x, u)).ravel(), (0, 0.5), x0, method="DOP853",
+                    rtol=1e-13, atol=1e-13)
+    assert np.allclose(traj.x[-1], ref.y[:, -1], rtol=1e-10, atol=1e-10)
+
+
+def test_feedback_law_runs_inside_the_loop():
+    import casadi as ca
+
+    m = build_model(V, "euler123", "thrust")
+    x, t = ca.SX.sym("x", 12), ca.SX.sym("t")
+    # Altitude hold on w only: thrust = hover + k * w (w > 0 is sinking in NED).
+    k = 0.5
+    law = ca.Function("law", [x, t], [m.u_hover + k * x[5] * ca.DM.ones(4)])
+    x0 = m.x_hover((0, 0, -1))
+    x0[5] = 1.0
+    traj = simulate(m, x0, 0.5, 1e-3, feedback=law)
+    assert np.allclose(traj.u, m.u_hover + k * traj.x[:-1, 5:6], atol=1e-12)
+    # u is held over each step, so w' = -(4 k / m) w_k: w_{k+1} = (1 - 4 k h / m) w_k exactly.
+    assert traj.x[-1, 5] == pytest.approx((1 - 4 * k * 1e-3 / V.mass_kg) ** 500, rel=1e-9)
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".csv"])
+def test_trajectory_round_trips_through_files(tmp_path, suffix):
+    traj = _loop(build_model(V, "euler123", "thrust"), dt=1e-2)
+    path = traj.save(tmp_path / f"traj{suffix}")
+    if suffix == ".npz":
+        data = np.load(path)
+        assert np.array_equal(data["x"], traj.x) and list(data["sequence"]) == list(traj.sequence)
+    else:
+        rows = np.genfromtxt(path, delimiter=",", skip_header=1, usecols=range(1 + 12))
+        assert np.array_equal(rows[:, 1:], traj.x)
+    assert [p.name for p in tmp_path.iterdir()] == [path.name]  # no temporary left behind
+    with pytest.raises(QuadoptError, match=r"\.npz or \.csv"):
+        traj.save(tmp_path / "traj.txt")
+
+
+def test_scenario_errors_name_file_and_key(tmp_path):
+    bad = tmp_path / "s.toml"
+    bad.write_text('schema_version = 1\nname = "s"\ndescription = "d"\nvehicle = "fpv250"\n'
+                   'attitude = "euler123"\ninputs = "thrust"\nduration_s = -1.0\nstep_s = 0.01\nmethod = "rk4"\n')
+    with pytest.raises(ProblemError, match=r"s\.toml: key 'duration_s'"):
+        load_scenario(bad)
+    bad.write_text(bad.read_text().replace("-1.0", "1.0").replace('"euler123"', '"euler999"'))
+    with pytest.raises(ProblemError, match=r"unknown attitude kind 'euler999'; valid: euler123"):
+        load_scenario(bad)
+    with pytest.raises(ProblemError, match=r"unknown scenario 'nope'; known: .*loop"):
+        load_scenario("nope")
+
+
+def test_cli_simulate_writes_trajectory_and_plot(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "quadopt", "simulate", "loop", "--out", str(tmp_path)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert {"trajectory.npz", "trajectory.csv", "trajectory.png"} <= {p.name for p in tmp_path.iterdir()}
+    assert "4 Euler-sequence switches" in proc.stdout
