@@ -1,8 +1,9 @@
 """Build and run a test harness for an embedded export: on an emulated STM32F405 (QEMU
 netduinoplus2, Cortex-M4F) or on the host; symbol guards, sizes, stack and instruction counts.
 
-The harness sources (startup, linker script, semihosting, main) live in tests/firmware/ of the
-repository; `firmware_dir()` finds them. The per-test part is generated here: a `cases.c` holding the
+The harness sources (startup, linker script, semihosting, main) are package data in
+quadopt/data/firmware/ (so `quadopt bench` works from an installed package); `firmware_dir()` finds
+them, or $QUADOPT_FIRMWARE_DIR. The per-test part is generated here: a `cases.c` holding the
 input table, the expected outputs (CasADi VM in double, rounded to the package precision) and a small
 eval function per exported function. The firmware prints every output as exact hex bytes and exits
 0/1 after its own tolerance check; `run_harness` parses both.
@@ -32,7 +33,8 @@ QEMU_CMD = [QEMU, "-M", "netduinoplus2", "-display", "none", "-monitor", "none",
 FORBIDDEN = re.compile(r"^(malloc|calloc|realloc|free|printf|sprintf|snprintf|puts|scanf|sscanf|"
                        r"_printf_.*|__aeabi_d\w*|__aeabi_[fi]2d|__aeabi_d2\w*|__extendsfdf2|__truncdfsf2|"
                        r"_sbrk|abort|assert|__assert_func)$")
-_REPO = Path(__file__).resolve().parents[2]
+_REPO = Path(__file__).resolve().parents[2]  # the checkout (used only to find the dev-only insn-count tool)
+_PACKAGE_FIRMWARE = Path(__file__).resolve().parents[1] / "data" / "firmware"
 
 
 def toolchain() -> dict:
@@ -41,7 +43,8 @@ def toolchain() -> dict:
 
 
 def firmware_dir() -> Path:
-    d = Path(os.environ.get("QUADOPT_FIRMWARE_DIR", _REPO / "tests" / "firmware"))
+    """Folder of the harness sources: $QUADOPT_FIRMWARE_DIR, else the package data."""
+    d = Path(os.environ.get("QUADOPT_FIRMWARE_DIR") or _PACKAGE_FIRMWARE)
     if not (d / "main.c").is_file():
         raise FileNotFoundError(f"harness sources not found in {d} (set QUADOPT_FIRMWARE_DIR)")
     return d
