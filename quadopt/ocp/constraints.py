@@ -1,0 +1,132 @@
+"""Constraint builders: each is `builder(tr, spec)` and adds variable bounds or general
+constraints to a `Transcription` (see its docstring for the API they may use).
+
+`BUILDERS` is the ordered registry `build_problem` runs. To add a constraint family (waypoints,
+more obstacle shapes, ...) write a builder and append it here; it may add decision variables with
+`tr.add_variables`, constraints with `tr.add_constraint`, objectives with `tr.add_objective`.
+
+Boundary conditions and boxes are variable bounds (IPOPT treats them exactly and removes fixed
+variables). Quaternion end attitudes are general constraints that accept q and -q:
+
+- full attitude q_t: the vector part of conj(q_t) ⊗ q_N is zero (3 equations, linear in q_N);
+  with |q_N| = 1 this holds exactly for q_N = ±q_t, and its Jacobian has full rank on the unit
+  sphere (unlike 1 - (q_N·q_t)^2, whose gradient is radial there).
+- level with free yaw: the body z axis is the inertial z axis: R_b^v[0,2] = R_b^v[1,2] = 0 and
+  R_b^v[2,2] >= 0.5 (which excludes upside down).
+"""
+
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from .. import rotations
+from ..dynamics import ATTITUDE_STATES, POSITION, RATES, VELOCITY
+from ..errors import ProblemError
+
+
+def rotor_limits(tr, spec) -> None:
+    m = tr.model
+    tr.lbw[tr.layout.U] = m.u_lb[:, None]
+    tr.ubw[tr.layout.U] = m.u_ub[:, None]
+
+
+def _node(which: str, N: int) -> int:
+    return 0 if which == "initial" else N
+
+
+def boundary_conditions(tr, spec) -> None:
+    m, N = tr.model, tr.N
+    for which, b in (("initial", spec.initial), ("final", spec.final)):
+        k = _node(which, N)
+        if b.position_m:
+            for n, v in zip(POSITION, b.position_m):
+                if v is not None:
+                    tr.fix_state(n, v, k)
+        if b.hover:
+            for n in VELOCITY + RATES:
+                tr.fix_state(n, 0.0, k)
+        if b.velocity_m_s:
+            for n, v in zip(VELOCITY, b.velocity_m_s):
+                if v is not None:
+                    tr.fix_state(n, v, k)
+        _attitude_condition(tr, spec, which, b, k)
+        for n, v in b.states:
+            tr.fix_state(n, v, k)
+
+
+def _attitude_condition(tr, spec, which, b, k) -> None:
+    m = tr.model
+    if b.euler_rad is None and b.quaternion is None:
+        return
+    if m.attitude == "euler123":
+        for n, v in zip(ATTITUDE_STATES["euler123"], b.euler_rad):
+            if v is not None:
+                tr.fix_state(n, v, k)
+        return
+    if m.attitude == "euler121":
+        if b.euler_rad[2] is None:
+            raise ProblemError(f"{spec.path}: key '{which}.yaw_free': not supported by the euler121 model")
+        a121 = rotations.euler123_to_euler121(np.array(b.euler_rad, float))
+        for n, v in zip(ATTITUDE_STATES["euler121"], np.asarray(a121).ravel()):
+            tr.fix_state(n, float(v), k)
+        return
+    q_idx = [m.index(n) for n in ATTITUDE_STATES["quaternion"]]
+    q = tr.X[q_idx, k]
+    if b.quaternion is None and b.euler_rad[2] is None:  # level, any yaw
+        R = rotations.quat_to_dcm(q).T  # R_b^v
+        tr.add_constraint(f"{which}_level", ca.vertcat(R[0, 2], R[1, 2]), 0.0, 0.0)
+        tr.add_constraint(f"{which}_upright", R[2, 2], 0.5, 1.0)
+        return
+    qt = np.asarray(b.quaternion if b.quaternion is not None
+                    else rotations.euler123_to_quat(np.array(b.euler_rad, float)), float).ravel()
+    if k == 0:  # the initial node is fixed exactly (a unit quaternion: the sign is a convention)
+        for i, v in zip(q_idx, qt):
+            tr.lbw[tr.layout.X[i, 0]] = tr.ubw[tr.layout.X[i, 0]] = v
+        return
+    conj = ca.DM([qt[0], -qt[1], -qt[2], -qt[3]])
+    err = rotations.quat_multiply(conj, q)
+    tr.add_constraint(f"{which}_attitude", err[1:4], 0.0, 0.0)
+
+
+def state_bounds(tr, spec) -> None:
+    for n, lo, hi in spec.bounds:
+        tr.bound_states(n, lo, hi, slice(1, None))
+
+
+def speed_limit(tr, spec) -> None:
+    if spec.speed_max_m_s is None:
+        return
+    V = tr.X[3:6, 1:]
+    tr.add_constraint("speed", ca.sum1(V**2), -np.inf, spec.speed_max_m_s**2)
+
+
+def total_rotation(tr, spec) -> None:
+    """Integral of a body rate over the flight (trapezoid on the nodes) equals a given angle."""
+    for rate, total in spec.rotation_rad:
+        r = tr.state(rate)
+        integral = tr.h * (ca.sum2(r) - 0.5 * (r[0] + r[-1]))
+        tr.add_constraint(f"rotation_{rate}", integral, total, total)
+
+
+def obstacles(tr, spec) -> None:
+    """Keep every node outside each sphere / vertical cylinder (radius + margin)."""
+    for i, ob in enumerate(spec.obstacles):
+        r = ob.radius_m + ob.margin_m
+        if ob.kind == "sphere":
+            d = tr.X[0:3, 1:] - ca.repmat(ca.DM(ob.center_m), 1, tr.N)
+        else:
+            d = tr.X[0:2, 1:] - ca.repmat(ca.DM(ob.center_m[:2]), 1, tr.N)
+        tr.add_constraint(f"obstacle_{i}", ca.sum1(d**2), r * r, np.inf)
+
+
+def waypoints(tr, spec) -> None:
+    """Hook for ordered waypoints with free passing times (CPC-style progress variables)."""
+    if spec.waypoints:
+        raise ProblemError(f"{spec.path}: key 'waypoints': waypoint constraints are not implemented yet")
+
+
+BUILDERS = [rotor_limits, boundary_conditions, state_bounds, speed_limit, total_rotation, obstacles,
+            waypoints]

@@ -1,0 +1,61 @@
+"""Initial guesses: straight-line interpolation between the boundary conditions, hover inputs.
+
+- position: linear from the initial to the final position (a free final component keeps the
+  initial value);
+- attitude: Euler angles interpolated linearly (free yaw: the initial yaw), plus `roll_turns` /
+  `pitch_turns` full turns spread over the flight (a flip); quaternion models use the quaternion of
+  those interpolated angles, so every guessed node has unit norm;
+- body rates: the rates of that interpolated rotation (constant); velocities: the straight-line
+  velocity (zero at the fixed ends is not needed: IPOPT starts from the bounds-projected point);
+- inputs: hover; final time: `time.guess_s` (or the fixed time).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import rotations
+
+
+def _euler_ends(b, default=(0.0, 0.0, 0.0)):
+    if b.quaternion is not None:
+        return tuple(np.asarray(rotations.quat_to_euler123(np.array(b.quaternion)), float).ravel())
+    if b.euler_rad is None:
+        return None
+    return tuple(default[i] if v is None else v for i, v in enumerate(b.euler_rad))
+
+
+def initial_guess(tr, spec) -> None:
+    m, N, lay = tr.model, tr.N, tr.layout
+    T = spec.time_guess_s if spec.free_time else tr.T
+    s = np.linspace(0.0, 1.0, N + 1)
+    p0 = np.array([v if v is not None else 0.0 for v in (spec.initial.position_m or (0, 0, 0))])
+    pf = np.array([v if v is not None else p0[i] for i, v in enumerate(spec.final.position_m or (None,) * 3)])
+    X = np.zeros((m.nx, N + 1))
+    X[0:3] = p0[:, None] * (1 - s) + pf[:, None] * s
+    X[3:6] = ((pf - p0) / T)[:, None]
+    e0 = _euler_ends(spec.initial) or (0.0, 0.0, 0.0)
+    ef = _euler_ends(spec.final, e0) or e0
+    turns = np.array([spec.guess_roll_turns, spec.guess_pitch_turns, 0.0]) * 2 * math.pi
+    ang = np.array(e0)[:, None] * (1 - s) + np.array(ef)[:, None] * s + turns[:, None] * s
+    n_att = 4 if m.attitude == "quaternion" else 3
+    for k in range(N + 1):
+        if m.attitude == "euler123":
+            X[6:9, k] = ang[:, k]
+        elif m.attitude == "euler121":
+            X[6:9, k] = np.asarray(rotations.euler123_to_euler121(ang[:, k])).ravel()
+        else:
+            q = np.asarray(rotations.euler123_to_quat(ang[:, k])).ravel()
+            if k and np.dot(q, X[6:10, k - 1]) < 0:
+                q = -q  # keep the guess continuous
+            X[6:10, k] = q
+    rates = (np.array(ef) - np.array(e0) + turns) / T
+    X[6 + n_att:9 + n_att] = rates[:, None]
+    tr.w0[lay.X] = X
+    tr.w0[lay.U] = m.u_hover[:, None]
+    if lay.T is not None:
+        tr.w0[lay.T] = T
+    # start inside the bounds
+    tr.w0[:] = np.clip(tr.w0, tr.lbw, tr.ubw)

@@ -1,0 +1,66 @@
+"""Objective terms on a Transcription. Each returns an SX expression; the problem's [objective]
+table weights them into one sum.
+
+- `time`: the final time T (s).
+- `energy`: rotor shaft energy divided by the electrical efficiency of the vehicle file (J):
+  sum over intervals of h * sum_i Q_i omega_i / eta, with Q_i omega_i = kappa T_i^1.5 / sqrt(c)
+  (`quadopt.propulsion.shaft_power_W`). Inputs are piecewise constant, so the integral is exact for
+  the model. T^1.5 has an unbounded second derivative at T = 0; the NLP uses
+  (T^2 + eps^2)^0.75 with eps = ENERGY_SMOOTHING_N, which changes the energy by < 1e-4 W per rotor.
+  The reported energy (`energy_J`) is evaluated without smoothing.
+- `effort`: sum over intervals of h * sum_i (u_i / (u_ub_i - u_lb_i))^2, the integral of the
+  squared, range-normalised inputs. It is the usual smooth *surrogate* for energy, not a physical
+  energy.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..propulsion import shaft_power_W
+
+ENERGY_SMOOTHING_N = 1e-3
+
+
+def rotor_power(model, u, smoothing: float = 0.0):
+    """Electrical power (W) drawn by all rotors at input u (SX column or numpy vector)."""
+    veh = model.vehicle
+    n = u.shape[1] if len(getattr(u, "shape", ())) == 2 else 1
+    thrust = model.rotor_thrust.map(n)(u) if n > 1 else model.rotor_thrust(u)
+    if smoothing > 0:
+        thrust = ca.sqrt(thrust**2 + smoothing**2)
+    p = ca.sum1(shaft_power_W(veh, thrust)) / veh.electrical_efficiency
+    return p
+
+
+def time_term(tr):
+    return ca.SX(tr.T)
+
+
+def energy_term(tr):
+    P = rotor_power(tr.model, tr.U, ENERGY_SMOOTHING_N)  # (1, N) via broadcasting of the Function
+    return tr.h * ca.sum2(P)
+
+
+def effort_term(tr):
+    m = tr.model
+    scale = ca.DM(1.0 / np.maximum(m.u_ub - m.u_lb, 1e-12))
+    return tr.h * ca.sum2(ca.sum1((tr.U * ca.repmat(scale, 1, tr.N)) ** 2))
+
+
+TERMS = {"time": time_term, "energy": energy_term, "effort": effort_term}
+
+
+def add_objectives(tr, spec) -> None:
+    for name, weight in spec.objective:
+        if weight > 0:
+            tr.add_objective(name, TERMS[name](tr), weight)
+
+
+def energy_J(model, U: np.ndarray, h: float) -> float:
+    """Exact (unsmoothed) energy of inputs U (N, nu) held over intervals of length h (J)."""
+    u = ca.SX.sym("u", model.nu)
+    power = ca.Function("power", [u], [rotor_power(model, u)])
+    P = np.array(power.map(U.shape[0])(U.T)).ravel()
+    return float(h * P.sum())

@@ -1,0 +1,164 @@
+"""The Solution of a solve: grid, states, inputs, figures, solver statistics; saving and re-simulation.
+
+Files written by `Solution.save(out_dir)` (each atomically: a temporary file in the same folder, then
+`os.replace`):
+
+- `solution.npz`: t (N+1,), X (N+1, nx), U (N, nu), rotor_thrust_N (N, n_rotors), u_lb, u_ub,
+  resim_t, resim_X (the fine re-simulation), state_names, input_names, and the IPOPT history;
+- `states.csv` (t and every state per node), `inputs.csv` (interval start time and every input);
+- `summary.json`: the keys of `Solution.summary()`.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+import tempfile
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from ..integrators import discretise
+
+RESIM_SUBSTEPS = 16  # RK4 substeps per shooting interval in the re-simulation
+
+
+@dataclass
+class Solution:
+    problem: str
+    model_file: str
+    attitude: str
+    state_names: tuple
+    input_names: tuple
+    t: np.ndarray
+    X: np.ndarray  # (N+1, nx)
+    U: np.ndarray  # (N, nu)
+    rotor_thrust_N: np.ndarray  # (N, n_rotors)
+    u_lb: np.ndarray
+    u_ub: np.ndarray
+    thrust_limits_N: tuple
+    objective: float
+    objective_terms: dict
+    energy_J: float
+    success: bool
+    return_status: str
+    iterations: int
+    solve_time_s: float
+    build_time_s: float
+    history: dict = field(default_factory=dict)  # IPOPT per-iteration obj, inf_pr, inf_du, mu
+    resim_t: np.ndarray | None = None
+    resim_X: np.ndarray | None = None
+    max_resimulation_error_m: float = float("nan")
+    waypoints: tuple = ()
+    obstacles: tuple = ()
+    output_dir: str | None = None
+
+    @property
+    def final_time_s(self) -> float:
+        return float(self.t[-1])
+
+    @property
+    def status(self) -> str:
+        return "solved" if self.success else "failed"
+
+    def state(self, name: str) -> np.ndarray:
+        return self.X[:, self.state_names.index(name)]
+
+    def summary(self) -> dict:
+        return {
+            "problem": self.problem,
+            "model": self.model_file,
+            "status": self.status,
+            "objective": float(self.objective),
+            "final_time_s": self.final_time_s,
+            "energy_J": float(self.energy_J),
+            "iterations": int(self.iterations),
+            "solve_time_s": float(self.solve_time_s),
+            "max_resimulation_error_m": float(self.max_resimulation_error_m),
+            "output_dir": self.output_dir,
+        }
+
+    def details(self) -> dict:
+        d = self.summary()
+        d.update(return_status=self.return_status, attitude=self.attitude, intervals=len(self.U),
+                 objective_terms={k: float(v) for k, v in self.objective_terms.items()},
+                 build_time_s=self.build_time_s)
+        return d
+
+    # ---- saving ---------------------------------------------------------------------------------
+    def save(self, out_dir) -> Path:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        self.output_dir = str(out)
+        buf = io.BytesIO()
+        np.savez(buf, t=self.t, X=self.X, U=self.U, rotor_thrust_N=self.rotor_thrust_N, u_lb=self.u_lb,
+                 u_ub=self.u_ub, state_names=np.array(self.state_names), input_names=np.array(self.input_names),
+                 resim_t=self.resim_t if self.resim_t is not None else np.zeros(0),
+                 resim_X=self.resim_X if self.resim_X is not None else np.zeros((0, len(self.state_names))),
+                 **{f"history_{k}": np.asarray(v, float) for k, v in self.history.items()})
+        atomic_write(out / "solution.npz", buf.getvalue())
+        atomic_write(out / "states.csv", _csv(["t"] + list(self.state_names), np.column_stack([self.t, self.X])))
+        atomic_write(out / "inputs.csv", _csv(["t"] + list(self.input_names), np.column_stack([self.t[:-1], self.U])))
+        details = self.details()
+        atomic_write(out / "summary.json", (json.dumps(details, indent=2) + "\n").encode())
+        return out
+
+
+def _csv(header, rows) -> bytes:
+    s = io.StringIO()
+    w = csv.writer(s)
+    w.writerow(header)
+    for r in rows:
+        w.writerow([repr(float(v)) for v in r])
+    return s.getvalue().encode()
+
+
+def atomic_write(path: Path, data: bytes) -> None:
+    """Write `data` to `path` through a temporary file in the same folder and os.replace."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+# ---- re-simulation ------------------------------------------------------------------------------
+_RESIM_CACHE: dict = {}
+
+
+def resimulate(model, x0: np.ndarray, U: np.ndarray, h: float, substeps: int = RESIM_SUBSTEPS):
+    """Integrate the continuous model (no quaternion renormalisation) from x0 under the
+    piecewise-constant inputs U (N, nu), with RK4 and `substeps` steps per interval.
+
+    Returns (t_fine, X_fine) with N*substeps + 1 samples; X_fine[::substeps] are the nodes.
+    """
+    N = U.shape[0]
+    key = (id(model.f), N, substeps)
+    hit = _RESIM_CACHE.get(key)
+    if hit is None or hit[0] is not model.f:
+        step = discretise(model.f, "rk4", 1)
+        roll = step.mapaccum(N * substeps)
+        _RESIM_CACHE[key] = hit = (model.f, roll)
+    roll = hit[1]
+    U_rep = np.repeat(U, substeps, axis=0).T
+    Xs = np.array(roll(x0, U_rep, h / substeps))
+    X_fine = np.column_stack([x0, Xs]).T
+    t_fine = np.linspace(0.0, N * h, N * substeps + 1)
+    return t_fine, X_fine
+
+
+def max_position_error(X_nodes: np.ndarray, X_fine: np.ndarray, substeps: int) -> float:
+    return float(np.max(np.linalg.norm(X_fine[::substeps, 0:3] - X_nodes[:, 0:3], axis=1)))
