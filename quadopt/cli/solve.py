@@ -1,0 +1,88 @@
+"""`quadopt solve NAME|FILE [...]` and `quadopt list [--json]`: optimal flights from problem files."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from ..errors import ProblemError
+
+_STATUS_HELP = {
+    "Maximum_Iterations_Exceeded": "IPOPT hit its iteration limit",
+    "Infeasible_Problem_Detected": "IPOPT found the problem locally infeasible (conflicting bounds or "
+                                   "conditions the vehicle cannot meet?)",
+    "Restoration_Failed": "IPOPT could not restore feasibility from the current point",
+    "Search_Direction_Becomes_Too_Small": "IPOPT stopped making progress",
+    "Invalid_Number_Detected": "a function returned NaN or Inf",
+    "User_Requested_Stop": "the solve was interrupted",
+}
+
+
+def register(sub) -> None:
+    p = sub.add_parser("solve", help="solve a named optimal-control problem or a problem file")
+    p.add_argument("problem", help="problem name (see `quadopt list`) or path to a .toml file")
+    p.add_argument("--intervals", type=int, default=None, help="number of shooting intervals N")
+    p.add_argument("--model", default=None, help="vehicle file (or name) replacing the problem's")
+    p.add_argument("--solver", default="ipopt", choices=["ipopt", "fatrop"], help="NLP solver")
+    p.add_argument("--out", default=None, help="output folder (default: results/solve/NAME)")
+    p.add_argument("--plot", action="store_true", help="write PNG plots into the output folder")
+    p.add_argument("--show", action="store_true", help="open the plots in a window")
+    p.add_argument("--json", action="store_true", help="print one JSON summary object")
+    p.set_defaults(handler=_solve)
+
+    p = sub.add_parser("list", help="list the optimal-control problems")
+    p.add_argument("--json", action="store_true", help="print a JSON object name -> {description, file}")
+    p.set_defaults(handler=_list)
+
+
+def _list(args) -> int:
+    from ..ocp.spec import list_problems, load_problem
+
+    found = {}
+    for name, path in list_problems().items():
+        spec = load_problem(path)
+        found[name] = {"description": spec.description, "file": str(path), "model": spec.model}
+    if args.json:
+        print(json.dumps(found, indent=2))
+        return 0
+    for name, info in found.items():
+        print(f"{name:12s} {info['description']}")
+    return 0
+
+
+def _solve(args) -> int:
+    from ..ocp.solve import build_problem
+    from ..ocp.spec import load_problem
+
+    if args.solver == "fatrop":
+        raise ProblemError("--solver fatrop: not available yet (the free final time couples all stages); use ipopt")
+    spec = load_problem(args.problem)
+    progress = not args.json
+    prob = build_problem(spec, intervals=args.intervals, vehicle=args.model, solver=args.solver,
+                         progress=True)
+    if progress:
+        print(f"solving {prob.spec.name}: N = {prob.spec.intervals}, {prob.spec.model} model, "
+              f"{prob.tr.layout.n_w} variables", file=sys.stderr)
+    sol = prob.solve()
+    out = Path(args.out or Path("results") / "solve" / prob.spec.name)
+    sol.save(out)
+    pngs = []
+    if args.plot or args.show:
+        from ..plotting.ocp import plot_solution
+        pngs = plot_solution(sol, out, show=args.show)
+    summary = sol.summary()
+    if args.json:
+        print(json.dumps(summary, indent=2))
+    else:
+        print(f"{sol.problem}: {sol.status} ({sol.return_status}) after {sol.iterations} iterations "
+              f"in {sol.solve_time_s:.3f} s")
+        print(f"  final time {sol.final_time_s:.4f} s, energy {sol.energy_J:.2f} J, objective {sol.objective:.6g}")
+        print(f"  re-simulation: max position error {sol.max_resimulation_error_m:.2e} m")
+        print(f"  wrote {out}/solution.npz, states.csv, inputs.csv, summary.json"
+              + (f", {len(pngs)} plots" if pngs else ""))
+    if not sol.success:
+        why = _STATUS_HELP.get(sol.return_status, sol.return_status)
+        print(f"error: {sol.problem} not solved: {why}; the last iterate is saved in {out}", file=sys.stderr)
+        return 1
+    return 0
