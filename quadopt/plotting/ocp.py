@@ -1,0 +1,119 @@
+"""Figures of an optimal flight: 3D path (with waypoints and obstacles), states against time, rotor
+commands against their limits, and IPOPT's convergence. PNG by default."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import matplotlib
+
+if not os.environ.get("DISPLAY"):
+    matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def _save(fig, path: Path, keep_open: bool) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
+    fig.savefig(tmp, dpi=110)
+    os.replace(tmp, path)
+    if not keep_open:
+        plt.close(fig)
+    return path
+
+
+def plot_path(sol):
+    """3D path (NED drawn with altitude up: x north, y east, -z up), nodes, re-simulated path."""
+    fig = plt.figure(figsize=(7, 6))
+    ax = fig.add_subplot(projection="3d")
+    X = sol.X
+    ax.plot(X[:, 0], X[:, 1], -X[:, 2], "o", ms=2, label="NLP nodes")
+    if sol.resim_X is not None:
+        R = sol.resim_X
+        ax.plot(R[:, 0], R[:, 1], -R[:, 2], "-", lw=1, label="re-simulated")
+    for i, wp in enumerate(sol.waypoints):
+        p = wp.position_m
+        ax.scatter([p[0]], [p[1]], [-p[2]], marker="*", s=80, color="tab:red",
+                   label="waypoints" if i == 0 else None)
+    u, v = np.mgrid[0:2 * np.pi:24j, 0:np.pi:12j]
+    zlo, zhi = -X[:, 2].min() - 1, -X[:, 2].max() + 1
+    for ob in sol.obstacles:
+        r, c = ob.radius_m, ob.center_m
+        if ob.kind == "sphere":
+            ax.plot_wireframe(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),
+                              -c[2] - r * np.cos(v), color="grey", lw=0.4)
+        else:
+            th, zz = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(zlo, zhi, 2))
+            ax.plot_wireframe(c[0] + r * np.cos(th), c[1] + r * np.sin(th), zz, color="grey", lw=0.4)
+    ax.set_xlabel("x north (m)")
+    ax.set_ylabel("y east (m)")
+    ax.set_zlabel("altitude -z (m)")
+    ax.set_title(f"{sol.problem}: T = {sol.final_time_s:.3f} s")
+    ax.legend(loc="upper left", fontsize=8)
+    return fig
+
+
+def plot_states(sol):
+    groups = [("position (m)", slice(0, 3)), ("body velocity (m/s)", slice(3, 6))]
+    n_att = 4 if sol.attitude == "quaternion" else 3
+    groups += [("attitude" + ("" if n_att == 4 else " (rad)"), slice(6, 6 + n_att)),
+               ("body rates (rad/s)", slice(6 + n_att, 9 + n_att))]
+    fig, axes = plt.subplots(len(groups), 1, figsize=(8, 9), sharex=True)
+    for ax, (label, sl) in zip(axes, groups):
+        for i in range(sl.start, sl.stop):
+            ax.plot(sol.t, sol.X[:, i], label=sol.state_names[i])
+        ax.set_ylabel(label)
+        ax.legend(fontsize=7, ncol=4, loc="best")
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("t (s)")
+    axes[0].set_title(f"{sol.problem}: states")
+    return fig
+
+
+def plot_rotors(sol):
+    fig, ax = plt.subplots(figsize=(8, 4))
+    t = np.append(sol.t[:-1], sol.t[-1])
+    for i in range(sol.rotor_thrust_N.shape[1]):
+        ax.step(t, np.append(sol.rotor_thrust_N[:, i], sol.rotor_thrust_N[-1, i]), where="post",
+                label=f"rotor {i + 1}")
+    lo, hi = sol.thrust_limits_N
+    for v in (lo, hi):
+        ax.axhline(v, color="k", ls="--", lw=0.8)
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("rotor thrust (N)")
+    ax.set_title(f"{sol.problem}: rotor commands and limits [{lo:g}, {hi:g}] N")
+    ax.legend(fontsize=8, ncol=4)
+    ax.grid(alpha=0.3)
+    return fig
+
+
+def plot_convergence(sol):
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    h = sol.history
+    it = np.arange(len(h.get("obj", [])))
+    a1.plot(it, h.get("obj", []), ".-")
+    a1.set_ylabel("objective")
+    a1.set_title(f"{sol.problem}: IPOPT ({sol.iterations} iterations, {sol.return_status})")
+    for key, label in (("inf_pr", "primal infeasibility"), ("inf_du", "dual infeasibility"), ("mu", "barrier mu")):
+        vals = np.asarray(h.get(key, []), float)
+        if vals.size:
+            a2.semilogy(it, np.maximum(vals, 1e-20), label=label)
+    a2.set_xlabel("iteration")
+    a2.legend(fontsize=8)
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    return fig
+
+
+PLOTS = {"path": plot_path, "states": plot_states, "rotors": plot_rotors, "convergence": plot_convergence}
+
+
+def plot_solution(sol, out_dir, show: bool = False, fmt: str = "png") -> list[Path]:
+    """Write every figure in PLOTS as `<out_dir>/<name>.<fmt>`; `show` opens windows afterwards."""
+    out = Path(out_dir)
+    paths = [_save(fn(sol), out / f"{name}.{fmt}", keep_open=show) for name, fn in PLOTS.items()]
+    if show:
+        plt.show()
+    return paths
