@@ -48,7 +48,7 @@ from ..integrators import discretise
 COMPILE_MIN_INSTRUCTIONS = 2000  # SX functions smaller than this run in the VM (compiling costs more)
 
 
-def compile_function(f: ca.Function) -> ca.Function:
+def compile_function(f: ca.Function, derivatives: str = "none") -> ca.Function:
     """helper-2's cached compile (no derivatives: we build every derivative we need ourselves)."""
     try:
         from ..codegen import compile_function as _cf
@@ -56,7 +56,7 @@ def compile_function(f: ca.Function) -> ca.Function:
         return f
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        return _cf(f, derivatives="none", opt_level="-O1")
+        return _cf(f, derivatives=derivatives, opt_level="-O1")
 
 
 @dataclass
@@ -113,8 +113,10 @@ def step_functions(model, integrator: str, substeps: int, compiled: bool = True)
         "plain_step": F,
     }
     if compiled:
-        for k in ("step", "jac", "hess"):
+        for k in ("jac", "hess"):
             fns[k] = compile_function(fns[k])
+        # the oracle's step: nlpsol differentiates the oracle once (final multipliers) -> first order
+        fns["step"] = compile_function(fns["step"], "first")
     _STEP_CACHE[key] = (model.f, fns)
     return fns
 
@@ -311,9 +313,7 @@ class Transcription:
         Um = ca.reshape(W[ca.DM(lay.U.ravel(order="F").tolist())], nu, N)
         hm = W[lay.T] / N if self.free_time else ca.MX(self.T / N)
         fns = self.fns
-        # The oracle uses the plain SX step: nlpsol differentiates the oracle once (final multipliers),
-        # and the compiled step carries no derivatives. IPOPT's g evaluations then run in the VM.
-        step_map = fns["plain_step"].map(N)
+        step_map = fns["step"].map(N)
         jac_map = fns["jac"].map(N)
         hess_map = fns["hess"].map(N)
 

@@ -1,0 +1,124 @@
+"""OCP benchmarks: `BENCHMARKS[name]() -> list of {name, value, unit, note}`.
+
+- `hop`: the DESIGN §5 hop (N = 100) solved with a warm compile cache (median of RUNS solves of the
+  same built problem, from the default guess), against the plain-Opti baseline of DESIGN §5 built
+  and solved in the same process (median of RUNS), and their ratio.
+- `hop-cold`: the first solve in a fresh process with an empty compile cache (compilation included).
+
+Reproduce: `python -c "from quadopt.bench_ocp import run; run()"` (or `quadopt bench` once wired).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import casadi as ca
+import numpy as np
+
+RUNS = 5
+
+
+def _median(fn, runs=RUNS):
+    vals, last = [], None
+    for _ in range(runs):
+        v, last = fn()
+        vals.append(v)
+    return statistics.median(vals), last
+
+
+def plain_opti_hop(N: int = 100):
+    """DESIGN §5 baseline: casadi Opti, the RK4 step as an SX Function mapped over the intervals,
+    bounds as subject_to, IPOPT/MUMPS with default options. Returns (Opti, solve closure)."""
+    from .dynamics import build_model
+    from .integrators import discretise
+    from .vehicle import load_vehicle
+
+    m = build_model(load_vehicle("fpv250"), "euler123", "thrust")
+    F = discretise(m.f, "rk4", 1).map(N)
+    opti = ca.Opti()
+    X, U, T = opti.variable(m.nx, N + 1), opti.variable(m.nu, N), opti.variable()
+    opti.minimize(T)
+    opti.subject_to(X[:, 1:] == F(X[:, :N], U, T / N))
+    opti.subject_to(opti.bounded(ca.DM(m.u_lb) @ np.ones((1, N)), U, ca.DM(m.u_ub) @ np.ones((1, N))))
+    opti.subject_to(opti.bounded(-1.3, X[6, :], 1.3))
+    opti.subject_to(opti.bounded(-1.3, X[7, :], 1.3))
+    x0, xf = m.x_hover((0, 0, 0)), m.x_hover((10, 0, 0))
+    opti.subject_to(X[:, 0] == x0)
+    opti.subject_to(X[:, N] == xf)
+    opti.subject_to(opti.bounded(0.1, T, 20.0))
+    s = np.linspace(0, 1, N + 1)
+    opti.set_initial(X, x0[:, None] * (1 - s) + xf[:, None] * s)
+    opti.set_initial(U, np.repeat(m.u_hover[:, None], N, 1))
+    opti.set_initial(T, 2.0)
+    opti.solver("ipopt", {"print_time": False}, {"print_level": 0, "sb": "yes"})
+
+    def run():
+        t0 = time.perf_counter()
+        sol = opti.solve()
+        dt = time.perf_counter() - t0
+        return dt, (float(sol.value(T)), int(sol.stats()["iter_count"]))
+
+    return run
+
+
+def bench_hop():
+    from .ocp import build_problem
+
+    prob = build_problem("hop")
+    prob.solve()  # warm-up: compile cache, MUMPS symbolic analysis
+
+    def ours():
+        s = prob.solve()
+        return s.solve_time_s, s
+
+    t_ours, sol = _median(ours)
+    base = plain_opti_hop()
+    t_base, (T_base, it_base) = _median(base, runs=3)
+    return [
+        {"name": "ocp.hop.solve", "value": t_ours, "unit": "s",
+         "note": f"median of {RUNS} warm solves, N=100, {sol.iterations} iterations, T*={sol.final_time_s:.5f} s, goal <= 0.25 s"},
+        {"name": "ocp.hop.baseline_opti", "value": t_base, "unit": "s",
+         "note": f"plain Opti (DESIGN §5), median of 3, {it_base} iterations, T*={T_base:.5f} s"},
+        {"name": "ocp.hop.speedup", "value": t_base / t_ours, "unit": "x", "note": "baseline / ours, goal >= 10"},
+    ]
+
+
+_COLD_SCRIPT = """
+import time, json
+t0 = time.perf_counter()
+from quadopt.ocp import build_problem
+prob = build_problem("hop")
+t1 = time.perf_counter()
+sol = prob.solve()
+t2 = time.perf_counter()
+print(json.dumps({"build": t1 - t0, "solve": sol.solve_time_s, "total": t2 - t0, "T": sol.final_time_s}))
+"""
+
+
+def bench_hop_cold():
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, QUADOPT_CACHE_DIR=cache)
+        out = subprocess.run([sys.executable, "-c", _COLD_SCRIPT], env=env, capture_output=True, text=True,
+                             check=True)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    return [{"name": "ocp.hop.cold_first_solve", "value": r["total"], "unit": "s",
+             "note": f"fresh process, empty compile cache: build+compile {r['build']:.1f} s, solve {r['solve']:.3f} s; goal <= 20 s"}]
+
+
+BENCHMARKS = {"hop": bench_hop, "hop-cold": bench_hop_cold}
+
+
+def run(names=None):
+    for name in names or BENCHMARKS:
+        for row in BENCHMARKS[name]():
+            print(f"{row['name']:32s} {row['value']:10.4f} {row['unit']:3s}  {row['note']}")
+
+
+if __name__ == "__main__":
+    run(sys.argv[1:] or None)

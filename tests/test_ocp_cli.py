@@ -1,0 +1,63 @@
+"""`quadopt solve` / `quadopt list`: JSON keys, exit codes 0 / 1 / 2, files written, last iterate on failure."""
+
+import json
+
+from quadopt.cli import main
+
+KEYS = {"problem", "model", "status", "objective", "final_time_s", "energy_J", "iterations", "solve_time_s",
+        "max_resimulation_error_m", "output_dir"}
+
+
+def test_list_json(capsys):
+    assert main(["list", "--json"]) == 0
+    found = json.loads(capsys.readouterr().out)
+    assert {"hop", "hop-energy", "climb", "flip", "recover"} <= set(found)
+    assert all(v["description"] for v in found.values())
+
+
+def test_solve_json_and_plots(tmp_path, capsys):
+    out = tmp_path / "climb"
+    assert main(["solve", "climb", "--intervals", "50", "--json", "--plot", "--out", str(out)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert set(summary) == KEYS
+    assert summary["status"] == "solved" and summary["output_dir"] == str(out)
+    for f in ("solution.npz", "states.csv", "inputs.csv", "summary.json", "path.png", "states.png",
+              "rotors.png", "convergence.png"):
+        assert (out / f).stat().st_size > 0
+
+
+def test_bad_input_exits_2(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('schema_version = 1\nname = "bad"\ndescription = "x"\nvehicle = "fpv250"\nspeed = 3\n')
+    assert main(["solve", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: ") and "'speed'" in err and len(err.strip().splitlines()) == 1
+    assert main(["solve", "no-such-problem"]) == 2
+
+
+def test_infeasible_problem_exits_1_and_saves_last_iterate(tmp_path, capsys):
+    """10 m straight up in 0.5 s is beyond the rotors (the bang-bang minimum is 1.78 s)."""
+    f = tmp_path / "impossible.toml"
+    f.write_text("""schema_version = 1
+name = "impossible"
+description = "too fast"
+vehicle = "fpv250"
+[grid]
+intervals = 20
+[time]
+fixed_s = 0.5
+[objective]
+effort = 1.0
+[initial]
+hover = true
+position_m = [0.0, 0.0, 0.0]
+[final]
+hover = true
+position_m = [0.0, 0.0, -10.0]
+""")
+    out = tmp_path / "out"
+    assert main(["solve", str(f), "--json", "--out", str(out)]) == 1
+    captured = capsys.readouterr()
+    assert json.loads(captured.out)["status"] == "failed"
+    assert "last iterate is saved" in captured.err
+    assert (out / "solution.npz").is_file()
