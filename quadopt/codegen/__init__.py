@@ -1,0 +1,30 @@
+"""C code generation: host shared libraries (cached on disk) for fast evaluation and NLPs.
+
+See :mod:`quadopt.codegen.host` for what is generated and why, and :mod:`quadopt.codegen.cache` for
+the cache layout and its concurrency guarantees.
+"""
+
+from .cache import CompileStats, CompilerError, compile_stats, default_cache_dir
+from .host import (
+    DERIVATIVE_LEVELS,
+    OPT_LEVELS,
+    compile_closed_loop,
+    compile_function,
+    compile_rollout,
+    derivative_functions,
+    generate_source,
+)
+
+__all__ = [
+    "CompileStats",
+    "CompilerError",
+    "compile_stats",
+    "default_cache_dir",
+    "DERIVATIVE_LEVELS",
+    "OPT_LEVELS",
+    "compile_closed_loop",
+    "compile_function",
+    "compile_rollout",
+    "derivative_functions",
+    "generate_source",
+]
