@@ -11,7 +11,7 @@ from quadopt import rotations
 from quadopt.ocp import load_problem, solve
 from quadopt.vehicle import load_vehicle
 
-SHIPPED = ["hop", "hop-energy", "climb", "flip", "recover"]
+SHIPPED = ["hop", "hop-energy", "climb", "flip", "recover", "slalom"]
 
 
 @pytest.fixture(scope="module")
@@ -141,3 +141,15 @@ def test_solution_saves_atomically_and_round_trips(solutions, tmp_path):
     states = np.loadtxt(out / "states.csv", delimiter=",", skiprows=1)
     assert np.allclose(states[:, 1:], sol.X, rtol=0, atol=0)
     assert not [p for p in out.iterdir() if p.name.endswith(".tmp")]
+
+
+def test_slalom_clears_every_pole_on_the_resimulated_path(solutions):
+    sol = _get(solutions, "slalom")
+    assert sol.success and sol.obstacles
+    R = sol.resim_X
+    for ob in sol.obstacles:
+        d = np.hypot(R[:, 0] - ob.center_m[0], R[:, 1] - ob.center_m[1])
+        assert d.min() > ob.radius_m
+    # the poles make it slower than the straight 20 m hop it would otherwise be
+    straight = solve(load_problem("slalom").with_changes(obstacles=()))
+    assert sol.final_time_s > straight.final_time_s
