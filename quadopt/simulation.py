@@ -121,7 +121,7 @@ def _switching_step(model: Model, method: str, substeps: int) -> ca.Function:
 
 def simulate(model: Model, x0, duration_s: float, step_s: float, inputs=None, feedback=None,
              method: str = "rk4", substeps: int = 1, switching: bool = True,
-             compiled: bool = False) -> Trajectory:
+             compiled: bool = True) -> Trajectory:
     """Integrate `model` from `x0` for `duration_s` seconds with fixed steps of `step_s` seconds.
 
     inputs: None (hover inputs), an array (nu,) held constant, an array (K, nu) with one row per
@@ -129,7 +129,9 @@ def simulate(model: Model, x0, duration_s: float, step_s: float, inputs=None, fe
     feedback: a casadi Function `(x, t) -> u` evaluated inside the loop (overrides `inputs`). For
         the switching Euler model it receives the state in the active sequence's angles.
     switching: for Euler-123 models, switch to the 121 sequence near theta = ±90° (seed §2.1).
-    compiled: run the loop as compiled C (quadopt.codegen) instead of the casadi VM.
+    compiled: run the whole loop (steps, switching, feedback) as compiled C through the
+        quadopt.codegen cache; False, or no C compiler (warned once), runs it in the casadi VM with
+        identical results.
     """
     if step_s <= 0 or duration_s <= 0:
         raise QuadoptError(f"duration_s and step_s must be > 0, got {duration_s}, {step_s}")

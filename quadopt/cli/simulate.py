@@ -15,7 +15,7 @@ def register(sub) -> None:
                    help="scenario name or .toml path (default: loop); `--list` shows the names")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
     p.add_argument("--out", default=None, help="output folder (default: results/simulate/NAME)")
-    p.add_argument("--compiled", action="store_true", help="run the loop as compiled C")
+    p.add_argument("--vm", action="store_true", help="run the loop in the casadi VM instead of compiled C")
     p.add_argument("--show", action="store_true", help="open the plot in a window")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
     p.set_defaults(handler=_run)
@@ -30,7 +30,7 @@ def _run(args) -> int:
     model = scenario.model()
     traj = simulate(model, scenario.x0(model), scenario.duration_s, scenario.step_s,
                     inputs=scenario.input_schedule(model), method=scenario.method,
-                    substeps=scenario.substeps, switching=scenario.switching, compiled=args.compiled)
+                    substeps=scenario.substeps, switching=scenario.switching, compiled=not args.vm)
     out = Path(args.out or Path("results") / "simulate" / scenario.name)
     from ..plotting.simulation import plot_trajectory, save_figure
 
