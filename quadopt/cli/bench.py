@@ -10,7 +10,7 @@ import sys
 
 from ..errors import QuadoptError
 
-BENCH_MODULES = ("quadopt.bench_codegen", "quadopt.bench_ocp")
+BENCH_MODULES = ("quadopt.bench_codegen", "quadopt.bench_ocp", "quadopt.bench_waypoints")
 
 
 def registry() -> dict:
