@@ -8,12 +8,12 @@ step_s, method, optional substeps (1) and switching (true), a table [initial] of
 from __future__ import annotations
 
 import os
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from . import datafiles
 from .dynamics import Model, build_model
 from .errors import ProblemError, QuadoptError
 from .vehicle import load_vehicle
@@ -73,33 +73,18 @@ class Scenario:
 
 
 def scenario_dirs() -> list[Path]:
-    from .vehicle import models_dirs
-
-    return [d.parent / "problems" / "simulate" for d in models_dirs()]
+    """Folders searched for scenarios: $QUADOPT_SCENARIOS, ./problems/simulate, the repository's."""
+    return datafiles.search_dirs("QUADOPT_SCENARIOS", os.path.join("problems", "simulate"))
 
 
 def list_scenarios() -> dict[str, Path]:
-    found: dict[str, Path] = {}
-    for d in scenario_dirs():
-        for p in sorted(d.glob("*.toml")) if d.is_dir() else []:
-            found.setdefault(p.stem, p)
-    return found
+    return datafiles.list_named(scenario_dirs())
 
 
 def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     """Load a scenario by name (see `list_scenarios`) or path; ProblemError names file and key."""
-    p = Path(name_or_path)
-    if not (p.suffix == ".toml" or p.exists()):
-        known = list_scenarios()
-        if str(name_or_path) not in known:
-            raise ProblemError(f"unknown scenario '{name_or_path}'; known: {', '.join(known) or 'none'}")
-        p = known[str(name_or_path)]
-    if not p.is_file():
-        raise ProblemError(f"{p}: scenario file not found")
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ProblemError(f"{p}: not valid TOML: {e}") from None
+    p = datafiles.resolve(name_or_path, scenario_dirs(), "scenario", ProblemError)
+    data = datafiles.read_toml(p, ProblemError)
 
     def fail(key, expected):
         return ProblemError(f"{p}: key '{key}': expected {expected}")

@@ -9,12 +9,12 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from . import datafiles
 from .errors import VehicleError
 
 SCHEMA_VERSION = 1
@@ -98,48 +98,23 @@ class Vehicle:
 
 def models_dirs() -> list[Path]:
     """Folders searched for `NAME.toml`: $QUADOPT_MODELS, ./models, then the repository's models/."""
-    dirs = []
-    if os.environ.get("QUADOPT_MODELS"):
-        dirs += [Path(p) for p in os.environ["QUADOPT_MODELS"].split(os.pathsep)]
-    dirs += [Path.cwd() / "models", Path(__file__).resolve().parent.parent / "models"]
-    seen, unique = set(), []
-    for d in dirs:
-        if d.resolve() not in seen:
-            seen.add(d.resolve())
-            unique.append(d)
-    return unique
+    return datafiles.search_dirs("QUADOPT_MODELS", "models")
 
 
 def list_vehicles() -> dict[str, Path]:
     """Map vehicle name -> file for every `*.toml` in the model folders (first folder wins)."""
-    found: dict[str, Path] = {}
-    for d in models_dirs():
-        for p in sorted(d.glob("*.toml")) if d.is_dir() else []:
-            found.setdefault(p.stem, p)
-    return found
+    return datafiles.list_named(models_dirs())
 
 
 def resolve_vehicle_path(name_or_path: str | os.PathLike) -> Path:
     """A path to an existing file, or a vehicle name looked up in `models_dirs()`."""
-    p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists() or os.sep in str(name_or_path):
-        if not p.is_file():
-            raise VehicleError(f"{p}: vehicle file not found")
-        return p
-    known = list_vehicles()
-    if str(name_or_path) not in known:
-        raise VehicleError(f"unknown vehicle '{name_or_path}'; known: {', '.join(sorted(known)) or 'none'}")
-    return known[str(name_or_path)]
+    return datafiles.resolve(name_or_path, models_dirs(), "vehicle", VehicleError)
 
 
 def load_vehicle(name_or_path: str | os.PathLike) -> Vehicle:
     """Load and validate a vehicle file; raise VehicleError naming the file and key on any mistake."""
     path = resolve_vehicle_path(name_or_path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise VehicleError(f"{path}: not valid TOML: {e}") from None
-    return parse_vehicle(data, str(path))
+    return parse_vehicle(datafiles.read_toml(path, VehicleError), str(path))
 
 
 def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:

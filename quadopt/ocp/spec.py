@@ -52,11 +52,11 @@ from __future__ import annotations
 
 import math
 import os
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .. import datafiles
 from ..errors import ProblemError, QuadoptError
 
 SCHEMA_VERSION = 1
@@ -147,47 +147,22 @@ class ProblemSpec:
 # ------------------------------------------------------------------------------------------------
 def problems_dirs() -> list[Path]:
     """Folders searched for `NAME.toml`: $QUADOPT_PROBLEMS, ./problems, then the repository's."""
-    dirs = []
-    if os.environ.get("QUADOPT_PROBLEMS"):
-        dirs += [Path(p) for p in os.environ["QUADOPT_PROBLEMS"].split(os.pathsep)]
-    dirs += [Path.cwd() / "problems", Path(__file__).resolve().parents[2] / "problems"]
-    seen, unique = set(), []
-    for d in dirs:
-        key = d.resolve()
-        if key not in seen:
-            seen.add(key)
-            unique.append(d)
-    return unique
+    return datafiles.search_dirs("QUADOPT_PROBLEMS", "problems")
 
 
 def list_problems() -> dict[str, Path]:
     """Problem name -> file for every `*.toml` in the problem folders (first folder wins)."""
-    found: dict[str, Path] = {}
-    for d in problems_dirs():
-        for p in sorted(d.glob("*.toml")) if d.is_dir() else []:
-            found.setdefault(p.stem, p)
-    return found
+    return datafiles.list_named(problems_dirs())
 
 
 def resolve_problem_path(name_or_path: str | os.PathLike) -> Path:
-    p = Path(name_or_path)
-    if p.suffix == ".toml" or os.sep in str(name_or_path) or p.is_file():
-        if not p.is_file():
-            raise ProblemError(f"{p}: problem file not found")
-        return p
-    known = list_problems()
-    if str(name_or_path) not in known:
-        raise ProblemError(f"unknown problem '{name_or_path}'; known: {', '.join(sorted(known)) or 'none'}")
-    return known[str(name_or_path)]
+    return datafiles.resolve(name_or_path, problems_dirs(), "problem", ProblemError)
 
 
 def load_problem(name_or_path: str | os.PathLike) -> ProblemSpec:
     """Load and validate a problem file (a name in `problems/` or a path)."""
     path = resolve_problem_path(name_or_path)
-    try:
-        data = tomllib.loads(path.read_text())
-    except tomllib.TOMLDecodeError as e:
-        raise ProblemError(f"{path}: not valid TOML: {e}") from None
+    data = datafiles.read_toml(path, ProblemError)
     return parse_problem(data, str(path))
 
 
