@@ -3,6 +3,7 @@ running on an emulated STM32F405 (QEMU netduinoplus2, Cortex-M4F) on >= 100 rand
 import dataclasses
 import os
 import subprocess
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -255,6 +256,16 @@ def test_cross_makefile_builds_clean_and_sizes(cross, m4f, tmp_path):
     assert sizes["ram"] < 2048 and 0 < sizes["flash"] < 64 * 1024
     stack = fwm.stack_usage(pkg, tmp_path)
     assert all(0 < v["bound"] < 2048 for v in stack.values())
+
+
+def test_harness_sources_are_package_data(monkeypatch):
+    import quadopt
+
+    monkeypatch.delenv("QUADOPT_FIRMWARE_DIR", raising=False)
+    d = fwm.firmware_dir()
+    assert d.resolve() == (Path(quadopt.__file__).parent / "data" / "firmware").resolve()
+    assert {p.name for p in d.iterdir()} >= {"main.c", "startup.c", "semihost.c", "host_io.c", "qh_harness.h",
+                                             "stm32f405.ld"}
 
 
 def test_insn_count_returns_none_without_the_plugin(monkeypatch, tmp_path):

@@ -410,7 +410,8 @@ def _readme(pkg: str, symbols, precision: str, target: str, real: str, extra: st
                 el = "; ".join(f"{n} [{u}]" for n, u, _ in d.elements)
                 L.append(f"| {d.name} ({kind}) | {d.size} | {el} |")
         L += ["", f"See `include/{s.c_name}.h` for the meaning of each element.", ""]
-    L += ["## Example", "", "```c", f'#include "{pkg}.h"',
+    L += ["## Example", "", "`example/main.c` is a complete program (`make example`). In short:", "", "```c",
+          f'#include "{pkg}.h"',
           f"static {symbols[0].c_name}_work_t work;", "/* ... fill inputs ... */",
           f"int status = {symbols[0].c_name}(/* inputs, outputs, */ &work);", "```", ""]
     if extra:
@@ -422,8 +423,11 @@ def _readme(pkg: str, symbols, precision: str, target: str, real: str, extra: st
 
 
 def export_package(functions, out_dir, *, precision: str = "float", target: str = "stm32f4",
-                   package_name: str, readme_extra: str = "") -> EmbeddedPackage:
-    """Write a self-contained C99 package for `functions` (a list of ExportedFunction) into out_dir."""
+                   package_name: str, readme_extra: str = "", example_source: str | None = None) -> EmbeddedPackage:
+    """Write a self-contained C99 package for `functions` (a list of ExportedFunction) into out_dir.
+
+    readme_extra: Markdown appended to the README; example_source: the text of example/main.c (default:
+    call every function once on zero inputs). The example must build under the package's flags."""
     _check_choice("precision", precision, PRECISIONS)
     _check_choice("target", target, TARGETS)
     _check_ident("package_name", package_name)
@@ -473,7 +477,8 @@ def export_package(functions, out_dir, *, precision: str = "float", target: str 
         symbols.append(s)
 
     (out / "include" / f"{pkg}.h").write_text(_umbrella(pkg, symbols, precision, real))
-    (out / "example" / "main.c").write_text(_example(pkg, symbols, real, target))
+    (out / "example" / "main.c").write_text(example_source if example_source is not None
+                                             else _example(pkg, symbols, real, target))
     (out / "Makefile").write_text(_makefile(pkg, symbols, precision, target))
     (out / "README.md").write_text(_readme(pkg, symbols, precision, target, real, readme_extra))
     return EmbeddedPackage(out_dir=out, package_name=pkg, precision=precision, target=target,

@@ -6,7 +6,8 @@ quadopt/data/firmware/ (so `quadopt bench` works from an installed package); `fi
 them, or $QUADOPT_FIRMWARE_DIR. The per-test part is generated here: a `cases.c` holding the
 input table, the expected outputs (CasADi VM in double, rounded to the package precision) and a small
 eval function per exported function. The firmware prints every output as exact hex bytes and exits
-0/1 after its own tolerance check; `run_harness` parses both.
+0/1 after its own tolerance check (per output argument: max |error| <= atol + rtol * max |expected|);
+`run_harness` parses both.
 """
 from __future__ import annotations
 
@@ -126,7 +127,13 @@ def _cases_source(package: EmbeddedPackage, suites, rtol, atol) -> str:
         L += [f"static int eval_{k}(const qh_real *in, qh_real *out) {{",
               f"  static {sym.c_name}_work_t work;", "  int rc;", "  qh_probe_start();",
               f"  rc = {sym.c_name}({', '.join(args)}, &work);", "  qh_probe_stop();", "  return rc;", "}", ""]
-        entries.append(f'  {{"{sym.c_name}", {n}, {n_in}, {n_out}, in_{k}, exp_{k}, eval_{k}}},')
+        sizes = [d.size for d in sym.outputs]
+        if sum(sizes) != n_out:
+            raise ValueError(f"{sym.c_name}: output sizes {sizes} do not add up to {n_out} expected columns")
+        L.append(f"static const int groups_{k}[{len(sizes)}] = {{{', '.join(map(str, sizes))}}};")
+        L.append("")
+        entries.append(f'  {{"{sym.c_name}", {n}, {n_in}, {n_out}, in_{k}, exp_{k}, eval_{k}, '
+                       f'{len(sizes)}, groups_{k}}},')
     L += ["const qh_suite qh_suites[] = {"] + entries + ["};",
           f"const int qh_n_suites = {len(suites)};",
           f"const qh_real qh_rtol = {_c_literal(rtol, real)};",
@@ -140,9 +147,11 @@ def _cases_source(package: EmbeddedPackage, suites, rtol, atol) -> str:
 
 
 def build_harness(package: EmbeddedPackage, suites, build_dir, *, platform: str = "qemu",
-                  rtol: float = 1e-5, atol: float = 1e-6, optimise: str = "-O2") -> Path:
+                  rtol: float = 1e-5, atol: float = 1e-6, optimise: str = "-O2", library=None) -> Path:
     """Compile package + harness into build_dir/fw.elf (platform 'qemu') or build_dir/harness (host).
-    suites: list of make_cases(...) dicts. Uses the package's own warning flags (-Werror)."""
+    suites: list of make_cases(...) dicts. Uses the package's own warning flags (-Werror).
+    library: link this already built archive of the export (e.g. the lib<pkg>.a its Makefile made)
+    instead of compiling the package sources."""
     b = Path(build_dir)
     b.mkdir(parents=True, exist_ok=True)
     fw = firmware_dir()
@@ -153,13 +162,14 @@ def build_harness(package: EmbeddedPackage, suites, build_dir, *, platform: str 
         flags = package.cflags("stm32f4")[:]
         flags = [f for f in flags if not f.startswith("-O")] + [optimise]
         exe = b / "fw.elf"
-        srcs = [fw / "startup.c", fw / "semihost.c", fw / "main.c", b / "cases.c", *package.sources]
+        srcs = [fw / "startup.c", fw / "semihost.c", fw / "main.c", b / "cases.c",
+                *([Path(library)] if library else package.sources)]
         cmd = [ARM_GCC, *flags, *common, "-fstack-usage", "-nostartfiles", f"-T{fw / 'stm32f405.ld'}",
                "-Wl,--gc-sections", f"-Wl,-Map={b / 'fw.map'}", "-o", exe, *srcs, "-lm", "-lgcc"]
     elif platform == "host":
         flags = [f for f in package.cflags("host") if not f.startswith("-O")] + [optimise]
         exe = b / "harness"
-        srcs = [fw / "host_io.c", fw / "main.c", b / "cases.c", *package.sources]
+        srcs = [fw / "host_io.c", fw / "main.c", b / "cases.c", *([Path(library)] if library else package.sources)]
         cmd = ["gcc", *flags, *common, "-o", exe, *srcs, "-lm"]
     else:
         raise ValueError(f"unknown platform {platform!r}; valid: qemu, host")
@@ -173,6 +183,7 @@ class SuiteResult:
     outputs: np.ndarray       # (n_cases, n_out), as computed on target, converted to float64
     rcs: np.ndarray
     stack_bytes: int
+    real_bytes: int           # sizeof(real) on target, as the firmware reports it
 
 
 @dataclass
@@ -197,13 +208,13 @@ def run_harness(exe, *, platform: str = "qemu", timeout: float = 60, extra_qemu=
             continue
         if tok[0] == "S":
             cur = {"name": tok[1], "n_out": int(tok[3]), "dtype": {4: "<f4", 8: "<f8"}[int(tok[4])],
-                   "rows": [], "rcs": []}
+                   "real_bytes": int(tok[4]), "rows": [], "rcs": []}
         elif tok[0] == "C" and cur is not None:
             cur["rcs"].append(int(tok[2]))
             cur["rows"].append([np.frombuffer(bytes.fromhex(t), cur["dtype"])[0] for t in tok[3:]])
         elif tok[0] == "K" and cur is not None:
             res.suites[cur["name"]] = SuiteResult(cur["name"], np.array(cur["rows"], dtype=float).reshape(-1, cur["n_out"]),
-                                                  np.array(cur["rcs"]), int(tok[2]))
+                                                  np.array(cur["rcs"]), int(tok[2]), cur["real_bytes"])
             cur = None
         elif tok[0] == "R":
             res.failures, res.errors = int(tok[1]), int(tok[2])

@@ -3,6 +3,7 @@
                   C <case> <rc> <hex of each output, bytes in memory order>
                   K <name> <stack bytes used by the first call, -1 if unknown>
                   R <failures> <errors>
+   Tolerance: per output argument (group), max |out - expect| <= atol + rtol * max |expect|.
    Exit code: 0 all within tolerance, 1 some case out of tolerance or rc != 0.
    No printf: a tiny hex/decimal printer keeps libc out, so the symbol guards mean something. */
 #include "qh_harness.h"
@@ -34,7 +35,7 @@ __attribute__((noinline)) void qh_probe_start(void) { qh_probe_sink = 1; __asm v
 __attribute__((noinline)) void qh_probe_stop(void) { qh_probe_sink = 2; __asm volatile("" ::: "memory"); }
 
 int main(void) {
-  int s, c, k, failures = 0, errors = 0;
+  int s, c, k, g, failures = 0, errors = 0;
   for (s = 0; s < qh_n_suites; s++) {
     const qh_suite *S = &qh_suites[s];
     long stack = -1;
@@ -42,21 +43,27 @@ int main(void) {
     put(' '); put_dec((long)sizeof(qh_real)); put('\n'); flush();
     for (c = 0; c < S->n_cases; c++) {
       const qh_real *e = S->expect + (long)c * S->n_out;
-      qh_real err = 0, ref = 0;
-      int rc;
+      int rc, bad = 0;
       if (c == 0) qh_stack_paint();
       rc = S->eval(S->in + (long)c * S->n_in, qh_out);
       if (c == 0) stack = qh_stack_used();
       puts_("C "); put_dec(c); put(' '); put_dec(rc);
       for (k = 0; k < S->n_out; k++) {
-        qh_real d = absr(qh_out[k] - e[k]);
-        if (d > err || d != d) err = d; /* a NaN sticks, and fails the check below */
-        if (absr(e[k]) > ref) ref = absr(e[k]);
         put(' '); put_hex_bytes(&qh_out[k], (int)sizeof(qh_real));
       }
       put('\n'); flush();
+      for (g = 0, k = 0; g < S->n_groups; g++) {
+        qh_real err = 0, ref = 0;
+        int end = k + S->group_size[g];
+        for (; k < end; k++) {
+          qh_real d = absr(qh_out[k] - e[k]);
+          if (d > err || d != d) err = d; /* a NaN sticks, and fails the check below */
+          if (absr(e[k]) > ref) ref = absr(e[k]);
+        }
+        if (!(err <= qh_atol + qh_rtol * ref)) bad = 1;
+      }
       if (rc != 0) errors++;
-      else if (!(err <= qh_atol + qh_rtol * ref)) failures++;
+      else if (bad) failures++;
     }
     puts_("K "); puts_(S->name); put(' '); put_dec(stack); put('\n'); flush();
   }

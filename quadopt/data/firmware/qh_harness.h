@@ -13,6 +13,8 @@ typedef struct {
   const qh_real *in;      /* n_cases x n_in, row-major */
   const qh_real *expect;  /* n_cases x n_out: CasADi VM (double) rounded to qh_real */
   int (*eval)(const qh_real *in, qh_real *out);
+  int n_groups;           /* output arguments: each is checked on its own scale */
+  const int *group_size;  /* n_groups sizes, summing to n_out */
 } qh_suite;
 
 extern const qh_suite qh_suites[];

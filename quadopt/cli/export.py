@@ -1,0 +1,42 @@
+"""`quadopt export-c --model NAME|FILE --target stm32f4|host --out DIR [--precision P] [--substeps M]`:
+write the C99 export of a vehicle's model (quadopt.export.export_model) and say how to build it."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import QuadoptError
+from ..export import DEFAULT_PRECISION, export_model
+
+
+def register(sub) -> None:
+    p = sub.add_parser("export-c", help="write the C99 export of a model (STM32F4 float, or host double)",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--model", required=True, help="vehicle name (see `quadopt models`) or path to a .toml file")
+    p.add_argument("--target", choices=tuple(DEFAULT_PRECISION), default="stm32f4",
+                   help="stm32f4 (Cortex-M4F, arm-none-eabi-gcc) or host (gcc); default stm32f4")
+    p.add_argument("--out", required=True, help="output folder (created; files in it are overwritten)")
+    p.add_argument("--precision", choices=("float", "double"), default=None,
+                   help="default: float for stm32f4, double for host")
+    p.add_argument("--substeps", type=int, default=1, help="RK4 substeps per step call (default 1)")
+    p.set_defaults(handler=_run)
+
+
+def _run(args) -> int:
+    if args.substeps < 1:
+        raise QuadoptError(f"--substeps must be >= 1, got {args.substeps}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise QuadoptError(f"--out {out}: exists and is not a folder")
+    pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps)
+    built = (".o", ".a", ".su", ".elf")  # left by an earlier build in the same folder
+    files = sorted(p.relative_to(out) for p in out.rglob("*")
+                   if p.is_file() and p.suffix not in built and p != out / "example" / "main")
+    print(f"wrote {pkg.package_name} ({pkg.precision} precision, target {pkg.target}) to {out}/:")
+    for f in files:
+        print(f"  {f}")
+    print("functions: " + ", ".join(s.c_name for s in pkg.symbols) + f"  (docs: {out}/README.md, include/*.h)")
+    cc = "gcc" if pkg.target == "host" else "arm-none-eabi-gcc"
+    print(f"build:  make -C {out}        # -> {out}/lib{pkg.package_name}.a with {cc}; "
+          f"`make -C {out} example` builds example/main")
+    return 0

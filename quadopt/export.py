@@ -1,0 +1,345 @@
+"""Embedded C export of a vehicle's model: the functions a flight controller needs, documented.
+
+`export_model(vehicle, out_dir, target=..., precision=..., substeps=..., control_law=...)` writes a C99
+package (see :mod:`quadopt.codegen.embedded` for the layout, the precision rules and the build) with
+five functions, each `<pkg>_<name>(inputs..., outputs..., &work)`:
+
+==================  ===========================================================================
+``rhs``             model right-hand side ``xdot = f(x, u)``, u = per-rotor thrust (N)
+``rk4_step``        one RK4 step ``x_next = F(x, u, h)``; the step of length h (s) is split into the
+                    ``substeps`` fixed at export time; u is held over the step
+``mixer``           wrench [T, l, m, n] -> per-rotor thrust (pseudo-inverse of the mixer, eq. 2.37),
+                    clipped to the rotor limits -> squared rotor speed and pwm pulse width
+``pwm_to_thrust``   pwm pulse width (us), clamped to the ESC range -> static rotor thrust (N)
+``control_law``     the pluggable entry point ``u = K(x, x_ref, u_ref)``; u is a wrench by default
+                    (``control_input="wrench"``), so the firmware chain is
+                    control_law -> mixer -> pwm, and mixer.thrust_N -> rk4_step closes the loop in
+                    simulation. The default law is the feed-forward pass-through ``u = u_ref``
+                    (with u_ref the hover wrench it holds hover at the trim, and nothing else).
+==================  ===========================================================================
+
+Every element of every input and output is documented in the headers with its name, unit and
+meaning: NED inertial frame, body frame front-right-down, state order of the model (DESIGN §3).
+Every number in the generated code comes from the vehicle file; none is written here.
+
+A control law is plugged in as a `casadi.Function` ``(x[nx], x_ref[nx], u_ref[nu]) -> u[nu]`` (its
+element docs are then those of the default law), or as an
+:class:`~quadopt.codegen.embedded.ExportedFunction` with its own docs and any signature (for example a
+gain matrix as an extra input); either way it is exported as ``<pkg>_control_law``.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+
+from . import propulsion
+from .codegen.embedded import ArgDoc, EmbeddedPackage, ExportedFunction, export_package
+from .dynamics import Model, build_model
+from .errors import QuadoptError
+from .integrators import discretise
+from .vehicle import Vehicle, load_vehicle
+
+__all__ = [
+    "DEFAULT_PRECISION", "CONTROL_INPUTS", "STATE_DOCS", "export_model", "model_functions",
+    "default_control_law", "package_name_for",
+]
+
+DEFAULT_PRECISION = {"stm32f4": "float", "host": "double"}
+CONTROL_INPUTS = ("wrench", "thrust")
+
+# name -> (unit, meaning) of every state any attitude kind uses (DESIGN §3).
+STATE_DOCS = {
+    "x": ("m", "north position, NED inertial frame"),
+    "y": ("m", "east position, NED inertial frame"),
+    "z": ("m", "down position, NED inertial frame (altitude = -z)"),
+    "u": ("m/s", "velocity along body x (front), body frame FRD"),
+    "v": ("m/s", "velocity along body y (right), body frame FRD"),
+    "w": ("m/s", "velocity along body z (down), body frame FRD"),
+    "phi": ("rad", "roll, Euler 123: R_v^b = Rx(phi) Ry(theta) Rz(psi)"),
+    "theta": ("rad", "pitch, Euler 123 (singular at +-pi/2)"),
+    "psi": ("rad", "yaw, Euler 123"),
+    "phi1": ("rad", "first angle, Euler 121: R_v^b = Rx(phi1) Ry(theta1) Rx(psi1)"),
+    "theta1": ("rad", "second angle, Euler 121 (singular at 0 and pi)"),
+    "psi1": ("rad", "third angle, Euler 121"),
+    "qw": ("-", "attitude quaternion, scalar part (Hamilton, body -> NED)"),
+    "qx": ("-", "attitude quaternion, x part (Hamilton, body -> NED)"),
+    "qy": ("-", "attitude quaternion, y part (Hamilton, body -> NED)"),
+    "qz": ("-", "attitude quaternion, z part (Hamilton, body -> NED)"),
+    "p": ("rad/s", "body rate about x (front), body frame FRD"),
+    "q": ("rad/s", "body rate about y (right), body frame FRD"),
+    "r": ("rad/s", "body rate about z (down), body frame FRD"),
+}
+_WRENCH_MEANING = (
+    "total rotor thrust, acting along -z_body",
+    "roll moment about body x (front), body frame FRD",
+    "pitch moment about body y (right), body frame FRD",
+    "yaw moment about body z (down), body frame FRD",
+)
+_RATE_UNIT = {"m": "m/s", "m/s": "m/s^2", "rad": "rad/s", "rad/s": "rad/s^2", "-": "1/s"}
+
+
+# ----------------------------------------------------------------------------------------------
+# element docs
+
+
+def _state_docs(model: Model, what: str = "") -> list:
+    out = []
+    for n in model.state_names:
+        if n not in STATE_DOCS:
+            raise ValueError(f"no documentation for state {n!r}; add it to quadopt.export.STATE_DOCS")
+        unit, meaning = STATE_DOCS[n]
+        out.append((n, unit, meaning + what))
+    return out
+
+
+def _state_rate_docs(model: Model) -> list:
+    return [(f"d{n}", _RATE_UNIT[unit], f"time derivative of {n} ({meaning})")
+            for n, unit, meaning in _state_docs(model)]
+
+
+def _rotor_text(vehicle: Vehicle, i: int) -> str:
+    r = vehicle.rotors[i]
+    pos = ", ".join(f"{c:g}" for c in r.position_m)
+    return f"rotor {i + 1} at ({pos}) m body FRD, spins {r.spin} seen from above"
+
+
+def _input_docs(model: Model, what: str = "") -> list:
+    v = model.vehicle
+    if model.inputs == "wrench":
+        return [(n, u, m + what) for n, u, m in zip(model.input_names, model.input_units, _WRENCH_MEANING)]
+    if model.inputs == "thrust":
+        return [(n, u, f"thrust of {_rotor_text(v, i)}, along -z_body{what}")
+                for i, (n, u) in enumerate(zip(model.input_names, model.input_units))]
+    raise ValueError(f"no element docs for input kind {model.inputs!r}")
+
+
+def _rotor_docs(vehicle: Vehicle, pattern: str, unit: str, meaning: str) -> list:
+    return [(pattern.format(i=i + 1), unit, f"{meaning} of {_rotor_text(vehicle, i)}")
+            for i in range(vehicle.n_rotors)]
+
+
+def package_name_for(vehicle: Vehicle) -> str:
+    """A C identifier made from the vehicle name (e.g. 'fpv250')."""
+    name = re.sub(r"[^A-Za-z0-9_]", "_", vehicle.name).lower()
+    return name if re.match(r"[a-z_]", name) else f"q_{name}"
+
+
+# ----------------------------------------------------------------------------------------------
+# the functions
+
+
+def _with_names(f: ca.Function, name: str, in_names, out_names) -> ca.Function:
+    """f under a new name and argument names, with common subexpressions merged (ca.cse): the model
+    builds e.g. cos(phi) once per rotation factor, and each repeat would cost a libm call in C."""
+    xs = f.sx_in() if f.is_a("SXFunction") else f.mx_in()
+    return ca.Function(name, xs, ca.cse(f.call(xs)), list(in_names), list(out_names))
+
+
+def default_control_law(model: Model, control_model: Model) -> ca.Function:
+    """The default `control_law(x, x_ref, u_ref) -> u`: the feed-forward pass-through u = u_ref."""
+    x, x_ref = ca.SX.sym("x", model.nx), ca.SX.sym("x_ref", model.nx)
+    u_ref = ca.SX.sym("u_ref", control_model.nu)
+    return ca.Function("control_law", [x, x_ref, u_ref], [u_ref], ["x", "x_ref", "u_ref"], ["u"])
+
+
+def _control_law(model: Model, control_model: Model, law) -> ExportedFunction:
+    u_name = "wrench" if control_model.inputs == "wrench" else "per-rotor thrust"
+    hover = ", ".join(f"{v:.6g}" for v in _clean(control_model.u_hover))
+    if isinstance(law, ExportedFunction):
+        return ExportedFunction(_with_names(law.function, "control_law", [d.name for d in law.inputs],
+                                            [d.name for d in law.outputs]), law.doc, law.inputs, law.outputs)
+    if law is None:
+        fn = default_control_law(model, control_model)
+        doc = (f"Control law entry point, default law: u = u_ref (feed-forward pass-through; x and x_ref are "
+               f"unused). u is the {u_name} for the mixer. With u_ref = the hover {u_name} ({hover}) it holds "
+               "hover at the trim state only. Replace it with export_model(..., control_law=K).")
+    elif isinstance(law, ca.Function):
+        want = (model.nx, model.nx, control_model.nu)
+        got = tuple(law.numel_in(i) for i in range(law.n_in()))
+        if got != want or law.n_out() != 1 or law.numel_out(0) != control_model.nu:
+            raise ValueError(f"control_law {law.name()!r} must be (x[{want[0]}], x_ref[{want[1]}], u_ref[{want[2]}]) "
+                             f"-> u[{want[2]}] ({u_name}); it is {got} -> "
+                             f"{tuple(law.numel_out(i) for i in range(law.n_out()))}; pass an ExportedFunction "
+                             "with its own docs for any other signature")
+        fn = _with_names(law, "control_law", ["x", "x_ref", "u_ref"], ["u"])
+        doc = (f"Control law u = K(x, x_ref, u_ref) (CasADi function '{law.name()}'); u is the {u_name} for "
+               f"the mixer. Hover {u_name}: {hover}.")
+    else:
+        raise TypeError(f"control_law must be None, a casadi.Function or an ExportedFunction, "
+                        f"got {type(law).__name__}")
+    return ExportedFunction(
+        fn, doc,
+        [ArgDoc("x", model.nx, _state_docs(model, " (current state)")),
+         ArgDoc("x_ref", model.nx, _state_docs(model, " (reference state)")),
+         ArgDoc("u_ref", control_model.nu, _input_docs(control_model, " (feed-forward reference)"))],
+        [ArgDoc("u", control_model.nu, _input_docs(control_model, " (command)"))])
+
+
+def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4", attitude: str = "euler123",
+                    control_law=None, control_input: str = "wrench") -> list:
+    """The ExportedFunctions of `export_model` (rhs, <method>_step, mixer, pwm_to_thrust, control_law)."""
+    if control_input not in CONTROL_INPUTS:
+        raise QuadoptError(f"unknown control input {control_input!r}; valid: {', '.join(CONTROL_INPUTS)}")
+    model = build_model(vehicle, attitude, "thrust")
+    control_model = model if control_input == "thrust" else build_model(vehicle, attitude, "wrench")
+    nx, n_rot = model.nx, vehicle.n_rotors
+    frames = "NED inertial frame, body frame front-right-down (FRD), thrust along -z_body"
+    rhs = ExportedFunction(
+        _with_names(model.f, "rhs", ["x", "u"], ["xdot"]),
+        f"Right-hand side xdot = f(x, u) of the {vehicle.name} 6-DOF model ({attitude} attitude, per-rotor "
+        f"thrust inputs). {frames}. Vehicle: {vehicle.description} (file {Path(vehicle.path).name}).",
+        [ArgDoc("x", nx, _state_docs(model)), ArgDoc("u", n_rot, _input_docs(model))],
+        [ArgDoc("xdot", nx, _state_rate_docs(model))])
+
+    step_fn = discretise(model.f, method, substeps)
+    step = ExportedFunction(
+        _with_names(step_fn, f"{method}_step", ["x", "u", "h"], ["x_next"]),
+        f"One {method.upper()} step of the {vehicle.name} model: x_next = x(t + h) for xdot = f(x, u) with u held "
+        f"constant; the step h is split into {substeps} equal {method.upper()} substep(s) (fixed at export). "
+        f"{frames}.",
+        [ArgDoc("x", nx, _state_docs(model, " at t")), ArgDoc("u", n_rot, _input_docs(model, ", held over the step")),
+         ArgDoc("h", 1, [("h", "s", "step length (> 0)")])],
+        [ArgDoc("x_next", nx, _state_docs(model, " at t + h"))])
+
+    lo, hi = vehicle.thrust_min_N, vehicle.thrust_max_N
+    alloc = propulsion.allocation_function(vehicle)
+    mixer = ExportedFunction(
+        _with_names(alloc, "mixer", ["wrench"], ["thrust_N", "omega_sq", "pwm_us"]),
+        f"Mixer: wrench [T, l, m, n] -> per-rotor thrust (pseudo-inverse of the geometric mixer, eq. 2.37), "
+        f"each clipped to [{lo:g}, {hi:g}] N (saturation: the wrench is then not met exactly), -> squared rotor "
+        f"speed (T = c omega^2, eq. 2.36) -> pwm pulse width (eq. 2.38 and the vehicle's linear rpm-pwm map, "
+        f"[{vehicle.pwm_min_us:g}, {vehicle.pwm_max_us:g}] us). {frames}.",
+        [ArgDoc("wrench", 4, [(n, u, m) for n, u, m in zip(("T", "l", "m", "n"), ("N", "N*m", "N*m", "N*m"),
+                                                             _WRENCH_MEANING)])],
+        [ArgDoc("thrust_N", n_rot, _rotor_docs(vehicle, "thrust{i}", "N", "saturated thrust")),
+         ArgDoc("omega_sq", n_rot, _rotor_docs(vehicle, "omega{i}_sq", "(rad/s)^2", "squared speed")),
+         ArgDoc("pwm_us", n_rot, _rotor_docs(vehicle, "pwm{i}", "us", "pwm pulse width"))])
+
+    pwm = ca.SX.sym("pwm_us", n_rot)
+    clamped = ca.fmin(ca.fmax(pwm, vehicle.pwm_min_us), vehicle.pwm_max_us)
+    pwm_fn = ca.Function("pwm_to_thrust", [pwm], [propulsion.pwm_to_thrust(vehicle, clamped)],
+                         ["pwm_us"], ["thrust_N"])
+    pwm_to_thrust = ExportedFunction(
+        pwm_fn,
+        f"Static rotor thrust from the pwm pulse width: the pulse is clamped to [{vehicle.pwm_min_us:g}, "
+        f"{vehicle.pwm_max_us:g}] us (the ESC range), mapped to rpm linearly (an assumption of the vehicle file) "
+        "and to thrust by eq. 2.38 at zero airspeed.",
+        [ArgDoc("pwm_us", n_rot, _rotor_docs(vehicle, "pwm{i}", "us", "pwm pulse width"))],
+        [ArgDoc("thrust_N", n_rot, _rotor_docs(vehicle, "thrust{i}", "N", "static thrust along -z_body"))])
+
+    return [rhs, step, mixer, pwm_to_thrust, _control_law(model, control_model, control_law)]
+
+
+# ----------------------------------------------------------------------------------------------
+# the package
+
+
+def _clean(v) -> np.ndarray:
+    """Round-off zeros (e.g. 1e-16 N*m of hover moment from the pseudo-inverse) shown as 0."""
+    v = np.asarray(v, float)
+    return np.where(np.abs(v) < 1e-12 * max(1.0, float(np.max(np.abs(v), initial=0.0))), 0.0, v)
+
+
+def _literal(v: float, real: str) -> str:
+    return repr(float(v)) + ("f" if real == "float" else "")
+
+
+def _example(pkg: str, model: Model, control_model: Model, method: str, real: str, target: str,
+             h: float, n_steps: int) -> str:
+    """example/main.c: hover from the trim state through control_law -> mixer -> step."""
+    P = pkg.upper()
+    step = f"{pkg}_{method}_step"
+    x0 = model.x_hover()
+    L = [f"/* Minimal example: {n_steps} closed-loop steps of {h:g} s from hover, through",
+         f"   {pkg}_control_law -> {pkg}_mixer -> {step} (the firmware chain, simulated). */",
+         f'#include "{pkg}.h"']
+    if target == "host":
+        L.append("#include <stdio.h>")
+    L += ["", "/* Work memory: caller-supplied, one struct per function (static, no malloc). */"]
+    for fn in ("control_law", "mixer", f"{method}_step"):
+        L.append(f"static {pkg}_{fn}_work_t {fn}_work;")
+    L += ["", "int main(void) {",
+          f"  {real} x[{P}_{method.upper()}_STEP_X_SIZE] = {{{', '.join(_literal(v, real) for v in x0)}}};",
+          f"  {real} x_ref[{P}_CONTROL_LAW_X_REF_SIZE] = {{{', '.join(_literal(v, real) for v in x0)}}};",
+          f"  /* hover {control_model.inputs} from the vehicle file */",
+          f"  const {real} u_ref[{P}_CONTROL_LAW_U_REF_SIZE] = "
+          f"{{{', '.join(_literal(v, real) for v in _clean(control_model.u_hover))}}};",
+          f"  {real} u[{P}_CONTROL_LAW_U_SIZE], x_next[{P}_{method.upper()}_STEP_X_NEXT_SIZE];",
+          f"  {real} thrust[{P}_MIXER_THRUST_N_SIZE], omega_sq[{P}_MIXER_OMEGA_SQ_SIZE], "
+          f"pwm[{P}_MIXER_PWM_US_SIZE];",
+          f"  const {real} h = {_literal(h, real)}; /* s */",
+          "  int k, i, status = 0;",
+          f"  for (k = 0; k < {n_steps}; k++) {{",
+          f"    status |= {pkg}_control_law(x, x_ref, u_ref, u, &control_law_work);"]
+    if control_model.inputs == "wrench":
+        L.append(f"    status |= {pkg}_mixer(u, thrust, omega_sq, pwm, &mixer_work); /* pwm -> ESCs */")
+    else:
+        L += ["    for (i = 0; i < " + f"{P}_MIXER_THRUST_N_SIZE" + "; i++) thrust[i] = u[i];",
+              "    (void)omega_sq; (void)pwm; (void)mixer_work;"]
+    L += [f"    status |= {step}(x, thrust, h, x_next, &{method}_step_work);",
+          f"    for (i = 0; i < {P}_{method.upper()}_STEP_X_SIZE; i++) x[i] = x_next[i];",
+          "  }"]
+    if target == "host":
+        L.append('  printf("after %d steps: x = %g m, y = %g m, z = %g m (NED); pwm1 = %g us\\n", '
+                 f"{n_steps}, (double)x[0], (double)x[1], (double)x[2], (double)pwm[0]);")
+    else:
+        L.append("  (void)pwm; /* on the target: write pwm[] to the ESC timers */")
+    L += ["  return status;", "}", ""]
+    return "\n".join(L)
+
+
+def _readme_extra(vehicle: Vehicle, model: Model, control_model: Model, method: str, substeps: int,
+                  pkg: str) -> str:
+    states = " ".join(model.state_names)
+    hover = ", ".join(f"{v:.6g}" for v in _clean(control_model.u_hover))
+    thrust_hover = ", ".join(f"{v:.6g}" for v in model.u_hover)
+    return "\n".join([
+        "## The model", "",
+        f"Vehicle `{vehicle.name}`: {vehicle.description} (file `{Path(vehicle.path).name}`). Attitude "
+        f"`{model.attitude}`; state `{states}`. NED inertial frame, body frame front-right-down, thrust along "
+        "-z_body (altitude is -z). SI units.", "",
+        f"- `{pkg}_rhs`, `{pkg}_{method}_step`: per-rotor thrust inputs (N); the step splits h into "
+        f"{substeps} {method.upper()} substep(s).",
+        f"- `{pkg}_mixer`: wrench -> saturated rotor thrust, squared speed and pwm. Rotor limits "
+        f"[{vehicle.thrust_min_N:g}, {vehicle.thrust_max_N:g}] N, pwm [{vehicle.pwm_min_us:g}, "
+        f"{vehicle.pwm_max_us:g}] us.",
+        f"- `{pkg}_control_law(x, x_ref, u_ref) -> u`: u is the {control_model.inputs} "
+        f"({', '.join(control_model.input_names)}). Hover: u_ref = ({hover}); per-rotor hover thrust "
+        f"({thrust_hover}) N.",
+        "", "A flight-controller loop: `control_law` -> `mixer` -> write `pwm_us` to the ESCs; `example/main.c` "
+        f"runs the same chain against `{pkg}_{method}_step` as a simulation.", ""])
+
+
+def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | None = None,
+                 substeps: int = 1, control_law=None, control_input: str = "wrench", method: str = "rk4",
+                 attitude: str = "euler123", package_name: str | None = None) -> EmbeddedPackage:
+    """Write the C99 export of `vehicle` (a Vehicle, or a name/path for load_vehicle) into out_dir.
+
+    target: "stm32f4" (Cortex-M4F) or "host"; precision: "float" or "double" (default float for
+    stm32f4, double for host); substeps: RK substeps per call of the step, fixed at export;
+    control_law: None (u = u_ref), a casadi.Function (x, x_ref, u_ref) -> u, or an ExportedFunction;
+    control_input: what u is, "wrench" [T, l, m, n] or per-rotor "thrust".
+    Returns the EmbeddedPackage (its symbols hold the exact functions that were generated).
+    """
+    if not isinstance(vehicle, Vehicle):
+        vehicle = load_vehicle(vehicle)
+    if target not in DEFAULT_PRECISION:
+        raise QuadoptError(f"unknown target {target!r}; valid: {', '.join(DEFAULT_PRECISION)}")
+    precision = precision or DEFAULT_PRECISION[target]
+    if precision not in ("float", "double"):
+        raise QuadoptError(f"unknown precision {precision!r}; valid: float, double")
+    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
+        raise QuadoptError(f"substeps must be an integer >= 1, got {substeps!r}")
+    pkg = package_name or package_name_for(vehicle)
+    functions = model_functions(vehicle, substeps=int(substeps), method=method, attitude=attitude,
+                                control_law=control_law, control_input=control_input)
+    model = build_model(vehicle, attitude, "thrust")
+    control_model = model if control_input == "thrust" else build_model(vehicle, attitude, "wrench")
+    real = "float" if precision == "float" else "double"
+    example = _example(pkg, model, control_model, method, real, target, h=0.002, n_steps=500)
+    return export_package(functions, out_dir, precision=precision, target=target, package_name=pkg,
+                          readme_extra=_readme_extra(vehicle, model, control_model, method, int(substeps), pkg),
+                          example_source=example)

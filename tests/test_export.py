@@ -1,0 +1,361 @@
+"""The model export (`quadopt.export`, `quadopt export-c`): the FPV250 package built with the commands its
+README gives, checked against references built here from the library (not from the export), on the
+host in double and float and cross-compiled on an emulated STM32F405 (QEMU netduinoplus2, M4F).
+
+Each package is exported and built once per session (session fixtures)."""
+import dataclasses
+import os
+import re
+import subprocess
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from quadopt import propulsion
+from quadopt.cli import main as cli_main
+from quadopt.codegen import firmware as fwm
+from quadopt.codegen.embedded import ArgDoc, ExportedFunction
+from quadopt.dynamics import build_model
+from quadopt.export import export_model
+from quadopt.integrators import discretise
+from quadopt.vehicle import load_vehicle
+
+N = 128
+SUBSTEPS = 1
+REQUIRE = bool(os.environ.get("QUADOPT_REQUIRE_EMBEDDED"))
+CROSS_TOOLS = (fwm.ARM_GCC, fwm.ARM_NM, fwm.ARM_SIZE, fwm.QEMU)
+FUNCTIONS = ("rhs", "rk4_step", "mixer", "pwm_to_thrust", "control_law")
+
+
+def _need(tools):
+    tc = fwm.toolchain()
+    missing = [t for t in tools if not tc[t]]
+    if missing:
+        if REQUIRE:
+            pytest.fail(f"QUADOPT_REQUIRE_EMBEDDED is set but {missing} are missing")
+        pytest.skip(f"toolchain missing: {missing}")
+
+
+# ------------------------------------------------------------------ references and inputs
+
+
+def references(vehicle, substeps=SUBSTEPS):
+    """What each exported function must compute, built from the library here (not by quadopt.export)."""
+    model = build_model(vehicle, "euler123", "thrust")
+    pwm = ca.SX.sym("pwm", vehicle.n_rotors)
+    clamped = ca.fmin(ca.fmax(pwm, vehicle.pwm_min_us), vehicle.pwm_max_us)
+    x, xr, ur = ca.SX.sym("x", 12), ca.SX.sym("xr", 12), ca.SX.sym("ur", 4)
+    return {
+        "rhs": model.f,
+        "rk4_step": discretise(model.f, "rk4", substeps),
+        "mixer": propulsion.allocation_function(vehicle),
+        "pwm_to_thrust": ca.Function("p2t", [pwm], [propulsion.pwm_to_thrust(vehicle, clamped)]),
+        "control_law": ca.Function("pass", [x, xr, ur], [ur]),  # the documented default: u = u_ref
+    }
+
+
+def random_inputs(vehicle, n=N, seed=11):
+    rng = np.random.default_rng(seed)
+    x = np.column_stack([rng.uniform(-5, 5, (n, 3)), rng.uniform(-3, 3, (n, 3)), rng.uniform(-1.2, 1.2, (n, 2)),
+                         rng.uniform(-np.pi, np.pi, n), rng.uniform(-4, 4, (n, 3))])
+    u = rng.uniform(vehicle.thrust_min_N, vehicle.thrust_max_N, (n, 4))
+    h = rng.uniform(1e-3, 1e-2, (n, 1))
+    t_max = vehicle.thrust_max_N
+    # wrenches reaching beyond what the rotors can give, so saturation is hit on many cases
+    w = np.column_stack([rng.uniform(0, 1.2 * 4 * t_max, n), rng.uniform(-0.3, 0.3, (n, 2)),
+                         rng.uniform(-0.06, 0.06, n)])
+    w[: n // 4, 1:] *= 0.05  # and a quarter close to hover, mostly unsaturated
+    w[: n // 4, 0] = rng.uniform(1.0, 3 * t_max, n // 4)
+    pwm = rng.uniform(vehicle.pwm_min_us - 100, vehicle.pwm_max_us + 100, (n, 4))
+    xr = x + rng.normal(0, 0.3, (n, 12))
+    ur = w
+    return {"rhs": [x, u], "rk4_step": [x, u, h], "mixer": [w], "pwm_to_thrust": [pwm], "control_law": [x, xr, ur]}
+
+
+def suites_for(pkg, inputs, refs):
+    dtype = np.float32 if pkg.precision == "float" else np.float64
+    out = []
+    for name in FUNCTIONS:
+        sym = pkg.symbol(f"{pkg.package_name}_{name}")
+        out.append(fwm.make_cases(dataclasses.replace(sym, function=refs[name]), inputs[name], dtype))
+    return out
+
+
+def per_output_normwise(pkg, name, got, expected):
+    """Largest normwise relative error over cases, for each output argument of function `name`."""
+    sym = pkg.symbol(f"{pkg.package_name}_{name}")
+    errs, off = {}, 0
+    for d in sym.outputs:
+        g, e = got[:, off:off + d.size], expected[:, off:off + d.size]
+        errs[d.name] = float(np.max(np.linalg.norm(g - e, axis=1) / np.maximum(np.linalg.norm(e, axis=1), 1e-30)))
+        off += d.size
+    return errs
+
+
+# ------------------------------------------------------------------ export + README build, once
+
+
+def readme_build_commands(readme: str) -> list:
+    """Shell lines of the code blocks in the README's '## Build' section."""
+    section = readme.split("## Build", 1)[1].split("\n## ", 1)[0]
+    blocks = re.findall(r"```sh\n(.*?)```", section, re.S)
+    return [ln for b in blocks for ln in b.splitlines() if ln.strip()]
+
+
+def _export_and_build(tmp_path_factory, target, precision):
+    tools = ["gcc"] if target == "host" else [*CROSS_TOOLS]
+    _need(tools)
+    d = tmp_path_factory.mktemp(f"export_{target}_{precision or 'default'}")
+    pkg = export_model(load_vehicle("fpv250"), d / "fpv250_c", target=target, precision=precision,
+                       substeps=SUBSTEPS)
+    cmds = readme_build_commands((pkg.out_dir / "README.md").read_text())
+    log = []
+    for cmd in cmds:
+        p = subprocess.run(cmd, shell=True, cwd=pkg.out_dir, capture_output=True, text=True, timeout=180)
+        assert p.returncode == 0, f"README command failed: {cmd}\n{p.stdout}\n{p.stderr}"
+        log.append(p.stdout + p.stderr)
+    return {"pkg": pkg, "dir": d, "commands": cmds, "log": "\n".join(log),
+            "lib": pkg.out_dir / f"lib{pkg.package_name}.a"}
+
+
+@pytest.fixture(scope="session")
+def vehicle():
+    return load_vehicle("fpv250")
+
+
+@pytest.fixture(scope="session")
+def inputs(vehicle):
+    return random_inputs(vehicle)
+
+
+@pytest.fixture(scope="session")
+def refs(vehicle):
+    return references(vehicle)
+
+
+@pytest.fixture(scope="session")
+def host_double(tmp_path_factory):
+    return _export_and_build(tmp_path_factory, "host", "double")
+
+
+@pytest.fixture(scope="session")
+def host_float(tmp_path_factory):
+    return _export_and_build(tmp_path_factory, "host", "float")
+
+
+@pytest.fixture(scope="session")
+def stm32(tmp_path_factory):
+    return _export_and_build(tmp_path_factory, "stm32f4", None)  # the target's default precision
+
+
+def _run_harness(built, inputs, refs, platform, rtol, atol):
+    suites = suites_for(built["pkg"], inputs, refs)
+    exe = fwm.build_harness(built["pkg"], suites, built["dir"] / f"harness_{platform}", platform=platform,
+                            rtol=rtol, atol=atol, library=built["lib"])
+    return suites, exe, fwm.run_harness(exe, platform=platform, timeout=120)
+
+
+@pytest.fixture(scope="session")
+def host_double_run(host_double, inputs, refs):
+    return _run_harness(host_double, inputs, refs, "host", 1e-12, 1e-14)
+
+
+@pytest.fixture(scope="session")
+def host_float_run(host_float, inputs, refs):
+    return _run_harness(host_float, inputs, refs, "host", 1e-5, 1e-6)
+
+
+@pytest.fixture(scope="session")
+def qemu_run(stm32, inputs, refs):
+    return _run_harness(stm32, inputs, refs, "qemu", 1e-5, 1e-6)
+
+
+# ------------------------------------------------------------------ the package itself
+
+
+def test_readme_build_is_the_makefile_with_strict_flags(host_double):
+    assert host_double["commands"][:2] == ["make            # -> libfpv250.a", "make example    # example/main"]
+    assert host_double["lib"].is_file()
+    mk = (host_double["pkg"].out_dir / "Makefile").read_text()
+    for flag in ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wdouble-promotion", "-Werror"):
+        assert flag in mk
+    assert "-Wno-" not in mk and "-Wno-" not in host_double["log"]
+
+
+@pytest.mark.parametrize("which", ["host_double", "host_float"])
+def test_example_holds_hover_through_control_law_mixer_and_step(which, request):
+    """example/main.c runs the default law (u = hover wrench) -> mixer -> RK4 for 1 s: it must stay put."""
+    built = request.getfixturevalue(which)
+    run = subprocess.run([str(built["pkg"].out_dir / "example" / "main")], capture_output=True, text=True, timeout=10)
+    assert run.returncode == 0, run.stderr
+    m = re.search(r"x = (\S+) m, y = (\S+) m, z = (\S+) m \(NED\); pwm1 = (\S+) us", run.stdout)
+    pos, pwm1 = np.array([float(v) for v in m.groups()[:3]]), float(m.group(4))
+    assert np.all(np.abs(pos) < (1e-9 if which == "host_double" else 1e-3)), run.stdout
+    v = load_vehicle("fpv250")
+    assert pwm1 == pytest.approx(float(propulsion.thrust_to_pwm(v, v.weight_N / 4)), rel=1e-5)
+
+
+def test_headers_document_every_element_with_units_and_frames(host_double):
+    pkg = host_double["pkg"]
+    step = (pkg.out_dir / "include" / "fpv250_rk4_step.h").read_text()
+    model = build_model(load_vehicle("fpv250"), "euler123", "thrust")
+    units = ["m"] * 3 + ["m/s"] * 3 + ["rad"] * 3 + ["rad/s"] * 3
+    for i, (name, unit) in enumerate(zip(model.state_names, units)):
+        assert re.search(rf"\[{i:2d}\] {name}\s+\[{re.escape(unit)}\]", step), name
+    assert "NED" in step and "front-right-down" in step and "1 equal RK4 substep" in step
+    assert "#define FPV250_RK4_STEP_X_SIZE 12" in step and "#define FPV250_RK4_STEP_X_THETA_IDX 7" in step
+    mixer = (pkg.out_dir / "include" / "fpv250_mixer.h").read_text()
+    assert re.search(r"\[ 1\] l\s+\[N\*m\]\s+roll moment about body x", mixer)
+    assert re.search(r"\[ 3\] pwm4\s+\[us\]", mixer)
+    law = (pkg.out_dir / "include" / "fpv250_control_law.h").read_text()
+    assert "u = u_ref" in law and "int fpv250_control_law(const double x[12], const double x_ref[12]," in law
+
+
+# ------------------------------------------------------------------ host
+
+
+def test_host_double_equals_casadi_vm(host_double_run, host_double):
+    suites, _, res = host_double_run
+    assert res.exit_code == 0 and res.failures == 0 and res.errors == 0, res.stdout[-800:]
+    for s, name in zip(suites, FUNCTIONS):
+        got = res.suites[f"fpv250_{name}"]
+        assert got.real_bytes == 8 and got.outputs.shape == (N, s["expected"].shape[1])
+        errs = per_output_normwise(host_double["pkg"], name, got.outputs, s["expected"])
+        assert max(errs.values()) < 1e-12, (name, errs)
+
+
+def test_host_float_within_1e5_of_double(host_float_run, host_double_run, host_float):
+    suites_f, _, res_f = host_float_run
+    _, _, res_d = host_double_run
+    assert res_f.exit_code == 0 and res_f.failures == 0, res_f.stdout[-800:]
+    for s, name in zip(suites_f, FUNCTIONS):
+        got = res_f.suites[f"fpv250_{name}"]
+        assert got.real_bytes == 4
+        errs = per_output_normwise(host_float["pkg"], name, got.outputs, s["expected"])
+        assert max(errs.values()) < 1e-5, (name, errs)
+        if name != "control_law":  # a copy is exact; everything else really is float arithmetic
+            vs_double = per_output_normwise(host_float["pkg"], name, got.outputs, res_d.suites[f"fpv250_{name}"].outputs)
+            assert 1e-10 < max(vs_double.values()) < 1e-4, (name, vs_double)
+
+
+# ------------------------------------------------------------------ the emulated STM32F405
+
+
+@pytest.mark.embedded
+def test_qemu_step_and_mixer_agree_with_python(qemu_run, stm32, vehicle):
+    suites, elf, res = qemu_run
+    assert stm32["pkg"].precision == "float"
+    assert res.exit_code == 0 and res.failures == 0 and res.errors == 0, (res.exit_code, res.stdout[-800:], res.stderr[-800:])
+    for s, name in zip(suites, FUNCTIONS):
+        got = res.suites[f"fpv250_{name}"]
+        assert got.real_bytes == 4, "the STM32 export must be single precision"
+        assert got.outputs.shape == (N, s["expected"].shape[1]) and not got.rcs.any()
+        errs = per_output_normwise(stm32["pkg"], name, got.outputs, s["expected"])
+        assert max(errs.values()) < 1e-5, (name, errs)
+        assert 0 <= got.stack_bytes < 1024, (name, got.stack_bytes)  # painted stack, libm included
+        assert got.stack_bytes > 0 or name == "control_law"  # (a copy may fit in the unpainted 32 bytes)
+    # the mixer on target: saturation hit on some cases, and where not saturated it inverts the mixer
+    thrust = res.suites["fpv250_mixer"].outputs[:, :4]
+    wrench = suites[2]["inputs"][0]
+    at_limit = np.isclose(thrust, vehicle.thrust_min_N, atol=1e-6) | np.isclose(thrust, vehicle.thrust_max_N, rtol=1e-6)
+    saturated = at_limit.any(axis=1)
+    assert 10 < saturated.sum() < N - 10
+    assert np.all(thrust >= vehicle.thrust_min_N) and np.all(thrust <= vehicle.thrust_max_N * (1 + 1e-6))
+    M = propulsion.mixer_matrix(vehicle)
+    free = ~saturated
+    np.testing.assert_allclose((M @ thrust[free].T).T, wrench[free], rtol=1e-4, atol=2e-5)
+    assert fwm.elf_forbidden_symbols(elf) == []  # the whole firmware: no printf, malloc or soft double
+
+
+@pytest.mark.embedded
+def test_qemu_check_fails_for_a_wrong_model(stm32, inputs, tmp_path):
+    """The same firmware, expecting a slightly different vehicle (5 % heavier, 5 % longer arms): the
+    on-target check must fail most cases of the step and of the mixer."""
+    v = load_vehicle("fpv250")
+    wrong = dataclasses.replace(v, mass_kg=v.mass_kg * 1.05, rotors=tuple(
+        dataclasses.replace(r, position_m=tuple(1.05 * c for c in r.position_m)) for r in v.rotors))
+    suites = [s for s in suites_for(stm32["pkg"], inputs, references(wrong))
+              if s["symbol"].c_name in ("fpv250_rk4_step", "fpv250_mixer")]
+    res = fwm.run_harness(fwm.build_harness(stm32["pkg"], suites, tmp_path, platform="qemu", library=stm32["lib"]),
+                          timeout=120)
+    assert res.exit_code == 1 and res.failures > N, (res.failures, res.stdout[-400:])
+
+
+@pytest.mark.embedded
+def test_nm_guards_and_sizes(stm32, tmp_path):
+    pkg = stm32["pkg"]
+    g = fwm.forbidden_symbols(pkg, tmp_path / "nm")
+    assert g["forbidden"] == [] and g["writable_bytes"] == 0
+    assert set(g["undefined"]) <= {"sinf", "cosf", "tanf", "sqrtf", "fminf", "fmaxf"}, g["undefined"]
+    lib_syms = subprocess.run([fwm.ARM_NM, "-u", str(stm32["lib"])], capture_output=True, text=True).stdout
+    assert not [s for s in lib_syms.split() if fwm.FORBIDDEN.match(s)]  # the README-built archive too
+    sizes = fwm.export_sizes(pkg, tmp_path / "size")
+    assert 0 < sizes["flash"] < 16 * 1024 and sizes["ram"] == 0, sizes
+    assert fwm.elf_forbidden_symbols(sizes["elf"]) == []  # libm as linked: no soft double, no heap
+    stack = fwm.stack_usage(pkg, tmp_path / "stack")
+    assert all(0 < v["bound"] < 1024 for v in stack.values()), stack
+
+
+@pytest.mark.embedded
+def test_double_export_for_stm32_is_caught(tmp_path):
+    _need(CROSS_TOOLS)
+    pkg = export_model("fpv250", tmp_path / "d", target="stm32f4", precision="double")
+    forbidden = fwm.forbidden_symbols(pkg, tmp_path / "nm")["forbidden"]
+    assert any(s.startswith("__aeabi_d") for s in forbidden), forbidden
+
+
+# ------------------------------------------------------------------ API and CLI (no compiler needed)
+
+
+def test_plugged_control_law_is_exported_and_checked(tmp_path):
+    x, xr, ur = ca.SX.sym("x", 12), ca.SX.sym("xr", 12), ca.SX.sym("ur", 4)
+    K = np.arange(48.0).reshape(4, 12) * 1e-3
+    law = ca.Function("lqr", [x, xr, ur], [ur + ca.mtimes(ca.DM(K), xr - x)])
+    pkg = export_model("fpv250", tmp_path / "p", target="host", control_law=law)
+    sym = pkg.symbol("fpv250_control_law")
+    rng = np.random.default_rng(0)
+    a, b, c = rng.normal(size=12), rng.normal(size=12), rng.normal(size=4)
+    np.testing.assert_allclose(np.array(sym.function(a, b, c)).ravel(), c + K @ (b - a), rtol=1e-14)
+    assert "'lqr'" in (pkg.out_dir / "include" / "fpv250_control_law.h").read_text()
+    with pytest.raises(ValueError, match="must be"):
+        export_model("fpv250", tmp_path / "q", target="host", control_law=ca.Function("bad", [x], [x[:4]]))
+    # a law with its own signature and docs (e.g. the gain as an input)
+    k = ca.SX.sym("k", 48)
+    custom = ExportedFunction(
+        ca.Function("any", [x, k], [ca.mtimes(ca.reshape(k, 4, 12), x)]), "u = K x with K an input.",
+        [ArgDoc("x", 12, [(f"x{i}", "-", "state") for i in range(12)]),
+         ArgDoc("gain", 48, [(f"k{i}", "-", "gain, column-major") for i in range(48)])],
+        [ArgDoc("u", 4, [(f"u{i}", "N", "wrench") for i in range(4)])])
+    pkg = export_model("fpv250", tmp_path / "r", target="host", control_law=custom)
+    assert pkg.symbol("fpv250_control_law").function.name_in() == ["x", "gain"]
+
+
+def test_substeps_are_fixed_at_export(tmp_path, vehicle):
+    pkg = export_model(vehicle, tmp_path / "p", target="host", substeps=4)
+    F = pkg.symbol("fpv250_rk4_step").function
+    ref4, ref1 = discretise(build_model(vehicle).f, "rk4", 4), discretise(build_model(vehicle).f, "rk4", 1)
+    x, u = np.r_[np.zeros(6), 0.5, -0.4, 0.3, 2.0, -1.0, 0.5], np.array([0.5, 1.0, 1.5, 2.0])
+    np.testing.assert_allclose(F(x, u, 0.05), ref4(x, u, 0.05), rtol=1e-14, atol=1e-15)
+    assert np.max(np.abs(np.array(F(x, u, 0.05) - ref1(x, u, 0.05)))) > 1e-6
+    assert "4 equal RK4 substep" in (pkg.out_dir / "include" / "fpv250_rk4_step.h").read_text()
+
+
+def test_cli_export_c_writes_the_package(tmp_path, capsys):
+    out = tmp_path / "fpv250_c"
+    assert cli_main(["export-c", "--model", "fpv250", "--target", "stm32f4", "--out", str(out), "--substeps", "2"]) == 0
+    text = capsys.readouterr().out
+    assert "make -C" in text and "src/fpv250_casadi.c" in text and "include/fpv250_mixer.h" in text
+    umbrella = (out / "include" / "fpv250.h").read_text()
+    assert "FPV250_PRECISION_FLOAT" in umbrella and "sinf" in (out / "src" / "fpv250_math.h").read_text()
+    assert "2 equal RK4 substep" in (out / "include" / "fpv250_rk4_step.h").read_text()
+    assert cli_main(["export-c", "--model", "fpv250", "--target", "host", "--out", str(tmp_path / "h")]) == 0
+    assert "FPV250_PRECISION_DOUBLE" in (tmp_path / "h" / "include" / "fpv250.h").read_text()
+
+
+def test_cli_export_c_unknown_model_exits_2(tmp_path, capsys):
+    assert cli_main(["export-c", "--model", "nope", "--target", "host", "--out", str(tmp_path / "x")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: unknown vehicle 'nope'") and err.count("\n") == 1 and "fpv250" in err
+    assert not (tmp_path / "x").exists()
+    assert cli_main(["export-c", "--model", "fpv250", "--out", str(tmp_path / "y"), "--substeps", "0"]) == 2
