@@ -9,6 +9,7 @@ velocity, rates and the physical attitude are continuous across a switch.
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import tempfile
@@ -53,19 +54,24 @@ class Trajectory:
         return self.x[:, :3]
 
     def quaternions(self) -> np.ndarray:
-        """Attitude of every sample as a unit quaternion (body -> inertial, scalar first)."""
-        names = self.state_names
-        if "qw" in names:
+        """Attitude of every sample as a unit quaternion (body -> inertial, scalar first), (K+1, 4)."""
+        if "qw" in self.state_names:
             return self.x[:, 6:10]
         out = np.empty((len(self.t), 4))
-        for k, seq in enumerate(self.sequence):
-            R = (rotations.euler123_to_dcm if seq == "123" else rotations.euler121_to_dcm)(self.x[k, 6:9])
-            out[k] = rotations.dcm_to_quat(R)
+        for seq in ("123", "121"):
+            rows = self.sequence == seq
+            if rows.any():
+                out[rows] = _attitude_map(f"euler{seq}_to_quat", rows.sum())(self.x[rows, 6:9].T).T
         return out
 
+    def dcm(self) -> np.ndarray:
+        """R_v^b (vehicle NED -> body) of every sample, (K+1, 3, 3)."""
+        flat = _attitude_map("quat_to_dcm", len(self.t))(self.quaternions().T)
+        return np.array(flat).T.reshape(-1, 3, 3).transpose(0, 2, 1)
+
     def euler123(self) -> np.ndarray:
-        """Attitude of every sample as Euler-123 angles (phi, theta, psi), rad."""
-        return np.array([rotations.quat_to_euler123(q) for q in self.quaternions()])
+        """Attitude of every sample as Euler-123 angles (phi, theta, psi), rad, (K+1, 3)."""
+        return np.array(_attitude_map("quat_to_euler123", len(self.t))(self.quaternions().T)).T
 
     def save(self, path: str | os.PathLike) -> Path:
         """Write as `.npz` or `.csv` (by suffix), atomically (temporary file, then rename)."""
@@ -94,6 +100,22 @@ class Trajectory:
             if os.path.exists(tmp):
                 os.unlink(tmp)
         return path
+
+
+_ATTITUDE_CONVERSIONS = {
+    "euler123_to_quat": (3, lambda a: rotations.dcm_to_quat(rotations.euler123_to_dcm(a))),
+    "euler121_to_quat": (3, lambda a: rotations.dcm_to_quat(rotations.euler121_to_dcm(a))),
+    "quat_to_dcm": (4, lambda q: ca.vec(rotations.quat_to_dcm(q))),
+    "quat_to_euler123": (4, rotations.quat_to_euler123),
+}
+
+
+@functools.lru_cache(maxsize=32)
+def _attitude_map(name: str, n: int) -> ca.Function:
+    """A rotations conversion as a casadi Function mapped over n samples (columns)."""
+    size, convert = _ATTITUDE_CONVERSIONS[name]
+    a = ca.SX.sym("a", size)
+    return ca.Function(name, [a], [convert(a)]).map(n)
 
 
 def _switching_step(model: Model, method: str, substeps: int) -> ca.Function:

@@ -102,16 +102,19 @@ def test_symbolic_parameters_reproduce_the_numeric_model():
     assert a2 == pytest.approx(a1 / 2, rel=1e-12)
 
 
-def test_torque_free_tumble_conserves_energy_and_inertial_momentum():
-    m = build_model(V, "quaternion", "wrench")
+@pytest.mark.parametrize("attitude", ["quaternion", "euler123"])
+def test_torque_free_tumble_conserves_energy_and_inertial_momentum(attitude):
+    m = build_model(V, attitude, "wrench")
     x0 = m.x_hover()
-    x0[-3:] = [1.5, -0.7, 2.0]  # rad/s, about all three axes: a genuine tumble
+    # rad/s about all three axes; for Euler mostly pitch, so theta passes 90 deg through the switch
+    x0[-3:] = [1.5, -0.7, 2.0] if attitude == "quaternion" else [0.3, 2.0, -0.4]
     traj = simulate(m, x0, 10.0, 1e-3, inputs=np.zeros(4))
+    if attitude == "euler123":
+        assert len(traj.switch_times) >= 2
     inertia = V.inertia_kg_m2
     w = traj.x[:, -3:]
     energy = 0.5 * np.einsum("ki,ij,kj->k", w, inertia, w)
-    R_bv = [rotations.quat_to_dcm(q).T for q in traj.quaternions()]
-    momentum = np.array([R @ inertia @ wk for R, wk in zip(R_bv, w)])
+    momentum = np.einsum("kji,jl,kl->ki", traj.dcm(), inertia, w)  # R_b^v I omega
     assert np.abs(energy / energy[0] - 1).max() < 1e-9
     assert np.linalg.norm(momentum - momentum[0], axis=1).max() / np.linalg.norm(momentum[0]) < 1e-9
 
