@@ -70,17 +70,15 @@ def host_sim() -> list:
     x0, u = _flight(model)
     U = np.tile(u[:, None], (1, N_STEPS))
     H = np.full((1, N_STEPS), STEP_S)
+    X0_dm, U_dm, H_dm = ca.DM(x0), ca.DM(U), ca.DM(H)  # the input data, converted once
     roll = compile_function(F.mapaccum("rk4_roll", N_STEPS), derivatives="none")
     compiled = roll.is_a("External")
-    xs = F.sx_in()
-    F_cse = ca.Function("rk4_cse", xs, ca.cse(F.call(xs)), F.name_in(), F.name_out())
-    roll_cse = compile_function(F_cse.mapaccum("rk4_cse_roll", N_STEPS), derivatives="none")
 
-    def run_compiled():
+    def run_compiled():  # the C loop: casadi DM in and out
+        return roll(X0_dm, U_dm, H_dm)
+
+    def run_numpy():  # the same call from numpy arrays, both conversions included
         return np.array(roll(x0, U, H))
-
-    def run_compiled_cse():
-        return np.array(roll_cse(x0, U, H))
 
     def run_vm():
         x = ca.DM(x0)
@@ -89,19 +87,13 @@ def host_sim() -> list:
         return np.array(x).ravel()
 
     run_compiled()  # load and warm
-    run_compiled_cse()
-    times = _interleaved_times({"c": run_compiled, "cse": run_compiled_cse, "vm": run_vm},
-                               {"c": 21, "cse": 21, "vm": 5})
-    t_c, t_cse, t_vm = (statistics.median(times[k]) for k in ("c", "cse", "vm"))
-    best = min(times["c"])
-    x_c, x_vm = run_compiled()[:, -1], run_vm()
+    times = _interleaved_times({"c": run_compiled, "np": run_numpy, "vm": run_vm}, {"c": 21, "np": 21, "vm": 5})
+    t_c, t_np, t_vm = (statistics.median(times[k]) for k in ("c", "np", "vm"))
+    x_c, x_vm = np.array(run_compiled())[:, -1], run_vm()
     agree = float(np.linalg.norm(x_c - x_vm) / np.linalg.norm(x_vm))
-    agree_cse = float(np.linalg.norm(run_compiled_cse()[:, -1] - x_vm) / np.linalg.norm(x_vm))
-
-    traj = {}
 
     def run_simulate():
-        traj["t"] = simulate(model, x0, N_STEPS * STEP_S, STEP_S, inputs=u, switching=False, compiled=True)
+        simulate(model, x0, N_STEPS * STEP_S, STEP_S, inputs=u, switching=False, compiled=True)
 
     run_simulate()
     t_sim = _median_time(run_simulate, 5)
@@ -109,16 +101,17 @@ def host_sim() -> list:
     ns = t_c / N_STEPS * 1e9
     how = "compiled C (gcc -O2, quadopt.codegen cache)" if compiled else "NO COMPILER: casadi VM fallback"
     return [
-        _figure("compiled mapaccum, 10k RK4 steps", t_c * 1e3, "ms", f"median of 21 (best {best * 1e3:.2f}); {how}"),
+        _figure("compiled mapaccum, 10k RK4 steps", t_c * 1e3, "ms",
+                f"median of 21 (best {min(times['c']) * 1e3:.2f}); {how}; DM in/out"),
         _figure("Python loop over CasADi VM, 10k RK4 steps", t_vm * 1e3, "ms",
                 f"median of 5 (best {min(times['vm']) * 1e3:.0f}), the baseline; runs interleaved"),
         _figure("speedup compiled / VM loop", ratio, "x",
-                f"goal >= 50x: {'met' if ratio >= 50 else 'NOT met'}; final states agree to {agree:.1e}"),
+                f"goal >= 50x: {'met' if ratio >= 50 else 'NOT met'}; final states differ by {agree:.1e} (relative)"),
         _figure("compiled time per RK4 step", ns, "ns/step", f"goal < 1000 ns: {'met' if ns < 1000 else 'NOT met'}"),
-        _figure("same, step with ca.cse (sin/cos once per stage)", t_cse * 1e3, "ms",
-                f"median of 21; {t_vm / t_cse:.0f}x, {t_cse / N_STEPS * 1e9:.0f} ns/step; agrees to {agree_cse:.1e}"),
+        _figure("same call from numpy (4x10k in, 12x10k out)", t_np * 1e3, "ms",
+                f"median of 21; {t_vm / t_np:.0f}x, {t_np / N_STEPS * 1e9:.0f} ns/step incl. numpy<->DM conversion"),
         _figure("simulate(compiled=True), 10k steps", t_sim * 1e3, "ms",
-                "end to end: builds the loop, codegen + cache hit + load, median of 5"),
+                "end to end: builds the loop each call, codegen + cache hit + load; median of 5"),
     ]
 
 

@@ -359,3 +359,9 @@ def test_cli_export_c_unknown_model_exits_2(tmp_path, capsys):
     assert err.startswith("error: unknown vehicle 'nope'") and err.count("\n") == 1 and "fpv250" in err
     assert not (tmp_path / "x").exists()
     assert cli_main(["export-c", "--model", "fpv250", "--out", str(tmp_path / "y"), "--substeps", "0"]) == 2
+
+
+def test_bench_registers_the_codegen_benchmarks(capsys):
+    assert cli_main(["bench", "--list"]) == 0
+    listed = capsys.readouterr().out
+    assert "host-sim" in listed and "stm32" in listed
