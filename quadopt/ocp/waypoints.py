@@ -1,0 +1,476 @@
+"""Ordered waypoints passed within a tolerance, passing times free: fixed node assignment with free
+segment times, warm-started from a point-mass solve.
+
+Formulation, and why not CPC. Foehn et al.'s complementary progress constraints (CPC) give every
+node a progress variable per waypoint plus complementarity constraints; DESIGN §5 measured a plain
+CasADi version needing 69 s at N = 200, minutes at N = 400, poor local optima, and gates missed
+through the relaxation. Here instead:
+
+* the flight is cut into one *segment* per waypoint; segment j owns N_j shooting intervals and
+  waypoint j is the last node k_j of it, with the smooth inequality ||p(k_j) - w_j|| <= tol_j
+  (minus `PASS_MARGIN`, see below);
+* every interval of segment j lasts dt_j, a free decision variable (intervals of one segment are
+  tied equal by linear equalities), so every passing time t_j = sum of segment durations is free;
+* N_j comes from a point-mass minimum-time solve (`quadopt.ocp.pointmass`, the same segment
+  formulation, < 1 s) proportionally to its segment times, and that solve is also the initial guess
+  (positions, velocities, attitude from the thrust direction, rotor thrust from its magnitude);
+* after a first solve the nodes are re-allocated proportionally to the full model's segment times
+  and the problem is solved again from the interpolated first solution (`refine`).
+
+No progress variables, no complementarity, no relaxation: the NLP is as smooth and small as a
+free-time hop with M - 1 extra scalars; the only combinatorial choice (which node passes which gate)
+is made by a solve that is exact for the point mass. In the limit of fine grids its optimum is the
+CPC optimum (passing times are free in both).
+
+How time enters the transcription without changing it. `Transcription` steps with one h = T/N.
+The model is *time-scaled* (`time_scaled_model`): an extra input sigma_k per interval, and
+f_s(x, (u, sigma)) = sigma * DT_ref * f(x, u) integrated over a unit step, which is exactly RK on f
+with step sigma_k * DT_ref. The transcription runs with a fixed time T = N (h = 1); sigma is bounded
+like any input. (A native per-interval time in `Transcription` would remove the N extra inputs.)
+
+What "passes within tolerance" means (`check_passes`): on the continuous re-simulated path p(t)
+(RK4 with fine substeps of the optimal inputs, no quaternion renormalisation), there are times
+t_1 < t_2 < ... < t_M with ||p(t_j) - w_j|| <= tol_j. It is decided greedily (the earliest entry
+into ball j after t_{j-1}) on the polyline through the fine samples, with exact point-to-segment
+distances. The NLP asks the node to be within tol_j - PASS_MARGIN so that the re-simulation error
+(under 1 cm on the shipped grids; the open-loop error grows along a long flight) cannot push a pass over the tolerance.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import casadi as ca
+import numpy as np
+
+from .. import rotations
+from ..dynamics import build_model
+from ..errors import ProblemError
+from ..vehicle import load_vehicle
+from . import constraints
+from .pointmass import PointMassResult, allocate_nodes, solve_point_mass
+from .solution import Solution, max_position_error
+from .spec import ProblemSpec, Waypoint, load_problem
+from .transcription import Transcription
+
+PASS_MARGIN_M = 0.02  # NLP tolerance = tol - margin: absorbs a re-simulation error up to 2 cm
+MIN_INTERVALS_PER_SEGMENT = 3
+SIGMA_BOUNDS = (0.02, 50.0)  # interval length / DT_ref
+RESIM_SUBSTEPS = 32
+# IPOPT: helper-4's settings (quadopt.ocp.solve.IPOPT_OPTIONS) with the adaptive barrier, which on
+# the circuit needs fewer iterations than monotone (measured, see the module's bench).
+IPOPT_OVERRIDES = {"mu_strategy": "adaptive"}
+_WAYPOINT_KEYS = {"position_m", "tolerance_m"}
+
+
+# ------------------------------------------------------------------------------------------------
+# the [[waypoints]] section (spec.py parses it already; this is the same check for delegation)
+# ------------------------------------------------------------------------------------------------
+def waypoint_builder(spec_section, problem_path) -> tuple:
+    """Validate a `[[waypoints]]` array of tables -> tuple of `Waypoint` (errors name file and key)."""
+    def fail(key, expected):
+        return ProblemError(f"{problem_path}: key '{key}': expected {expected}")
+
+    if not isinstance(spec_section, list):
+        raise fail("waypoints", "an array of tables [[waypoints]]")
+    out = []
+    for i, w in enumerate(spec_section):
+        key = f"waypoints[{i}]"
+        if not isinstance(w, dict):
+            raise fail(key, "a table with position_m and tolerance_m")
+        for k in w:
+            if k not in _WAYPOINT_KEYS:
+                raise fail(f"{key}.{k}", f"one of {sorted(_WAYPOINT_KEYS)} (unknown key)")
+        p = w.get("position_m")
+        if (not isinstance(p, list) or len(p) != 3
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in p)):
+            raise fail(f"{key}.position_m", "a list of 3 numbers (NED, m)")
+        tol = w.get("tolerance_m", 0.1)
+        if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol > PASS_MARGIN_M:
+            raise fail(f"{key}.tolerance_m", f"a number > {PASS_MARGIN_M} (m)")
+        out.append(Waypoint(tuple(float(v) for v in p), float(tol)))
+    return tuple(out)
+
+
+def waypoint_arrays(spec: ProblemSpec) -> tuple[np.ndarray, np.ndarray]:
+    W = np.array([w.position_m for w in spec.waypoints], float).reshape(-1, 3)
+    tol = np.array([w.tolerance_m for w in spec.waypoints], float)
+    return W, tol
+
+
+# ------------------------------------------------------------------------------------------------
+# time-scaled model
+# ------------------------------------------------------------------------------------------------
+def time_scaled_model(model, dt_ref: float):
+    """The model with one more input sigma: f_s(x, (u, sigma)) = sigma * dt_ref * f(x, u)."""
+    x = ca.SX.sym("x", model.nx)
+    u = ca.SX.sym("u", model.nu + 1)
+    extra = [ca.SX.sym("p", model.f.sparsity_in(2).shape)] if model.f.n_in() == 3 else []
+    xdot = u[-1] * dt_ref * model.f.call([x, u[:-1]] + extra)[0]
+    names = ["x", "u"] + (["p"] if extra else [])
+    f = ca.Function("f_ts", [x, u] + extra, [xdot], names, ["xdot"])
+    return dataclasses.replace(
+        model, f=f, inputs=model.inputs + "_ts", input_names=model.input_names + ("sigma",),
+        input_units=model.input_units + ("1",),
+        u_lb=np.append(model.u_lb, SIGMA_BOUNDS[0]), u_ub=np.append(model.u_ub, SIGMA_BOUNDS[1]),
+        u_hover=np.append(model.u_hover, 1.0))
+
+
+# ------------------------------------------------------------------------------------------------
+# initial guess from the point mass
+# ------------------------------------------------------------------------------------------------
+def _attitude_from_thrust(f: np.ndarray, yaw: float) -> np.ndarray:
+    """R_v^b whose body -z axis points along the thrust acceleration f, heading close to `yaw`."""
+    n = np.linalg.norm(f)
+    zb = -f / n if n > 1e-6 else np.array([0.0, 0.0, 1.0])
+    c = np.array([np.cos(yaw), np.sin(yaw), 0.0])
+    xb = c - c.dot(zb) * zb
+    if np.linalg.norm(xb) < 1e-6:
+        xb = np.array([-np.sin(yaw), np.cos(yaw), 0.0])
+        xb = xb - xb.dot(zb) * zb
+    xb /= np.linalg.norm(xb)
+    yb = np.cross(zb, xb)
+    return np.column_stack([xb, yb, zb]).T  # rows = body axes in NED: R_v^b
+
+
+def guess_from_point_mass(model, pm: PointMassResult, seg_nodes: np.ndarray, yaw: float = 0.0):
+    """States (N+1, nx) and inputs (N, nu) for `model` on the segment grid `seg_nodes`, sampled from
+    the point-mass flight segment by segment (same fraction of each segment's duration)."""
+    t_pass = np.concatenate([[0.0], pm.t[pm.pass_nodes]])
+    taus = [np.array([0.0])]
+    for j, n in enumerate(seg_nodes):
+        s = np.arange(1, n + 1) / n
+        taus.append(t_pass[j] + s * (t_pass[j + 1] - t_pass[j]))
+    tau = np.concatenate(taus)
+    p, v, _ = pm.sample(tau)
+    f_int = pm.sample(0.5 * (tau[:-1] + tau[1:]))[2]  # thrust over each interval
+    f_node = np.vstack([f_int[:1], 0.5 * (f_int[:-1] + f_int[1:]), f_int[-1:]])
+    N = tau.size - 1
+    X = np.zeros((N + 1, model.nx))
+    X[:, 0:3] = p
+    qs = []
+    for k in range(N + 1):
+        R = _attitude_from_thrust(f_node[k], yaw)
+        X[k, 3:6] = R @ v[k]
+        if model.attitude == "quaternion":
+            q = np.asarray(rotations.dcm_to_quat(R), float).ravel()
+            if qs and np.dot(q, qs[-1]) < 0:
+                q = -q
+            qs.append(q)
+            X[k, 6:10] = q
+        elif model.attitude == "euler123":
+            X[k, 6:9] = np.asarray(rotations.dcm_to_euler123(R), float).ravel()
+        else:
+            X[k, 6:9] = np.asarray(rotations.dcm_to_euler121(R), float).ravel()
+    if model.attitude == "quaternion":  # body rates from consecutive attitudes
+        Q = np.array(qs)
+        dt = np.diff(tau)
+        for k in range(N):
+            conj = Q[k] * np.array([1, -1, -1, -1])
+            dq = np.asarray(rotations.quat_multiply(conj, Q[k + 1]), float).ravel()
+            X[k, 10:13] = 2.0 * dq[1:] / max(dt[k], 1e-9)
+        X[N, 10:13] = X[N - 1, 10:13]
+    m = model.vehicle.mass_kg
+    U = np.repeat(model.u_hover[None, :], N, axis=0)
+    if model.inputs == "thrust":
+        per_rotor = m * np.linalg.norm(f_int, axis=1) / len(model.u_hover)
+        U = np.clip(per_rotor[:, None] * np.ones((1, model.nu)), model.u_lb, model.u_ub)
+    return X, U, np.diff(tau)
+
+
+# ------------------------------------------------------------------------------------------------
+# the problem
+# ------------------------------------------------------------------------------------------------
+def _check_spec(spec: ProblemSpec) -> None:
+    if not spec.waypoints:
+        raise ProblemError(f"{spec.path}: key 'waypoints': expected at least one [[waypoints]] table")
+    if not spec.free_time:
+        raise ProblemError(f"{spec.path}: key 'time': waypoint problems need free = true (passing times are free)")
+    for term, w in spec.objective:
+        if term != "time" and w > 0:
+            raise ProblemError(f"{spec.path}: key 'objective.{term}': waypoint problems support only "
+                               f"objective.time so far (got {term} = {w})")
+    if spec.rotation_rad:
+        raise ProblemError(f"{spec.path}: key 'rotation': not supported together with waypoints")
+    if spec.initial.position_m is None or any(v is None for v in spec.initial.position_m):
+        raise ProblemError(f"{spec.path}: key 'initial.position_m': waypoint problems need a full start position")
+    for w in spec.waypoints:
+        if w.tolerance_m <= PASS_MARGIN_M:
+            raise ProblemError(f"{spec.path}: key 'waypoints.tolerance_m': expected > {PASS_MARGIN_M} m")
+
+
+def reference_step(dt: float) -> float:
+    """The power of two nearest to dt: sigma = dt_k / DT_ref stays near 1 (IPOPT scaling), and the
+    time-scaled step Functions (which contain DT_ref) are the same, so compiled once, for every
+    problem and grid with a similar step."""
+    return float(2.0 ** np.round(np.log2(dt)))
+
+
+def max_thrust_acceleration(model) -> float:
+    veh = model.vehicle
+    return veh.n_rotors * veh.thrust_max_N / veh.mass_kg
+
+
+def point_mass_for(spec: ProblemSpec, model, N: int) -> PointMassResult:
+    """The point-mass minimum-time flight of a waypoint spec (same start, waypoints, tolerances)."""
+    W, tol = waypoint_arrays(spec)
+    v0 = np.zeros(3)  # waypoint problems start at hover or at rest
+    end_v = np.zeros(3) if spec.final.hover else None
+    return solve_point_mass(np.array(spec.initial.position_m, float), W, tol - PASS_MARGIN_M,
+                            max_thrust_acceleration(model), start_velocity=v0, end_velocity=end_v,
+                            gravity=np.array([0.0, 0.0, model.vehicle.gravity_m_s2]), N=N)
+
+
+class WaypointProblem:
+    """Time-scaled transcription + IPOPT solver for a waypoint spec on a given node allocation."""
+
+    def __init__(self, spec: ProblemSpec, model, seg_nodes, dt_ref: float, compiled: bool = True,
+                 ipopt_options: dict | None = None):
+        from .solve import IPOPT_OPTIONS
+        t0 = time.perf_counter()
+        self.spec, self.model, self.dt_ref = spec, model, float(dt_ref)
+        self.seg_nodes = np.asarray(seg_nodes, int)
+        self.pass_nodes = np.cumsum(self.seg_nodes)
+        N = int(self.seg_nodes.sum())
+        self.N = N
+        self.ts_model = time_scaled_model(model, self.dt_ref)
+        tr = Transcription(self.ts_model, N, spec.integrator, spec.substeps, free_time=False,
+                           T_fixed=float(N), compiled=compiled)
+        for builder in constraints.BUILDERS:
+            if builder is not constraints.waypoints:
+                builder(tr, spec)
+        nu = model.nu
+        sigma = tr.U[nu, :]
+        seg_of = np.repeat(np.arange(len(self.seg_nodes)), self.seg_nodes)
+        same = np.nonzero(seg_of[1:] == seg_of[:-1])[0]
+        if same.size:
+            tr.add_constraint("segment_time_equal", sigma[0, same.tolist()] - sigma[0, (same + 1).tolist()], 0.0, 0.0)
+        W, tol = waypoint_arrays(spec)
+        for j, k in enumerate(self.pass_nodes):
+            d = tr.X[0:3, int(k)] - ca.DM(W[j])
+            tr.add_constraint(f"waypoint_{j}", ca.sumsqr(d) / (tol[j] - PASS_MARGIN_M) ** 2, -np.inf, 1.0)
+        total = self.dt_ref * ca.sum2(sigma)
+        tr.add_constraint("time_range", total, spec.time_min_s, spec.time_max_s)
+        tr.add_objective("time", total, 1.0)
+        self.tr = tr
+        parts = tr.nlp_functions()
+        self.lbg, self.ubg = tr.bounds_g()
+        opts = {"grad_f": parts["grad_f"], "jac_g": parts["jac_g"], "hess_lag": parts["hess_lag"],
+                "print_time": False, "error_on_fail": False}
+        opts.update({f"ipopt.{k}": v for k, v in {**IPOPT_OPTIONS, **IPOPT_OVERRIDES,
+                                                   **(ipopt_options or {})}.items()})
+        self.solver = ca.nlpsol(f"ocp_wp_{spec.name}".replace("-", "_"), "ipopt", parts["nlp"], opts)
+        self.build_time = time.perf_counter() - t0
+
+    def pack(self, X: np.ndarray, U: np.ndarray, dt: np.ndarray) -> np.ndarray:
+        """w from states (N+1, nx), inputs (N, nu) and interval lengths (N,), clipped to the bounds."""
+        tr = self.tr
+        w = tr.w0.copy()
+        w[tr.layout.X] = X.T
+        Ue = np.column_stack([U, np.asarray(dt, float) / self.dt_ref])
+        w[tr.layout.U] = Ue.T
+        return np.clip(w, tr.lbw, tr.ubw)
+
+    def unpack(self, w) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        X, Ue, _ = self.tr.layout.unpack(w)
+        return X.T.copy(), Ue[:-1].T.copy(), Ue[-1] * self.dt_ref
+
+    def solve(self, w0: np.ndarray) -> tuple[np.ndarray, dict, float]:
+        t0 = time.perf_counter()
+        r = self.solver(x0=w0, lbx=self.tr.lbw, ubx=self.tr.ubw, lbg=self.lbg, ubg=self.ubg)
+        return np.asarray(r["x"]).ravel(), self.solver.stats(), time.perf_counter() - t0
+
+
+def resample(X: np.ndarray, U: np.ndarray, dt: np.ndarray, old_nodes, new_nodes):
+    """Interpolate a segment-grid solution onto another allocation (same segments)."""
+    old_nodes, new_nodes = np.asarray(old_nodes, int), np.asarray(new_nodes, int)
+    t_old = np.concatenate([[0.0], np.cumsum(dt)])
+    t_pass = np.concatenate([[0.0], t_old[np.cumsum(old_nodes)]])
+    tau, dts = [0.0], []
+    for j, n in enumerate(new_nodes):
+        s = np.arange(1, n + 1) / n
+        tau.extend(t_pass[j] + s * (t_pass[j + 1] - t_pass[j]))
+        dts.extend([(t_pass[j + 1] - t_pass[j]) / n] * n)
+    tau = np.array(tau)
+    Xn = np.column_stack([np.interp(tau, t_old, X[:, i]) for i in range(X.shape[1])])
+    mid = 0.5 * (tau[:-1] + tau[1:])
+    k = np.clip(np.searchsorted(t_old, mid, side="right") - 1, 0, len(U) - 1)
+    return Xn, U[k], np.array(dts)
+
+
+# ------------------------------------------------------------------------------------------------
+# re-simulation and the pass check
+# ------------------------------------------------------------------------------------------------
+_RESIM: dict = {}
+
+
+def resimulate_variable(model, x0, U: np.ndarray, dt: np.ndarray, substeps: int = RESIM_SUBSTEPS):
+    """RK4 of the continuous model (no renormalisation), `substeps` steps per interval of length dt_k.
+    Returns (t_fine, X_fine); X_fine[::substeps] are at the nodes."""
+    from ..integrators import discretise
+    N = U.shape[0]
+    key = (id(model.f), N * substeps)
+    hit = _RESIM.get(key)
+    if hit is None or hit[0] is not model.f:
+        hit = _RESIM[key] = (model.f, discretise(model.f, "rk4", 1).mapaccum(N * substeps))
+    h = np.repeat(np.asarray(dt, float) / substeps, substeps)
+    Xs = np.array(hit[1](np.asarray(x0, float), np.repeat(U, substeps, axis=0).T, h[None, :]))
+    return np.concatenate([[0.0], np.cumsum(h)]), np.column_stack([x0, Xs]).T
+
+
+def _segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray):
+    """Distance from c to each segment [a_i, b_i], and the parameter in [0, 1] of the closest point."""
+    d = b - a
+    L2 = np.maximum(np.einsum("ij,ij->i", d, d), 1e-300)
+    s = np.clip(np.einsum("ij,ij->i", c - a, d) / L2, 0.0, 1.0)
+    return np.linalg.norm(a + s[:, None] * d - c, axis=1), s
+
+
+def check_passes(t: np.ndarray, P: np.ndarray, W: np.ndarray, tol: np.ndarray) -> list[dict]:
+    """For each waypoint in order: does the path (the polyline through samples P at times t) enter
+    its tolerance ball after the previous waypoint's entry? The first such visit gives `closest_m`
+    (closest distance during that visit) and `time_s` (the time of that closest approach).
+    `passed` is False (and the remaining ones are not checked) if it never gets within tolerance.
+    Searching from the earliest entry is what makes the greedy order check exact: if any increasing
+    sequence of passing times exists, this one does."""
+    out, i0 = [], 0
+    for j in range(len(W)):
+        a, b = P[i0:-1], P[i0 + 1:]
+        dist, s = _segment_distance(a, b, W[j])
+        inside = np.nonzero(dist <= tol[j])[0]
+        if inside.size == 0:
+            out.append({"index": j, "passed": False, "time_s": None, "closest_m": float(dist.min()),
+                        "tolerance_m": float(tol[j])})
+            for jj in range(j + 1, len(W)):
+                out.append({"index": jj, "passed": False, "time_s": None, "closest_m": None,
+                            "tolerance_m": float(tol[jj])})
+            return out
+        i = inside[0]
+        # the closest approach while still in the ball's vicinity (until the path leaves it)
+        leave = np.nonzero(dist[i:] > tol[j])[0]
+        stop = i + (leave[0] if leave.size else dist.size - i)
+        kbest = i + int(np.argmin(dist[i:stop]))
+        tt = t[i0 + kbest] + s[kbest] * (t[i0 + kbest + 1] - t[i0 + kbest])
+        out.append({"index": j, "passed": True, "time_s": float(tt), "closest_m": float(dist[kbest]),
+                    "tolerance_m": float(tol[j])})
+        i0 = i0 + i
+    return out
+
+
+def lap_times(spec: ProblemSpec, pass_times: np.ndarray) -> list[float]:
+    """Times between consecutive passes of the same waypoint position (one per repeated gate)."""
+    W, _ = waypoint_arrays(spec)
+    laps = []
+    for j in range(len(W)):
+        prev = [i for i in range(j) if np.allclose(W[i], W[j])]
+        if prev:
+            laps.append(float(pass_times[j] - pass_times[prev[-1]]))
+    return laps
+
+
+# ------------------------------------------------------------------------------------------------
+# solve
+# ------------------------------------------------------------------------------------------------
+@dataclasses.dataclass
+class WaypointSolution:
+    """A waypoint solve: the `Solution` (helper-4's, on the non-uniform grid), the pass report on
+    the re-simulated path, the point-mass bound, node allocation and per-stage figures."""
+
+    solution: Solution
+    passes: list
+    pass_times_s: np.ndarray  # at the nodes k_j
+    lap_times_s: list
+    point_mass: PointMassResult
+    segment_nodes: np.ndarray
+    stages: list  # per solve stage: dict(kind, seconds, iterations, status, final_time_s)
+    total_time_s: float  # wall time of everything (point mass, builds, solves)
+
+    @property
+    def all_passed(self) -> bool:
+        return all(p["passed"] for p in self.passes)
+
+    @property
+    def final_time_s(self) -> float:
+        return self.solution.final_time_s
+
+    @property
+    def iterations(self) -> int:
+        return sum(s["iterations"] for s in self.stages if s["kind"] == "full")
+
+
+def _energy_J(model, U, dt) -> float:
+    from .objectives import rotor_power
+    u = ca.SX.sym("u", model.nu)
+    power = ca.Function("power", [u], [rotor_power(model, u)])
+    return float(np.dot(np.array(power.map(U.shape[0])(U.T)).ravel(), dt))
+
+
+def solve_waypoints(spec: ProblemSpec | str, *, intervals: int | None = None, refine: bool = True,
+                    compiled: bool = True, ipopt_options: dict | None = None) -> WaypointSolution:
+    """Minimum-time flight through the spec's waypoints (see the module docstring)."""
+    t_start = time.perf_counter()
+    if not isinstance(spec, ProblemSpec):
+        spec = load_problem(spec)
+    if intervals is not None:
+        spec = spec.with_changes(intervals=int(intervals))
+    _check_spec(spec)
+    N = spec.intervals
+    M = len(spec.waypoints)
+    if N < M * MIN_INTERVALS_PER_SEGMENT:
+        raise ProblemError(f"{spec.path}: key 'grid.intervals': expected >= {M * MIN_INTERVALS_PER_SEGMENT} "
+                           f"({MIN_INTERVALS_PER_SEGMENT} per waypoint), got {N}")
+    model = build_model(load_vehicle(spec.vehicle), spec.model, spec.inputs)
+    stages = []
+    t0 = time.perf_counter()
+    pm = point_mass_for(spec, model, N)
+    stages.append({"kind": "point_mass", "seconds": time.perf_counter() - t0, "iterations": pm.iterations,
+                   "status": pm.status, "final_time_s": pm.total_time})
+    if not pm.success:
+        raise ProblemError(f"{spec.path}: the point-mass guess did not solve ({pm.status}); "
+                           "are the waypoints reachable?")
+    yaw0 = (spec.initial.euler_rad[2] if spec.initial.euler_rad and spec.initial.euler_rad[2] is not None else 0.0)
+    nodes = allocate_nodes(pm.segment_times, N, MIN_INTERVALS_PER_SEGMENT)
+    dt_ref = reference_step(pm.total_time / N)
+    X, U, dt = guess_from_point_mass(model, pm, nodes, yaw0)
+    rounds = 2 if refine else 1
+    for r in range(rounds):
+        prob = WaypointProblem(spec, model, nodes, dt_ref, compiled, ipopt_options)
+        w, stats, secs = prob.solve(prob.pack(X, U, dt))
+        X, U, dt = prob.unpack(w)
+        stages.append({"kind": "full", "seconds": secs, "build_s": prob.build_time,
+                       "iterations": int(stats.get("iter_count", 0)), "status": stats.get("return_status"),
+                       "final_time_s": float(dt.sum())})
+        if r + 1 < rounds:
+            seg_T = np.diff(np.concatenate([[0.0], np.cumsum(dt)[prob.pass_nodes - 1]]))
+            new = allocate_nodes(seg_T, N, MIN_INTERVALS_PER_SEGMENT)
+            if np.array_equal(new, nodes):
+                break
+            X, U, dt = resample(X, U, dt, nodes, new)
+            if model.attitude == "quaternion":
+                X[:, 6:10] /= np.linalg.norm(X[:, 6:10], axis=1, keepdims=True)
+            nodes = new
+    from .solve import SOLVED_STATUSES
+    status = stats.get("return_status", "unknown")
+    t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
+    t_fine, X_fine = resimulate_variable(model, X[0], U, dt)
+    W, tol = waypoint_arrays(spec)
+    passes = check_passes(t_fine, X_fine[:, 0:3], W, tol)
+    it = stats.get("iterations", {})
+    sol = Solution(
+        problem=spec.name, model_file=str(model.vehicle.path), attitude=model.attitude,
+        state_names=tuple(model.state_names), input_names=tuple(model.input_names),
+        t=t_nodes, X=X, U=U, rotor_thrust_N=np.array(model.rotor_thrust.map(len(U))(U.T)).T,
+        u_lb=model.u_lb, u_ub=model.u_ub, thrust_limits_N=(model.vehicle.thrust_min_N, model.vehicle.thrust_max_N),
+        objective=float(dt.sum()), objective_terms={"time": float(dt.sum())}, energy_J=_energy_J(model, U, dt),
+        success=status in SOLVED_STATUSES, return_status=status,
+        iterations=sum(s["iterations"] for s in stages if s["kind"] == "full"),
+        solve_time_s=time.perf_counter() - t_start, build_time_s=sum(s.get("build_s", 0.0) for s in stages),
+        history={k: list(it.get(k, [])) for k in ("obj", "inf_pr", "inf_du", "mu")},
+        resim_t=t_fine, resim_X=X_fine,
+        max_resimulation_error_m=max_position_error(X, X_fine, RESIM_SUBSTEPS),
+        waypoints=spec.waypoints, obstacles=spec.obstacles)
+    pass_t = t_nodes[prob.pass_nodes]
+    return WaypointSolution(solution=sol, passes=passes, pass_times_s=pass_t, lap_times_s=lap_times(spec, pass_t),
+                            point_mass=pm, segment_nodes=nodes, stages=stages,
+                            total_time_s=time.perf_counter() - t_start)

@@ -1,0 +1,200 @@
+"""Waypoint flights: point-mass analytic optimum, the pass check, and full-model waypoint solves
+checked on the re-simulated path (quadopt.ocp.pointmass, quadopt.ocp.waypoints)."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from quadopt.errors import ProblemError
+from quadopt.ocp.pointmass import allocate_nodes, bang_bang_time, solve_point_mass
+from quadopt.ocp.spec import load_problem, parse_problem
+from quadopt.ocp.waypoints import (PASS_MARGIN_M, check_passes, max_thrust_acceleration, solve_waypoints,
+                                   waypoint_arrays, waypoint_builder)
+
+G = 9.80665
+
+
+# ---- point mass -----------------------------------------------------------------------------------
+def test_point_mass_rest_to_rest_without_gravity_is_bang_bang():
+    """|a| <= 5 m/s^2, 10 m rest to rest: T* = 2 sqrt(D / a); the switch is mid-flight, so an even
+    grid represents the optimum exactly."""
+    r = solve_point_mass([0, 0, 0], [[6.0, 8.0, 0.0]], [0.0], 5.0, gravity=[0, 0, 0],
+                         end_velocity=[0, 0, 0], N=40)
+    assert r.success
+    assert r.total_time == pytest.approx(bang_bang_time(10.0, 5.0, 5.0), rel=1e-6)
+    assert r.total_time == pytest.approx(2 * np.sqrt(10.0 / 5.0), rel=1e-6)
+    # bang-bang: the thrust saturates everywhere
+    np.testing.assert_allclose(np.linalg.norm(r.f, axis=1), 5.0, rtol=1e-5)
+
+
+def test_point_mass_vertical_climb_matches_analytic_time():
+    """Climb 10 m under gravity with |f| <= a_max: up at a_max - g, braking at a_max + g (thrust
+    pointing down is allowed for a point mass). Within 0.5 % at N = 100 (the switch falls between
+    nodes)."""
+    a = 27.7
+    r = solve_point_mass([0, 0, 0], [[0, 0, -10.0]], [0.0], a, end_velocity=[0, 0, 0], N=100)
+    T = bang_bang_time(10.0, a - G, a + G)
+    assert r.success
+    assert T <= r.total_time <= 1.005 * T
+
+
+def test_point_mass_tolerance_makes_it_faster_and_passes_within_it():
+    W = np.array([[5.0, 0, 0], [5.0, 5.0, -2.0], [0.0, 5.0, 0.0]])
+    exact = solve_point_mass([0, 0, 0], W, [0.0] * 3, 20.0, N=90)
+    loose = solve_point_mass([0, 0, 0], W, [0.5] * 3, 20.0, N=90)
+    assert exact.success and loose.success
+    assert loose.total_time < exact.total_time
+    d = np.linalg.norm(loose.p[loose.pass_nodes] - W, axis=1)
+    assert np.all(d <= 0.5 + 1e-6)
+    np.testing.assert_allclose(exact.p[exact.pass_nodes], W, atol=1e-7)
+
+
+def test_allocate_nodes():
+    n = allocate_nodes([1.0, 3.0, 0.0, 6.0], 50, 2)
+    assert n.sum() == 50 and n.min() >= 2
+    assert n[2] == 2 and n[3] > n[1] > n[0]
+    with pytest.raises(ValueError):
+        allocate_nodes([1, 1, 1], 5, 2)
+
+
+# ---- the pass check -------------------------------------------------------------------------------
+def test_check_passes_between_samples_and_order():
+    t = np.array([0.0, 1.0, 2.0])
+    P = np.array([[-1.0, 0.2, 0.0], [1.0, 0.2, 0.0], [1.0, 5.0, 0.0]])
+    W = np.array([[0.0, 0.0, 0.0], [1.0, 4.0, 0.0]])
+    r = check_passes(t, P, W, np.array([0.3, 0.3]))
+    # both samples of the first leg are 1 m away, the chord passes at 0.2 m: it is a pass
+    assert r[0]["passed"] and r[0]["closest_m"] == pytest.approx(0.2)
+    assert r[0]["time_s"] == pytest.approx(0.5)
+    assert r[1]["passed"]
+    # tighter than the closest approach: missed
+    assert not check_passes(t, P, W, np.array([0.19, 0.3]))[0]["passed"]
+    # the same waypoints in the reverse order are not passed in order
+    r = check_passes(t, P, W[::-1], np.array([0.3, 0.3]))
+    assert r[0]["passed"] and not r[1]["passed"]
+
+
+def test_waypoint_builder_errors():
+    assert waypoint_builder([{"position_m": [1, 2, 3], "tolerance_m": 0.2}], "p.toml")[0].tolerance_m == 0.2
+    for bad, key in (([{"position_m": [1, 2]}], "waypoints[0].position_m"),
+                     ([{"position_m": [1, 2, 3], "tol": 0.1}], "waypoints[0].tol"),
+                     ([{"position_m": [1, 2, 3], "tolerance_m": 0.0}], "waypoints[0].tolerance_m"),
+                     ({"position_m": [1, 2, 3]}, "waypoints")):
+        with pytest.raises(ProblemError, match=re.escape(f"p.toml: key '{key}'")):
+            waypoint_builder(bad, "p.toml")
+
+
+# ---- full model -----------------------------------------------------------------------------------
+SHORT = {
+    "schema_version": 1, "name": "gates", "description": "four gates at varied heights",
+    "vehicle": "fpv250", "model": "quaternion", "inputs": "thrust",
+    "grid": {"intervals": 60, "integrator": "rk4", "substeps": 2},
+    "time": {"free": True, "guess_s": 3.0, "min_s": 0.2, "max_s": 30.0},
+    "objective": {"time": 1.0},
+    "initial": {"hover": True, "position_m": [0.0, 0.0, -1.0], "yaw_deg": 0.0},
+    "bounds": {"p_deg": [-600.0, 600.0], "q_deg": [-600.0, 600.0], "r_deg": [-200.0, 200.0]},
+    "waypoints": [{"position_m": [4.0, 1.0, -2.0], "tolerance_m": 0.3},
+                  {"position_m": [6.0, 4.0, -1.0], "tolerance_m": 0.3},
+                  {"position_m": [2.0, 6.0, -2.5], "tolerance_m": 0.3},
+                  {"position_m": [-1.0, 3.0, -1.5], "tolerance_m": 0.3}],
+}
+
+
+@pytest.fixture(scope="module")
+def short_solution():
+    spec = parse_problem(SHORT, "<test gates>")
+    # in the VM: no compile in the default test run
+    return spec, solve_waypoints(spec, compiled=False)
+
+
+def test_short_problem_passes_every_waypoint_on_the_resimulated_path(short_solution):
+    spec, r = short_solution
+    sol = r.solution
+    assert sol.success, sol.return_status
+    assert sol.max_resimulation_error_m < 0.01
+    W, tol = waypoint_arrays(spec)
+    passes = check_passes(sol.resim_t, sol.resim_X[:, 0:3], W, tol)
+    assert all(p["passed"] for p in passes), passes
+    times = [p["time_s"] for p in passes]
+    assert np.all(np.diff(times) > 0)
+    # the nodes assigned to the waypoints are inside the (margin-reduced) tolerance, and the passes
+    # happen close to those node times
+    node_d = np.linalg.norm(sol.X[np.cumsum(r.segment_nodes), 0:3] - W, axis=1)
+    assert np.all(node_d <= tol - PASS_MARGIN_M + 1e-6)
+    assert np.all(np.abs(np.array(times) - r.pass_times_s) < 0.1)
+
+
+def test_short_problem_miss_is_detected(short_solution):
+    """The check can fail: move one waypoint 0.5 m off the flown path and it is reported missed."""
+    spec, r = short_solution
+    sol = r.solution
+    W, tol = waypoint_arrays(spec)
+    k = np.cumsum(r.segment_nodes)[1]
+    v = sol.resim_X[k * 32, 0:3] - sol.resim_X[k * 32 - 1, 0:3]
+    off = np.cross(v, [0, 0, 1.0])
+    W2 = W.copy()
+    W2[1] = W[1] + 0.5 * off / np.linalg.norm(off)
+    passes = check_passes(sol.resim_t, sol.resim_X[:, 0:3], W2, tol)
+    assert passes[0]["passed"] and not passes[1]["passed"]
+
+
+def test_short_problem_quaternion_norm_and_point_mass_bound(short_solution):
+    spec, r = short_solution
+    sol = r.solution
+    q = sol.X[:, 6:10]
+    assert np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0)) < 1e-6
+    # a point mass with the same maximum acceleration and the full tolerance, on a fine grid, is a
+    # lower bound on the quadrotor's time
+    W, tol = waypoint_arrays(spec)
+    from quadopt.dynamics import build_model
+    from quadopt.vehicle import load_vehicle
+    a_max = max_thrust_acceleration(build_model(load_vehicle("fpv250"), "quaternion", "thrust"))
+    pm = solve_point_mass(np.array(spec.initial.position_m), W, tol, a_max, N=8 * spec.intervals)
+    assert pm.success
+    assert sol.final_time_s >= pm.total_time
+    # and not absurdly far above it (a poor local optimum would be)
+    assert sol.final_time_s <= 1.3 * pm.total_time
+
+
+def test_waypoint_problem_rejects_unsupported_objective():
+    spec = parse_problem({**SHORT, "objective": {"time": 1.0, "energy": 0.1}}, "<test>")
+    with pytest.raises(ProblemError, match="objective.energy"):
+        solve_waypoints(spec, compiled=False)
+
+
+# ---- the shipped circuit (slow: a compile of the step Functions and two grids) ---------------------
+@pytest.fixture(scope="module")
+def circuit():
+    spec = load_problem("circuit")
+    return spec, solve_waypoints(spec)
+
+
+@pytest.mark.slow
+def test_circuit_passes_every_waypoint_in_order(circuit):
+    spec, r = circuit
+    assert len(spec.waypoints) >= 15
+    assert len(r.lap_times_s) >= len(spec.waypoints) // 2  # at least two laps of repeated gates
+    assert r.solution.success
+    assert r.solution.max_resimulation_error_m < 0.01
+    assert r.all_passed, r.passes
+    assert np.max(np.abs(np.linalg.norm(r.solution.X[:, 6:10], axis=1) - 1.0)) < 1e-6
+
+
+@pytest.mark.slow
+def test_circuit_no_faster_than_point_mass_bound(circuit):
+    spec, r = circuit
+    W, tol = waypoint_arrays(spec)
+    pm = solve_point_mass(np.array(spec.initial.position_m), W, tol, 4 * 2.35359 / 0.340, N=8 * spec.intervals)
+    assert pm.success and r.final_time_s >= pm.total_time
+
+
+@pytest.mark.slow
+def test_circuit_finer_grid_is_within_one_percent(circuit):
+    spec, r = circuit
+    fine = solve_waypoints(spec, intervals=4 * spec.intervals)
+    assert fine.solution.success and fine.all_passed
+    assert r.final_time_s <= 1.01 * fine.final_time_s
+    assert r.lap_times_s[-1] <= 1.01 * fine.lap_times_s[-1]
