@@ -9,6 +9,7 @@ velocity, rates and the physical attitude are continuous across a switch.
 
 from __future__ import annotations
 
+import collections
 import functools
 import math
 import os
@@ -167,22 +168,10 @@ def simulate(model: Model, x0, duration_s: float, step_s: float, inputs=None, fe
     u_seq = _input_schedule(model, inputs, t[:-1])
 
     use_switching = switching and model.attitude == "euler123"
-    step = _switching_step(model, method, substeps) if use_switching else discretise(model.f, method, substeps)
-    nz = model.nx + (1 if use_switching else 0)
-    z = ca.SX.sym("z", nz)
-    uk = ca.SX.sym("uk", model.nu)
-    tk = ca.SX.sym("tk")
-    u_applied = feedback(z[:model.nx], tk) if feedback is not None else uk
-    one = ca.Function("advance", [z, uk, tk], [step(z, u_applied, step_s), u_applied])
-    # mapaccum feeds output 0 back as input 0 and stacks every output over the steps.
-    loop = one.mapaccum("rollout", n_steps)
-    if compiled:
-        from .codegen import compile_function
-
-        loop = compile_function(loop, derivatives="none")
+    loop = _rollout(model, method, substeps, n_steps, use_switching, feedback, compiled)
     z0 = np.append(x0, 0.0) if use_switching else x0
-    z_all, u_all = loop(z0, u_seq.T, t[:-1])
-    z_all = np.hstack([z0[:, None], np.array(z_all)]).T
+    z_all, u_all = loop(z0, u_seq.T, t[:-1], step_s)
+    z_all = np.hstack([z0[:, None], z_all.full()]).T
     if use_switching:
         sequence = np.where(z_all[:, -1] > 0.5, "121", "123")
         x_all = z_all[:, :-1]
@@ -190,8 +179,38 @@ def simulate(model: Model, x0, duration_s: float, step_s: float, inputs=None, fe
         default = {"euler123": "123", "euler121": "121"}.get(model.attitude, "")
         sequence = np.full(n_steps + 1, default)
         x_all = z_all
-    return Trajectory(t=t, x=x_all, u=np.array(u_all).T, state_names=model.state_names,
+    return Trajectory(t=t, x=x_all, u=u_all.full().T, state_names=model.state_names,
                       input_names=model.input_names, sequence=sequence)
+
+
+_ROLLOUTS: collections.OrderedDict = collections.OrderedDict()  # small LRU of built loops
+
+
+def _rollout(model: Model, method: str, substeps: int, n_steps: int, use_switching: bool, feedback,
+             compiled: bool) -> ca.Function:
+    """The whole simulation loop as one Function (z0, U, t, h) -> (Z, U_applied), built once per
+    model and settings (kept in a small LRU; the key holds the model so its id stays unique)."""
+    key = (id(model), method, substeps, n_steps, use_switching, id(feedback), compiled)
+    if key in _ROLLOUTS:
+        _ROLLOUTS.move_to_end(key)
+        return _ROLLOUTS[key][0]
+    step = _switching_step(model, method, substeps) if use_switching else discretise(model.f, method, substeps)
+    z = ca.SX.sym("z", model.nx + (1 if use_switching else 0))
+    uk = ca.SX.sym("uk", model.nu)
+    tk = ca.SX.sym("tk")
+    h = ca.SX.sym("h")
+    u_applied = feedback(z[:model.nx], tk) if feedback is not None else uk
+    one = ca.Function("advance", [z, uk, tk, h], [step(z, u_applied, h), u_applied])
+    # mapaccum feeds output 0 back as input 0 and stacks every output over the steps; h is shared.
+    loop = one.mapaccum("rollout", n_steps, [0], [0])
+    if compiled:
+        from .codegen import compile_function
+
+        loop = compile_function(loop, derivatives="none")
+    _ROLLOUTS[key] = (loop, model, feedback)
+    if len(_ROLLOUTS) > 16:
+        _ROLLOUTS.popitem(last=False)
+    return loop
 
 
 def _input_schedule(model: Model, inputs, times: np.ndarray) -> np.ndarray:
