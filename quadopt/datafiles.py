@@ -6,14 +6,15 @@ import os
 import tomllib
 from pathlib import Path
 
-REPO_ROOT = Path(__file__).resolve().parent.parent
+PACKAGE_DIR = Path(__file__).resolve().parent  # a wheel holds quadopt/models, quadopt/problems
+REPO_ROOT = PACKAGE_DIR.parent  # a checkout (editable install) holds models/, problems/
 
 
 def search_dirs(env_var: str, subdir: str) -> list[Path]:
     """Folders searched for `NAME.toml`: those in $env_var (os.pathsep-separated), ./subdir, then the
-    repository's subdir (for editable installs), without repeats."""
+    installed package's copy and the repository's subdir, without repeats or missing folders."""
     dirs = [Path(p) for p in os.environ.get(env_var, "").split(os.pathsep) if p]
-    dirs += [Path.cwd() / subdir, REPO_ROOT / subdir]
+    dirs += [Path.cwd() / subdir, PACKAGE_DIR / subdir, REPO_ROOT / subdir]
     seen, unique = set(), []
     for d in dirs:
         if d.resolve() not in seen:
