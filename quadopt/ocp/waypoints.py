@@ -14,8 +14,10 @@ through the relaxation. Here instead:
 * N_j comes from a point-mass minimum-time solve (`quadopt.ocp.pointmass`, the same segment
   formulation, < 1 s) proportionally to its segment times, and that solve is also the initial guess
   (positions, velocities, attitude from the thrust direction, rotor thrust from its magnitude);
-* after a first solve the nodes are re-allocated proportionally to the full model's segment times
-  and the problem is solved again from the interpolated first solution (`refine`).
+* optionally (`refine=True`, off by default) the nodes are re-allocated proportionally to the full
+  model's segment times and the problem is solved again from the interpolated first solution; it is
+  kept only if it solves and is faster. Measured: it gains about 0.1 % on the circuit, and on one
+  grid (N = 240) IPOPT did not converge from the interpolated point, so it is not the default.
 
 No progress variables, no complementarity, no relaxation: the NLP is as smooth and small as a
 free-time hop with M - 1 extra scalars; the only combinatorial choice (which node passes which gate)
@@ -58,6 +60,7 @@ PASS_MARGIN_M = 0.02  # NLP tolerance = tol - margin: absorbs a re-simulation er
 MIN_INTERVALS_PER_SEGMENT = 3
 SIGMA_BOUNDS = (0.02, 50.0)  # interval length / DT_ref
 RESIM_SUBSTEPS = 32
+REFINE_MAX_ITER = 300  # the re-allocated solve (optional) gives up early; the first solve is kept
 # IPOPT: helper-4's settings (quadopt.ocp.solve.IPOPT_OPTIONS) with the adaptive barrier, which on
 # the circuit needs fewer iterations than monotone (measured, see the module's bench).
 IPOPT_OVERRIDES = {"mu_strategy": "adaptive"}
@@ -406,7 +409,7 @@ def _energy_J(model, U, dt) -> float:
     return float(np.dot(np.array(power.map(U.shape[0])(U.T)).ravel(), dt))
 
 
-def solve_waypoints(spec: ProblemSpec | str, *, intervals: int | None = None, refine: bool = True,
+def solve_waypoints(spec: ProblemSpec | str, *, intervals: int | None = None, refine: bool = False,
                     compiled: bool = True, ipopt_options: dict | None = None) -> WaypointSolution:
     """Minimum-time flight through the spec's waypoints (see the module docstring)."""
     t_start = time.perf_counter()
@@ -433,14 +436,20 @@ def solve_waypoints(spec: ProblemSpec | str, *, intervals: int | None = None, re
     nodes = allocate_nodes(pm.segment_times, N, MIN_INTERVALS_PER_SEGMENT)
     dt_ref = reference_step(pm.total_time / N)
     X, U, dt = guess_from_point_mass(model, pm, nodes, yaw0)
+    from .solve import SOLVED_STATUSES
     rounds = 2 if refine else 1
+    best = None
     for r in range(rounds):
-        prob = WaypointProblem(spec, model, nodes, dt_ref, compiled, ipopt_options)
+        opts = ipopt_options if r == 0 else {"max_iter": REFINE_MAX_ITER, **(ipopt_options or {})}
+        prob = WaypointProblem(spec, model, nodes, dt_ref, compiled, opts)
         w, stats, secs = prob.solve(prob.pack(X, U, dt))
         X, U, dt = prob.unpack(w)
+        ok = stats.get("return_status") in SOLVED_STATUSES
         stages.append({"kind": "full", "seconds": secs, "build_s": prob.build_time,
                        "iterations": int(stats.get("iter_count", 0)), "status": stats.get("return_status"),
-                       "final_time_s": float(dt.sum())})
+                       "final_time_s": float(dt.sum()), "kept": False})
+        if best is None or (ok and float(dt.sum()) < best[0]) or not best[1]:
+            best = (float(dt.sum()), ok, prob, stats, X, U, dt, nodes, len(stages) - 1)
         if r + 1 < rounds:
             seg_T = np.diff(np.concatenate([[0.0], np.cumsum(dt)[prob.pass_nodes - 1]]))
             new = allocate_nodes(seg_T, N, MIN_INTERVALS_PER_SEGMENT)
@@ -450,7 +459,9 @@ def solve_waypoints(spec: ProblemSpec | str, *, intervals: int | None = None, re
             if model.attitude == "quaternion":
                 X[:, 6:10] /= np.linalg.norm(X[:, 6:10], axis=1, keepdims=True)
             nodes = new
-    from .solve import SOLVED_STATUSES
+    # the re-allocated solve is kept only if it solved and is faster (else the first one is)
+    _, _, prob, stats, X, U, dt, nodes, i_best = best
+    stages[i_best]["kept"] = True
     status = stats.get("return_status", "unknown")
     t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
     t_fine, X_fine = resimulate_variable(model, X[0], U, dt)
