@@ -6,7 +6,6 @@ import json
 import sys
 from pathlib import Path
 
-from ..errors import ProblemError
 
 _STATUS_HELP = {
     "Maximum_Iterations_Exceeded": "IPOPT hit its iteration limit",
@@ -55,8 +54,6 @@ def _solve(args) -> int:
     from ..ocp.solve import build_problem
     from ..ocp.spec import load_problem
 
-    if args.solver == "fatrop":
-        raise ProblemError("--solver fatrop: not available yet (the free final time couples all stages); use ipopt")
     spec = load_problem(args.problem)
     progress = not args.json
     prob = build_problem(spec, intervals=args.intervals, vehicle=args.model, solver=args.solver,

@@ -42,7 +42,7 @@ IPOPT_OPTIONS = {
     "sb": "yes",
 }
 SOLVED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
-SOLVERS = ("ipopt",)
+SOLVERS = ("ipopt", "fatrop")
 PROGRESS_AFTER_S = 2.0
 
 
@@ -160,8 +160,11 @@ _OPTIMUM_CACHE: dict = {}
 
 def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehicle: str | None = None,
                   solver: str = "ipopt", progress: bool = False, ipopt_options: dict | None = None,
-                  compiled: bool = True, cache: bool = True) -> Problem:
-    """Model + transcription + solver for a spec (a ProblemSpec, a problem name or a file)."""
+                  fatrop_options: dict | None = None, compiled: bool = True, cache: bool = True) -> Problem:
+    """Model + transcription + solver for a spec (a ProblemSpec, a problem name or a file).
+
+    `solver="fatrop"` gives a `quadopt.ocp.fatrop.FatropProblem` (same interface; no progress line);
+    problems that do not fit fatrop's stage structure raise ProblemError."""
     if not isinstance(spec, ProblemSpec):
         spec = load_problem(spec)
     if solver not in SOLVERS:
@@ -175,10 +178,24 @@ def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehi
         changes["vehicle"] = str(vehicle)
     if changes:
         spec = spec.with_changes(**changes)
-    key = (spec, solver, progress, tuple(sorted((ipopt_options or {}).items())), compiled)
+    key = (spec, solver, progress, tuple(sorted((ipopt_options or {}).items())),
+           tuple(sorted((fatrop_options or {}).items())), compiled)
     if cache and key in _PROBLEM_CACHE:
         return _PROBLEM_CACHE[key]
     t0 = time.perf_counter()
+    model, tr = build_transcription(spec, compiled)
+    if solver == "fatrop":
+        from .fatrop import FatropProblem
+        prob = FatropProblem(spec, model, tr, fatrop_options, time.perf_counter() - t0)
+    else:
+        prob = Problem(spec, model, tr, solver, progress, ipopt_options, time.perf_counter() - t0)
+    if cache:
+        _PROBLEM_CACHE[key] = prob
+    return prob
+
+
+def build_transcription(spec: ProblemSpec, compiled: bool = True) -> tuple:
+    """(model, Transcription) of a spec: bounds, every builder, the objectives and the guess; no solver."""
     veh = load_vehicle(spec.vehicle)
     model = build_model(veh, spec.model, spec.inputs)
     T_fixed = None
@@ -191,10 +208,7 @@ def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehi
         builder(tr, spec)
     objectives.add_objectives(tr, spec)
     guess.initial_guess(tr, spec)
-    prob = Problem(spec, model, tr, solver, progress, ipopt_options, time.perf_counter() - t0)
-    if cache:
-        _PROBLEM_CACHE[key] = prob
-    return prob
+    return model, tr
 
 
 def _fixed_from(spec: ProblemSpec, compiled: bool) -> float:

@@ -151,15 +151,14 @@ class _Scatter:
         cat = lambda parts: np.concatenate(parts) if parts else np.zeros(0, int)
         r, c, s = cat(self.rows), cat(self.cols), cat(self.scale).astype(float) if self.scale else np.zeros(0)
         cr, cc, cv = cat(self.const_rows), cat(self.const_cols), cat(self.const_vals)
-        keep = s != 0
-        key_all = np.concatenate([c * self.nrow + r, cc * self.nrow + cr])
+        n_var = r.size
+        cols = np.nonzero(s != 0)[0]  # entries scaled by 0 are not even structural nonzeros
+        key_all = np.concatenate([c[cols] * self.nrow + r[cols], cc * self.nrow + cr])
         uniq, inv = np.unique(key_all, return_inverse=True)
         sp = ca.Sparsity.triplet(self.nrow, self.ncol, (uniq % self.nrow).tolist(),
                                  (uniq // self.nrow).tolist())
-        n_var = r.size
-        inv_var, inv_const = inv[:n_var], inv[n_var:]
-        cols = np.nonzero(keep)[0]
-        A = ca.DM(ca.Sparsity.triplet(uniq.size, n_var, inv_var[cols].tolist(), cols.tolist()),
+        inv_var, inv_const = inv[:cols.size], inv[cols.size:]
+        A = ca.DM(ca.Sparsity.triplet(uniq.size, n_var, inv_var.tolist(), cols.tolist()),
                   s[cols])
         b = np.zeros(uniq.size)
         np.add.at(b, inv_const, cv)
