@@ -3,9 +3,13 @@
 - `hop`: the DESIGN §5 hop (N = 100) solved with a warm compile cache (median of RUNS solves of the
   same built problem, from the default guess), against the plain-Opti baseline of DESIGN §5 built
   and solved in the same process (median of RUNS), and their ratio.
+- `hop-fatrop`: the same hop solved by fatrop (`--solver fatrop`), against the same baseline (built
+  once per process and shared).
 - `hop-cold`: the first solve in a fresh process with an empty compile cache (compilation included).
 
-Reproduce: `python -c "from quadopt.bench_ocp import run; run()"` (or `quadopt bench` once wired).
+Reproduce: `python -m quadopt.bench_ocp [hop hop-fatrop hop-cold]` or `quadopt bench hop hop-fatrop`.
+The machine has 2 cores: anything else running (a compile, a test run) inflates every figure, the
+baseline's too; the ratio is the more stable number.
 """
 
 from __future__ import annotations
@@ -67,10 +71,22 @@ def plain_opti_hop(N: int = 100):
     return run
 
 
-def bench_hop():
+_BASELINE: dict = {}
+
+
+def baseline_opti_hop():
+    """The plain-Opti baseline, built and timed once per process (median of 3), shared by every
+    benchmark that quotes a ratio against it."""
+    if not _BASELINE:
+        t_base, (T_base, it_base) = _median(plain_opti_hop(), runs=3)
+        _BASELINE.update(time=t_base, T=T_base, iterations=it_base)
+    return _BASELINE
+
+
+def _bench_hop(solver: str, key: str):
     from .ocp import build_problem
 
-    prob = build_problem("hop")
+    prob = build_problem("hop", solver=solver)
     prob.solve()  # warm-up: compile cache, MUMPS symbolic analysis
 
     def ours():
@@ -78,15 +94,27 @@ def bench_hop():
         return s.solve_time_s, s
 
     t_ours, sol = _median(ours)
-    base = plain_opti_hop()
-    t_base, (T_base, it_base) = _median(base, runs=3)
+    base = baseline_opti_hop()
     return [
-        {"name": "ocp.hop.solve", "value": t_ours, "unit": "s",
-         "note": f"median of {RUNS} warm solves, N=100, {sol.iterations} iterations, T*={sol.final_time_s:.5f} s, goal <= 0.25 s"},
-        {"name": "ocp.hop.baseline_opti", "value": t_base, "unit": "s",
-         "note": f"plain Opti (DESIGN §5), median of 3, {it_base} iterations, T*={T_base:.5f} s"},
-        {"name": "ocp.hop.speedup", "value": t_base / t_ours, "unit": "x", "note": "baseline / ours, goal >= 10"},
+        {"name": f"ocp.{key}.solve", "value": t_ours, "unit": "s",
+         "note": f"{solver}: median of {RUNS} warm solves, N=100, {sol.iterations} iterations, "
+                 f"T*={sol.final_time_s:.5f} s, goal <= 0.25 s"},
+        {"name": f"ocp.{key}.baseline_opti", "value": base["time"], "unit": "s",
+         "note": f"plain Opti + IPOPT (DESIGN §5), same process, median of 3, {base['iterations']} iterations, "
+                 f"T*={base['T']:.5f} s"},
+        {"name": f"ocp.{key}.speedup", "value": base["time"] / t_ours, "unit": "x",
+         "note": "baseline / ours, goal >= 10"},
     ]
+
+
+def bench_hop():
+    """hop N=100, IPOPT, warm compile cache, vs the plain-Opti baseline in the same process"""
+    return _bench_hop("ipopt", "hop")
+
+
+def bench_hop_fatrop():
+    """hop N=100, fatrop (stage-wise), warm compile cache, vs the same plain-Opti baseline"""
+    return _bench_hop("fatrop", "hop_fatrop")
 
 
 _COLD_SCRIPT = """
@@ -102,6 +130,7 @@ print(json.dumps({"build": t1 - t0, "solve": sol.solve_time_s, "total": t2 - t0,
 
 
 def bench_hop_cold():
+    """hop N=100: first solve in a fresh process with an empty compile cache"""
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, QUADOPT_CACHE_DIR=cache)
         out = subprocess.run([sys.executable, "-c", _COLD_SCRIPT], env=env, capture_output=True, text=True,
@@ -111,7 +140,7 @@ def bench_hop_cold():
              "note": f"fresh process, empty compile cache: build+compile {r['build']:.1f} s, solve {r['solve']:.3f} s; goal <= 20 s"}]
 
 
-BENCHMARKS = {"hop": bench_hop, "hop-cold": bench_hop_cold}
+BENCHMARKS = {"hop": bench_hop, "hop-fatrop": bench_hop_fatrop, "hop-cold": bench_hop_cold}
 
 
 def run(names=None):

@@ -265,11 +265,12 @@ class Stagewise:
         n_rest = g_rest.numel()
         lam_f_sx, lam_r_sx = ca.SX.sym("lam_f"), ca.SX.sym("lam_r", n_rest)
         J_rest = ca.jacobian(g_rest, w_sx)
-        H_rest = ca.hessian(lam_f_sx * f_sx + ca.dot(lam_r_sx, g_rest), w_sx)[0]
+        H_rest, G_rest = ca.hessian(lam_f_sx * f_sx + ca.dot(lam_r_sx, g_rest), w_sx)
         grad_f = ca.Function("fatrop_grad_f", [w_sx], [ca.densify(ca.gradient(f_sx, w_sx))])
         rest_g = ca.Function("fatrop_rest_g", [w_sx], [f_sx, g_rest])
         rest_jac = ca.Function("fatrop_rest_jac", [w_sx], [ca.vertcat(*J_rest.nonzeros())])
-        rest_hess = ca.Function("fatrop_rest_hess", [w_sx, lam_f_sx, lam_r_sx], [ca.vertcat(*H_rest.nonzeros())])
+        rest_hess = ca.Function("fatrop_rest_hess", [w_sx, lam_f_sx, lam_r_sx],
+                                [ca.densify(G_rest), ca.vertcat(*H_rest.nonzeros())])
         fns = step_functions(m, tr.integrator, tr.substeps, compiled=False)
 
         W, P = ca.MX.sym("x", n_w), ca.MX.sym("p", 0)
@@ -301,36 +302,58 @@ class Stagewise:
         J_mx = J.build()
         g_mx = in_g_order(Xm[:, 1:] - xn)
 
-        # Hessian of the Lagrangian (full symmetric) and the Lagrangian's gradient
+        # Hessian of the Lagrangian (full symmetric) and the Lagrangian's gradient, both from one
+        # per-interval function (the gradient lam . dF/dz comes with the Hessian almost for free)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_g)
-        hr, hc = (np.asarray(v) for v in fns["hess_sp"].get_triplet())
-        hnz = fns["hess"].map(N)(Xm[:, :N], Um, hm, ca.reshape(lam_g[idx(self.row_x)], nx, N))
-        n_h = (hr == nx + nu).astype(int) + (hc == nx + nu).astype(int)
+        lag = self._interval_lagrangian(fns)
+        hr, hc = (np.asarray(v) for v in lag["hess_sp"].get_triplet())
+        lam_x = ca.reshape(lam_g[idx(self.row_x)], nx, N)
+        gnz, hnz = lag["fn"].map(N)(Xm[:, :N], Um, hm, lam_x)
+        iz = nx + nu
+        n_h = (hr == iz).astype(int) + (hc == iz).astype(int)
         hscale = -((1.0 / N) ** n_h if self.free_time else np.where(n_h > 0, 0.0, 1.0))
         gr, gc = np.maximum(zmap[hr, :], 0), np.maximum(zmap[hc, :], 0)
         s_all = np.repeat(hscale[:, None], N, 1)
         Hs = _Scatter(n_w, n_w)
         Hs.add(gr.ravel(order="F"), gc.ravel(order="F"), hnz, s_all.ravel(order="F"))
         Hs.add(gc.ravel(order="F"), gr.ravel(order="F"), hnz, (s_all * (gr != gc)).ravel(order="F"))
+        lam_rest = lam_g[idx(self.rest_rows)]
+        grad_rest, hess_rest = rest_hess(W, lam_f, lam_rest)
         hrr, hrc = H_rest.sparsity().get_triplet()
         if len(hrr):
-            Hs.add(hrr, hrc, rest_hess(W, lam_f, lam_g[idx(self.rest_rows)]))
+            Hs.add(hrr, hrc, hess_rest)
         H_mx = Hs.build()
         self._check_hessian_blocks(H_mx.sparsity())
+        Gs = _Scatter(n_w, 1)  # d/dw of lam_x . (x_{k+1} - F_k): -lam . dF/dz_k, +lam at x_{k+1}
+        gscale = -np.where(np.arange(iz + 1) == iz, hcol, 1.0)[:, None] * np.ones((1, N))
+        Gs.add(np.maximum(zmap, 0).ravel(order="F"), np.zeros(zmap.size), gnz, gscale.ravel(order="F"))
+        Gs.add(self.Z[:nx, 1:].ravel(order="F"), np.zeros(nx * N), lam_x)
+        grad_lag = ca.densify(grad_rest + Gs.build())
         gf = grad_f(W)
-        grad_lag = ca.densify(lam_f * gf + ca.mtimes(J_mx.T, lam_g))
+        g_step = in_g_order(Xm[:, 1:] - fns["step"].map(N)(Xm[:, :N], Um, hm))
         xp, xpl = ["x", "p"], ["x", "p", "lam_f", "lam_g"]
         return [
-            ca.Function("nlp", [W, P], [f_mx, in_g_order(Xm[:, 1:] - fns["step"].map(N)(Xm[:, :N], Um, hm))],
-                        xp, ["f", "g"]),
+            ca.Function("nlp", [W, P], [f_mx, g_step], xp, ["f", "g"]),
             ca.Function("nlp_f", [W, P], [f_mx], xp, ["f"]),
-            ca.Function("nlp_g", [W, P], [g_mx], xp, ["g"]),
+            ca.Function("nlp_g", [W, P], [g_step], xp, ["g"]),
             ca.Function("nlp_grad_f", [W, P], [gf], xp, ["grad_f_x"]),
             ca.Function("nlp_jac_g", [W, P], [g_mx, J_mx], xp, ["g", "jac_g_x"]),
             ca.Function("nlp_hess_l", [W, P, lam_f, lam_g], [grad_lag, H_mx], xpl, ["grad_gamma_x", "hess_gamma_x_x"]),
-            ca.Function("nlp_grad", [W, P, lam_f, lam_g], [f_mx, g_mx, grad_lag, ca.MX(0, 1)], xpl,
+            ca.Function("nlp_grad", [W, P, lam_f, lam_g], [f_mx, g_step, grad_lag, ca.MX(0, 1)], xpl,
                         ["f", "g", "grad_gamma_x", "grad_gamma_p"]),
         ]
+
+    def _interval_lagrangian(self, fns) -> dict:
+        """(x, u, h, lam) -> (d(lam . F)/dz, triu nonzeros of d2(lam . F)/dz2), z = (x, u, h), SX."""
+        m = self.model
+        F = fns["plain_step"]
+        x, u, h, lam = ca.SX.sym("x", m.nx), ca.SX.sym("u", m.nu), ca.SX.sym("h"), ca.SX.sym("lam", m.nx)
+        z = ca.vertcat(x, u, h)
+        H, g = ca.hessian(ca.dot(lam, F(x, u, h)), z)
+        H = ca.triu(H)
+        fn = ca.Function("fatrop_interval_lag", [x, u, h, lam], [ca.densify(g), ca.vertcat(*H.nonzeros())],
+                         ["x", "u", "h", "lam"], ["grad", "hess_nz"])
+        return {"fn": fn, "hess_sp": H.sparsity()}
 
     def _check_hessian_blocks(self, sp: ca.Sparsity) -> None:
         """Fatrop keeps only the stage blocks of the Hessian: anything outside would be dropped."""

@@ -12,6 +12,24 @@ IPOPT settings, chosen on purpose (`IPOPT_OPTIONS`):
 - `tol = 1e-8`, `constr_viol_tol = 1e-8`: dynamics residuals of 1e-8 m are far below the 1 cm
   re-simulation check; `acceptable_*` keep their defaults, and an "acceptable" exit counts as solved.
 - `max_iter = 3000`; `print_level = 0`, `sb = yes`: quadopt prints its own progress line.
+- `min_refinement_steps = 0` (default 1): no iterative refinement of a MUMPS solve whose residual is
+  already small (IPOPT still refines, up to `max_refinement_steps`, when it is not). Measured: the
+  same iterates and optima on every shipped problem, about 10 % less time on the hop (one backsolve
+  per iteration saved), 288 -> 255 iterations on the flip.
+
+Measured and *not* adopted (hop, N = 100, 39 iterations, default guess; see bench_ocp.py):
+`mu_init = 0.01` gives 33 iterations on the hop but 36 / 351 / 245 instead of 30 / 288 / 140 on climb /
+flip / recover (a per-problem tuning, not a setting); `mu_strategy adaptive` 34; MUMPS orderings,
+`mumps_scaling`, `mumps_permuting_scaling`, `mumps_pivtol` no measurable change; `neg_curv_test_tol`
+(inertia-free) 84; `constr_mult_init_max = 0` 43; `bound_relax_factor = 0`,
+`fixed_variable_treatment` no change. A coarse-grid (N = 25) solve interpolated to N = 100, with its
+multipliers, mu_init 1e-6..1e-4 and `warm_start_init_point`: the fine solve still needs 20-24
+iterations, so coarse + fine is slower than the cold solve. A kinematically consistent (smoothstep,
+attitude from the thrust direction) guess: 42 iterations. So the time left is MUMPS (about 47
+factorizations of the 2,789-row KKT system, ~1 ms each) and the compiled Hessian/Jacobian
+(0.6 / 0.3 ms per evaluation, compute-bound: -O2/-O3 no faster than -O1).
+
+`solver="fatrop"` (`quadopt.ocp.fatrop`) solves the same transcription re-ordered stage-wise.
 """
 
 from __future__ import annotations
@@ -40,6 +58,7 @@ IPOPT_OPTIONS = {
     "max_iter": 3000,
     "print_level": 0,
     "sb": "yes",
+    "min_refinement_steps": 0,
 }
 SOLVED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 SOLVERS = ("ipopt", "fatrop")
