@@ -46,6 +46,9 @@ import numpy as np
 from ..integrators import discretise
 
 COMPILE_MIN_INSTRUCTIONS = 2000  # SX functions smaller than this run in the VM (compiling costs more)
+# ... and larger than this too: gcc time grows faster than linearly with source size (a whole-NLP
+# gradient at N = 1200 took minutes, DESIGN §5); the VM evaluates these sparse, cheap terms fast enough.
+COMPILE_MAX_INSTRUCTIONS = 50_000
 
 
 def compile_function(f: ca.Function, derivatives: str = "none") -> ca.Function:
@@ -279,7 +282,7 @@ class Transcription:
         return ca.Function("objective_terms", [self.w], [o[1] for o in self.objectives], ["w"], names)
 
     def _maybe_compile(self, f: ca.Function) -> ca.Function:
-        if self.compiled and f.n_instructions() >= COMPILE_MIN_INSTRUCTIONS:
+        if self.compiled and COMPILE_MIN_INSTRUCTIONS <= f.n_instructions() <= COMPILE_MAX_INSTRUCTIONS:
             return compile_function(f)
         return f
 
