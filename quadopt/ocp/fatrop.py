@@ -29,11 +29,15 @@ What does not fit the stage structure, and how it is made to fit:
   that uses several stages, or decision variables added with `add_variables` (waypoint problems),
   raises ProblemError: fatrop cannot take them.
 
-Derivatives are built as in transcription.py: the compiled per-interval step Jacobian and Hessian
-(the very same C functions, `step_functions`) scattered into the stage-wise jac_g and hess_lag, the
-rest (T and accumulator gaps, stage constraints, objective) symbolic SX, compiled when large. Fatrop's
-`nlp_hess_l` returns the gradient of the Lagrangian and the full symmetric Hessian; `nlp_grad_f`
-returns the gradient only.
+Derivatives are built as in transcription.py: the per-interval step Jacobian and Hessian (and here
+the gradient of lam . F, which fatrop's `nlp_hess_l` must return next to the full symmetric
+Hessian) mapped over the intervals and scattered into the stage-wise jac_g / hess_lag, the rest (T
+and accumulator gaps, stage constraints, objective) symbolic SX. casadi's fatrop interface takes no
+`jac_g`/`hess_lag` options, so all seven functions it asks its oracle for (`nlp`, `nlp_f`, `nlp_g`,
+`nlp_grad_f`, `nlp_jac_g`, `nlp_hess_l`, `nlp_grad`) are generated into one C library (cached on disk
+by its source, ~5-10 s to compile once) and the oracle is `casadi.external("nlp", lib)`: an External
+oracle hands out the library's functions instead of differentiating. Without a C compiler the plain
+SX NLP is used (`expand`, correct but about 10x slower).
 
 Fatrop options (`FATROP_OPTIONS`): tol = constr_viol_tol = 1e-8 (as for IPOPT), max_iter 3000,
 print_level 0. Fatrop has no iteration callback here, so there is no progress line and no
