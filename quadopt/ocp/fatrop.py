@@ -373,6 +373,8 @@ class Stagewise:
 class FatropProblem:
     """A built problem solved by fatrop; the same interface as `solve.Problem`."""
 
+    solver_name = "fatrop"
+
     def __init__(self, spec, model, tr, fatrop_options: dict | None, build_time: float):
         self.spec, self.model, self.tr = spec, model, tr
         t0 = time.perf_counter()

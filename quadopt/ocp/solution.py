@@ -50,6 +50,7 @@ class Solution:
     solve_time_s: float
     build_time_s: float
     history: dict = field(default_factory=dict)  # IPOPT per-iteration obj, inf_pr, inf_du, mu
+    solver: str = "ipopt"
     resim_t: np.ndarray | None = None
     resim_X: np.ndarray | None = None
     max_resimulation_error_m: float = float("nan")

@@ -119,6 +119,7 @@ class Problem:
     def __init__(self, spec: ProblemSpec, model, tr: Transcription, solver: str, progress: bool,
                  ipopt_options: dict | None, build_time: float):
         self.spec, self.model, self.tr = spec, model, tr
+        self.solver_name = solver
         parts = tr.nlp_functions()
         self.lbg, self.ubg = tr.bounds_g()
         opts = {"grad_f": parts["grad_f"], "jac_g": parts["jac_g"], "hess_lag": parts["hess_lag"],
@@ -168,7 +169,7 @@ def make_solution(prob: "Problem", w, f, stats, solve_time) -> Solution:
         objective=f, objective_terms=terms, energy_J=objectives.energy_J(model, U.T, h),
         success=status in SOLVED_STATUSES, return_status=status,
         iterations=int(stats.get("iter_count", 0)), solve_time_s=solve_time, build_time_s=prob.build_time,
-        history=history, resim_t=t_fine, resim_X=X_fine,
+        history=history, solver=prob.solver_name, resim_t=t_fine, resim_X=X_fine,
         max_resimulation_error_m=max_position_error(X.T, X_fine, RESIM_SUBSTEPS),
         waypoints=spec.waypoints, obstacles=spec.obstacles)
 

@@ -1,5 +1,5 @@
 """Figures of an optimal flight: 3D path (with waypoints and obstacles), states against time, rotor
-commands against their limits, and IPOPT's convergence. PNG by default."""
+commands against their limits, and the solver's convergence. PNG by default."""
 
 from __future__ import annotations
 
@@ -95,7 +95,10 @@ def plot_convergence(sol):
     it = np.arange(len(h.get("obj", [])))
     a1.plot(it, h.get("obj", []), ".-")
     a1.set_ylabel("objective")
-    a1.set_title(f"{sol.problem}: IPOPT ({sol.iterations} iterations, {sol.return_status})")
+    a1.set_title(f"{sol.problem}: {sol.solver} ({sol.iterations} iterations, {sol.return_status})")
+    if not it.size:
+        a1.text(0.5, 0.5, f"{sol.solver} reports no per-iteration history", ha="center",
+                transform=a1.transAxes)
     for key, label in (("inf_pr", "primal infeasibility"), ("inf_du", "dual infeasibility"), ("mu", "barrier mu")):
         vals = np.asarray(h.get(key, []), float)
         if vals.size:
