@@ -137,9 +137,17 @@ def _attitude_from_thrust(f: np.ndarray, yaw: float) -> np.ndarray:
     return np.column_stack([xb, yb, zb]).T  # rows = body axes in NED: R_v^b
 
 
-def guess_from_point_mass(model, pm: PointMassResult, seg_nodes: np.ndarray, yaw: float = 0.0):
+def guess_from_point_mass(model, pm: PointMassResult, seg_nodes: np.ndarray, yaw: float = 0.0,
+                          initial_attitude=None):
     """States (N+1, nx) and inputs (N, nu) for `model` on the segment grid `seg_nodes`, sampled from
-    the point-mass flight segment by segment (same fraction of each segment's duration)."""
+    the point-mass flight segment by segment (same fraction of each segment's duration).
+
+    `initial_attitude` (a quaternion for the quaternion model, Euler angles otherwise; None = free)
+    is the fixed start attitude: the guessed attitude sequence starts from it and stays continuous,
+    q and -q being told apart by the sign nearest the previous node. Without that, a start at yaw
+    180 deg (q = (0, 0, 0, 1), on the hemisphere boundary of `dcm_to_quat`) got guesses on the far
+    hemisphere: the solver then rotated 360 - 70 deg the long way, over the top (measured on the
+    circuit at N <= 300: a first segment 0.95 s instead of 0.71 s, a local optimum 2.4 % slow)."""
     t_pass = np.concatenate([[0.0], pm.t[pm.pass_nodes]])
     taus = [np.array([0.0])]
     for j, n in enumerate(seg_nodes):
@@ -153,11 +161,16 @@ def guess_from_point_mass(model, pm: PointMassResult, seg_nodes: np.ndarray, yaw
     X = np.zeros((N + 1, model.nx))
     X[:, 0:3] = p
     qs = []
+    q_init = None
+    if initial_attitude is not None and model.attitude == "quaternion":
+        q_init = np.asarray(initial_attitude, float).ravel()
     for k in range(N + 1):
         R = _attitude_from_thrust(f_node[k], yaw)
         X[k, 3:6] = R @ v[k]
         if model.attitude == "quaternion":
             q = np.asarray(rotations.dcm_to_quat(R), float).ravel()
+            if k == 0 and q_init is not None:
+                q = q_init
             if qs and np.dot(q, qs[-1]) < 0:
                 q = -q
             qs.append(q)
@@ -166,6 +179,12 @@ def guess_from_point_mass(model, pm: PointMassResult, seg_nodes: np.ndarray, yaw
             X[k, 6:9] = np.asarray(rotations.dcm_to_euler123(R), float).ravel()
         else:
             X[k, 6:9] = np.asarray(rotations.dcm_to_euler121(R), float).ravel()
+    if model.attitude != "quaternion":  # continuous angles (no 2 pi jumps), from the start attitude
+        A = X[:, 6:9]
+        if initial_attitude is not None:
+            a0 = np.asarray(initial_attitude, float).ravel()
+            A[0] = np.where(np.isfinite(a0), a0, A[0])
+        X[:, 6:9] = np.unwrap(A, axis=0)
     if model.attitude == "quaternion":  # body rates from consecutive attitudes
         Q = np.array(qs)
         dt = np.diff(tau)
@@ -402,6 +421,23 @@ class WaypointSolution:
         return sum(s["iterations"] for s in self.stages if s["kind"] == "full")
 
 
+def _initial_attitude(spec: ProblemSpec, model):
+    """The fixed start attitude in the model's attitude coordinates (None where free)."""
+    b = spec.initial
+    if model.attitude == "quaternion":
+        if b.quaternion is not None:
+            return np.asarray(b.quaternion, float)
+        if b.euler_rad is not None and None not in b.euler_rad:
+            return np.asarray(rotations.euler123_to_quat(np.array(b.euler_rad, float)), float).ravel()
+        return None
+    if b.euler_rad is None:
+        return None
+    e = np.array([np.nan if v is None else v for v in b.euler_rad], float)
+    if model.attitude == "euler121":
+        return np.asarray(rotations.euler123_to_euler121(np.nan_to_num(e)), float).ravel()
+    return e
+
+
 def _energy_J(model, U, dt) -> float:
     from .objectives import rotor_power
     u = ca.SX.sym("u", model.nu)
@@ -435,7 +471,7 @@ def solve_waypoints(spec: ProblemSpec | str, *, intervals: int | None = None, re
     yaw0 = (spec.initial.euler_rad[2] if spec.initial.euler_rad and spec.initial.euler_rad[2] is not None else 0.0)
     nodes = allocate_nodes(pm.segment_times, N, MIN_INTERVALS_PER_SEGMENT)
     dt_ref = reference_step(pm.total_time / N)
-    X, U, dt = guess_from_point_mass(model, pm, nodes, yaw0)
+    X, U, dt = guess_from_point_mass(model, pm, nodes, yaw0, _initial_attitude(spec, model))
     from .solve import SOLVED_STATUSES
     rounds = 2 if refine else 1
     best = None
