@@ -159,6 +159,58 @@ def test_short_problem_quaternion_norm_and_point_mass_bound(short_solution):
     assert sol.final_time_s <= 1.3 * pm.total_time
 
 
+def test_build_problem_dispatches_waypoints_and_the_solution_reports_passes():
+    """`build_problem` (what `quadopt solve` calls) gives the waypoint solver for a spec with
+    waypoints; its Solution has the usual summary keys, and summary.json the passes."""
+    import json
+    from quadopt.ocp.solve import build_problem
+    from quadopt.ocp.waypoints import WaypointFlight
+    spec = parse_problem({**SHORT, "grid": {**SHORT["grid"], "intervals": 40}}, "<test gates>")
+    prob = build_problem(spec, compiled=False)
+    assert isinstance(prob, WaypointFlight) and prob.tr.layout.n_w > 0
+    sol = prob.solve()
+    assert sol.success and sol.status == "solved", sol.return_status
+    assert sol.all_passed and [p["index"] for p in sol.passes] == list(range(len(spec.waypoints)))
+    assert set(sol.summary()) == {"problem", "model", "status", "objective", "final_time_s", "energy_J",
+                                  "iterations", "solve_time_s", "max_resimulation_error_m", "output_dir"}
+    assert np.isfinite(sol.energy_J) and sol.energy_J > 0
+    assert np.max(np.abs(np.linalg.norm(sol.X[:, 6:10], axis=1) - 1.0)) < 1e-6
+    with pytest.raises(ProblemError, match="--solver ipopt"):
+        build_problem(spec, solver="fatrop", compiled=False)
+
+
+def test_waypoint_builder_refuses_a_uniform_transcription():
+    """The registered builder adds waypoint rows only on the segment transcription."""
+    from quadopt.ocp import constraints
+    from quadopt.ocp.solve import build_transcription
+    spec = parse_problem(SHORT, "<test gates>")
+    with pytest.raises(ProblemError, match="segment transcription"):
+        build_transcription(spec, compiled=False)
+    assert constraints.waypoints in constraints.BUILDERS
+
+
+def test_guess_starts_from_the_initial_quaternion_at_yaw_180():
+    """Regression: at yaw 180 deg (q0 = (0, 0, 0, 1)) the guess used to start on the far hemisphere,
+    and the solver flew a 290-degree rotation the long way (circuit: 2.4 % slower)."""
+    from quadopt.dynamics import build_model
+    from quadopt.ocp.waypoints import _initial_attitude, guess_from_point_mass, point_mass_for
+    from quadopt.vehicle import load_vehicle
+    spec = load_problem("circuit").with_changes(intervals=100)  # starts at yaw 180 deg
+    model = build_model(load_vehicle("fpv250"), "quaternion", "thrust")
+    pm = point_mass_for(spec, model, spec.intervals)
+    q0 = _initial_attitude(spec, model)
+    np.testing.assert_allclose(np.abs(q0), [0, 0, 0, 1], atol=1e-12)
+    X, _, _ = guess_from_point_mass(model, pm, pm.segment_nodes, np.pi, q0)
+    Q = X[:, 6:10]
+    np.testing.assert_allclose(Q[0], q0)
+    assert np.all(np.einsum("ij,ij->i", Q[:-1], Q[1:]) > 0.5)  # no jump between neighbours
+    # the tilt at the first interval is the physical one (< 90 deg), reached the short way
+    assert np.dot(q0, Q[1]) > np.cos(np.radians(90) / 2)
+    # without the start attitude the sequence is on the far side of the fixed q0 (the old bug)
+    X_old, _, _ = guess_from_point_mass(model, pm, pm.segment_nodes, np.pi)
+    assert np.dot(q0, X_old[1, 6:10]) < 0
+
+
 def test_waypoint_problem_rejects_unsupported_objective():
     spec = parse_problem({**SHORT, "objective": {"time": 1.0, "energy": 0.1}}, "<test>")
     with pytest.raises(ProblemError, match="objective.energy"):

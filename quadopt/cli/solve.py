@@ -15,6 +15,8 @@ _STATUS_HELP = {
     "Search_Direction_Becomes_Too_Small": "IPOPT stopped making progress",
     "Invalid_Number_Detected": "a function returned NaN or Inf",
     "User_Requested_Stop": "the solve was interrupted",
+    "Waypoint_Missed_On_Resimulation": "IPOPT solved, but the re-simulated path misses a waypoint "
+                                       "(see passes in summary.json)",
 }
 
 
@@ -76,6 +78,11 @@ def _solve(args) -> int:
               f"in {sol.solve_time_s:.3f} s")
         print(f"  final time {sol.final_time_s:.4f} s, energy {sol.energy_J:.2f} J, objective {sol.objective:.6g}")
         print(f"  re-simulation: max position error {sol.max_resimulation_error_m:.2e} m")
+        if getattr(sol, "passes", None):  # waypoint flights (quadopt.ocp.waypoints)
+            n_ok = sum(p["passed"] for p in sol.passes)
+            laps = ", ".join(f"{v:.4f}" for v in sol.lap_times_s[-1:])
+            print(f"  waypoints passed in order on the re-simulated path: {n_ok} of {len(sol.passes)}"
+                  + (f"; last lap {laps} s" if laps else ""))
         print(f"  wrote {out}/solution.npz, states.csv, inputs.csv, summary.json"
               + (f", {len(pngs)} plots" if pngs else ""))
     if not sol.success:

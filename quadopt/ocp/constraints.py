@@ -123,9 +123,17 @@ def obstacles(tr, spec) -> None:
 
 
 def waypoints(tr, spec) -> None:
-    """Hook for ordered waypoints with free passing times (CPC-style progress variables)."""
-    if spec.waypoints:
-        raise ProblemError(f"{spec.path}: key 'waypoints': waypoint constraints are not implemented yet")
+    """Ordered waypoints with free passing times: fixed node per waypoint, free segment times
+    (`quadopt.ocp.waypoints`). They need that module's segment transcription (a time-scaled model,
+    `tr.segment_nodes`), which `build_problem` builds for every spec with waypoints; a uniform-grid
+    transcription built some other way cannot hold them and is refused."""
+    if not spec.waypoints:
+        return
+    if getattr(tr, "segment_nodes", None) is None:
+        raise ProblemError(f"{spec.path}: key 'waypoints': waypoint problems need the segment transcription "
+                           "of quadopt.ocp.waypoints (build them with quadopt.ocp.solve.build_problem)")
+    from .waypoints import add_waypoint_constraints
+    add_waypoint_constraints(tr, spec)
 
 
 BUILDERS = [rotor_limits, boundary_conditions, state_bounds, speed_limit, total_rotation, obstacles,

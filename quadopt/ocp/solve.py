@@ -198,6 +198,10 @@ def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehi
         changes["vehicle"] = str(vehicle)
     if changes:
         spec = spec.with_changes(**changes)
+    if spec.waypoints:  # fixed node per waypoint, free segment times: quadopt.ocp.waypoints
+        from .waypoints import build_waypoint_problem
+        return build_waypoint_problem(spec, solver=solver, progress=progress, ipopt_options=ipopt_options,
+                                      compiled=compiled)
     key = (spec, solver, progress, tuple(sorted((ipopt_options or {}).items())),
            tuple(sorted((fatrop_options or {}).items())), compiled)
     if cache and key in _PROBLEM_CACHE:

@@ -14,10 +14,16 @@ through the relaxation. Here instead:
 * N_j comes from a point-mass minimum-time solve (`quadopt.ocp.pointmass`, the same segment
   formulation, < 1 s) proportionally to its segment times, and that solve is also the initial guess
   (positions, velocities, attitude from the thrust direction, rotor thrust from its magnitude);
-* optionally (`refine=True`, off by default) the nodes are re-allocated proportionally to the full
-  model's segment times and the problem is solved again from the interpolated first solution; it is
-  kept only if it solves and is faster. Measured: it gains about 0.1 % on the circuit, and on one
-  grid (N = 240) IPOPT did not converge from the interpolated point, so it is not the default.
+  the guessed attitude starts from the fixed initial one and stays sign-continuous (see
+  `guess_from_point_mass`: getting this wrong cost 2.4 % on the circuit, a local optimum);
+* one solve, no re-allocation. A second solve on nodes re-allocated from the first solution's
+  segment times was tried (removed): it gained about 0.1 %, and at N = 240 IPOPT did not converge
+  from the interpolated point. With the guess fixed, N = 300 is within 0.1 % of N = 1200 anyway.
+
+`quadopt.ocp.solve.build_problem` dispatches specs with waypoints here (`build_waypoint_problem` ->
+`WaypointFlight`, whose `solve()` gives a `Solution` subclass carrying the pass report), and the
+registered builder `constraints.waypoints` adds the waypoint rows (`add_waypoint_constraints`) on
+this segment transcription.
 
 No progress variables, no complementarity, no relaxation: the NLP is as smooth and small as a
 free-time hop with M - 1 extra scalars; the only combinatorial choice (which node passes which gate)
@@ -60,7 +66,6 @@ PASS_MARGIN_M = 0.02  # NLP tolerance = tol - margin: absorbs a re-simulation er
 MIN_INTERVALS_PER_SEGMENT = 3
 SIGMA_BOUNDS = (0.02, 50.0)  # interval length / DT_ref
 RESIM_SUBSTEPS = 32
-REFINE_MAX_ITER = 300  # the re-allocated solve (optional) gives up early; the first solve is kept
 # IPOPT: helper-4's settings (quadopt.ocp.solve.IPOPT_OPTIONS) with the adaptive barrier, which on
 # the circuit needs fewer iterations than monotone (measured, see the module's bench).
 IPOPT_OVERRIDES = {"mu_strategy": "adaptive"}
@@ -244,12 +249,28 @@ def point_mass_for(spec: ProblemSpec, model, N: int) -> PointMassResult:
                             gravity=np.array([0.0, 0.0, model.vehicle.gravity_m_s2]), N=N)
 
 
+def add_waypoint_constraints(tr, spec: ProblemSpec) -> None:
+    """The waypoint rows on a segment transcription (`tr.segment_nodes` set by `WaypointProblem`):
+    interval lengths tied equal within each segment, and the last node of segment j inside the
+    (margin-reduced) ball of waypoint j. `constraints.waypoints` (the registered builder) calls this."""
+    seg_nodes = np.asarray(tr.segment_nodes, int)
+    sigma = tr.U[tr.model.nu - 1, :]  # the time-scaled model's last input
+    seg_of = np.repeat(np.arange(len(seg_nodes)), seg_nodes)
+    same = np.nonzero(seg_of[1:] == seg_of[:-1])[0]
+    if same.size:
+        tr.add_constraint("segment_time_equal", sigma[0, same.tolist()] - sigma[0, (same + 1).tolist()], 0.0, 0.0)
+    W, tol = waypoint_arrays(spec)
+    for j, k in enumerate(np.cumsum(seg_nodes)):
+        d = tr.X[0:3, int(k)] - ca.DM(W[j])
+        tr.add_constraint(f"waypoint_{j}", ca.sumsqr(d) / (tol[j] - PASS_MARGIN_M) ** 2, -np.inf, 1.0)
+
+
 class WaypointProblem:
     """Time-scaled transcription + IPOPT solver for a waypoint spec on a given node allocation."""
 
     def __init__(self, spec: ProblemSpec, model, seg_nodes, dt_ref: float, compiled: bool = True,
-                 ipopt_options: dict | None = None):
-        from .solve import IPOPT_OPTIONS
+                 ipopt_options: dict | None = None, progress: bool = False):
+        from .solve import IPOPT_OPTIONS, _Progress
         t0 = time.perf_counter()
         self.spec, self.model, self.dt_ref = spec, model, float(dt_ref)
         self.seg_nodes = np.asarray(seg_nodes, int)
@@ -259,20 +280,10 @@ class WaypointProblem:
         self.ts_model = time_scaled_model(model, self.dt_ref)
         tr = Transcription(self.ts_model, N, spec.integrator, spec.substeps, free_time=False,
                            T_fixed=float(N), compiled=compiled)
+        tr.segment_nodes = self.seg_nodes  # read by constraints.waypoints -> add_waypoint_constraints
         for builder in constraints.BUILDERS:
-            if builder is not constraints.waypoints:
-                builder(tr, spec)
-        nu = model.nu
-        sigma = tr.U[nu, :]
-        seg_of = np.repeat(np.arange(len(self.seg_nodes)), self.seg_nodes)
-        same = np.nonzero(seg_of[1:] == seg_of[:-1])[0]
-        if same.size:
-            tr.add_constraint("segment_time_equal", sigma[0, same.tolist()] - sigma[0, (same + 1).tolist()], 0.0, 0.0)
-        W, tol = waypoint_arrays(spec)
-        for j, k in enumerate(self.pass_nodes):
-            d = tr.X[0:3, int(k)] - ca.DM(W[j])
-            tr.add_constraint(f"waypoint_{j}", ca.sumsqr(d) / (tol[j] - PASS_MARGIN_M) ** 2, -np.inf, 1.0)
-        total = self.dt_ref * ca.sum2(sigma)
+            builder(tr, spec)
+        total = self.dt_ref * ca.sum2(tr.U[model.nu, :])
         tr.add_constraint("time_range", total, spec.time_min_s, spec.time_max_s)
         tr.add_objective("time", total, 1.0)
         self.tr = tr
@@ -282,6 +293,10 @@ class WaypointProblem:
                 "print_time": False, "error_on_fail": False}
         opts.update({f"ipopt.{k}": v for k, v in {**IPOPT_OPTIONS, **IPOPT_OVERRIDES,
                                                    **(ipopt_options or {})}.items()})
+        self.progress = None
+        if progress:
+            self.progress = _Progress(tr.layout.n_w, len(self.lbg), self.lbg, self.ubg)
+            opts["iteration_callback"] = self.progress
         self.solver = ca.nlpsol(f"ocp_wp_{spec.name}".replace("-", "_"), "ipopt", parts["nlp"], opts)
         self.build_time = time.perf_counter() - t0
 
@@ -299,26 +314,11 @@ class WaypointProblem:
         return X.T.copy(), Ue[:-1].T.copy(), Ue[-1] * self.dt_ref
 
     def solve(self, w0: np.ndarray) -> tuple[np.ndarray, dict, float]:
+        if self.progress is not None:
+            self.progress.reset()
         t0 = time.perf_counter()
         r = self.solver(x0=w0, lbx=self.tr.lbw, ubx=self.tr.ubw, lbg=self.lbg, ubg=self.ubg)
         return np.asarray(r["x"]).ravel(), self.solver.stats(), time.perf_counter() - t0
-
-
-def resample(X: np.ndarray, U: np.ndarray, dt: np.ndarray, old_nodes, new_nodes):
-    """Interpolate a segment-grid solution onto another allocation (same segments)."""
-    old_nodes, new_nodes = np.asarray(old_nodes, int), np.asarray(new_nodes, int)
-    t_old = np.concatenate([[0.0], np.cumsum(dt)])
-    t_pass = np.concatenate([[0.0], t_old[np.cumsum(old_nodes)]])
-    tau, dts = [0.0], []
-    for j, n in enumerate(new_nodes):
-        s = np.arange(1, n + 1) / n
-        tau.extend(t_pass[j] + s * (t_pass[j + 1] - t_pass[j]))
-        dts.extend([(t_pass[j + 1] - t_pass[j]) / n] * n)
-    tau = np.array(tau)
-    Xn = np.column_stack([np.interp(tau, t_old, X[:, i]) for i in range(X.shape[1])])
-    mid = 0.5 * (tau[:-1] + tau[1:])
-    k = np.clip(np.searchsorted(t_old, mid, side="right") - 1, 0, len(U) - 1)
-    return Xn, U[k], np.array(dts)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -395,18 +395,40 @@ def lap_times(spec: ProblemSpec, pass_times: np.ndarray) -> list[float]:
 # solve
 # ------------------------------------------------------------------------------------------------
 @dataclasses.dataclass
-class WaypointSolution:
-    """A waypoint solve: the `Solution` (helper-4's, on the non-uniform grid), the pass report on
-    the re-simulated path, the point-mass bound, node allocation and per-stage figures."""
+class WaypointFlightSolution(Solution):
+    """A `Solution` (same summary keys, files and plots) plus the pass report on the re-simulated
+    path; `summary.json` (from `details()`) also lists the passes and lap times."""
 
-    solution: Solution
+    passes: list = dataclasses.field(default_factory=list)
+    pass_times_s: np.ndarray | None = None  # at the nodes k_j
+    lap_times_s: list = dataclasses.field(default_factory=list)
+    segment_nodes: np.ndarray | None = None
+
+    @property
+    def all_passed(self) -> bool:
+        return bool(self.passes) and all(p["passed"] for p in self.passes)
+
+    def details(self) -> dict:
+        d = super().details()
+        d.update(waypoints_passed=sum(p["passed"] for p in self.passes), waypoints_total=len(self.passes),
+                 lap_times_s=[float(v) for v in self.lap_times_s], passes=self.passes,
+                 segment_intervals=[int(n) for n in self.segment_nodes])
+        return d
+
+
+@dataclasses.dataclass
+class WaypointSolution:
+    """A waypoint solve: the `Solution`, the pass report on the re-simulated path, the point-mass
+    bound, node allocation and per-stage figures."""
+
+    solution: WaypointFlightSolution
     passes: list
     pass_times_s: np.ndarray  # at the nodes k_j
     lap_times_s: list
     point_mass: PointMassResult
     segment_nodes: np.ndarray
     stages: list  # per solve stage: dict(kind, seconds, iterations, status, final_time_s)
-    total_time_s: float  # wall time of everything (point mass, builds, solves)
+    total_time_s: float  # wall time of everything (point mass, build, solve, re-simulation)
 
     @property
     def all_passed(self) -> bool:
@@ -439,85 +461,112 @@ def _initial_attitude(spec: ProblemSpec, model):
 
 
 def _energy_J(model, U, dt) -> float:
+    """Rotor energy over intervals dt; inputs clipped to their bounds first (IPOPT may return a
+    thrust of -1e-9 N, whose T^1.5 is NaN)."""
     from .objectives import rotor_power
     u = ca.SX.sym("u", model.nu)
     power = ca.Function("power", [u], [rotor_power(model, u)])
-    return float(np.dot(np.array(power.map(U.shape[0])(U.T)).ravel(), dt))
+    Uc = np.clip(U, model.u_lb, model.u_ub)
+    return float(np.dot(np.array(power.map(U.shape[0])(Uc.T)).ravel(), dt))
 
 
-def solve_waypoints(spec: ProblemSpec | str, *, intervals: int | None = None, refine: bool = False,
-                    compiled: bool = True, ipopt_options: dict | None = None) -> WaypointSolution:
-    """Minimum-time flight through the spec's waypoints (see the module docstring)."""
+MISSED_STATUS = "Waypoint_Missed_On_Resimulation"
+
+
+class WaypointFlight:
+    """What `quadopt.ocp.solve.build_problem` returns for a spec with waypoints: the point-mass
+    solve (node allocation and guess) and the built `WaypointProblem`; `solve()` gives a
+    `WaypointFlightSolution`, like `Problem.solve()` gives a `Solution`.
+
+    Status: solved means IPOPT solved *and* every waypoint is passed in order on the re-simulated
+    path; an IPOPT success with a miss is reported failed with `MISSED_STATUS`."""
+
+    solver_name = "ipopt"
+
+    def __init__(self, spec: ProblemSpec, *, compiled: bool = True, ipopt_options: dict | None = None,
+                 progress: bool = False):
+        t0 = time.perf_counter()
+        _check_spec(spec)
+        N, M = spec.intervals, len(spec.waypoints)
+        if N < M * MIN_INTERVALS_PER_SEGMENT:
+            raise ProblemError(f"{spec.path}: key 'grid.intervals': expected >= {M * MIN_INTERVALS_PER_SEGMENT} "
+                               f"({MIN_INTERVALS_PER_SEGMENT} per waypoint), got {N}")
+        self.spec = spec
+        self.model = model = build_model(load_vehicle(spec.vehicle), spec.model, spec.inputs)
+        self.stages = []
+        t1 = time.perf_counter()
+        self.point_mass = pm = point_mass_for(spec, model, N)
+        self.point_mass_time = time.perf_counter() - t1
+        self.stages.append({"kind": "point_mass", "seconds": self.point_mass_time, "iterations": pm.iterations,
+                            "status": pm.status, "final_time_s": pm.total_time})
+        if not pm.success:
+            raise ProblemError(f"{spec.path}: the point-mass guess did not solve ({pm.status}); "
+                               "are the waypoints reachable?")
+        yaw0 = (spec.initial.euler_rad[2] if spec.initial.euler_rad and spec.initial.euler_rad[2] is not None
+                else 0.0)
+        self.segment_nodes = allocate_nodes(pm.segment_times, N, MIN_INTERVALS_PER_SEGMENT)
+        self.guess = guess_from_point_mass(model, pm, self.segment_nodes, yaw0, _initial_attitude(spec, model))
+        self.problem = WaypointProblem(spec, model, self.segment_nodes, reference_step(pm.total_time / N),
+                                       compiled, ipopt_options, progress)
+        self.tr = self.problem.tr
+        self.build_time = time.perf_counter() - t0 - self.point_mass_time
+
+    def solve(self, w0=None) -> WaypointFlightSolution:
+        from .solve import SOLVED_STATUSES
+        spec, model, prob = self.spec, self.model, self.problem
+        w, stats, secs = prob.solve(prob.pack(*self.guess) if w0 is None else w0)
+        X, U, dt = prob.unpack(w)
+        status = stats.get("return_status", "unknown")
+        self.stages = self.stages[:1] + [
+            {"kind": "full", "seconds": secs, "build_s": self.build_time,
+             "iterations": int(stats.get("iter_count", 0)), "status": status, "final_time_s": float(dt.sum())}]
+        t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
+        t_fine, X_fine = resimulate_variable(model, X[0], U, dt)
+        W, tol = waypoint_arrays(spec)
+        passes = check_passes(t_fine, X_fine[:, 0:3], W, tol)
+        ok = status in SOLVED_STATUSES
+        if ok and not all(p["passed"] for p in passes):
+            ok, status = False, MISSED_STATUS
+        pass_t = t_nodes[prob.pass_nodes]
+        it = stats.get("iterations", {})
+        return WaypointFlightSolution(
+            problem=spec.name, model_file=str(model.vehicle.path), attitude=model.attitude,
+            state_names=tuple(model.state_names), input_names=tuple(model.input_names),
+            t=t_nodes, X=X, U=U, rotor_thrust_N=np.array(model.rotor_thrust.map(len(U))(U.T)).T,
+            u_lb=model.u_lb, u_ub=model.u_ub,
+            thrust_limits_N=(model.vehicle.thrust_min_N, model.vehicle.thrust_max_N),
+            objective=float(dt.sum()), objective_terms={"time": float(dt.sum())}, energy_J=_energy_J(model, U, dt),
+            success=ok, return_status=status, iterations=int(stats.get("iter_count", 0)),
+            # solving = the point-mass solve (it is the guess) + IPOPT; building the NLP is apart
+            solve_time_s=self.point_mass_time + secs, build_time_s=self.build_time,
+            history={k: list(it.get(k, [])) for k in ("obj", "inf_pr", "inf_du", "mu")}, solver="ipopt",
+            resim_t=t_fine, resim_X=X_fine, max_resimulation_error_m=max_position_error(X, X_fine, RESIM_SUBSTEPS),
+            waypoints=spec.waypoints, obstacles=spec.obstacles,
+            passes=passes, pass_times_s=pass_t, lap_times_s=lap_times(spec, pass_t),
+            segment_nodes=self.segment_nodes.copy())
+
+
+def build_waypoint_problem(spec: ProblemSpec, *, solver: str = "ipopt", progress: bool = False,
+                           ipopt_options: dict | None = None, compiled: bool = True) -> WaypointFlight:
+    """`build_problem`'s path for specs with waypoints (fatrop is refused: the total-time row and the
+    per-segment time ties couple the stages)."""
+    if solver != "ipopt":
+        raise ProblemError(f"{spec.path}: key 'waypoints': waypoint problems are solved with --solver ipopt "
+                           f"only (the free segment times couple the stages; got '{solver}')")
+    return WaypointFlight(spec, compiled=compiled, ipopt_options=ipopt_options, progress=progress)
+
+
+def solve_waypoints(spec: ProblemSpec | str, *, intervals: int | None = None, compiled: bool = True,
+                    ipopt_options: dict | None = None, progress: bool = False) -> WaypointSolution:
+    """Minimum-time flight through the spec's waypoints (see the module docstring), end to end."""
     t_start = time.perf_counter()
     if not isinstance(spec, ProblemSpec):
         spec = load_problem(spec)
     if intervals is not None:
         spec = spec.with_changes(intervals=int(intervals))
-    _check_spec(spec)
-    N = spec.intervals
-    M = len(spec.waypoints)
-    if N < M * MIN_INTERVALS_PER_SEGMENT:
-        raise ProblemError(f"{spec.path}: key 'grid.intervals': expected >= {M * MIN_INTERVALS_PER_SEGMENT} "
-                           f"({MIN_INTERVALS_PER_SEGMENT} per waypoint), got {N}")
-    model = build_model(load_vehicle(spec.vehicle), spec.model, spec.inputs)
-    stages = []
-    t0 = time.perf_counter()
-    pm = point_mass_for(spec, model, N)
-    stages.append({"kind": "point_mass", "seconds": time.perf_counter() - t0, "iterations": pm.iterations,
-                   "status": pm.status, "final_time_s": pm.total_time})
-    if not pm.success:
-        raise ProblemError(f"{spec.path}: the point-mass guess did not solve ({pm.status}); "
-                           "are the waypoints reachable?")
-    yaw0 = (spec.initial.euler_rad[2] if spec.initial.euler_rad and spec.initial.euler_rad[2] is not None else 0.0)
-    nodes = allocate_nodes(pm.segment_times, N, MIN_INTERVALS_PER_SEGMENT)
-    dt_ref = reference_step(pm.total_time / N)
-    X, U, dt = guess_from_point_mass(model, pm, nodes, yaw0, _initial_attitude(spec, model))
-    from .solve import SOLVED_STATUSES
-    rounds = 2 if refine else 1
-    best = None
-    for r in range(rounds):
-        opts = ipopt_options if r == 0 else {"max_iter": REFINE_MAX_ITER, **(ipopt_options or {})}
-        prob = WaypointProblem(spec, model, nodes, dt_ref, compiled, opts)
-        w, stats, secs = prob.solve(prob.pack(X, U, dt))
-        X, U, dt = prob.unpack(w)
-        ok = stats.get("return_status") in SOLVED_STATUSES
-        stages.append({"kind": "full", "seconds": secs, "build_s": prob.build_time,
-                       "iterations": int(stats.get("iter_count", 0)), "status": stats.get("return_status"),
-                       "final_time_s": float(dt.sum()), "kept": False})
-        if best is None or (ok and float(dt.sum()) < best[0]) or not best[1]:
-            best = (float(dt.sum()), ok, prob, stats, X, U, dt, nodes, len(stages) - 1)
-        if r + 1 < rounds:
-            seg_T = np.diff(np.concatenate([[0.0], np.cumsum(dt)[prob.pass_nodes - 1]]))
-            new = allocate_nodes(seg_T, N, MIN_INTERVALS_PER_SEGMENT)
-            if np.array_equal(new, nodes):
-                break
-            X, U, dt = resample(X, U, dt, nodes, new)
-            if model.attitude == "quaternion":
-                X[:, 6:10] /= np.linalg.norm(X[:, 6:10], axis=1, keepdims=True)
-            nodes = new
-    # the re-allocated solve is kept only if it solved and is faster (else the first one is)
-    _, _, prob, stats, X, U, dt, nodes, i_best = best
-    stages[i_best]["kept"] = True
-    status = stats.get("return_status", "unknown")
-    t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
-    t_fine, X_fine = resimulate_variable(model, X[0], U, dt)
-    W, tol = waypoint_arrays(spec)
-    passes = check_passes(t_fine, X_fine[:, 0:3], W, tol)
-    it = stats.get("iterations", {})
-    sol = Solution(
-        problem=spec.name, model_file=str(model.vehicle.path), attitude=model.attitude,
-        state_names=tuple(model.state_names), input_names=tuple(model.input_names),
-        t=t_nodes, X=X, U=U, rotor_thrust_N=np.array(model.rotor_thrust.map(len(U))(U.T)).T,
-        u_lb=model.u_lb, u_ub=model.u_ub, thrust_limits_N=(model.vehicle.thrust_min_N, model.vehicle.thrust_max_N),
-        objective=float(dt.sum()), objective_terms={"time": float(dt.sum())}, energy_J=_energy_J(model, U, dt),
-        success=status in SOLVED_STATUSES, return_status=status,
-        iterations=sum(s["iterations"] for s in stages if s["kind"] == "full"),
-        solve_time_s=time.perf_counter() - t_start, build_time_s=sum(s.get("build_s", 0.0) for s in stages),
-        history={k: list(it.get(k, [])) for k in ("obj", "inf_pr", "inf_du", "mu")},
-        resim_t=t_fine, resim_X=X_fine,
-        max_resimulation_error_m=max_position_error(X, X_fine, RESIM_SUBSTEPS),
-        waypoints=spec.waypoints, obstacles=spec.obstacles)
-    pass_t = t_nodes[prob.pass_nodes]
-    return WaypointSolution(solution=sol, passes=passes, pass_times_s=pass_t, lap_times_s=lap_times(spec, pass_t),
-                            point_mass=pm, segment_nodes=nodes, stages=stages,
+    flight = WaypointFlight(spec, compiled=compiled, ipopt_options=ipopt_options, progress=progress)
+    sol = flight.solve()
+    return WaypointSolution(solution=sol, passes=sol.passes, pass_times_s=sol.pass_times_s,
+                            lap_times_s=sol.lap_times_s, point_mass=flight.point_mass,
+                            segment_nodes=flight.segment_nodes, stages=flight.stages,
                             total_time_s=time.perf_counter() - t_start)
