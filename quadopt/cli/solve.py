@@ -53,6 +53,7 @@ def _list(args) -> int:
 
 
 def _solve(args) -> int:
+    from ..ocp.solution import RESIM_WARN_M
     from ..ocp.solve import build_problem
     from ..ocp.spec import load_problem
 
@@ -78,6 +79,9 @@ def _solve(args) -> int:
               f"in {sol.solve_time_s:.3f} s")
         print(f"  final time {sol.final_time_s:.4f} s, energy {sol.energy_J:.2f} J, objective {sol.objective:.6g}")
         print(f"  re-simulation: max position error {sol.max_resimulation_error_m:.2e} m")
+        if sol.max_resimulation_error_m > RESIM_WARN_M:
+            print(f"warning: the re-simulated flight departs from the NLP path by more than "
+                  f"{RESIM_WARN_M} m: refine the grid (--intervals) or the substeps", file=sys.stderr)
         if getattr(sol, "passes", None):  # waypoint flights (quadopt.ocp.waypoints)
             n_ok = sum(p["passed"] for p in sol.passes)
             laps = ", ".join(f"{v:.4f}" for v in sol.lap_times_s[-1:])

@@ -25,6 +25,7 @@ import numpy as np
 from ..integrators import discretise
 
 RESIM_SUBSTEPS = 16  # RK4 substeps per shooting interval in the re-simulation
+RESIM_WARN_M = 0.01  # a larger re-simulation error means the grid does not resolve the flight
 
 
 @dataclass
