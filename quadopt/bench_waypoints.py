@@ -1,11 +1,15 @@
-"""Benchmark of the waypoint race (`quadopt bench circuit`): the shipped `circuit` problem solved
-from its default initial guess (point mass -> full model -> one node re-allocation), no tuning.
+"""Benchmark of the waypoint race (`quadopt bench circuit`): the shipped `circuit` problem (20
+waypoints, 2 laps, quaternion model) solved end to end from its default initial guess (point mass
+-> node allocation and guess -> one full-model IPOPT solve), no tuning, as `quadopt solve` does it.
 
-Figures: the first run in the process (it includes compiling the step Functions when the codegen
-cache is cold), the median of 3 further runs (end to end, and IPOPT alone), iterations, final and
-lap times at N and at 4N, the point-mass lower bound, the re-simulation error and the pass check.
-The reference (DESIGN §5, a plain CPC implementation on a 19-waypoint track, same machine):
-69 s at N = 200, 4.2 min at N = 400.
+Figures: the first run in the process (it includes compiling the per-interval step Functions when
+the codegen cache is cold: about 80 s on this machine, once), then the median of 3 runs (end to end,
+and IPOPT alone), iterations, final and lap times at N and at 4N and their ratios, the point-mass
+lower bound, the re-simulation error and the pass check on the re-simulated path.
+
+For scale, the plain CPC figures of DESIGN §5 (a 19-waypoint track, same machine) are *recorded*
+figures copied from DESIGN.md, not measured in this process: building that baseline is minutes to
+half an hour per run.
 """
 
 from __future__ import annotations
@@ -14,6 +18,10 @@ import statistics
 import time
 
 REPEAT = 3
+# DESIGN §5, plain CasADi + IPOPT implementation of CPC (Foehn et al. 2021), 19 waypoints, quaternion
+# model: (N, solve time s or None, iterations, result)
+CPC_RECORDED = ((200, 69.0, 466, "lap 20.0 s"), (400, 4.2 * 60, 887, "lap 17.88 s"),
+                (800, None, 2300, "still iterating after 30 min, > 2,300 iterations"))
 
 
 def _solve(spec, intervals=None):
@@ -21,6 +29,10 @@ def _solve(spec, intervals=None):
     t0 = time.perf_counter()
     r = solve_waypoints(spec, intervals=intervals)
     return r, time.perf_counter() - t0
+
+
+def _passed(r) -> int:
+    return sum(p["passed"] for p in r.passes)
 
 
 def bench_circuit() -> list:
@@ -34,30 +46,37 @@ def bench_circuit() -> list:
     ipopt = [sum(s["seconds"] for s in r.stages if s["kind"] == "full") for r, _ in runs]
     r = runs[-1][0]
     fine, t_fine = _solve(spec, 4 * N)
+    fine_ipopt = sum(s["seconds"] for s in fine.stages if s["kind"] == "full")
     cmd = "quadopt bench circuit"
     lap, lap_f = r.lap_times_s[-1], fine.lap_times_s[-1]
-    return [
+    figures = [
         {"name": "first run (compile if cache cold)", "value": t_first, "unit": "s", "note": cmd},
         {"name": f"end-to-end solve, N={N} (median of {REPEAT})", "value": statistics.median(walls), "unit": "s",
-         "note": "goal <= 60 s; plain CPC (DESIGN §5): 69 s at N=200"},
+         "note": f"goal <= 60 s; runs {', '.join(f'{t:.2f}' for t in walls)}"},
         {"name": f"IPOPT time, N={N} (median of {REPEAT})", "value": statistics.median(ipopt), "unit": "s",
-         "note": "full-model solve(s)"},
-        {"name": f"IPOPT iterations, N={N}", "value": r.iterations, "unit": "", "note": "full-model solve (re-allocation off by default)"},
+         "note": "the full-model solve"},
+        {"name": f"IPOPT iterations, N={N}", "value": r.iterations, "unit": "", "note": r.solution.return_status},
         {"name": f"final time, N={N}", "value": r.final_time_s, "unit": "s", "note": "2 laps, standing start"},
-        {"name": f"flying lap, N={N}", "value": lap, "unit": "s", "note": "between passes of the start/finish gate"},
-        {"name": f"final time, N={4 * N}", "value": fine.final_time_s, "unit": "s",
-         "note": f"solved in {t_fine:.1f} s, {fine.iterations} iterations"},
+        {"name": f"flying lap, N={N}", "value": lap, "unit": "s", "note": "between the last two passes of the start gate"},
+        {"name": f"end-to-end solve, N={4 * N}", "value": t_fine, "unit": "s",
+         "note": f"IPOPT {fine_ipopt:.1f} s, {fine.iterations} iterations, {fine.solution.return_status}"},
+        {"name": f"final time, N={4 * N}", "value": fine.final_time_s, "unit": "s", "note": ""},
         {"name": f"flying lap, N={4 * N}", "value": lap_f, "unit": "s", "note": ""},
-        {"name": "lap excess over 4N grid", "value": 100.0 * (lap / lap_f - 1.0), "unit": "%", "note": "goal <= 1 %"},
-        {"name": "final-time excess over 4N grid", "value": 100.0 * (r.final_time_s / fine.final_time_s - 1.0),
-         "unit": "%", "note": "goal <= 1 %"},
+        {"name": f"final time ratio N={N} / N={4 * N}", "value": r.final_time_s / fine.final_time_s, "unit": "",
+         "note": f"{100.0 * (r.final_time_s / fine.final_time_s - 1.0):+.3f} %; goal <= +1 %"},
+        {"name": f"flying lap ratio N={N} / N={4 * N}", "value": lap / lap_f, "unit": "",
+         "note": f"{100.0 * (lap / lap_f - 1.0):+.3f} %; goal <= +1 %"},
         {"name": "point-mass lower bound", "value": r.point_mass.total_time, "unit": "s",
          "note": "same max thrust/mass, tolerance - margin"},
         {"name": "max re-simulation error", "value": r.solution.max_resimulation_error_m, "unit": "m",
          "note": f"N={N}; {fine.solution.max_resimulation_error_m:.2e} m at N={4 * N}"},
-        {"name": "waypoints passed (re-simulated path)", "value": sum(p["passed"] for p in r.passes),
-         "unit": f"of {len(r.passes)}", "note": f"4N: {sum(p['passed'] for p in fine.passes)}"},
+        {"name": "waypoints passed in order (re-simulated)", "value": _passed(r), "unit": f"of {len(r.passes)}",
+         "note": f"N={4 * N}: {_passed(fine)} of {len(fine.passes)}"},
     ]
+    for n, secs, iters, result in CPC_RECORDED:
+        figures.append({"name": f"plain CPC, N={n} (recorded, DESIGN §5)", "value": secs, "unit": "s",
+                        "note": f"{iters} iterations, {result}; not measured in this process"})
+    return figures
 
 
 BENCHMARKS = {"circuit": bench_circuit}

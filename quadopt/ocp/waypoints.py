@@ -249,6 +249,19 @@ def point_mass_for(spec: ProblemSpec, model, N: int) -> PointMassResult:
                             gravity=np.array([0.0, 0.0, model.vehicle.gravity_m_s2]), N=N)
 
 
+class SegmentTranscription(Transcription):
+    """`Transcription` on the time-scaled model, with the non-dynamics terms kept in the VM.
+
+    Those terms (objective gradient, waypoint rows, time ties) are sparse and cheap, but their
+    compiled size grows with N, and so does gcc's time: measured on a cold cache, nlp_grad_f alone
+    (6,016 instructions at N = 300) took 8 s to compile and the N = 1200 terms minutes, again for
+    every new N, for no gain (IPOPT 2.55 s at N = 300 either way). The per-interval step Functions
+    (independent of N) are still compiled and cached."""
+
+    def _maybe_compile(self, f):
+        return f
+
+
 def add_waypoint_constraints(tr, spec: ProblemSpec) -> None:
     """The waypoint rows on a segment transcription (`tr.segment_nodes` set by `WaypointProblem`):
     interval lengths tied equal within each segment, and the last node of segment j inside the
@@ -278,7 +291,7 @@ class WaypointProblem:
         N = int(self.seg_nodes.sum())
         self.N = N
         self.ts_model = time_scaled_model(model, self.dt_ref)
-        tr = Transcription(self.ts_model, N, spec.integrator, spec.substeps, free_time=False,
+        tr = SegmentTranscription(self.ts_model, N, spec.integrator, spec.substeps, free_time=False,
                            T_fixed=float(N), compiled=compiled)
         tr.segment_nodes = self.seg_nodes  # read by constraints.waypoints -> add_waypoint_constraints
         for builder in constraints.BUILDERS:
