@@ -16,7 +16,8 @@ _STATUS_HELP = {
     "Invalid_Number_Detected": "a function returned NaN or Inf",
     "User_Requested_Stop": "the solve was interrupted",
     "Waypoint_Missed_On_Resimulation": "IPOPT solved, but the re-simulated path misses a waypoint "
-                                       "(see passes in summary.json)",
+                                       "(passes in summary.json); the grid is probably too coarse for the "
+                                       "re-simulation to follow the NLP: raise --intervals",
 }
 
 
