@@ -142,35 +142,40 @@ def _switching_step(model: Model, method: str, substeps: int) -> ca.Function:
     return ca.Function("switching_step", [z, u, h], [z_next], ["x", "u", "h"], ["x_next"])
 
 
-def simulate(model: Model, x0, duration_s: float, step_s: float, inputs=None, feedback=None,
-             method: str = "rk4", substeps: int = 1, switching: bool = True,
+def simulate(model: Model, x0, duration_s: float | None, step_s, inputs=None, feedback=None,
+             reference=None, method: str = "rk4", substeps: int = 1, switching: bool = True,
              compiled: bool = True) -> Trajectory:
-    """Integrate `model` from `x0` for `duration_s` seconds with fixed steps of `step_s` seconds.
+    """Integrate `model` from `x0` for `duration_s` seconds with steps of `step_s` seconds.
+
+    step_s: a step length (s), or an array of per-step lengths (then duration_s may be None).
 
     inputs: None (hover inputs), an array (nu,) held constant, an array (K, nu) with one row per
         step, or a callable t -> u (evaluated at each step's start).
-    feedback: a casadi Function `(x, t) -> u` evaluated inside the loop (overrides `inputs`). For
-        the switching Euler model it receives the state in the active sequence's angles.
+    feedback: a casadi Function `(x, t) -> u` evaluated inside the loop (overrides `inputs`), or
+        `(x, t, r) -> u` with `reference`. For the switching Euler model it receives the state in
+        the active sequence's angles.
+    reference: an array (K, nr), row k passed as `r` to the feedback at step k (for example a
+        reference state and input, or a time-varying gain, flattened).
     switching: for Euler-123 models, switch to the 121 sequence near theta = ±90° (seed §2.1).
     compiled: run the whole loop (steps, switching, feedback) as compiled C through the
         quadopt.codegen cache; False, or no C compiler (warned once), runs it in the casadi VM with
         identical results.
     """
-    if step_s <= 0 or duration_s <= 0:
-        raise QuadoptError(f"duration_s and step_s must be > 0, got {duration_s}, {step_s}")
-    n_steps = int(round(duration_s / step_s))
-    if not math.isclose(n_steps * step_s, duration_s, rel_tol=1e-9, abs_tol=1e-12):
-        raise QuadoptError(f"duration_s = {duration_s} is not a whole number of steps of {step_s}")
+    steps = _step_lengths(duration_s, step_s)
+    n_steps = steps.size
     x0 = np.asarray(x0, float).ravel()
     if x0.size != model.nx:
         raise QuadoptError(f"x0 has {x0.size} entries; the model has {model.nx}: {' '.join(model.state_names)}")
-    t = np.arange(n_steps + 1) * step_s
+    t = np.concatenate([[0.0], np.cumsum(steps)])
     u_seq = _input_schedule(model, inputs, t[:-1])
 
     use_switching = switching and model.attitude == "euler123"
-    loop = _rollout(model, method, substeps, n_steps, use_switching, feedback, compiled)
+    ref = np.zeros((n_steps, 0)) if reference is None else np.asarray(reference, float).reshape(n_steps, -1)
+    if (feedback is not None and feedback.n_in() == 3) != (ref.shape[1] > 0):
+        raise QuadoptError("a reference needs a feedback (x, t, r) -> u, and such a feedback needs a reference")
+    loop = _rollout(model, method, substeps, n_steps, use_switching, feedback, ref.shape[1], compiled)
     z0 = np.append(x0, 0.0) if use_switching else x0
-    z_all, u_all = loop(z0, u_seq.T, t[:-1], step_s)
+    z_all, u_all = loop(z0, u_seq.T, t[:-1], steps[None, :], ref.T)
     z_all = np.hstack([z0[:, None], z_all.full()]).T
     if use_switching:
         sequence = np.where(z_all[:, -1] > 0.5, "121", "123")
@@ -187,10 +192,10 @@ _ROLLOUTS: collections.OrderedDict = collections.OrderedDict()  # small LRU of b
 
 
 def _rollout(model: Model, method: str, substeps: int, n_steps: int, use_switching: bool, feedback,
-             compiled: bool) -> ca.Function:
-    """The whole simulation loop as one Function (z0, U, t, h) -> (Z, U_applied), built once per
+             n_ref: int, compiled: bool) -> ca.Function:
+    """The whole simulation loop as one Function (z0, U, t, h, R) -> (Z, U_applied), built once per
     model and settings (kept in a small LRU; the key holds the model so its id stays unique)."""
-    key = (id(model), method, substeps, n_steps, use_switching, id(feedback), compiled)
+    key = (id(model), method, substeps, n_steps, use_switching, id(feedback), n_ref, compiled)
     if key in _ROLLOUTS:
         _ROLLOUTS.move_to_end(key)
         return _ROLLOUTS[key][0]
@@ -199,9 +204,13 @@ def _rollout(model: Model, method: str, substeps: int, n_steps: int, use_switchi
     uk = ca.SX.sym("uk", model.nu)
     tk = ca.SX.sym("tk")
     h = ca.SX.sym("h")
-    u_applied = feedback(z[:model.nx], tk) if feedback is not None else uk
-    one = ca.Function("advance", [z, uk, tk, h], [step(z, u_applied, h), u_applied])
-    # mapaccum feeds output 0 back as input 0 and stacks every output over the steps; h is shared.
+    r = ca.SX.sym("r", n_ref)
+    if feedback is None:
+        u_applied = uk
+    else:
+        u_applied = feedback(z[:model.nx], tk, r) if n_ref else feedback(z[:model.nx], tk)
+    one = ca.Function("advance", [z, uk, tk, h, r], [step(z, u_applied, h), u_applied])
+    # mapaccum feeds output 0 back as input 0 and stacks every output over the steps.
     loop = one.mapaccum("rollout", n_steps, [0], [0])
     if compiled:
         from .codegen import compile_function
@@ -211,6 +220,23 @@ def _rollout(model: Model, method: str, substeps: int, n_steps: int, use_switchi
     if len(_ROLLOUTS) > 16:
         _ROLLOUTS.popitem(last=False)
     return loop
+
+
+def _step_lengths(duration_s, step_s) -> np.ndarray:
+    """Per-step lengths (s): `step_s` repeated over `duration_s`, or `step_s` itself if an array."""
+    if np.ndim(step_s) == 1:
+        steps = np.asarray(step_s, float)
+        if steps.size == 0 or np.any(steps <= 0):
+            raise QuadoptError("step_s must hold at least one step, all > 0")
+        if duration_s is not None and not math.isclose(steps.sum(), duration_s, rel_tol=1e-9):
+            raise QuadoptError(f"the steps sum to {steps.sum()} s, not duration_s = {duration_s}")
+        return steps
+    if duration_s is None or step_s <= 0 or duration_s <= 0:
+        raise QuadoptError(f"duration_s and step_s must be > 0, got {duration_s}, {step_s}")
+    n_steps = int(round(duration_s / step_s))
+    if n_steps < 1 or not math.isclose(n_steps * step_s, duration_s, rel_tol=1e-9, abs_tol=1e-12):
+        raise QuadoptError(f"duration_s = {duration_s} is not a whole number of steps of {step_s}")
+    return np.full(n_steps, float(step_s))
 
 
 def _input_schedule(model: Model, inputs, times: np.ndarray) -> np.ndarray:

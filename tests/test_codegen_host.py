@@ -13,9 +13,7 @@ import numpy as np
 import pytest
 
 from quadopt.codegen import (
-    compile_closed_loop,
     compile_function,
-    compile_rollout,
     compile_stats,
 )
 from quadopt.codegen import host as codegen_host
@@ -244,40 +242,6 @@ def test_mapped_external_nlp_same_iterates_as_vm(step_pair):
         assert leaves and set(leaves.values()) == {"External"}, leaves
     hess_leaves = {g.name() for g in s1.get_function("nlp_hess_l").find_functions()}
     assert "fwd1_adj1_F" in hess_leaves
-
-
-def test_rollout_matches_python_loop(step_pair):
-    F, _ = step_pair
-    n = 40
-    roll = compile_rollout(F, n, opt_level=OPT)
-    assert roll.class_name() == "External"
-    rng = np.random.default_rng(5)
-    x0, U, h = rng.uniform(-0.2, 0.2, 12), rng.uniform(1.0, 1.5, (4, n)), 0.01
-    X = np.asarray(roll(x0, U, h))
-    x = ca.DM(x0)
-    assert_close(X[:, 0], x0)
-    for k in range(n):
-        x = F(x, U[:, k], h)
-        assert_close(X[:, k + 1], x)
-
-
-def test_closed_loop_matches_python_loop(step_pair):
-    F, _ = step_pair
-    n = 40
-    x, t, r = ca.SX.sym("x", 12), ca.SX.sym("t"), ca.SX.sym("r", 16)
-    Kmat = np.random.default_rng(7).uniform(-0.5, 0.5, (4, 12))
-    K = ca.Function("K", [x, t, r], [r[:4] - Kmat @ (x - r[4:]) + 0.1 * ca.sin(t)])
-    sim = compile_closed_loop(F, K, n, opt_level=OPT)
-    assert sim.class_name() == "External"
-    rng = np.random.default_rng(8)
-    x0, R, t0, h = rng.uniform(-0.2, 0.2, 12), rng.uniform(0, 1.5, (16, n)), 0.3, 0.01
-    X, U = (np.asarray(a) for a in sim(x0, t0, h, R))
-    xk = ca.DM(x0)
-    for k in range(n):
-        uk = K(xk, t0 + k * h, R[:, k])
-        assert_close(U[:, k], uk)
-        xk = F(xk, uk, h)
-        assert_close(X[:, k + 1], xk)
 
 
 def test_same_name_different_libraries_do_not_collide():

@@ -82,6 +82,34 @@ def test_feedback_law_runs_inside_the_loop():
     assert traj.x[-1, 5] == pytest.approx((1 - 4 * k * 1e-3 / V.mass_kg) ** 500, rel=1e-9)
 
 
+def test_compiled_loop_equals_a_python_loop_of_the_model_step():
+    """The whole compiled loop (time-varying steps, feedback with a per-step reference) against
+    an explicit Python loop over the VM step Function."""
+    import casadi as ca
+
+    from quadopt.integrators import discretise
+
+    m = build_model(V, "quaternion", "thrust")
+    n, rng = 40, np.random.default_rng(5)
+    x, t, r = ca.SX.sym("x", 13), ca.SX.sym("t"), ca.SX.sym("r", 4 + 13)
+    gain = rng.uniform(-0.05, 0.05, (4, 13))
+    law = ca.Function("law", [x, t, r], [r[:4] - gain @ (x - r[4:]) + 0.1 * ca.sin(t)])
+    x0 = m.x_hover((0, 0, -1))
+    ref = np.hstack([m.u_hover + rng.uniform(-0.1, 0.1, (n, 4)), x0 + rng.uniform(-0.1, 0.1, (n, 13))])
+    steps = rng.uniform(0.005, 0.02, n)
+    traj = simulate(m, x0, None, steps, feedback=law, reference=ref, compiled=True)
+    F = discretise(m.f, "rk4", 1)
+    xk, tk = ca.DM(x0), 0.0
+    for k in range(n):
+        uk = law(xk, tk, ref[k])
+        assert np.allclose(traj.u[k], np.array(uk).ravel(), rtol=1e-12, atol=1e-13)
+        xk, tk = F(xk, uk, steps[k]), tk + steps[k]
+        assert np.allclose(traj.x[k + 1], np.array(xk).ravel(), rtol=1e-12, atol=1e-13)
+    assert traj.t[-1] == pytest.approx(steps.sum())
+    vm = simulate(m, x0, None, steps, feedback=law, reference=ref, compiled=False)
+    assert np.allclose(vm.x, traj.x, rtol=1e-12, atol=1e-13)
+
+
 @pytest.mark.parametrize("suffix", [".npz", ".csv"])
 def test_trajectory_round_trips_through_files(tmp_path, suffix):
     traj = _loop(build_model(V, "euler123", "thrust"), dt=1e-2)

@@ -8,9 +8,7 @@ from .cache import CompileStats, CompilerError, compile_stats, default_cache_dir
 from .host import (
     DERIVATIVE_LEVELS,
     OPT_LEVELS,
-    compile_closed_loop,
     compile_function,
-    compile_rollout,
     derivative_functions,
     generate_source,
 )
@@ -22,9 +20,7 @@ __all__ = [
     "default_cache_dir",
     "DERIVATIVE_LEVELS",
     "OPT_LEVELS",
-    "compile_closed_loop",
     "compile_function",
-    "compile_rollout",
     "derivative_functions",
     "generate_source",
 ]

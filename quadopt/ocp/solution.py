@@ -22,7 +22,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from ..integrators import discretise
+from ..simulation import simulate
 
 RESIM_SUBSTEPS = 16  # RK4 substeps per shooting interval in the re-simulation
 RESIM_WARN_M = 0.01  # a larger re-simulation error means the grid does not resolve the flight
@@ -138,28 +138,17 @@ def atomic_write(path: Path, data: bytes) -> None:
 
 
 # ---- re-simulation ------------------------------------------------------------------------------
-_RESIM_CACHE: dict = {}
-
-
-def resimulate(model, x0: np.ndarray, U: np.ndarray, h: float, substeps: int = RESIM_SUBSTEPS):
+def resimulate(model, x0: np.ndarray, U: np.ndarray, h, substeps: int = RESIM_SUBSTEPS):
     """Integrate the continuous model (no quaternion renormalisation) from x0 under the
-    piecewise-constant inputs U (N, nu), with RK4 and `substeps` steps per interval.
+    piecewise-constant inputs U (N, nu), with RK4 and `substeps` steps per interval of length h (s;
+    a scalar or one per interval), through `quadopt.simulation.simulate` (compiled loop).
 
     Returns (t_fine, X_fine) with N*substeps + 1 samples; X_fine[::substeps] are the nodes.
     """
     N = U.shape[0]
-    key = (id(model.f), N, substeps)
-    hit = _RESIM_CACHE.get(key)
-    if hit is None or hit[0] is not model.f:
-        step = discretise(model.f, "rk4", 1)
-        roll = step.mapaccum(N * substeps)
-        _RESIM_CACHE[key] = hit = (model.f, roll)
-    roll = hit[1]
-    U_rep = np.repeat(U, substeps, axis=0).T
-    Xs = np.array(roll(x0, U_rep, h / substeps))
-    X_fine = np.column_stack([x0, Xs]).T
-    t_fine = np.linspace(0.0, N * h, N * substeps + 1)
-    return t_fine, X_fine
+    steps = np.repeat(np.broadcast_to(np.asarray(h, float), (N,)) / substeps, substeps)
+    traj = simulate(model, x0, None, steps, inputs=np.repeat(U, substeps, axis=0), switching=False)
+    return traj.t, traj.x
 
 
 def max_position_error(X_nodes: np.ndarray, X_fine: np.ndarray, substeps: int) -> float:
