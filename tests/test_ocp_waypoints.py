@@ -217,7 +217,7 @@ def test_waypoint_problem_rejects_unsupported_objective():
         solve_waypoints(spec, compiled=False)
 
 
-# ---- the shipped circuit (slow: a compile of the step Functions and two grids) ---------------------
+# ---- the shipped circuit (slow: on a cold cache ~80 s compiling the step Functions; N and 4N) -----
 @pytest.fixture(scope="module")
 def circuit():
     spec = load_problem("circuit")
@@ -237,10 +237,28 @@ def test_circuit_passes_every_waypoint_in_order(circuit):
 
 @pytest.mark.slow
 def test_circuit_no_faster_than_point_mass_bound(circuit):
+    from quadopt.dynamics import build_model
+    from quadopt.vehicle import load_vehicle
     spec, r = circuit
     W, tol = waypoint_arrays(spec)
-    pm = solve_point_mass(np.array(spec.initial.position_m), W, tol, 4 * 2.35359 / 0.340, N=8 * spec.intervals)
+    a_max = max_thrust_acceleration(build_model(load_vehicle(spec.vehicle), spec.model, spec.inputs))
+    pm = solve_point_mass(np.array(spec.initial.position_m), W, tol, a_max, N=8 * spec.intervals)
     assert pm.success and r.final_time_s >= pm.total_time
+
+
+@pytest.mark.slow
+def test_quadopt_solve_circuit_cli(tmp_path, capsys):
+    """`quadopt solve circuit --json --plot`: exit 0, the summary keys, the 3D path plot, and the
+    passes in summary.json."""
+    import json
+    from quadopt.cli import main
+    assert main(["solve", "circuit", "--json", "--plot", "--out", str(tmp_path)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["status"] == "solved" and summary["problem"] == "circuit"
+    assert summary["max_resimulation_error_m"] < 0.01
+    assert (tmp_path / "path.png").stat().st_size > 0
+    details = json.loads((tmp_path / "summary.json").read_text())
+    assert details["waypoints_passed"] == details["waypoints_total"] == 20
 
 
 @pytest.mark.slow
