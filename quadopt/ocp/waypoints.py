@@ -66,8 +66,9 @@ PASS_MARGIN_M = 0.02  # NLP tolerance = tol - margin: absorbs a re-simulation er
 MIN_INTERVALS_PER_SEGMENT = 3
 SIGMA_BOUNDS = (0.02, 50.0)  # interval length / DT_ref
 RESIM_SUBSTEPS = 32
-# IPOPT: helper-4's settings (quadopt.ocp.solve.IPOPT_OPTIONS) with the adaptive barrier, which on
-# the circuit needs fewer iterations than monotone (measured, see the module's bench).
+# IPOPT: quadopt.ocp.solve.IPOPT_OPTIONS with the adaptive barrier. Measured on the circuit (iterations,
+# IPOPT s): adaptive N=300 68, 2.5 s; N=600 117, 8.8 s; N=1200 170, 32 s, all solved. monotone:
+# N=200 hit 3000 iterations (failed), N=300 103, 4.0 s, N=1200 2345 iterations, 399 s.
 IPOPT_OVERRIDES = {"mu_strategy": "adaptive"}
 _WAYPOINT_KEYS = {"position_m", "tolerance_m"}
 
