@@ -58,7 +58,7 @@ from ..errors import ProblemError
 from ..vehicle import load_vehicle
 from . import constraints
 from .pointmass import PointMassResult, allocate_nodes, solve_point_mass
-from .solution import Solution, max_position_error
+from .solution import Solution, max_position_error, resimulate
 from .spec import ProblemSpec, Waypoint, load_problem
 from .transcription import Transcription
 
@@ -338,23 +338,6 @@ class WaypointProblem:
 # ------------------------------------------------------------------------------------------------
 # re-simulation and the pass check
 # ------------------------------------------------------------------------------------------------
-_RESIM: dict = {}
-
-
-def resimulate_variable(model, x0, U: np.ndarray, dt: np.ndarray, substeps: int = RESIM_SUBSTEPS):
-    """RK4 of the continuous model (no renormalisation), `substeps` steps per interval of length dt_k.
-    Returns (t_fine, X_fine); X_fine[::substeps] are at the nodes."""
-    from ..integrators import discretise
-    N = U.shape[0]
-    key = (id(model.f), N * substeps)
-    hit = _RESIM.get(key)
-    if hit is None or hit[0] is not model.f:
-        hit = _RESIM[key] = (model.f, discretise(model.f, "rk4", 1).mapaccum(N * substeps))
-    h = np.repeat(np.asarray(dt, float) / substeps, substeps)
-    Xs = np.array(hit[1](np.asarray(x0, float), np.repeat(U, substeps, axis=0).T, h[None, :]))
-    return np.concatenate([[0.0], np.cumsum(h)]), np.column_stack([x0, Xs]).T
-
-
 def _segment_distance(a: np.ndarray, b: np.ndarray, c: np.ndarray):
     """Distance from c to each segment [a_i, b_i], and the parameter in [0, 1] of the closest point."""
     d = b - a
@@ -535,7 +518,7 @@ class WaypointFlight:
             {"kind": "full", "seconds": secs, "build_s": self.build_time,
              "iterations": int(stats.get("iter_count", 0)), "status": status, "final_time_s": float(dt.sum())}]
         t_nodes = np.concatenate([[0.0], np.cumsum(dt)])
-        t_fine, X_fine = resimulate_variable(model, X[0], U, dt)
+        t_fine, X_fine = resimulate(model, X[0], U, dt, RESIM_SUBSTEPS)
         W, tol = waypoint_arrays(spec)
         passes = check_passes(t_fine, X_fine[:, 0:3], W, tol)
         ok = status in SOLVED_STATUSES
