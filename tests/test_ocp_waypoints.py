@@ -10,11 +10,12 @@ import pytest
 
 from quadopt.errors import ProblemError
 from quadopt.ocp.pointmass import allocate_nodes, bang_bang_time, solve_point_mass
+from quadopt.vehicle import load_vehicle
 from quadopt.ocp.spec import load_problem, parse_problem
 from quadopt.ocp.waypoints import (PASS_MARGIN_M, check_passes, max_thrust_acceleration, solve_waypoints,
                                    waypoint_arrays, waypoint_builder)
 
-G = 9.80665
+G = load_vehicle("fpv250").gravity_m_s2  # m/s^2, from the vehicle file
 
 
 # ---- point mass -----------------------------------------------------------------------------------
@@ -35,7 +36,7 @@ def test_point_mass_vertical_climb_matches_analytic_time():
     pointing down is allowed for a point mass). Within 0.5 % at N = 100 (the switch falls between
     nodes)."""
     a = 27.7
-    r = solve_point_mass([0, 0, 0], [[0, 0, -10.0]], [0.0], a, end_velocity=[0, 0, 0], N=100)
+    r = solve_point_mass([0, 0, 0], [[0, 0, -10.0]], [0.0], a, gravity=[0, 0, G], end_velocity=[0, 0, 0], N=100)
     T = bang_bang_time(10.0, a - G, a + G)
     assert r.success
     assert T <= r.total_time <= 1.005 * T
@@ -43,8 +44,8 @@ def test_point_mass_vertical_climb_matches_analytic_time():
 
 def test_point_mass_tolerance_makes_it_faster_and_passes_within_it():
     W = np.array([[5.0, 0, 0], [5.0, 5.0, -2.0], [0.0, 5.0, 0.0]])
-    exact = solve_point_mass([0, 0, 0], W, [0.0] * 3, 20.0, N=90)
-    loose = solve_point_mass([0, 0, 0], W, [0.5] * 3, 20.0, N=90)
+    exact = solve_point_mass([0, 0, 0], W, [0.0] * 3, 20.0, gravity=[0, 0, G], N=90)
+    loose = solve_point_mass([0, 0, 0], W, [0.5] * 3, 20.0, gravity=[0, 0, G], N=90)
     assert exact.success and loose.success
     assert loose.total_time < exact.total_time
     d = np.linalg.norm(loose.p[loose.pass_nodes] - W, axis=1)
@@ -152,7 +153,7 @@ def test_short_problem_quaternion_norm_and_point_mass_bound(short_solution):
     from quadopt.dynamics import build_model
     from quadopt.vehicle import load_vehicle
     a_max = max_thrust_acceleration(build_model(load_vehicle("fpv250"), "quaternion", "thrust"))
-    pm = solve_point_mass(np.array(spec.initial.position_m), W, tol, a_max, N=8 * spec.intervals)
+    pm = solve_point_mass(np.array(spec.initial.position_m), W, tol, a_max, gravity=[0, 0, G], N=8 * spec.intervals)
     assert pm.success
     assert sol.final_time_s >= pm.total_time
     # and not absurdly far above it (a poor local optimum would be)
@@ -242,7 +243,7 @@ def test_circuit_no_faster_than_point_mass_bound(circuit):
     spec, r = circuit
     W, tol = waypoint_arrays(spec)
     a_max = max_thrust_acceleration(build_model(load_vehicle(spec.vehicle), spec.model, spec.inputs))
-    pm = solve_point_mass(np.array(spec.initial.position_m), W, tol, a_max, N=8 * spec.intervals)
+    pm = solve_point_mass(np.array(spec.initial.position_m), W, tol, a_max, gravity=[0, 0, G], N=8 * spec.intervals)
     assert pm.success and r.final_time_s >= pm.total_time
 
 

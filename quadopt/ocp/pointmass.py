@@ -23,8 +23,6 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-GRAVITY_NED = np.array([0.0, 0.0, 9.80665])
-
 # IPOPT for a small smooth NLP: exact Hessian (SX), MUMPS; adaptive barrier (DESIGN §5: it beats
 # the monotone default on waypoint problems); quiet.
 IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.mu_strategy": "adaptive",
@@ -79,12 +77,13 @@ class PointMassResult:
         return self.p[k] + dt * self.v[k] + 0.5 * dt**2 * a, self.v[k] + dt * a, self.f[k]
 
 
-def solve_point_mass(start_m, waypoints_m, tolerances_m, a_max: float, *, start_velocity=(0.0, 0.0, 0.0),
-                     end_velocity=None, gravity=GRAVITY_NED, N: int | None = None,
+def solve_point_mass(start_m, waypoints_m, tolerances_m, a_max: float, *, gravity,
+                     start_velocity=(0.0, 0.0, 0.0), end_velocity=None, N: int | None = None,
                      segment_nodes=None, speed_guess: float | None = None) -> PointMassResult:
     """Minimum-time point mass from `start_m` (velocity `start_velocity`) through `waypoints_m`
     (M, 3) in order, each within its tolerance (0 = exactly), ending at the last one with
-    `end_velocity` (None = free). `N` intervals allocated by distance unless `segment_nodes` given."""
+    `end_velocity` (None = free). `gravity` is the NED gravity vector (m/s^2), from the vehicle file.
+    `N` intervals allocated by distance unless `segment_nodes` given."""
     start = np.asarray(start_m, float).ravel()
     W = np.atleast_2d(np.asarray(waypoints_m, float))
     M = W.shape[0]
