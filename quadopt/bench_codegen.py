@@ -111,7 +111,7 @@ def host_sim() -> list:
         _figure("same call from numpy (4x10k in, 12x10k out)", t_np * 1e3, "ms",
                 f"median of 21; {t_vm / t_np:.0f}x, {t_np / N_STEPS * 1e9:.0f} ns/step incl. numpy<->DM conversion"),
         _figure("simulate(compiled=True), 10k steps", t_sim * 1e3, "ms",
-                "end to end: builds the loop each call, codegen + cache hit + load; median of 5"),
+                "end to end incl. input schedule and Trajectory; loop built once per model and reused; median of 5"),
     ]
 
 
