@@ -13,7 +13,7 @@ from quadopt.ocp.pointmass import allocate_nodes, bang_bang_time, solve_point_ma
 from quadopt.vehicle import load_vehicle
 from quadopt.ocp.spec import load_problem, parse_problem
 from quadopt.ocp.waypoints import (PASS_MARGIN_M, check_passes, max_thrust_acceleration, solve_waypoints,
-                                   waypoint_arrays, waypoint_builder)
+                                   waypoint_arrays)
 
 G = load_vehicle("fpv250").gravity_m_s2  # m/s^2, from the vehicle file
 
@@ -78,14 +78,17 @@ def test_check_passes_between_samples_and_order():
     assert r[0]["passed"] and not r[1]["passed"]
 
 
-def test_waypoint_builder_errors():
-    assert waypoint_builder([{"position_m": [1, 2, 3], "tolerance_m": 0.2}], "p.toml")[0].tolerance_m == 0.2
+def test_waypoint_section_errors_name_file_and_key():
     for bad, key in (([{"position_m": [1, 2]}], "waypoints[0].position_m"),
                      ([{"position_m": [1, 2, 3], "tol": 0.1}], "waypoints[0].tol"),
                      ([{"position_m": [1, 2, 3], "tolerance_m": 0.0}], "waypoints[0].tolerance_m"),
                      ({"position_m": [1, 2, 3]}, "waypoints")):
         with pytest.raises(ProblemError, match=re.escape(f"p.toml: key '{key}'")):
-            waypoint_builder(bad, "p.toml")
+            parse_problem({**SHORT, "waypoints": bad}, "p.toml")
+    # a tolerance inside the re-simulation margin cannot be met honestly
+    tight = parse_problem({**SHORT, "waypoints": [{"position_m": [1, 2, -3], "tolerance_m": PASS_MARGIN_M}]}, "p.toml")
+    with pytest.raises(ProblemError, match=r"p\.toml: key 'waypoints\.tolerance_m': expected > "):
+        solve_waypoints(tight, compiled=False)
 
 
 # ---- full model -----------------------------------------------------------------------------------

@@ -70,36 +70,6 @@ RESIM_SUBSTEPS = 32
 # IPOPT s): adaptive N=300 68, 2.5 s; N=600 117, 8.8 s; N=1200 170, 32 s, all solved. monotone:
 # N=200 hit 3000 iterations (failed), N=300 103, 4.0 s, N=1200 2345 iterations, 399 s.
 IPOPT_OVERRIDES = {"mu_strategy": "adaptive"}
-_WAYPOINT_KEYS = {"position_m", "tolerance_m"}
-
-
-# ------------------------------------------------------------------------------------------------
-# the [[waypoints]] section (spec.py parses it already; this is the same check for delegation)
-# ------------------------------------------------------------------------------------------------
-def waypoint_builder(spec_section, problem_path) -> tuple:
-    """Validate a `[[waypoints]]` array of tables -> tuple of `Waypoint` (errors name file and key)."""
-    def fail(key, expected):
-        return ProblemError(f"{problem_path}: key '{key}': expected {expected}")
-
-    if not isinstance(spec_section, list):
-        raise fail("waypoints", "an array of tables [[waypoints]]")
-    out = []
-    for i, w in enumerate(spec_section):
-        key = f"waypoints[{i}]"
-        if not isinstance(w, dict):
-            raise fail(key, "a table with position_m and tolerance_m")
-        for k in w:
-            if k not in _WAYPOINT_KEYS:
-                raise fail(f"{key}.{k}", f"one of {sorted(_WAYPOINT_KEYS)} (unknown key)")
-        p = w.get("position_m")
-        if (not isinstance(p, list) or len(p) != 3
-                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) for v in p)):
-            raise fail(f"{key}.position_m", "a list of 3 numbers (NED, m)")
-        tol = w.get("tolerance_m", 0.1)
-        if isinstance(tol, bool) or not isinstance(tol, (int, float)) or not tol > PASS_MARGIN_M:
-            raise fail(f"{key}.tolerance_m", f"a number > {PASS_MARGIN_M} (m)")
-        out.append(Waypoint(tuple(float(v) for v in p), float(tol)))
-    return tuple(out)
 
 
 def waypoint_arrays(spec: ProblemSpec) -> tuple[np.ndarray, np.ndarray]:
