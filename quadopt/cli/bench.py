@@ -16,13 +16,7 @@ BENCH_MODULES = ("quadopt.bench_codegen", "quadopt.bench_ocp", "quadopt.bench_wa
 def registry() -> dict:
     found = {}
     for name in BENCH_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as e:
-            if e.name == name:
-                continue
-            raise
-        found.update(module.BENCHMARKS)
+        found.update(importlib.import_module(name).BENCHMARKS)
     return found
 
 
