@@ -58,9 +58,11 @@ def add_objectives(tr, spec) -> None:
             tr.add_objective(name, TERMS[name](tr), weight)
 
 
-def energy_J(model, U: np.ndarray, h: float) -> float:
-    """Exact (unsmoothed) energy of inputs U (N, nu) held over intervals of length h (J)."""
+def energy_J(model, U: np.ndarray, h) -> float:
+    """Exact (unsmoothed) energy (J) of inputs U (N, nu) held over intervals of length h (s; a scalar
+    or one per interval). Inputs are clipped to their bounds first: IPOPT may return a thrust of
+    -1e-9 N, whose T^1.5 is NaN."""
     u = ca.SX.sym("u", model.nu)
     power = ca.Function("power", [u], [rotor_power(model, u)])
-    P = np.array(power.map(U.shape[0])(U.T)).ravel()
-    return float(h * P.sum())
+    P = np.array(power.map(U.shape[0])(np.clip(U, model.u_lb, model.u_ub).T)).ravel()
+    return float(np.sum(np.broadcast_to(np.asarray(h, float), P.shape) * P))

@@ -56,7 +56,7 @@ from .. import rotations
 from ..dynamics import build_model
 from ..errors import ProblemError
 from ..vehicle import load_vehicle
-from . import constraints
+from . import constraints, objectives
 from .pointmass import PointMassResult, allocate_nodes, solve_point_mass
 from .solution import Solution, max_position_error, resimulate
 from .spec import ProblemSpec, Waypoint, load_problem
@@ -427,16 +427,6 @@ def _initial_attitude(spec: ProblemSpec, model):
     return e
 
 
-def _energy_J(model, U, dt) -> float:
-    """Rotor energy over intervals dt; inputs clipped to their bounds first (IPOPT may return a
-    thrust of -1e-9 N, whose T^1.5 is NaN)."""
-    from .objectives import rotor_power
-    u = ca.SX.sym("u", model.nu)
-    power = ca.Function("power", [u], [rotor_power(model, u)])
-    Uc = np.clip(U, model.u_lb, model.u_ub)
-    return float(np.dot(np.array(power.map(U.shape[0])(Uc.T)).ravel(), dt))
-
-
 MISSED_STATUS = "Waypoint_Missed_On_Resimulation"
 
 
@@ -502,7 +492,7 @@ class WaypointFlight:
             t=t_nodes, X=X, U=U, rotor_thrust_N=np.array(model.rotor_thrust.map(len(U))(U.T)).T,
             u_lb=model.u_lb, u_ub=model.u_ub,
             thrust_limits_N=(model.vehicle.thrust_min_N, model.vehicle.thrust_max_N),
-            objective=float(dt.sum()), objective_terms={"time": float(dt.sum())}, energy_J=_energy_J(model, U, dt),
+            objective=float(dt.sum()), objective_terms={"time": float(dt.sum())}, energy_J=objectives.energy_J(model, U, dt),
             success=ok, return_status=status, iterations=int(stats.get("iter_count", 0)),
             # solving = the point-mass solve (it is the guess) + IPOPT; building the NLP is apart
             solve_time_s=self.point_mass_time + secs, build_time_s=self.build_time,
