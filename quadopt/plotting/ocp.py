@@ -25,18 +25,34 @@ def _save(fig, path: Path, keep_open: bool) -> Path:
 
 
 def plot_path(sol):
-    """3D path (NED drawn with altitude up: x north, y east, -z up), nodes, re-simulated path."""
-    fig = plt.figure(figsize=(7, 6))
-    ax = fig.add_subplot(projection="3d")
+    """3D path (NED drawn with altitude up: x north, y east, -z up), nodes and re-simulated path,
+    with a top view and a side view beside it, where waypoint tolerance circles can be read true
+    (a 3D perspective makes a waypoint on the path look off it)."""
+    fig = plt.figure(figsize=(13, 6), constrained_layout=True)
+    grid = fig.add_gridspec(2, 2, width_ratios=(1.2, 1))
+    ax = fig.add_subplot(grid[:, 0], projection="3d")
+    top, side = fig.add_subplot(grid[0, 1]), fig.add_subplot(grid[1, 1])
     X = sol.X
+    R = sol.resim_X
+    views = ((top, 0, 1, 1, "y east (m)"), (side, 0, 2, -1, "altitude -z (m)"))
     ax.plot(X[:, 0], X[:, 1], -X[:, 2], "o", ms=2, label="NLP nodes")
-    if sol.resim_X is not None:
-        R = sol.resim_X
+    if R is not None:
         ax.plot(R[:, 0], R[:, 1], -R[:, 2], "-", lw=1, label="re-simulated")
-    for i, wp in enumerate(sol.waypoints):
+    for view, i, j, sign, ylabel in views:
+        view.plot(X[:, i], sign * X[:, j], "o", ms=2)
+        if R is not None:
+            view.plot(R[:, i], sign * R[:, j], "-", lw=1)
+        view.set_xlabel("x north (m)")
+        view.set_ylabel(ylabel)
+        view.set_aspect("equal", adjustable="datalim")
+        view.grid(alpha=0.3)
+    for k, wp in enumerate(sol.waypoints):
         p = wp.position_m
         ax.scatter([p[0]], [p[1]], [-p[2]], marker="*", s=80, color="tab:red",
-                   label="waypoints" if i == 0 else None)
+                   label="waypoints" if k == 0 else None)
+        for view, i, j, sign, _ in views:
+            view.add_patch(plt.Circle((p[i], sign * p[j]), wp.tolerance_m, fill=False, color="tab:red", lw=0.8))
+            view.plot(p[i], sign * p[j], "*", color="tab:red", ms=6)
     u, v = np.mgrid[0:2 * np.pi:24j, 0:np.pi:12j]
     zlo, zhi = -X[:, 2].min() - 1, -X[:, 2].max() + 1
     for ob in sol.obstacles:
@@ -44,13 +60,17 @@ def plot_path(sol):
         if ob.kind == "sphere":
             ax.plot_wireframe(c[0] + r * np.cos(u) * np.sin(v), c[1] + r * np.sin(u) * np.sin(v),
                               -c[2] - r * np.cos(v), color="grey", lw=0.4)
+            side.add_patch(plt.Circle((c[0], -c[2]), r, color="grey", alpha=0.4))
         else:
             th, zz = np.meshgrid(np.linspace(0, 2 * np.pi, 24), np.linspace(zlo, zhi, 2))
             ax.plot_wireframe(c[0] + r * np.cos(th), c[1] + r * np.sin(th), zz, color="grey", lw=0.4)
+        top.add_patch(plt.Circle((c[0], c[1]), r, color="grey", alpha=0.4))
     ax.set_xlabel("x north (m)")
     ax.set_ylabel("y east (m)")
     ax.set_zlabel("altitude -z (m)")
-    ax.set_title(f"{sol.problem}: T = {sol.final_time_s:.3f} s")
+    top.set_title("top view" + (" (circles: waypoint tolerance)" if sol.waypoints else ""))
+    side.set_title("side view")
+    fig.suptitle(f"{sol.problem}: T = {sol.final_time_s:.3f} s")
     ax.legend(loc="upper left", fontsize=8)
     return fig
 
