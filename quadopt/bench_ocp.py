@@ -2,7 +2,10 @@
 
 - `hop`: the DESIGN §5 hop (N = 100) solved with a warm compile cache (median of RUNS solves of the
   same built problem, from the default guess), against the plain-Opti baseline of DESIGN §5 built
-  and solved in the same process (median of RUNS), and their ratio.
+  and solved in the same process (median of 3), and their ratio. It also prints IPOPT's own time
+  (the solve minus every NLP function evaluation, from casadi's per-function timers) and baseline /
+  that time: the speedup that would remain if the functions cost nothing, i.e. the ceiling MUMPS
+  and the algorithm put on any transcription of this NLP.
 - `hop-fatrop`: the same hop solved by fatrop (`--solver fatrop`), against the same baseline (built
   once per process and shared).
 - `hop-cold`: the first solve in a fresh process with an empty compile cache (compilation included).
@@ -89,13 +92,18 @@ def _bench_hop(solver: str, key: str):
     prob = build_problem("hop", solver=solver)
     prob.solve()  # warm-up: compile cache, MUMPS symbolic analysis
 
+    own = []
+
     def ours():
         s = prob.solve()
+        if solver == "ipopt":
+            own.append(s.solve_time_s - _function_time(prob))
         return s.solve_time_s, s
 
     t_ours, sol = _median(ours)
     base = baseline_opti_hop()
-    return [
+    t_own = statistics.median(own) if own else None
+    rows = [
         {"name": f"ocp.{key}.solve", "value": t_ours, "unit": "s",
          "note": f"{solver}: median of {RUNS} warm solves, N=100, {sol.iterations} iterations, "
                  f"T*={sol.final_time_s:.5f} s, goal <= 0.25 s"},
@@ -105,6 +113,20 @@ def _bench_hop(solver: str, key: str):
         {"name": f"ocp.{key}.speedup", "value": base["time"] / t_ours, "unit": "x",
          "note": "baseline / ours, goal >= 10"},
     ]
+    if solver == "ipopt":  # what function-evaluation engineering can still win
+        rows += [
+            {"name": f"ocp.{key}.solver_own", "value": t_own, "unit": "s",
+             "note": "IPOPT's own time (MUMPS + algorithm), solve minus all NLP function evaluations"},
+            {"name": f"ocp.{key}.speedup_bound", "value": base["time"] / t_own, "unit": "x",
+             "note": "baseline / IPOPT's own time: the ratio if functions cost nothing"},
+        ]
+    return rows
+
+
+def _function_time(prob) -> float:
+    """Wall time the last solve spent in NLP function evaluations (casadi's per-function stats)."""
+    stats = prob.solver.stats()
+    return sum(v for k, v in stats.items() if k.startswith("t_wall_nlp_"))
 
 
 def bench_hop():

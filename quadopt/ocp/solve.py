@@ -29,6 +29,18 @@ attitude from the thrust direction) guess: 42 iterations. So the time left is MU
 factorizations of the 2,789-row KKT system, ~1 ms each) and the compiled Hessian/Jacobian
 (0.6 / 0.3 ms per evaluation, compute-bound: -O2/-O3 no faster than -O1).
 
+Why IPOPT stops near 7x the plain-Opti baseline on the hop (`quadopt bench hop` prints the bound):
+IPOPT's own time, the solve minus every NLP function evaluation, is about 0.10 s, so even free
+functions would give only about 8x. Of it, MUMPS takes about 1.35 ms per numerical factorization,
+and there are 59 factorizations in 39 iterations: 19 are inertia-correction retries on the
+indefinite Lagrangian Hessian. Measured and not adopted: starting from the converged optimum itself
+(primal only, mu_init 1e-4) still needs 29 iterations; variable/constraint scaling of positions,
+velocities and rates 35-48 iterations; `mu_oracle quality-function` 34 iterations, same time;
+SPRAL tuned (no scaling, nemin, one OpenMP thread, orderings) 3-9x slower than MUMPS; OpenBLAS /
+OpenMP thread counts no change; a threaded map of the per-interval derivatives slower. casadi's own
+sparse LDL factorizes the same KKT matrix in 0.43 ms, but IPOPT can only use MUMPS, SPRAL or HSL,
+and the wheel has no HSL (DESIGN §5).
+
 `solver="fatrop"` (`quadopt.ocp.fatrop`) solves the same transcription re-ordered stage-wise.
 """
 
