@@ -14,7 +14,7 @@ import sys
 from ..errors import QuadoptError
 
 # Sub-command modules, in the order `quadopt --help` lists them.
-COMMAND_MODULES = ("models", "simulate", "solve", "export", "bench")
+COMMAND_MODULES = ("models", "simulate", "solve", "export", "bench", "cache")
 
 
 def build_parser() -> argparse.ArgumentParser:

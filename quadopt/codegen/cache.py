@@ -16,6 +16,11 @@ half-written library, and no temporary files are left behind (they are removed o
 
 Location: an explicit ``cache_dir`` argument, else ``$QUADOPT_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/quadopt``, else ``~/.cache/quadopt``.
+
+Size: a hit refreshes the entry's mtime, so mtime is the last use; after every build the cache is
+pruned, least recently used first, to ``$QUADOPT_CACHE_MAX_MB`` (default ``DEFAULT_MAX_MB``). A
+build whose source exceeds ``NOTICE_SOURCE_BYTES`` says so on stderr first (the circuit's step
+Hessian takes gcc about a minute), so a long first solve is never silent.
 """
 
 from __future__ import annotations
@@ -26,6 +31,7 @@ import os
 import shlex
 import shutil
 import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -41,10 +47,16 @@ __all__ = [
     "resolve_compiler",
     "cache_key",
     "build_library",
+    "cache_entries",
+    "prune_cache",
+    "max_cache_bytes",
+    "clear_cache",
 ]
 
 LIB_SUFFIX = ".so"
 _TMP_PREFIX = ".tmp-"
+DEFAULT_MAX_MB = 1024
+NOTICE_SOURCE_BYTES = 200_000
 
 
 class CompilerError(RuntimeError):
@@ -113,11 +125,13 @@ def cache_key(source: str, compiler_identity: str, flags: list[str]) -> str:
     return h.hexdigest()
 
 
-def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | None = None) -> Path:
+def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | None = None,
+                  label: str = "library") -> Path:
     """Return the path of a shared library compiled from ``source``, building it if not cached.
 
     ``flags`` are the optimisation and code-generation flags (e.g. ``["-O2"]``); ``-fPIC -shared``
-    and ``-lm`` are always added. Raises :class:`CompilerError` if the compiler is missing or fails.
+    and ``-lm`` are always added. ``label`` names the library in the notice printed before a long
+    build. Raises :class:`CompilerError` if the compiler is missing or fails.
     """
     try:
         cmd, identity = resolve_compiler()
@@ -130,6 +144,7 @@ def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | 
     key = cache_key(source, identity, flags)
     target = directory / f"{key}{LIB_SUFFIX}"
     if target.is_file():
+        _touch(target)
         with _stats_lock:
             compile_stats.cache_hits += 1
         return target
@@ -141,12 +156,18 @@ def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | 
         with os.fdopen(fd_c, "w") as fh:
             fh.write(source)
         argv = [*cmd, *flags, "-fPIC", "-shared", tmp_c, "-o", tmp_so, "-lm"]
+        notice = len(source) > NOTICE_SOURCE_BYTES
+        if notice:
+            print(f"quadopt: compiling {label} ({len(source) / 1e6:.1f} MB of C), once per machine; "
+                  f"cached in {directory}", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
         try:
             proc = subprocess.run(argv, capture_output=True, text=True)
         except OSError as exc:
             raise CompilerError(f"could not run {argv[0]!r}: {exc}") from exc
         dt = time.perf_counter() - t0
+        if notice:
+            print(f"quadopt: compiled {label} in {dt:.0f} s", file=sys.stderr, flush=True)
         if proc.returncode != 0:
             raise CompilerError(
                 f"{shlex.join(argv)} failed with exit code {proc.returncode}:\n{proc.stderr[-2000:]}"
@@ -158,6 +179,7 @@ def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | 
         with _stats_lock:
             compile_stats.compiles += 1
             compile_stats.compile_seconds += dt
+        prune_cache(max_cache_bytes(), directory, keep=(key,))
         return target
     except BaseException:
         with _stats_lock:
@@ -169,3 +191,81 @@ def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | 
                 os.unlink(p)
             except FileNotFoundError:
                 pass
+
+
+def _touch(path: Path) -> None:
+    try:
+        os.utime(path)
+    except OSError:  # a read-only cache still works, it just cannot record use
+        pass
+
+
+def max_cache_bytes() -> int:
+    """The prune limit: ``$QUADOPT_CACHE_MAX_MB`` (MB) or ``DEFAULT_MAX_MB``; bad values mean the default."""
+    raw = os.environ.get("QUADOPT_CACHE_MAX_MB", "").strip()
+    try:
+        mb = float(raw) if raw else DEFAULT_MAX_MB
+    except ValueError:
+        mb = DEFAULT_MAX_MB
+    return int(max(mb, 0.0) * 1e6)
+
+
+def cache_entries(cache_dir: str | os.PathLike | None = None) -> list[dict]:
+    """The complete entries, least recently used first: ``{key, bytes, last_used}`` (bytes of the
+    library and its source together, last_used a POSIX time)."""
+    directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    if not directory.is_dir():
+        return []
+    out = []
+    for lib in directory.glob(f"*{LIB_SUFFIX}"):
+        if lib.name.startswith(_TMP_PREFIX):
+            continue
+        try:
+            st = lib.stat()
+            src = lib.with_suffix(".c")
+            size = st.st_size + (src.stat().st_size if src.is_file() else 0)
+        except FileNotFoundError:  # removed meanwhile by another process
+            continue
+        out.append({"key": lib.stem, "bytes": size, "last_used": st.st_mtime})
+    return sorted(out, key=lambda e: e["last_used"])
+
+
+def _remove_entry(directory: Path, key: str) -> None:
+    # library first: without it the entry is incomplete and a reader rebuilds it
+    for suffix in (LIB_SUFFIX, ".c"):
+        try:
+            (directory / f"{key}{suffix}").unlink()
+        except FileNotFoundError:
+            pass
+
+
+def prune_cache(max_bytes: int, cache_dir: str | os.PathLike | None = None,
+                keep: tuple[str, ...] = ()) -> list[str]:
+    """Remove least recently used entries until the cache holds at most ``max_bytes``; never the
+    keys in ``keep``. Returns the removed keys. A library already loaded stays usable (POSIX)."""
+    directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    entries = cache_entries(directory)
+    total = sum(e["bytes"] for e in entries)
+    removed = []
+    for e in entries:
+        if total <= max_bytes:
+            break
+        if e["key"] in keep:
+            continue
+        _remove_entry(directory, e["key"])
+        total -= e["bytes"]
+        removed.append(e["key"])
+    return removed
+
+
+def clear_cache(cache_dir: str | os.PathLike | None = None) -> int:
+    """Remove every entry (and stale temporaries); returns the number of entries removed."""
+    directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    n = len(prune_cache(-1, directory))
+    for tmp in directory.glob(f"{_TMP_PREFIX}*") if directory.is_dir() else ():
+        try:
+            if time.time() - tmp.stat().st_mtime > 3600:  # a builder dead for an hour, not a live one
+                tmp.unlink()
+        except FileNotFoundError:
+            pass
+    return n

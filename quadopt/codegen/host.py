@@ -145,7 +145,7 @@ def compile_function(
     funcs = derivative_functions(f, derivatives)
     source = generate_source(funcs, with_jac_sparsity=derivatives != "none")
     try:
-        path = build_library(source, [opt_level], cache_dir)
+        path = build_library(source, [opt_level], cache_dir, label=f.name())
         compiled = casadi.external(f.name(), str(path))
     except (CompilerError, RuntimeError) as exc:
         _warn_fallback(str(exc))

@@ -37,7 +37,9 @@ object and use only:
 
 from __future__ import annotations
 
+import os
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -52,14 +54,23 @@ COMPILE_MAX_INSTRUCTIONS = 50_000
 
 
 def compile_function(f: ca.Function, derivatives: str = "none") -> ca.Function:
-    """helper-2's cached compile (no derivatives: we build every derivative we need ourselves)."""
+    """The cached C compile of `f` (`quadopt.codegen`), -O1, with derivatives up to `derivatives`."""
+    return compile_functions({"f": (f, derivatives)})["f"]
+
+
+def compile_functions(jobs: dict) -> dict:
+    """{key: (Function, derivatives)} -> {key: compiled Function}, built side by side (gcc runs in
+    subprocesses; a cold circuit build is gcc-bound, about a minute for its step Hessian alone)."""
     try:
         from ..codegen import compile_function as _cf
     except ImportError:  # codegen not available: the VM gives identical results, slower
-        return f
+        return {k: f for k, (f, _) in jobs.items()}
+    # warning filters are process-wide: set them here, once, not in the worker threads
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)
-        return _cf(f, derivatives=derivatives, opt_level="-O1")
+        with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
+            futures = {k: pool.submit(_cf, f, derivatives=d, opt_level="-O1") for k, (f, d) in jobs.items()}
+            return {k: fut.result() for k, fut in futures.items()}
 
 
 @dataclass
@@ -116,10 +127,9 @@ def step_functions(model, integrator: str, substeps: int, compiled: bool = True)
         "plain_step": F,
     }
     if compiled:
-        for k in ("jac", "hess"):
-            fns[k] = compile_function(fns[k])
         # the oracle's step: nlpsol differentiates the oracle once (final multipliers) -> first order
-        fns["step"] = compile_function(fns["step"], "first")
+        levels = {"jac": "none", "hess": "none", "step": "first"}
+        fns.update(compile_functions({k: (fns[k], d) for k, d in levels.items()}))
     _STEP_CACHE[key] = (model.f, fns)
     return fns
 
