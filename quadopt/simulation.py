@@ -13,7 +13,6 @@ import collections
 import functools
 import math
 import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,6 +22,7 @@ import numpy as np
 from . import rotations
 from .dynamics import Model, build_model
 from .errors import QuadoptError
+from .fileio import atomic_write
 from .integrators import discretise
 
 # Switch 123 -> 121 when |theta| exceeds 75°, back below 60°: the 121 sequence is far from its own
@@ -75,31 +75,25 @@ class Trajectory:
         return np.array(_attitude_map("quat_to_euler123", len(self.t))(self.quaternions().T)).T
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write as `.npz` or `.csv` (by suffix), atomically (temporary file, then rename)."""
+        """Write as `.npz` or `.csv` (by suffix), atomically (`quadopt.fileio.atomic_write`)."""
         path = Path(path)
+        if path.suffix not in (".npz", ".csv"):
+            raise QuadoptError(f"{path}: trajectory files must end in .npz or .csv")
         path.parent.mkdir(parents=True, exist_ok=True)
-        u_padded = np.vstack([self.u, np.full((1, self.u.shape[1]), np.nan)])
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-        os.close(fd)
-        try:
-            if path.suffix == ".npz":
-                with open(tmp, "wb") as fh:
-                    np.savez(fh, t=self.t, x=self.x, u=self.u, state_names=np.array(self.state_names),
-                             input_names=np.array(self.input_names), sequence=self.sequence)
-            elif path.suffix == ".csv":
-                header = ",".join(["t", *self.state_names, *self.input_names, "euler_sequence"])
-                seq = self.sequence if self.sequence.size else np.full(len(self.t), "")
-                with open(tmp, "w") as fh:
-                    fh.write(header + "\n")
-                    for k in range(len(self.t)):
-                        row = [self.t[k], *self.x[k], *u_padded[k]]
-                        fh.write(",".join(f"{v:.17g}" for v in row) + f",{seq[k]}\n")
-            else:
-                raise QuadoptError(f"{path}: trajectory files must end in .npz or .csv")
-            os.replace(tmp, path)
-        finally:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
+        if path.suffix == ".npz":
+            def write(fh):
+                np.savez(fh, t=self.t, x=self.x, u=self.u, state_names=np.array(self.state_names),
+                         input_names=np.array(self.input_names), sequence=self.sequence)
+        else:
+            u_padded = np.vstack([self.u, np.full((1, self.u.shape[1]), np.nan)])
+            header = ",".join(["t", *self.state_names, *self.input_names, "euler_sequence"])
+            seq = self.sequence if self.sequence.size else np.full(len(self.t), "")
+            lines = [header] + [",".join(f"{v:.17g}" for v in (self.t[k], *self.x[k], *u_padded[k])) + f",{seq[k]}"
+                                for k in range(len(self.t))]
+
+            def write(fh):
+                fh.write(("\n".join(lines) + "\n").encode())
+        atomic_write(path, write)
         return path
 
 

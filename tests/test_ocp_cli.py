@@ -24,6 +24,7 @@ def test_solve_json_and_plots(tmp_path, capsys):
     for f in ("solution.npz", "states.csv", "inputs.csv", "summary.json", "path.png", "states.png",
               "rotors.png", "convergence.png"):
         assert (out / f).stat().st_size > 0
+    assert json.loads((out / "summary.json").read_text())["solver"] == "ipopt"
 
 
 def test_bad_input_exits_2(tmp_path, capsys):
@@ -61,3 +62,11 @@ position_m = [0.0, 0.0, -10.0]
     assert json.loads(captured.out)["status"] == "failed"
     assert "last iterate is saved" in captured.err
     assert (out / "solution.npz").is_file()
+
+
+def test_bad_out_folder_exits_2_before_solving(tmp_path, capsys):
+    blocker = tmp_path / "afile"
+    blocker.write_text("")
+    assert main(["solve", "hop", "--out", str(blocker)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --out") and "solving" not in err and len(err.strip().splitlines()) == 1

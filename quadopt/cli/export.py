@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..errors import QuadoptError
 from ..export import DEFAULT_PRECISION, export_model
+from ..fileio import output_dir
 
 
 def register(sub) -> None:
@@ -25,9 +26,7 @@ def register(sub) -> None:
 def _run(args) -> int:
     if args.substeps < 1:
         raise QuadoptError(f"--substeps must be >= 1, got {args.substeps}")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise QuadoptError(f"--out {out}: exists and is not a folder")
+    out = output_dir(args.out)
     pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps)
     built = (".o", ".a", ".su", ".elf")  # left by an earlier build in the same folder
     files = sorted(p.relative_to(out) for p in out.rglob("*")

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from ..fileio import output_dir
 from ..scenario import list_scenarios, load_scenario
 from ..simulation import simulate
 
@@ -27,11 +28,11 @@ def _run(args) -> int:
             print(f"{name:14s} {load_scenario(path).description}")
         return 0
     scenario = load_scenario(args.scenario)
+    out = output_dir(args.out or Path("results") / "simulate" / scenario.name)
     model = scenario.model()
     traj = simulate(model, scenario.x0(model), scenario.duration_s, scenario.step_s,
                     inputs=scenario.input_schedule(model), method=scenario.method,
                     substeps=scenario.substeps, switching=scenario.switching, compiled=not args.vm)
-    out = Path(args.out or Path("results") / "simulate" / scenario.name)
     from ..plotting.simulation import plot_trajectory, save_figure
 
     traj.save(out / "trajectory.npz")

@@ -34,7 +34,7 @@ def register(sub) -> None:
     p.set_defaults(handler=_solve)
 
     p = sub.add_parser("list", help="list the optimal-control problems")
-    p.add_argument("--json", action="store_true", help="print a JSON object name -> {description, file}")
+    p.add_argument("--json", action="store_true", help="print a JSON object name -> {description, file, model (the attitude model)}")
     p.set_defaults(handler=_list)
 
 
@@ -54,11 +54,13 @@ def _list(args) -> int:
 
 
 def _solve(args) -> int:
+    from ..fileio import output_dir
     from ..ocp.solution import RESIM_WARN_M
     from ..ocp.solve import build_problem
     from ..ocp.spec import load_problem
 
     spec = load_problem(args.problem)
+    out = output_dir(args.out or Path("results") / "solve" / spec.name)
     progress = not args.json
     prob = build_problem(spec, intervals=args.intervals, vehicle=args.model, solver=args.solver,
                          progress=True)
@@ -66,7 +68,6 @@ def _solve(args) -> int:
         print(f"solving {prob.spec.name}: N = {prob.spec.intervals}, {prob.spec.model} model, "
               f"{prob.tr.layout.n_w} variables", file=sys.stderr)
     sol = prob.solve()
-    out = Path(args.out or Path("results") / "solve" / prob.spec.name)
     sol.save(out)
     pngs = []
     if args.plot or args.show:
@@ -80,7 +81,7 @@ def _solve(args) -> int:
               f"in {sol.solve_time_s:.3f} s")
         print(f"  final time {sol.final_time_s:.4f} s, energy {sol.energy_J:.2f} J, objective {sol.objective:.6g}")
         print(f"  re-simulation: max position error {sol.max_resimulation_error_m:.2e} m")
-        if sol.max_resimulation_error_m > RESIM_WARN_M:
+        if sol.success and sol.max_resimulation_error_m > RESIM_WARN_M:
             print(f"warning: the re-simulated flight departs from the NLP path by more than "
                   f"{RESIM_WARN_M} m: refine the grid (--intervals) or the substeps", file=sys.stderr)
         if getattr(sol, "passes", None):  # waypoint flights (quadopt.ocp.waypoints)

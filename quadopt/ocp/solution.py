@@ -1,7 +1,7 @@
 """The Solution of a solve: grid, states, inputs, figures, solver statistics; saving and re-simulation.
 
 Files written by `Solution.save(out_dir)` (each atomically: a temporary file in the same folder, then
-`os.replace`):
+`os.replace`, by `quadopt.fileio.atomic_write`):
 
 - `solution.npz`: t (N+1,), X (N+1, nx), U (N, nu), rotor_thrust_N (N, n_rotors), u_lb, u_ub,
   resim_t, resim_X (the fine re-simulation), state_names, input_names, and the IPOPT history;
@@ -14,14 +14,13 @@ from __future__ import annotations
 import csv
 import io
 import json
-import os
-import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
+from ..fileio import atomic_write
 from ..simulation import simulate
 
 RESIM_SUBSTEPS = 16  # RK4 substeps per shooting interval in the re-simulation
@@ -86,7 +85,7 @@ class Solution:
 
     def details(self) -> dict:
         d = self.summary()
-        d.update(return_status=self.return_status, attitude=self.attitude, intervals=len(self.U),
+        d.update(solver=self.solver, return_status=self.return_status, attitude=self.attitude, intervals=len(self.U),
                  objective_terms={k: float(v) for k, v in self.objective_terms.items()},
                  build_time_s=self.build_time_s)
         return d
@@ -117,24 +116,6 @@ def _csv(header, rows) -> bytes:
     for r in rows:
         w.writerow([repr(float(v)) for v in r])
     return s.getvalue().encode()
-
-
-def atomic_write(path: Path, data: bytes) -> None:
-    """Write `data` to `path` through a temporary file in the same folder and os.replace."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 # ---- re-simulation ------------------------------------------------------------------------------

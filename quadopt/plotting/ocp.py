@@ -13,12 +13,12 @@ if not os.environ.get("DISPLAY"):
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..fileio import save_figure as _save_atomic  # noqa: E402
+
 
 def _save(fig, path: Path, keep_open: bool) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp{path.suffix}")
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
+    _save_atomic(fig, path)
     if not keep_open:
         plt.close(fig)
     return path

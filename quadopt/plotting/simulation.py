@@ -12,6 +12,7 @@ if not os.environ.get("DISPLAY"):
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..fileio import save_figure as _save_atomic  # noqa: E402
 from ..simulation import Trajectory  # noqa: E402
 
 
@@ -63,11 +64,9 @@ def plot_trajectory(traj: Trajectory, title: str = "", input_limits=None, input_
 
 
 def save_figure(fig, path: str | os.PathLike) -> Path:
-    """Save atomically (temporary name, then rename) and close the figure."""
+    """Save atomically (`quadopt.fileio.save_figure`) and close the figure."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    fig.savefig(tmp, dpi=110)
-    os.replace(tmp, path)
+    _save_atomic(fig, path)
     plt.close(fig)
     return path
