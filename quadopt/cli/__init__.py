@@ -17,8 +17,20 @@ from ..errors import QuadoptError
 COMMAND_MODULES = ("models", "simulate", "solve", "export", "bench", "cache")
 
 
+DESCRIPTION = ("quadopt: quadrotor models, simulation, C export and optimal flights from one CasADi model. "
+               "Run `quadopt COMMAND --help` for a command's options.")
+EPILOG = "exit codes: 0 success, 1 the solver or simulation failed (reason printed), 2 bad input"
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse whose usage errors are one line, like every other user mistake (exit 2)."""
+
+    def error(self, message):
+        self.exit(2, f"error: {message} (see `{self.prog} --help`)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="quadopt", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="quadopt", description=DESCRIPTION, epilog=EPILOG)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(f".{name}", __name__).register(sub)

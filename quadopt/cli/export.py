@@ -8,11 +8,14 @@ from pathlib import Path
 from ..errors import QuadoptError
 from ..export import DEFAULT_PRECISION, export_model
 from ..fileio import output_dir
+from ..vehicle import load_vehicle
 
 
 def register(sub) -> None:
     p = sub.add_parser("export-c", help="write the C99 export of a model (STM32F4 float, or host double)",
-                       description=__doc__.splitlines()[0])
+                       description="Write the C99 export of a vehicle's model (allocation, mixer, pwm map, "
+                                   "dynamics and an RK4 step; float for the STM32F4, double for the host) "
+                                   "with a Makefile, headers and a README, and say how to build it.")
     p.add_argument("--model", required=True, help="vehicle name (see `quadopt models`) or path to a .toml file")
     p.add_argument("--target", choices=tuple(DEFAULT_PRECISION), default="stm32f4",
                    help="stm32f4 (Cortex-M4F, arm-none-eabi-gcc) or host (gcc); default stm32f4")
@@ -26,6 +29,7 @@ def register(sub) -> None:
 def _run(args) -> int:
     if args.substeps < 1:
         raise QuadoptError(f"--substeps must be >= 1, got {args.substeps}")
+    load_vehicle(args.model)  # a bad vehicle is reported before any folder is created
     out = output_dir(args.out)
     pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps)
     built = (".o", ".a", ".su", ".elf")  # left by an earlier build in the same folder

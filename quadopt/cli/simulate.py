@@ -28,10 +28,10 @@ def _run(args) -> int:
             print(f"{name:14s} {load_scenario(path).description}")
         return 0
     scenario = load_scenario(args.scenario)
-    out = output_dir(args.out or Path("results") / "simulate" / scenario.name)
     model = scenario.model()
-    traj = simulate(model, scenario.x0(model), scenario.duration_s, scenario.step_s,
-                    inputs=scenario.input_schedule(model), method=scenario.method,
+    x0, inputs = scenario.x0(model), scenario.input_schedule(model)
+    out = output_dir(args.out or Path("results") / "simulate" / scenario.name)  # input checked: now the folder
+    traj = simulate(model, x0, scenario.duration_s, scenario.step_s, inputs=inputs, method=scenario.method,
                     substeps=scenario.substeps, switching=scenario.switching, compiled=not args.vm)
     from ..plotting.simulation import plot_trajectory, save_figure
 

@@ -22,11 +22,17 @@ _STATUS_HELP = {
 
 
 def register(sub) -> None:
-    p = sub.add_parser("solve", help="solve a named optimal-control problem or a problem file")
+    p = sub.add_parser("solve", help="solve a named optimal-control problem or a problem file",
+                       description="Solve a named optimal-control problem (see `quadopt list`) or a problem "
+                                   "file, re-simulate the optimal inputs with a fine integrator, and write "
+                                   "solution.npz, states.csv, inputs.csv and summary.json (and plots).",
+                       epilog="exit codes: 0 solved; 1 the solver failed (the reason is printed and the last "
+                              "iterate saved); 2 bad input")
     p.add_argument("problem", help="problem name (see `quadopt list`) or path to a .toml file")
-    p.add_argument("--intervals", type=int, default=None, help="number of shooting intervals N")
+    p.add_argument("--intervals", type=int, default=None,
+                   help="number of shooting intervals N (default: the problem file's grid.intervals)")
     p.add_argument("--model", default=None, help="vehicle file (or name) replacing the problem's")
-    p.add_argument("--solver", default="ipopt", choices=["ipopt", "fatrop"], help="NLP solver")
+    p.add_argument("--solver", default="ipopt", choices=["ipopt", "fatrop"], help="NLP solver (default ipopt; fatrop for problems without waypoints)")
     p.add_argument("--out", default=None, help="output folder (default: results/solve/NAME)")
     p.add_argument("--plot", action="store_true", help="write PNG plots into the output folder")
     p.add_argument("--show", action="store_true", help="open the plots in a window")
@@ -60,10 +66,10 @@ def _solve(args) -> int:
     from ..ocp.spec import load_problem
 
     spec = load_problem(args.problem)
-    out = output_dir(args.out or Path("results") / "solve" / spec.name)
     progress = not args.json
     prob = build_problem(spec, intervals=args.intervals, vehicle=args.model, solver=args.solver,
                          progress=True)
+    out = output_dir(args.out or Path("results") / "solve" / spec.name)  # all input checked: now the folder
     if progress:
         print(f"solving {prob.spec.name}: N = {prob.spec.intervals}, {prob.spec.model} model, "
               f"{prob.tr.layout.n_w} variables", file=sys.stderr)
