@@ -169,9 +169,11 @@ def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
 
     motor = values
     if motor["thrust_min_N"] >= motor["thrust_max_N"]:
-        raise fail("motor.thrust_min_N", f"less than motor.thrust_max_N = {motor['thrust_max_N']}")
+        raise fail("motor.thrust_min_N",
+                   f"less than motor.thrust_max_N = {motor['thrust_max_N']:g}, got {motor['thrust_min_N']:g}")
     if motor["pwm_min_us"] >= motor["pwm_max_us"]:
-        raise fail("motor.pwm_min_us", f"less than motor.pwm_max_us = {motor['pwm_max_us']}")
+        raise fail("motor.pwm_min_us",
+                   f"less than motor.pwm_max_us = {motor['pwm_max_us']:g}, got {motor['pwm_min_us']:g}")
 
     rotors_raw = data.get("rotors")
     if not isinstance(rotors_raw, list) or len(rotors_raw) < 4:
@@ -205,6 +207,7 @@ def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
         electrical_efficiency=values.get("electrical_efficiency", 1.0),
         rotors=tuple(rotors), provenance=provenance,
     )
+    _check_pwm_map(vehicle, fail)
     _check_controllable(vehicle, fail)
     return vehicle
 
@@ -234,3 +237,22 @@ def _check_controllable(vehicle: Vehicle, fail) -> None:
 
     if np.linalg.matrix_rank(mixer_matrix(vehicle)) < 4:
         raise fail("rotors", "a rotor geometry that can produce thrust and all three moments (mixer of rank 4)")
+
+
+def _check_pwm_map(vehicle: Vehicle, fail) -> None:
+    """The linear rpm-pwm map must rise from `rpm_at_pwm_min` at pwm_min to the rpm of
+    `thrust_max_N` (eq. 2.38) at pwm_max, and the thrust range must lie inside it, so that every
+    thrust the allocation may command has a pulse width in [pwm_min_us, pwm_max_us]."""
+    from .propulsion import rpm_max, thrust_coeff_N_per_rpm2  # local: propulsion depends on vehicle
+
+    top = rpm_max(vehicle)
+    if vehicle.rpm_at_pwm_min >= top:
+        raise fail("motor.rpm_at_pwm_min",
+                   f"less than {top:.6g} rpm, the rpm at motor.thrust_max_N = {vehicle.thrust_max_N:g} N "
+                   f"through eq. 2.38 (the rpm at motor.pwm_max_us), got {vehicle.rpm_at_pwm_min:g}")
+    idle_thrust = thrust_coeff_N_per_rpm2(vehicle) * vehicle.rpm_at_pwm_min**2
+    if vehicle.thrust_min_N < idle_thrust * (1 - 1e-6):  # 1e-6: the 6 digits printed below pass
+        raise fail("motor.thrust_min_N",
+                   f"at least {idle_thrust:.6g} N, the thrust at motor.rpm_at_pwm_min = "
+                   f"{vehicle.rpm_at_pwm_min:g} rpm through eq. 2.38 (lower thrusts would need a pulse "
+                   f"below motor.pwm_min_us), got {vehicle.thrust_min_N:g}")

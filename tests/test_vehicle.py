@@ -1,5 +1,6 @@
 """Vehicle files: the shipped ones load, and each kind of mistake gets its own clear error."""
 
+import json
 import re
 import subprocess
 import sys
@@ -107,3 +108,86 @@ def test_cli_exits_2_with_one_line_on_a_bad_file(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().count("\n") == 0 and "body.mass_kg" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+# Eq. 2.38 at zero airspeed for the fpv250's 5x3 in propeller, by hand: T = K_RPM2 * rpm^2.
+K_RPM2 = 4.392399e-8 * 5**3.5 / 3**0.5 * 4.23333e-4 * 3
+FPV250_WEIGHT_N = 0.340 * 9.80665
+
+
+def _variant(tmp_path, name, *replacements) -> Path:
+    """A copy of models/fpv250.toml with each (old, new) text replaced once."""
+    text = (MODELS / "fpv250.toml").read_text()
+    for old, new in replacements:
+        assert text.count(old) == 1, old
+        text = text.replace(old, new)
+    path = tmp_path / f"{name}.toml"
+    path.write_text(text)
+    return path
+
+
+def _show(path, *flags):
+    return subprocess.run([sys.executable, "-m", "quadopt", "model", "show", str(path), *flags],
+                          capture_output=True, text=True)
+
+
+def test_pwm_map_must_rise_and_hold_the_thrust_range(tmp_path):
+    rpm_max = (2.35359 / K_RPM2) ** 0.5  # rpm at thrust_max_N, i.e. at pwm_max (about 16,170)
+    path = _variant(tmp_path, "fast_idle", ("rpm_at_pwm_min = { value = 0.0", "rpm_at_pwm_min = { value = 20000.0"))
+    with pytest.raises(VehicleError) as err:
+        load_vehicle(path)
+    msg = str(err.value)
+    assert msg.startswith(f"{path}: key 'motor.rpm_at_pwm_min': expected less than ") and msg.endswith("got 20000")
+    assert float(re.search(r"less than ([0-9.]+) rpm", msg).group(1)) == pytest.approx(rpm_max, rel=1e-5)
+    # An idle speed below the top is fine, but then thrusts below the idle thrust have no pulse width.
+    idle_thrust = K_RPM2 * 3000.0**2
+    path = _variant(tmp_path, "idle", ("rpm_at_pwm_min = { value = 0.0", "rpm_at_pwm_min = { value = 3000.0"))
+    with pytest.raises(VehicleError, match=re.escape(f"{path}: key 'motor.thrust_min_N': expected at least ")) as err:
+        load_vehicle(path)
+    assert float(re.search(r"at least ([0-9.e-]+) N", str(err.value)).group(1)) == pytest.approx(idle_thrust, rel=1e-5)
+    path = _variant(tmp_path, "idle_ok", ("rpm_at_pwm_min = { value = 0.0", "rpm_at_pwm_min = { value = 3000.0"),
+                    ("thrust_min_N = { value = 0.0", f"thrust_min_N = {{ value = {idle_thrust:.6g}"))
+    assert load_vehicle(path).rpm_at_pwm_min == 3000.0
+    # pwm range the wrong way round: the message gives the limit and the value.
+    path = _variant(tmp_path, "pwm", ("pwm_max_us = { value = 2000.0", "pwm_max_us = { value = 900.0"))
+    with pytest.raises(VehicleError, match=re.escape(
+            f"{path}: key 'motor.pwm_min_us': expected less than motor.pwm_max_us = 900, got 1000")):
+        load_vehicle(path)
+
+
+def test_vehicle_that_cannot_hover_loads_but_model_show_warns(tmp_path):
+    path = _variant(tmp_path, "weak", ("thrust_max_N = { value = 2.35359", "thrust_max_N = { value = 0.5"))
+    load_vehicle(path)  # a what-if file is legal
+    ratio = 4 * 0.5 / FPV250_WEIGHT_N  # 0.60
+    # Linear map from 0 rpm at 1000 us to the rpm of 0.5 N at 2000 us; T ~ rpm^2.
+    hover_pwm = 1000.0 + 1000.0 * (FPV250_WEIGHT_N / 4 / 0.5) ** 0.5  # about 2291 us
+    proc = _show(path)
+    assert proc.returncode == 0, proc.stderr
+    warnings = [line for line in proc.stderr.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and str(path) in warnings[0] and "cannot hover" in warnings[0]
+    assert f"thrust-to-weight {ratio:.2f} < 1" in warnings[0] and "outside the motor range" in warnings[0]
+    pwm_line = next(line for line in proc.stdout.splitlines() if line.strip().startswith("hover_pwm_us"))
+    assert float(pwm_line.split()[1]) == pytest.approx(hover_pwm, rel=1e-5) and "OUTSIDE" in pwm_line
+    report = json.loads(_show(path, "--json").stdout)
+    assert len(report["warnings"]) == 1 and "cannot hover" in report["warnings"][0]
+    assert "hover_pwm_us" in report["out_of_range"] and "hover_rpm" in report["out_of_range"]
+    # The shipped vehicle hovers: no warning, nothing flagged.
+    ok = json.loads(_show("fpv250", "--json").stdout)
+    assert ok["warnings"] == [] and ok["out_of_range"] == {}
+    assert 1000.0 < ok["derived"]["hover_pwm_us"] < 2000.0
+
+
+def test_model_show_adds_no_citation_outside_the_repo(tmp_path):
+    """The wording model show adds itself (labels, warnings, errors) cites only shipped material;
+    citations in a vehicle file's own source strings are the file's business."""
+    text = re.sub(r'(source|assumption|description) = "[^"]*"', r'\1 = "x"', (MODELS / "fpv250.toml").read_text())
+    plain = tmp_path / "plain.toml"
+    plain.write_text(text)
+    weak = tmp_path / "weak.toml"
+    weak.write_text(text.replace("value = 2.35359", "value = 0.5"))
+    fast = tmp_path / "fast.toml"
+    fast.write_text(text.replace("rpm_at_pwm_min = { value = 0.0", "rpm_at_pwm_min = { value = 20000.0"))
+    for path in (plain, weak, fast):
+        for flags in ((), ("--json",)):
+            proc = _show(path, *flags)
+            assert "DESIGN" not in proc.stdout + proc.stderr, path

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 from ..vehicle import list_vehicles, load_vehicle
 from ..vehicle_report import vehicle_report
@@ -33,6 +34,8 @@ def _list(args) -> int:
 
 def _show(args) -> int:
     report = vehicle_report(load_vehicle(args.vehicle))
+    for warning in report["warnings"]:  # stderr in both modes; --json also carries them in "warnings"
+        print(f"warning: {report['file']}: {warning}", file=sys.stderr)
     if args.json:
         print(json.dumps(report, indent=2))
         return 0
@@ -43,5 +46,7 @@ def _show(args) -> int:
         print(f"    {key:32s} {entry['value']!s:40s} {entry['source']}")
     print("  derived:")
     for key, value in report["derived"].items():
-        print(f"    {key:32s} {value:.6g}")
+        note = report["out_of_range"].get(key)
+        shown = "n/a" if value is None else f"{value:.6g}"
+        print(f"    {key:32s} {shown}" + (f"  <- {note}" if note else ""))
     return 0
