@@ -1,31 +1,48 @@
 """Simulation scenarios as data: `problems/simulate/*.toml` -> a validated Scenario.
 
-Keys: schema_version (1), name, description, vehicle (name or path), attitude, inputs, duration_s,
-step_s, method, optional substeps (1) and switching (true), a table [initial] of states by name
-(the others are hover), and [[schedule]] entries {from_s, u} of piecewise-constant inputs.
+Keys: schema_version (1), name, description, vehicle (name or path), attitude, inputs, duration_s (s),
+step_s (s, a whole number of steps in duration_s), method (a name in quadopt.integrators.TABLEAUS),
+optional substeps (1) and switching (true: Euler-123 models switch to the 121 sequence near
+theta = ±90°), a table [initial] of states by name (SI; the others are hover), and [[schedule]]
+entries {from_s, u} of piecewise-constant inputs within the vehicle's limits, from_s (s) strictly
+increasing in [0, duration_s). A mistake raises ProblemError `FILE: key 'KEY': expected ..., got ...`.
 """
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from . import datafiles
+from . import datafiles, rotations
 from .dynamics import Model, build_model
 from .errors import ProblemError, QuadoptError
+from .integrators import TABLEAUS
 from .vehicle import load_vehicle
 
 _REQUIRED = {"schema_version": int, "name": str, "description": str, "vehicle": str, "attitude": str,
              "inputs": str, "duration_s": float, "step_s": float, "method": str}
 _OPTIONAL = {"substeps": int, "switching": bool, "initial": dict, "schedule": list}
 
+# An initial attitude closer than this (deg) to its Euler singularity is rejected when the model cannot
+# leave the sequence: there the angle rates divide by ~0 (at the singularity the first step is NaN).
+SINGULARITY_MARGIN_DEG = 1.0
+# attitude kind -> (angle state, where it is singular, the divisor, how to avoid it)
+_SINGULAR = {
+    "euler121": ("theta1", "0 or ±180 deg, e.g. level", "sin theta1",
+                 'use attitude = "euler123" (with switching = true it flies through theta = ±90 deg) or '
+                 '"quaternion"; switching applies to euler123 only'),
+    "euler123": ("theta", "±90 deg", "cos theta", 'set switching = true or use attitude = "quaternion"'),
+}
+
 
 @dataclass(frozen=True)
 class Scenario:
-    """A validated scenario; `model()` builds its Model, `x0()` and `input_schedule()` its data."""
+    """A validated scenario; `model()` builds its Model, `x0()` and `input_schedule()` its data.
+    Times in s; `schedule` holds (from_s, u) pairs, u in the model's input units."""
 
     name: str
     description: str
@@ -51,23 +68,21 @@ class Scenario:
         return self.vehicle
 
     def x0(self, model: Model) -> np.ndarray:
+        """Initial state: hover, with the [initial] states (SI units) set by name."""
         x = model.x_hover()
         for name, value in self.initial.items():
             if name not in model.state_names:
                 raise ProblemError(f"{self.path}: key 'initial.{name}': expected a state name, one of "
-                                   f"{', '.join(model.state_names)}")
+                                   f"{', '.join(model.state_names)}, got {name!r}")
             x[model.state_names.index(name)] = value
         return x
 
     def input_schedule(self, model: Model) -> np.ndarray:
-        """(K, nu) inputs, one row per step; before the first entry, hover inputs."""
+        """(K, nu) inputs, one row per step of step_s seconds; before the first entry, hover inputs."""
         n_steps = int(round(self.duration_s / self.step_s))
         times = np.arange(n_steps) * self.step_s
         u = np.tile(model.u_hover, (n_steps, 1))
-        for k, (from_s, values) in enumerate(self.schedule):
-            if len(values) != model.nu:
-                raise ProblemError(f"{self.path}: key 'schedule[{k + 1}].u': expected {model.nu} values "
-                                   f"({', '.join(model.input_names)})")
+        for from_s, values in self.schedule:
             u[times >= from_s - 1e-12] = values
         return u
 
@@ -81,13 +96,17 @@ def list_scenarios() -> dict[str, Path]:
     return datafiles.list_named(scenario_dirs())
 
 
+def _is_number(v) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+
+
 def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     """Load a scenario by name (see `list_scenarios`) or path; ProblemError names file and key."""
     p = datafiles.resolve(name_or_path, scenario_dirs(), "scenario", ProblemError)
     data = datafiles.read_toml(p, ProblemError)
 
-    def fail(key, expected):
-        return ProblemError(f"{p}: key '{key}': expected {expected}")
+    def fail(key, expected, got=None):
+        return ProblemError(f"{p}: key '{key}': expected {expected}" + ("" if got is None else f", got {got}"))
 
     for key in data:
         if key not in _REQUIRED and key not in _OPTIONAL:
@@ -99,35 +118,79 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
                 raise fail(key, f"a {typ.__name__} (missing key)")
             continue
         v = data[key]
-        ok = isinstance(v, (int, float)) and not isinstance(v, bool) if typ is float else (
+        ok = _is_number(v) if typ is float else (
             isinstance(v, typ) and not (typ is int and isinstance(v, bool)))
         if not ok:
-            raise fail(key, f"a {typ.__name__}, got {type(v).__name__}")
+            raise fail(key, f"a {'finite number' if typ is float else typ.__name__}", repr(v))
         values[key] = float(v) if typ is float else v
     if values["schema_version"] != 1:
-        raise fail("schema_version", "1")
+        raise fail("schema_version", "1", values["schema_version"])
+    duration, step = values["duration_s"], values["step_s"]
     for key in ("duration_s", "step_s"):
         if values[key] <= 0:
-            raise fail(key, "a positive number of seconds")
+            raise fail(key, "a positive number of seconds", values[key])
+    n_steps = round(duration / step)
+    if n_steps < 1 or not math.isclose(n_steps * step, duration, rel_tol=1e-9, abs_tol=1e-12):
+        raise fail("step_s", f"a whole number of steps in duration_s = {duration} s "
+                             f"(e.g. {duration / max(n_steps, 1):.6g} s)", f"{step} s")
+    if values["method"] not in TABLEAUS:
+        raise fail("method", f"an integration method, one of {', '.join(TABLEAUS)}", repr(values["method"]))
+    if values.get("substeps", 1) < 1:
+        raise fail("substeps", "an integer >= 1", values["substeps"])
     initial = values.get("initial", {})
     for k, v in initial.items():
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise fail(f"initial.{k}", "a number")
+        if not _is_number(v):
+            raise fail(f"initial.{k}", "a finite number", repr(v))
     schedule = []
-    for i, entry in enumerate(values.get("schedule", []), 1):
+    for i, entry in enumerate(values.get("schedule", [])):
         if not isinstance(entry, dict) or set(entry) != {"from_s", "u"}:
-            raise fail(f"schedule[{i}]", "a table with exactly 'from_s' (s) and 'u' (list of inputs)")
-        if not isinstance(entry["u"], list) or not all(
-                isinstance(c, (int, float)) and not isinstance(c, bool) for c in entry["u"]):
-            raise fail(f"schedule[{i}].u", "a list of numbers")
-        schedule.append((float(entry["from_s"]), tuple(float(c) for c in entry["u"])))
+            raise fail(f"schedule[{i}]", "a table with exactly 'from_s' (s) and 'u' (list of inputs)",
+                       sorted(entry) if isinstance(entry, dict) else repr(entry))
+        from_s, u = entry["from_s"], entry["u"]
+        previous = schedule[-1][0] if schedule else -math.inf
+        if not (_is_number(from_s) and max(0.0, previous) <= from_s < duration and from_s != previous):
+            after = f", after schedule[{i - 1}].from_s = {previous} s" if schedule else ""
+            raise fail(f"schedule[{i}].from_s", f"a time in [0, duration_s = {duration}) s{after} "
+                                                f"(entries in increasing time)", repr(from_s))
+        if not isinstance(u, list) or not all(_is_number(c) for c in u):
+            raise fail(f"schedule[{i}].u", "a list of finite numbers", repr(u))
+        schedule.append((float(from_s), tuple(float(c) for c in u)))
     scenario = Scenario(
         name=values["name"], description=values["description"], path=str(p), vehicle=values["vehicle"],
-        attitude=values["attitude"], inputs=values["inputs"], duration_s=values["duration_s"],
-        step_s=values["step_s"], method=values["method"], substeps=values.get("substeps", 1),
-        switching=values.get("switching", True), initial=dict(initial), schedule=tuple(schedule))
+        attitude=values["attitude"], inputs=values["inputs"], duration_s=duration, step_s=step,
+        method=values["method"], substeps=values.get("substeps", 1), switching=values.get("switching", True),
+        initial=dict(initial), schedule=tuple(schedule))
     try:  # surface unknown vehicle / attitude / input kinds as errors naming this file
-        scenario.model()
+        model = scenario.model()
     except QuadoptError as e:
         raise ProblemError(f"{p}: {e}") from None
+    _check_inputs(fail, scenario, model)
+    _check_initial_attitude(fail, scenario, model, scenario.x0(model))
     return scenario
+
+
+def _check_inputs(fail, scenario: Scenario, model: Model) -> None:
+    """Every schedule entry has nu inputs within [u_lb, u_ub] (for `wrench`: the bounding box)."""
+    for i, (_, u) in enumerate(scenario.schedule):
+        if len(u) != model.nu:
+            raise fail(f"schedule[{i}].u", f"{model.nu} values ({', '.join(model.input_names)})", f"{len(u)}")
+        for j, (v, lb, ub) in enumerate(zip(u, model.u_lb, model.u_ub)):
+            tol = 1e-9 * max(1.0, ub - lb)
+            if not lb - tol <= v <= ub + tol:
+                raise fail(f"schedule[{i}].u[{j}]", f"{model.input_names[j]} within the limits of vehicle "
+                           f"{model.vehicle.name}, [{lb:.6g}, {ub:.6g}] {model.input_units[j]}", repr(v))
+
+
+def _check_initial_attitude(fail, scenario: Scenario, model: Model, x0: np.ndarray) -> None:
+    """Reject an initial attitude within SINGULARITY_MARGIN_DEG of the Euler singularity of a model
+    that cannot leave it: Euler-121 (never switches), or Euler-123 with switching = false."""
+    if model.attitude not in _SINGULAR or (model.attitude == "euler123" and scenario.switching):
+        return
+    angle, where, divisor, fix = _SINGULAR[model.attitude]
+    margin = float(rotations.singularity_margin(model.attitude_dcm(x0), model.attitude[-3:]))
+    if margin < math.sin(math.radians(SINGULARITY_MARGIN_DEG)):
+        value = math.degrees(x0[model.state_names.index(angle)])
+        raise fail(f"initial.{angle}" if angle in scenario.initial else "attitude",
+                   f"an initial attitude at least {SINGULARITY_MARGIN_DEG:g} deg from the {model.attitude} "
+                   f"singularity ({angle} = {where}: the angle rates divide by {divisor})",
+                   f"{angle} = {value:.3g} deg with switching = {str(scenario.switching).lower()}; {fix}")
