@@ -272,3 +272,41 @@ def test_circuit_finer_grid_is_within_one_percent(circuit):
     assert fine.solution.success and fine.all_passed
     assert r.final_time_s <= 1.01 * fine.final_time_s
     assert r.lap_times_s[-1] <= 1.01 * fine.lap_times_s[-1]
+
+
+# ---- waypoints with a fixed final position (an extra last segment) ------------------------------
+def _hop_via(waypoint, tol, final=None):
+    hop = load_problem("hop")
+    raw = {"schema_version": 1, "name": "hop-via", "description": "the hop through a waypoint",
+           "vehicle": "fpv250", "model": "euler123", "inputs": "thrust",
+           "grid": {"intervals": 100, "integrator": "rk4", "substeps": 1},
+           "time": {"free": True, "guess_s": 2.0, "min_s": 0.1, "max_s": 20.0}, "objective": {"time": 1.0},
+           "initial": {"hover": True, "position_m": list(hop.initial.position_m), "yaw_deg": 0.0},
+           "final": {"hover": True, "position_m": final or list(hop.final.position_m)},
+           "bounds": {"phi": [-1.3, 1.3], "theta": [-1.3, 1.3]},
+           "waypoints": [{"position_m": waypoint, "tolerance_m": tol}]}
+    return parse_problem(raw, "<hop via>")
+
+
+def test_waypoints_with_a_final_position_end_there_and_cost_a_detour():
+    """The last waypoint's node used to be the final node too: the two conditions contradicted
+    each other and every such problem was infeasible."""
+    from quadopt.ocp import solve
+    T_hop = solve("hop").final_time_s
+    on_path = solve_waypoints(_hop_via([5.0, 0.0, 0.0], 1.0), compiled=False).solution
+    detour = solve_waypoints(_hop_via([5.0, 3.0, 0.0], 0.3), compiled=False).solution
+    for sol in (on_path, detour):
+        assert sol.success, sol.return_status
+        assert list(sol.segment_nodes) and len(sol.segment_nodes) == 2  # to the waypoint, then to [final]
+        np.testing.assert_allclose(sol.X[-1, :3], [10.0, 0.0, 0.0], atol=1e-6)
+        assert all(p["passed"] for p in sol.passes)
+    # a 1 m ball around a point the hop flies through anyway: the same flight, up to the grid
+    assert abs(on_path.final_time_s - T_hop) < 5e-3 * T_hop
+    # 3 m off the straight line: any such flight is also a hop, so it cannot be faster
+    assert detour.final_time_s > T_hop * 1.01
+
+
+def test_a_partial_final_position_with_waypoints_is_refused():
+    spec = _hop_via([5.0, 0.0, 0.0], 0.5, final=[10.0, "free", 0.0])
+    with pytest.raises(ProblemError, match=re.escape("<hop via>: key 'final.position_m'")):
+        solve_waypoints(spec, compiled=False)

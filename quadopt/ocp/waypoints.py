@@ -8,7 +8,8 @@ through the relaxation. Here instead:
 
 * the flight is cut into one *segment* per waypoint; segment j owns N_j shooting intervals and
   waypoint j is the last node k_j of it, with the smooth inequality ||p(k_j) - w_j|| <= tol_j
-  (minus `PASS_MARGIN`, see below);
+  (minus `PASS_MARGIN`, see below); a fixed final position (`[final] position_m`) adds one more
+  segment, from the last waypoint to it, ending at node N with the final conditions;
 * every interval of segment j lasts dt_j, a free decision variable (intervals of one segment are
   tied equal by linear equalities), so every passing time t_j = sum of segment durations is free;
 * N_j comes from a point-mass minimum-time solve (`quadopt.ocp.pointmass`, the same segment
@@ -210,12 +211,32 @@ def max_thrust_acceleration(model) -> float:
     return veh.n_rotors * veh.thrust_max_N / veh.mass_kg
 
 
+def final_point(spec: ProblemSpec) -> np.ndarray | None:
+    """The fixed final position (3,) of a waypoint spec, or None when the end is free.
+
+    With a final position the flight gets one more segment, from the last waypoint to it: the last
+    node is then the final point's, not the last waypoint's (the two conditions would otherwise
+    fall on the same node and contradict each other)."""
+    p = spec.final.position_m
+    if p is None or all(v is None for v in p):
+        return None
+    if any(v is None for v in p):
+        raise ProblemError(f"{spec.path}: key 'final.position_m': with waypoints, give all three "
+                           f"components or none (got {list(p)})")
+    return np.asarray(p, float)
+
+
 def point_mass_for(spec: ProblemSpec, model, N: int) -> PointMassResult:
-    """The point-mass minimum-time flight of a waypoint spec (same start, waypoints, tolerances)."""
+    """The point-mass minimum-time flight of a waypoint spec (same start, waypoints, tolerances),
+    ending exactly at the final position if the spec fixes one."""
     W, tol = waypoint_arrays(spec)
+    tol = tol - PASS_MARGIN_M
+    pf = final_point(spec)
+    if pf is not None:
+        W, tol = np.vstack([W, pf]), np.append(tol, 0.0)
     v0 = np.zeros(3)  # waypoint problems start at hover or at rest
     end_v = np.zeros(3) if spec.final.hover else None
-    return solve_point_mass(np.array(spec.initial.position_m, float), W, tol - PASS_MARGIN_M,
+    return solve_point_mass(np.array(spec.initial.position_m, float), W, tol,
                             max_thrust_acceleration(model), start_velocity=v0, end_velocity=end_v,
                             gravity=np.array([0.0, 0.0, model.vehicle.gravity_m_s2]), N=N)
 
@@ -244,7 +265,7 @@ def add_waypoint_constraints(tr, spec: ProblemSpec) -> None:
     if same.size:
         tr.add_constraint("segment_time_equal", sigma[0, same.tolist()] - sigma[0, (same + 1).tolist()], 0.0, 0.0)
     W, tol = waypoint_arrays(spec)
-    for j, k in enumerate(np.cumsum(seg_nodes)):
+    for j, k in enumerate(np.cumsum(seg_nodes)[:len(W)]):  # a final segment, if any, ends at [final]
         d = tr.X[0:3, int(k)] - ca.DM(W[j])
         tr.add_constraint(f"waypoint_{j}", ca.sumsqr(d) / (tol[j] - PASS_MARGIN_M) ** 2, -np.inf, 1.0)
 
@@ -258,7 +279,7 @@ class WaypointProblem:
         t0 = time.perf_counter()
         self.spec, self.model, self.dt_ref = spec, model, float(dt_ref)
         self.seg_nodes = np.asarray(seg_nodes, int)
-        self.pass_nodes = np.cumsum(self.seg_nodes)
+        self.pass_nodes = np.cumsum(self.seg_nodes)[:len(spec.waypoints)]
         N = int(self.seg_nodes.sum())
         self.N = N
         self.ts_model = time_scaled_model(model, self.dt_ref)
@@ -444,10 +465,12 @@ class WaypointFlight:
                  progress: bool = False):
         t0 = time.perf_counter()
         _check_spec(spec)
-        N, M = spec.intervals, len(spec.waypoints)
+        N = spec.intervals
+        M = len(spec.waypoints) + (final_point(spec) is not None)  # segments
         if N < M * MIN_INTERVALS_PER_SEGMENT:
             raise ProblemError(f"{spec.path}: key 'grid.intervals': expected >= {M * MIN_INTERVALS_PER_SEGMENT} "
-                               f"({MIN_INTERVALS_PER_SEGMENT} per waypoint), got {N}")
+                               f"({MIN_INTERVALS_PER_SEGMENT} per segment, one per waypoint and one to a "
+                               f"fixed final position), got {N}")
         self.spec = spec
         self.model = model = build_model(load_vehicle(spec.vehicle), spec.model, spec.inputs)
         self.stages = []
