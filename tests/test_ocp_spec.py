@@ -1,6 +1,8 @@
 """Problem files: every shipped file loads; mistakes name the file, the key and the expectation."""
 
 import pickle
+import re
+from pathlib import Path
 
 import pytest
 
@@ -60,3 +62,21 @@ def test_degrees_are_converted_only_in_deg_keys():
 def test_unknown_problem_lists_the_known_ones():
     with pytest.raises(ProblemError, match="known: .*hop"):
         load_problem("no-such-problem")
+
+
+def test_one_bound_per_state_and_no_motion_at_hover(tmp_path):
+    from quadopt.errors import ProblemError
+    from quadopt.ocp.spec import load_problem
+    base = (Path(__file__).resolve().parents[1] / "problems" / "hop.toml").read_text()
+    f = tmp_path / "twice.toml"
+    f.write_text(base.replace("[bounds]\n", "[bounds]\nphi_deg = [-10.0, 10.0]\n"))
+    with pytest.raises(ProblemError, match=re.escape(f"{f}: key 'bounds.phi") + ".*one bound per state"):
+        load_problem(f)
+    f = tmp_path / "moving.toml"
+    f.write_text(base.replace("[final]\n", "[final]\nstates = { w = 1.0 }\n"))
+    with pytest.raises(ProblemError, match=re.escape(f"{f}: key 'final.states.w'") + ".*hover"):
+        load_problem(f)
+    f = tmp_path / "deg.toml"
+    f.write_text(base.replace("[bounds]\n", "[bounds]\nr_deg = [10.0, -10.0]\n"))
+    with pytest.raises(ProblemError, match=re.escape("key 'bounds.r_deg'") + r".*\[10.0, -10.0\]"):
+        load_problem(f)

@@ -254,6 +254,11 @@ def _boundary(c: _Checker, table, key: str) -> Boundary:
     if not isinstance(states, dict):
         raise c.fail(f"{key}.states", "a table of state name = value")
     st = tuple((n, c.number(v, f"{key}.states.{n}")) for n, v in states.items())
+    from ..dynamics import RATES, VELOCITY
+    moving = [n for n, _ in st if n in VELOCITY + RATES]  # zero at hover
+    if hover and moving:
+        raise c.fail(f"{key}.states.{moving[0]}", "no velocity or body-rate state with hover = true "
+                     "(hover means at rest)")
     return Boundary(hover=hover, position_m=pos, velocity_m_s=vel, euler_rad=euler, yaw_free=yaw_free,
                     quaternion=quat, states=st)
 
@@ -329,11 +334,14 @@ def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
             speed = c.number(v, "bounds.speed_m_s", positive, "a positive number")
             continue
         lo, hi = c.vector(v, f"bounds.{k}", 2)
-        if k.endswith("_deg"):
-            k, lo, hi = k[:-4], math.radians(lo), math.radians(hi)
         if not lo <= hi:
             raise c.fail(f"bounds.{k}", f"[lower, upper] with lower <= upper (got [{lo}, {hi}]: inconsistent bounds)")
-        bounds.append((k, lo, hi))
+        name = k[:-4] if k.endswith("_deg") else k
+        if any(n == name for n, _, _ in bounds):
+            raise c.fail(f"bounds.{k}", f"one bound per state (bounds.{name} and bounds.{name}_deg both given)")
+        if k.endswith("_deg"):
+            lo, hi = math.radians(lo), math.radians(hi)
+        bounds.append((name, lo, hi))
 
     rot = c.keys(data.get("rotation", {}), _ROTATION, "rotation")
     rotation = tuple((k[0], math.radians(c.number(v, f"rotation.{k}"))) for k, v in rot.items())
