@@ -108,7 +108,7 @@ def _bench_hop(solver: str, key: str):
          "note": f"{solver}: median of {RUNS} warm solves, N=100, {sol.iterations} iterations, "
                  f"T*={sol.final_time_s:.5f} s, goal <= 0.25 s"},
         {"name": f"ocp.{key}.baseline_opti", "value": base["time"], "unit": "s",
-         "note": f"plain Opti + IPOPT (DESIGN §5), same process, median of 3, {base['iterations']} iterations, "
+         "note": f"plain Opti + IPOPT, same process, median of 3, {base['iterations']} iterations, "
                  f"T*={base['T']:.5f} s"},
         {"name": f"ocp.{key}.speedup", "value": base["time"] / t_ours, "unit": "x",
          "note": "baseline / ours, goal >= 10"},

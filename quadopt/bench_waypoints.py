@@ -74,7 +74,7 @@ def bench_circuit() -> list:
          "note": f"N={4 * N}: {_passed(fine)} of {len(fine.passes)}"},
     ]
     for n, secs, iters, result in CPC_RECORDED:
-        figures.append({"name": f"plain CPC, N={n} (recorded, DESIGN §5)", "value": secs, "unit": "s",
+        figures.append({"name": f"plain CPC, N={n} (recorded on this machine, not rerun)", "value": secs, "unit": "s",
                         "note": f"{iters} iterations, {result}; not measured in this process"})
     return figures
 
