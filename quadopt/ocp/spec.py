@@ -255,10 +255,10 @@ def _boundary(c: _Checker, table, key: str) -> Boundary:
         raise c.fail(f"{key}.states", "a table of state name = value")
     st = tuple((n, c.number(v, f"{key}.states.{n}")) for n, v in states.items())
     from ..dynamics import RATES, VELOCITY
-    moving = [n for n, _ in st if n in VELOCITY + RATES]  # zero at hover
+    moving = [(n, v) for n, v in st if n in VELOCITY + RATES and v != 0.0]  # zero at hover
     if hover and moving:
-        raise c.fail(f"{key}.states.{moving[0]}", "no velocity or body-rate state with hover = true "
-                     "(hover means at rest)")
+        n, v = moving[0]
+        raise c.fail(f"{key}.states.{n}", f"0 with hover = true (hover means at rest), got {n} = {v}")
     return Boundary(hover=hover, position_m=pos, velocity_m_s=vel, euler_rad=euler, yaw_free=yaw_free,
                     quaternion=quat, states=st)
 
