@@ -168,7 +168,7 @@ def simulate(model: Model, x0, duration_s: float | None, step_s, inputs=None, fe
     if (feedback is not None and feedback.n_in() == 3) != (ref.shape[1] > 0):
         raise QuadoptError("a reference needs a feedback (x, t, r) -> u, and such a feedback needs a reference")
     loop = _rollout(model, method, substeps, n_steps, use_switching, feedback, ref.shape[1], compiled)
-    z0 = np.append(x0, 0.0) if use_switching else x0
+    z0 = _switching_start(x0) if use_switching else x0
     z_all, u_all = loop(z0, u_seq.T, t[:-1], steps[None, :], ref.T)
     z_all = np.hstack([z0[:, None], z_all.full()]).T
     if use_switching:
@@ -180,6 +180,18 @@ def simulate(model: Model, x0, duration_s: float | None, step_s, inputs=None, fe
         x_all = z_all
     return Trajectory(t=t, x=x_all, u=u_all.full().T, state_names=model.state_names,
                       input_names=model.input_names, sequence=sequence)
+
+
+def _switching_start(x0: np.ndarray) -> np.ndarray:
+    """[x0; flag] for the switching loop: a start already inside the 121 band (|theta| > 75 deg)
+    begins in 121 angles, as the loop would after one step, so no step is taken near the 123
+    singularity."""
+    R = np.asarray(rotations.euler123_to_dcm(x0[6:9]), float)
+    if float(rotations.singularity_margin(R, "123")) >= SWITCH_TO_121_MARGIN:
+        return np.append(x0, 0.0)
+    z0 = np.append(x0, 1.0)
+    z0[6:9] = np.asarray(rotations.dcm_to_euler121(R), float).ravel()
+    return z0
 
 
 _ROLLOUTS: collections.OrderedDict = collections.OrderedDict()  # small LRU of built loops

@@ -77,12 +77,12 @@ def test_euler121_level_start_is_rejected_at_its_singularity(tmp_path, switching
 def test_euler123_start_at_90_deg_needs_switching(tmp_path):
     _fails(_write(tmp_path, switching="false", initial="theta = 1.5707963267948966"), "initial.theta",
            "euler123 singularity", "theta = 90 deg", "set switching = true")
-    # With switching the simulation steps once in 123 and moves to 121: finite, no NaN.
+    # With switching the simulation starts in 121 angles (no step near the 123 singularity): finite.
     scenario = load_scenario(_write(tmp_path, initial="theta = 1.5707963267948966"))
     model = scenario.model()
     traj = simulate(model, scenario.x0(model), scenario.duration_s, scenario.step_s,
                     inputs=scenario.input_schedule(model), method=scenario.method, compiled=False)
-    assert np.all(np.isfinite(traj.x)) and list(traj.switch_times) == [pytest.approx(0.01)]
+    assert np.all(np.isfinite(traj.x)) and traj.sequence[0] == "121"
 
 
 def test_unknown_method_lists_the_integrators(tmp_path):

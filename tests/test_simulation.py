@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
+from quadopt import rotations
 from quadopt.dynamics import build_model
 from quadopt.errors import ProblemError, QuadoptError
 from quadopt.scenario import load_scenario
@@ -42,6 +43,21 @@ def test_switching_is_what_keeps_the_euler_model_accurate_near_90_deg():
     err_free = np.abs(free.position() - quat.position())
     # tan(theta) blows up near 90 deg: stepping across it costs orders of magnitude in accuracy.
     assert not np.all(np.isfinite(err_free)) or np.nanmax(err_free) > 100 * err_switched
+
+
+@pytest.mark.parametrize("theta_deg", [90.0, 80.0, -89.0])
+def test_a_start_near_theta_90_begins_in_121_and_matches_the_quaternion_model(theta_deg):
+    """No step is taken in 123 angles near their singularity, even the first one."""
+    x0 = build_model(V, "euler123", "thrust").x_hover((0, 0, -10))
+    x0[6:9] = [0.2, np.radians(theta_deg), -0.1]
+    x0[9:12] = [0.5, 1.0, -0.3]
+    models = {k: build_model(V, k, "thrust") for k in ("euler123", "quaternion")}
+    xq = np.concatenate([x0[:6], np.asarray(rotations.euler123_to_quat(x0[6:9]), float).ravel(), x0[9:]])
+    e = simulate(models["euler123"], x0, 0.2, 1e-3, inputs=np.full(4, 1.0))
+    q = simulate(models["quaternion"], xq, 0.2, 1e-3, inputs=np.full(4, 1.0))
+    assert e.sequence[0] == "121"
+    np.testing.assert_allclose(e.quaternions()[0] * np.sign(e.quaternions()[0] @ xq[6:10]), xq[6:10], atol=1e-12)
+    assert np.abs(e.position() - q.position()).max() < 1e-9
 
 
 def test_state_is_continuous_across_a_switch():
