@@ -365,3 +365,28 @@ def test_bench_registers_the_codegen_benchmarks(capsys):
     assert cli_main(["bench", "--list"]) == 0
     listed = capsys.readouterr().out
     assert "host-sim" in listed and "stm32" in listed
+
+
+@pytest.mark.parametrize("target, precision", [("host", "double"), ("host", "float"), ("stm32f4", "float")])
+def test_documented_work_struct_sizes_are_what_the_compiler_lays_out(tmp_path, target, precision):
+    """The README's work-struct sizes (`ExportedFunction.work_bytes`) against the compiler's own
+    sizeof, checked at compile time with _Static_assert for the target's pointer and real sizes."""
+    import ctypes
+
+    from quadopt.codegen.embedded import compile_flags
+    cc = "gcc" if target == "host" else fwm.ARM_GCC
+    _need([cc])
+    pkg = export_model("fpv250", tmp_path / "pkg", target=target, precision=precision)
+    pointer = ctypes.sizeof(ctypes.c_void_p) if target == "host" else 4
+    real = 4 if precision == "float" else 8
+    lines = [f'#include "{pkg.package_name}.h"']
+    for s in pkg.symbols:
+        n = s.work_bytes(pointer, real)
+        lines.append(f'_Static_assert(sizeof({s.c_name}_work_t) == {n}, "{s.c_name}: documented {n} bytes");')
+        assert f"{n} bytes on" in (tmp_path / "pkg" / "README.md").read_text()
+    src = tmp_path / "sizes.c"
+    src.write_text("\n".join(lines) + "\n")
+    flags = [f for f in compile_flags(precision, target) if f != "-Werror"]
+    r = subprocess.run([cc, *flags, "-fsyntax-only", "-I", str(tmp_path / "pkg" / "include"),
+                        "-I", str(tmp_path / "pkg" / "src"), str(src)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr

@@ -402,8 +402,10 @@ def _readme(pkg: str, symbols, precision: str, target: str, real: str, extra: st
     for s in symbols:
         L += [f"### `{s.c_name}`", "", "```c", _signature(s, real) + ";", "```", "",
               f"Work struct `{s.c_name}_work_t`: sz_arg={s.sz_arg}, sz_res={s.sz_res}, sz_iw={s.sz_iw}, "
-              f"sz_w={s.sz_w} (macros `{s.macro}_SZ_*`; {s.work_bytes(4, 4 if precision == 'float' else 8)} bytes on "
-              "a 32-bit target).", "",
+              f"sz_w={s.sz_w} (macros `{s.macro}_SZ_*`; "
+              + (f"{s.work_bytes(8, 4 if precision == 'float' else 8)} bytes on a 64-bit host)."
+                 if target == "host" else
+                 f"{s.work_bytes(4, 4 if precision == 'float' else 8)} bytes on the 32-bit Cortex-M4)."), "",
               "| argument | size | elements |", "|---|---|---|"]
         for kind, docs in (("in", s.inputs), ("out", s.outputs)):
             for d in docs:

@@ -19,8 +19,8 @@ from ..simulation import Trajectory  # noqa: E402
 def plot_trajectory(traj: Trajectory, title: str = "", input_limits=None, input_unit: str = ""):
     """Return a matplotlib Figure. Altitude is plotted as -z (NED). Dashed vertical lines mark the
     times of Euler 123 <-> 121 switches. `input_limits` = (lb, ub) draws the rotor limits."""
-    fig = plt.figure(figsize=(12, 8), constrained_layout=True)
-    grid = fig.add_gridspec(3, 2)
+    fig = plt.figure(figsize=(13, 8), constrained_layout=True)
+    grid = fig.add_gridspec(3, 2, width_ratios=(1.0, 1.1))
     ax3d = fig.add_subplot(grid[:, 0], projection="3d")
     pos = traj.position()
     ax3d.plot(pos[:, 0], pos[:, 1], -pos[:, 2], lw=1.5)
@@ -28,7 +28,8 @@ def plot_trajectory(traj: Trajectory, title: str = "", input_limits=None, input_
     ax3d.scatter(*pos[-1, :2], -pos[-1, 2], color="r", label="end")
     ax3d.set_xlabel("north x (m)")
     ax3d.set_ylabel("east y (m)")
-    ax3d.set_zlabel("altitude -z (m)")
+    ax3d.set_zlabel("altitude -z (m)", labelpad=2)
+    ax3d.set_box_aspect(None, zoom=0.85)  # room for the z label inside the 3D panel
     ax3d.legend(loc="upper left")
     centre, half = pos.mean(axis=0), max(np.ptp(pos, axis=0).max() / 2, 0.5)
     ax3d.set_xlim(centre[0] - half, centre[0] + half)
