@@ -70,3 +70,18 @@ def test_bad_out_folder_exits_2_before_solving(tmp_path, capsys):
     assert main(["solve", "hop", "--out", str(blocker)]) == 2
     err = capsys.readouterr().err
     assert err.startswith("error: --out") and "solving" not in err and len(err.strip().splitlines()) == 1
+
+
+def test_rest_to_rest_with_a_vehicle_that_cannot_hover_exits_2(tmp_path, capsys):
+    """Thrust-to-weight < 1: from rest the vertical speed only grows downward, so no flight can end
+    at rest; that is bad input (exit 2, before any solve), not a solver failure."""
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "models" / "fpv250.toml").read_text()
+    weak = tmp_path / "weak.toml"
+    weak.write_text(re.sub(r"(thrust_max_N\s*=\s*\{\s*value\s*=\s*)[0-9.]+", r"\g<1>0.5", text, count=1))
+    assert main(["solve", "hop", "--model", str(weak), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    errors = [line for line in err.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and "cannot hover" in errors[0] and "final.hover" in errors[0]
+    assert "compiling" not in err and not (tmp_path / "o").exists()

@@ -39,6 +39,7 @@ def _node(which: str, N: int) -> int:
 
 def boundary_conditions(tr, spec) -> None:
     m, N = tr.model, tr.N
+    check_rest_to_rest(m.vehicle, spec)
     for which, b in (("initial", spec.initial), ("final", spec.final)):
         k = _node(which, N)
         if b.position_m:
@@ -55,6 +56,15 @@ def boundary_conditions(tr, spec) -> None:
         _attitude_condition(tr, spec, which, b, k)
         for n, v in b.states:
             tr.fix_state(n, v, k)
+
+
+def check_rest_to_rest(veh, spec) -> None:
+    """From rest to rest needs thrust-to-weight >= 1: with less, the vertical speed only grows
+    downward (dw/dt >= g - n T_max / m > 0 in NED), so it cannot be zero again at the end."""
+    tw = veh.n_rotors * veh.thrust_max_N / (veh.mass_kg * veh.gravity_m_s2)
+    if spec.initial.hover and spec.final.hover and tw < 1.0:
+        raise ProblemError(f"{spec.path}: key 'final.hover': unreachable: vehicle '{veh.name}' cannot hover "
+                           f"(thrust-to-weight {tw:.2f} < 1), so a flight from rest cannot end at rest")
 
 
 def _attitude_condition(tr, spec, which, b, k) -> None:

@@ -233,6 +233,7 @@ def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehi
 def build_transcription(spec: ProblemSpec, compiled: bool = True) -> tuple:
     """(model, Transcription) of a spec: bounds, every builder, the objectives and the guess; no solver."""
     veh = load_vehicle(spec.vehicle)
+    constraints.check_rest_to_rest(veh, spec)  # before anything is compiled
     model = build_model(veh, spec.model, spec.inputs)
     T_fixed = None
     if not spec.free_time:
