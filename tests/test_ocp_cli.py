@@ -20,7 +20,7 @@ def test_solve_json_and_plots(tmp_path, capsys):
     assert main(["solve", "climb", "--intervals", "50", "--json", "--plot", "--out", str(out)]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert set(summary) == KEYS
-    assert summary["status"] == "solved" and summary["output_dir"] == str(out)
+    assert summary["status"] == "solved" and summary["output_dir"] == str(out) and summary["problem"] == "climb"
     for f in ("solution.npz", "states.csv", "inputs.csv", "summary.json", "path.png", "states.png",
               "rotors.png", "convergence.png"):
         assert (out / f).stat().st_size > 0

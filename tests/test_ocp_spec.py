@@ -80,3 +80,11 @@ def test_one_bound_per_state_and_no_motion_at_hover(tmp_path):
     f.write_text(base.replace("[bounds]\n", "[bounds]\nr_deg = [10.0, -10.0]\n"))
     with pytest.raises(ProblemError, match=re.escape("key 'bounds.r_deg'") + r".*\[10.0, -10.0\]"):
         load_problem(f)
+
+
+def test_every_shipped_problem_keeps_its_name():
+    """The problem name is what `quadopt solve NAME` reports and where it writes (results/solve/NAME):
+    parsing later sections must not overwrite it (a bounds loop once did: 'hop' became 'theta')."""
+    for name, path in list_problems().items():
+        spec = load_problem(path)
+        assert spec.name == name == path.stem

@@ -336,12 +336,12 @@ def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
         lo, hi = c.vector(v, f"bounds.{k}", 2)
         if not lo <= hi:
             raise c.fail(f"bounds.{k}", f"[lower, upper] with lower <= upper (got [{lo}, {hi}]: inconsistent bounds)")
-        name = k[:-4] if k.endswith("_deg") else k
-        if any(n == name for n, _, _ in bounds):
-            raise c.fail(f"bounds.{k}", f"one bound per state (bounds.{name} and bounds.{name}_deg both given)")
+        state = k[:-4] if k.endswith("_deg") else k
+        if any(n == state for n, _, _ in bounds):
+            raise c.fail(f"bounds.{k}", f"one bound per state (bounds.{state} and bounds.{state}_deg both given)")
         if k.endswith("_deg"):
             lo, hi = math.radians(lo), math.radians(hi)
-        bounds.append((name, lo, hi))
+        bounds.append((state, lo, hi))
 
     rot = c.keys(data.get("rotation", {}), _ROTATION, "rotation")
     rotation = tuple((k[0], math.radians(c.number(v, f"rotation.{k}"))) for k, v in rot.items())
