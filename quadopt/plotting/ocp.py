@@ -24,6 +24,17 @@ def _save(fig, path: Path, keep_open: bool) -> Path:
     return path
 
 
+def _equal_axes_3d(ax, P: np.ndarray) -> None:
+    """Same scale on all three axes (a cube around the points P (n, 3)): unequal autoscaling turns a
+    4 cm sideways drift of a straight hop into a loop."""
+    lo, hi = P.min(axis=0), P.max(axis=0)
+    centre, half = (lo + hi) / 2, max(float(np.max(hi - lo)) / 2, 0.5)
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+
+
 def plot_path(sol):
     """3D path (NED drawn with altitude up: x north, y east, -z up), nodes and re-simulated path,
     with a top view and a side view beside it, where waypoint tolerance circles can be read true
@@ -68,6 +79,7 @@ def plot_path(sol):
     ax.set_xlabel("x north (m)")
     ax.set_ylabel("y east (m)")
     ax.set_zlabel("altitude -z (m)")
+    _equal_axes_3d(ax, np.column_stack([X[:, 0], X[:, 1], -X[:, 2]]))
     top.set_title("top view" + (" (circles: waypoint tolerance)" if sol.waypoints else ""))
     side.set_title("side view")
     fig.suptitle(f"{sol.problem}: T = {sol.final_time_s:.3f} s")
