@@ -25,9 +25,14 @@ What does not fit the stage structure, and how it is made to fit:
   Each gets an accumulator state a_k: a_0 + h_0 r_0 / 2 = 0 (stage 0), a_{k+1} = a_k + h_k r_k (gap),
   a_N + h_N r_N / 2 = total (stage N): exactly the trapezoid sum of `constraints.total_rotation`.
 - **Every other constraint row** of the Transcription (boundary, quaternion end attitude, speed,
-  obstacles) is assigned to the one stage whose variables it uses (T -> T_k of that stage). A row
-  that uses several stages, or decision variables added with `add_variables` (waypoint problems),
-  raises ProblemError: fatrop cannot take them.
+  obstacles, waypoints) is assigned to the one stage whose variables it uses (T -> T_k of that
+  stage). A row that uses several stages, or decision variables added with `add_variables`, raises
+  ProblemError: fatrop cannot take them.
+- **Problem-specific couplings** are made stage-wise by an *extension* (`Stagewise(tr, spec,
+  extension)`): more states appended to z_k, their gap rows and stage rows, the Transcription rows
+  they replace, their bounds, their values from a Transcription w, and the objective. Waypoint
+  flights use one (`quadopt.ocp.fatrop_waypoints.SegmentClock`: segment time scale and elapsed time
+  as states, replacing `segment_time_equal` and `time_range`).
 
 Derivatives are built as in transcription.py: the per-interval step Jacobian and Hessian (and here
 the gradient of lam . F, which fatrop's `nlp_hess_l` must return next to the full symmetric
@@ -80,13 +85,19 @@ STAGE_TERMS = {"time": _stage_time, "energy": _stage_energy, "effort": _stage_ef
 
 class Stagewise:
     """The stage-wise NLP of a Transcription (see the module docstring). `Z[:, k]`, `Uz[:, k]` index
-    z_k = (x_k, T_k?, a_k) and u_k in the fatrop decision vector."""
+    z_k = (x_k, T_k?, a_k, e_k) and u_k in the fatrop decision vector; e_k (`E[k]`, rows `Z[e_rows]`)
+    are the states of `extension`, if any.
 
-    def __init__(self, tr, spec):
+    An extension has `n_states`, `replaces` (names of Transcription constraints it stands for) and
+    `rows(st) -> (gaps, stage_rows)` (per interval k a list of SX gap rows e_{k+1} - phi(z_k, u_k),
+    n_states in all, in the order of e; per node k a list of (expr, lb, ub)), `bounds(st) -> (lb, ub)`
+    (n_states, N+1), `values(st, w) -> (n_states, N+1)` at a Transcription w, `objective(st) -> SX`
+    (replacing the spec's objective terms)."""
+
+    def __init__(self, tr, spec, extension=None):
         if tr.layout.extras:
             raise ProblemError(f"{spec.path}: --solver fatrop cannot solve this problem: its extra decision "
-                               f"variables ({', '.join(tr.layout.extras)}) couple all stages (waypoint "
-                               f"problems); use ipopt")
+                               f"variables ({', '.join(tr.layout.extras)}) couple all stages; use ipopt")
         self.tr, self.spec, self.model = tr, spec, tr.model
         m, N, lay = tr.model, tr.N, tr.layout
         nx, nu = m.nx, m.nu
@@ -94,17 +105,20 @@ class Stagewise:
         rotation_names = {f"rotation_{rate}" for rate, _ in spec.rotation_rad}
         self.n_T = 1 if tr.free_time else 0
         self.n_a = len(spec.rotation_rad)
-        nz = nx + self.n_T + self.n_a
-        self.nz = nz
+        self.ext = extension
+        self.n_e = extension.n_states if extension is not None else 0
+        nz = nx + self.n_T + self.n_a + self.n_e
+        self.nz, self.e_rows = nz, slice(nz - self.n_e, nz)
 
         # ---- variables: x_k and u_k are the Transcription's own symbols; T_k and a_k are new ----
         T_syms = [ca.SX.sym(f"T{k}") for k in range(N + 1)] if tr.free_time else []
         a_syms = [ca.SX.sym(f"a{k}", self.n_a) for k in range(N + 1)]
+        self.E = [ca.SX.sym(f"e{k}", self.n_e) for k in range(N + 1)]
         xs = [tr.X[:, k] for k in range(N + 1)]
         us = [tr.U[:, k] for k in range(N)]
         parts, Z, Uz, pos = [], np.zeros((nz, N + 1), int), np.zeros((nu, N), int), 0
         for k in range(N + 1):
-            parts += [xs[k]] + ([T_syms[k]] if tr.free_time else []) + [a_syms[k]]
+            parts += [xs[k]] + ([T_syms[k]] if tr.free_time else []) + [a_syms[k], self.E[k]]
             Z[:, k] = np.arange(pos, pos + nz)
             pos += nz
             if k < N:
@@ -134,7 +148,17 @@ class Stagewise:
             for k in range(N):
                 gap_extra[k].append(a_syms[k + 1][i] - a_syms[k][i] - hk(k) * r[k])
             stage_rows[N].append((a_syms[N][i] + hk(N) * r[N] / 2, np.full(1, total), np.full(1, total)))
-        self._assign_constraints(stage_rows, T_syms, rotation_names)
+        skip = set(rotation_names)
+        if extension is not None:
+            gaps, rows = extension.rows(self)
+            for k in range(N):
+                if sum(ca.SX(e).numel() for e in gaps[k]) != self.n_e:
+                    raise RuntimeError(f"extension: interval {k} has not {self.n_e} gap rows")
+                gap_extra[k] += gaps[k]
+            for k in range(N + 1):
+                stage_rows[k] += rows[k]
+            skip |= set(extension.replaces)
+        self._assign_constraints(stage_rows, T_syms, skip)
 
         # ---- g ordering: [x-gap_k, extra-gap_k, g_k]_k, g_N ----
         row_x = np.zeros((nx, N), int)
@@ -168,15 +192,18 @@ class Stagewise:
         self.structure = {"N": N, "nx": [nz] * (N + 1), "nu": [nu] * N + [0], "ng": ng}
 
         # ---- objective, stage-wise ----
-        f = ca.SX(0)
+        self.f = extension.objective(self) if extension is not None else self._spec_objective()
+        self._check_objective()
+
+    def _spec_objective(self) -> ca.SX:
+        spec, f = self.spec, ca.SX(0)
         for name, weight in spec.objective:
             if weight > 0:
                 if name not in STAGE_TERMS:
                     raise ProblemError(f"{spec.path}: --solver fatrop: objective term '{name}' has no "
                                        f"stage-wise form; use ipopt")
                 f = f + weight * STAGE_TERMS[name](self)
-        self.f = f
-        self._check_objective()
+        return f
 
     # ---- mapping between the Transcription's w and the stage-wise one ---------------------------
     def _map_bounds(self):
@@ -187,6 +214,8 @@ class Stagewise:
         self.ubw[self.Uz] = tr.ubw[lay.U]
         if self.free_time:  # T_0 carries the bounds, the gaps copy it
             self.lbw[self.Z[nx, 0]], self.ubw[self.Z[nx, 0]] = tr.lbw[lay.T], tr.ubw[lay.T]
+        if self.ext is not None:
+            self.lbw[self.Z[self.e_rows]], self.ubw[self.Z[self.e_rows]] = self.ext.bounds(self)
 
     def from_transcription(self, w) -> np.ndarray:
         """The Transcription's w -> the stage-wise vector (accumulators from the trapezoid rule)."""
@@ -202,6 +231,8 @@ class Stagewise:
             r = X[self.model.index(rate)]
             a = np.concatenate([[-h * r[0] / 2], -h * r[0] / 2 + h * np.cumsum(r[:-1])])
             z[self.Z[nx + self.n_T + i]] = a
+        if self.ext is not None:
+            z[self.Z[self.e_rows]] = self.ext.values(self, w)
         return z
 
     def to_transcription(self, z) -> np.ndarray:
@@ -371,14 +402,15 @@ class Stagewise:
 
 
 class FatropProblem:
-    """A built problem solved by fatrop; the same interface as `solve.Problem`."""
+    """A built problem solved by fatrop; the same interface as `solve.Problem`. `extension`: see
+    `Stagewise` (waypoint flights use `run`, which returns the raw result, not a `Solution`)."""
 
     solver_name = "fatrop"
 
-    def __init__(self, spec, model, tr, fatrop_options: dict | None, build_time: float):
+    def __init__(self, spec, model, tr, fatrop_options: dict | None, build_time: float, extension=None):
         self.spec, self.model, self.tr = spec, model, tr
         t0 = time.perf_counter()
-        self.stage = Stagewise(tr, spec)
+        self.stage = Stagewise(tr, spec, extension)
         opts = {"structure_detection": "manual", **self.stage.structure,
                 "fatrop": {**FATROP_OPTIONS, **(fatrop_options or {})}, "print_time": False,
                 "error_on_fail": False}
@@ -412,6 +444,11 @@ class FatropProblem:
 
     def solve(self, w0=None):
         from .solve import make_solution
+        return make_solution(self, *self.run(w0))
+
+    def run(self, w0=None) -> tuple:
+        """One fatrop solve from a Transcription vector w0 (default `tr.w0`) -> (w, f, stats, seconds):
+        the Transcription's w at the result, the objective, IPOPT-like stats, the solve wall time."""
         st = self.stage
         z0 = st.from_transcription(self.tr.w0 if w0 is None else w0)
         t0 = time.perf_counter()
@@ -423,4 +460,4 @@ class FatropProblem:
                  f"fatrop_{raw.get('unified_return_status', 'failed')}_flag_{flag}",
                  "iter_count": raw.get("iter_count", 0), "iterations": {}, "fatrop": raw.get("fatrop", {})}
         w = st.to_transcription(np.asarray(r["x"]).ravel())
-        return make_solution(self, w, float(r["f"]), stats, solve_time)
+        return w, float(r["f"]), stats, solve_time
