@@ -1,6 +1,7 @@
 """`--solver fatrop`: the stage-wise re-ordering of the same NLP reaches IPOPT's optimum, meets the
-analytic climb time, re-simulates, keeps the flip's rotation integral (accumulator states), and
-refuses problems that do not fit the stage structure."""
+analytic climb time, re-simulates, keeps the flip's rotation integral (accumulator states), refuses
+problems that do not fit the stage structure, and solves waypoint flights (segment time scale and
+elapsed time as states) to the IPOPT optimum."""
 
 import json
 import math
@@ -98,3 +99,71 @@ def test_cli_solver_fatrop(tmp_path, capsys):
     assert main(["solve", "climb", "--solver", "fatrop", "--intervals", "50", "--json", "--out", str(out)]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert summary["status"] == "solved" and summary["max_resimulation_error_m"] < 0.01
+
+
+# ---- waypoint flights: segment time scale and elapsed time as states (quadopt.ocp.fatrop_waypoints) --
+@pytest.fixture(scope="module")
+def gates():
+    """The 4-gate problem of test_ocp_waypoints, both solvers, in the VM (no compile)."""
+    from test_ocp_waypoints import SHORT
+    from quadopt.ocp import parse_problem
+    spec = parse_problem(SHORT, "<test gates>")
+    ipopt = build_problem(spec, compiled=False)
+    fatrop = build_problem(spec, solver="fatrop", compiled=False)
+    return spec, fatrop, ipopt.solve(), fatrop.solve()
+
+
+def test_fatrop_waypoints_reach_the_ipopt_optimum_and_pass_every_gate(gates):
+    from quadopt.ocp.waypoints import WaypointFlightSolution, check_passes, waypoint_arrays
+    spec, _, ipopt, fatrop = gates
+    assert isinstance(fatrop, WaypointFlightSolution) and fatrop.solver == "fatrop"
+    assert ipopt.success and fatrop.success, fatrop.return_status
+    assert fatrop.final_time_s == pytest.approx(ipopt.final_time_s, rel=1e-4)
+    assert fatrop.objective == pytest.approx(fatrop.final_time_s)
+    # every gate passed in order on the re-simulated path (checked here again, not only the report)
+    W, tol = waypoint_arrays(spec)
+    passes = check_passes(fatrop.resim_t, fatrop.resim_X[:, 0:3], W, tol)
+    assert all(p["passed"] for p in passes) and fatrop.all_passed, passes
+    assert fatrop.max_resimulation_error_m < 0.01
+    assert np.max(np.abs(np.linalg.norm(fatrop.X[:, 6:10], axis=1) - 1.0)) < 1e-6
+    # the segment ties hold: one interval length per segment
+    dt = np.diff(fatrop.t)
+    for seg in np.split(dt, np.cumsum(fatrop.segment_nodes)[:-1]):
+        assert np.ptp(seg) <= 1e-9 * seg[0]
+
+
+def test_fatrop_waypoint_stages_carry_the_segment_clock(gates):
+    """Without the SegmentClock the waypoint transcription does not fit fatrop (the time ties couple
+    adjacent stages); with it, z_k gains (s_k, a_k) and the guess maps to a point where the elapsed
+    time a_N is the transcription's total time."""
+    _, prob, _, _ = gates
+    tr, st = prob.tr, prob.problem.fatrop.stage
+    assert st.structure["nx"] == [tr.model.nx + 2] * (tr.N + 1)
+    assert st.structure["nu"] == [tr.model.nu] * tr.N + [0]
+    z = st.from_transcription(tr.w0)
+    sigma = tr.w0[tr.layout.U[-1]]
+    assert z[st.Z[st.e_rows][1, -1]] == pytest.approx(prob.problem.dt_ref * sigma.sum())
+    assert np.allclose(st.to_transcription(z), tr.w0)
+    with pytest.raises(ProblemError, match="couples the nodes"):
+        Stagewise(tr, prob.spec)
+
+
+@pytest.mark.slow
+def test_fatrop_circuit_from_the_cli_is_an_optimum_of_the_ipopt_nlp(tmp_path, capsys):
+    """`quadopt solve circuit --solver fatrop`: solved, all 20 gates passed on the re-simulated path.
+    The circuit is non-convex and the two solvers, from the same guess, end in different local optima
+    (measured: fatrop 8.75776 s, IPOPT 8.76124 s); so: fatrop's is no worse than IPOPT's, and it is
+    an optimum of IPOPT's NLP (IPOPT started there stays there). Compiled: minutes on a cold cache."""
+    assert main(["solve", "circuit", "--solver", "fatrop", "--json", "--out", str(tmp_path)]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    details = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "solved" and details["waypoints_passed"] == details["waypoints_total"] == 20
+    assert summary["max_resimulation_error_m"] < 0.01
+    flight = build_problem("circuit")
+    T_ipopt = flight.solve().final_time_s
+    assert summary["final_time_s"] <= T_ipopt * (1 + 1e-4)
+    with np.load(tmp_path / "solution.npz") as z:
+        X, U, t = z["X"], z["U"], z["t"]
+    assert np.max(np.abs(np.linalg.norm(X[:, 6:10], axis=1) - 1.0)) < 1e-6
+    again = flight.solve(flight.problem.pack(X, U, np.diff(t)))
+    assert again.success and again.final_time_s == pytest.approx(summary["final_time_s"], rel=1e-5)

@@ -24,7 +24,8 @@ through the relaxation. Here instead:
 `quadopt.ocp.solve.build_problem` dispatches specs with waypoints here (`build_waypoint_problem` ->
 `WaypointFlight`, whose `solve()` gives a `Solution` subclass carrying the pass report), and the
 registered builder `constraints.waypoints` adds the waypoint rows (`add_waypoint_constraints`) on
-this segment transcription.
+this segment transcription. With `solver="fatrop"` the same NLP is solved by fatrop, the segment
+time ties and the total time written stage-wise (`quadopt.ocp.fatrop_waypoints`).
 
 No progress variables, no complementarity, no relaxation: the NLP is as smooth and small as a
 free-time hop with M - 1 extra scalars; the only combinatorial choice (which node passes which gate)
@@ -271,10 +272,12 @@ def add_waypoint_constraints(tr, spec: ProblemSpec) -> None:
 
 
 class WaypointProblem:
-    """Time-scaled transcription + IPOPT solver for a waypoint spec on a given node allocation."""
+    """Time-scaled transcription + solver for a waypoint spec on a given node allocation: IPOPT, or
+    fatrop on the same NLP written stage-wise (`quadopt.ocp.fatrop_waypoints`; no progress line)."""
 
     def __init__(self, spec: ProblemSpec, model, seg_nodes, dt_ref: float, compiled: bool = True,
-                 ipopt_options: dict | None = None, progress: bool = False):
+                 ipopt_options: dict | None = None, progress: bool = False, solver: str = "ipopt",
+                 fatrop_options: dict | None = None):
         from .solve import IPOPT_OPTIONS, _Progress
         t0 = time.perf_counter()
         self.spec, self.model, self.dt_ref = spec, model, float(dt_ref)
@@ -292,13 +295,20 @@ class WaypointProblem:
         tr.add_constraint("time_range", total, spec.time_min_s, spec.time_max_s)
         tr.add_objective("time", total, 1.0)
         self.tr = tr
+        self.solver_name, self.fatrop, self.progress = solver, None, None
+        if solver == "fatrop":
+            from .fatrop import FatropProblem
+            from .fatrop_waypoints import SegmentClock
+            clock = SegmentClock(self.seg_nodes, self.dt_ref, spec.time_min_s, spec.time_max_s)
+            self.fatrop = FatropProblem(spec, self.ts_model, tr, fatrop_options, 0.0, extension=clock)
+            self.build_time = time.perf_counter() - t0
+            return
         parts = tr.nlp_functions()
         self.lbg, self.ubg = tr.bounds_g()
         opts = {"grad_f": parts["grad_f"], "jac_g": parts["jac_g"], "hess_lag": parts["hess_lag"],
                 "print_time": False, "error_on_fail": False}
         opts.update({f"ipopt.{k}": v for k, v in {**IPOPT_OPTIONS, **IPOPT_OVERRIDES,
                                                    **(ipopt_options or {})}.items()})
-        self.progress = None
         if progress:
             self.progress = _Progress(tr.layout.n_w, len(self.lbg), self.lbg, self.ubg)
             opts["iteration_callback"] = self.progress
@@ -319,6 +329,10 @@ class WaypointProblem:
         return X.T.copy(), Ue[:-1].T.copy(), Ue[-1] * self.dt_ref
 
     def solve(self, w0: np.ndarray) -> tuple[np.ndarray, dict, float]:
+        """One solve from w0 -> (w, solver stats, solve wall time in s)."""
+        if self.fatrop is not None:
+            w, _, stats, secs = self.fatrop.run(w0)
+            return w, stats, secs
         if self.progress is not None:
             self.progress.reset()
         t0 = time.perf_counter()
@@ -456,13 +470,11 @@ class WaypointFlight:
     solve (node allocation and guess) and the built `WaypointProblem`; `solve()` gives a
     `WaypointFlightSolution`, like `Problem.solve()` gives a `Solution`.
 
-    Status: solved means IPOPT solved *and* every waypoint is passed in order on the re-simulated
-    path; an IPOPT success with a miss is reported failed with `MISSED_STATUS`."""
-
-    solver_name = "ipopt"
+    Status: solved means the solver (IPOPT or fatrop) solved *and* every waypoint is passed in order
+    on the re-simulated path; a solver success with a miss is reported failed with `MISSED_STATUS`."""
 
     def __init__(self, spec: ProblemSpec, *, compiled: bool = True, ipopt_options: dict | None = None,
-                 progress: bool = False):
+                 progress: bool = False, solver: str = "ipopt", fatrop_options: dict | None = None):
         t0 = time.perf_counter()
         _check_spec(spec)
         N = spec.intervals
@@ -471,7 +483,7 @@ class WaypointFlight:
             raise ProblemError(f"{spec.path}: key 'grid.intervals': expected >= {M * MIN_INTERVALS_PER_SEGMENT} "
                                f"({MIN_INTERVALS_PER_SEGMENT} per segment, one per waypoint and one to a "
                                f"fixed final position), got {N}")
-        self.spec = spec
+        self.spec, self.solver_name = spec, solver
         self.model = model = build_model(load_vehicle(spec.vehicle), spec.model, spec.inputs)
         self.stages = []
         t1 = time.perf_counter()
@@ -487,7 +499,7 @@ class WaypointFlight:
         self.segment_nodes = allocate_nodes(pm.segment_times, N, MIN_INTERVALS_PER_SEGMENT)
         self.guess = guess_from_point_mass(model, pm, self.segment_nodes, yaw0, _initial_attitude(spec, model))
         self.problem = WaypointProblem(spec, model, self.segment_nodes, reference_step(pm.total_time / N),
-                                       compiled, ipopt_options, progress)
+                                       compiled, ipopt_options, progress, solver, fatrop_options)
         self.tr = self.problem.tr
         self.build_time = time.perf_counter() - t0 - self.point_mass_time
 
@@ -517,9 +529,9 @@ class WaypointFlight:
             thrust_limits_N=(model.vehicle.thrust_min_N, model.vehicle.thrust_max_N),
             objective=float(dt.sum()), objective_terms={"time": float(dt.sum())}, energy_J=objectives.energy_J(model, U, dt),
             success=ok, return_status=status, iterations=int(stats.get("iter_count", 0)),
-            # solving = the point-mass solve (it is the guess) + IPOPT; building the NLP is apart
+            # solving = the point-mass solve (it is the guess) + the solver; building the NLP is apart
             solve_time_s=self.point_mass_time + secs, build_time_s=self.build_time,
-            history={k: list(it.get(k, [])) for k in ("obj", "inf_pr", "inf_du", "mu")}, solver="ipopt",
+            history={k: list(it.get(k, [])) for k in ("obj", "inf_pr", "inf_du", "mu")}, solver=self.solver_name,
             resim_t=t_fine, resim_X=X_fine, max_resimulation_error_m=max_position_error(X, X_fine, RESIM_SUBSTEPS),
             waypoints=spec.waypoints, obstacles=spec.obstacles,
             passes=passes, pass_times_s=pass_t, lap_times_s=lap_times(spec, pass_t),
@@ -527,13 +539,14 @@ class WaypointFlight:
 
 
 def build_waypoint_problem(spec: ProblemSpec, *, solver: str = "ipopt", progress: bool = False,
-                           ipopt_options: dict | None = None, compiled: bool = True) -> WaypointFlight:
-    """`build_problem`'s path for specs with waypoints (fatrop is refused: the total-time row and the
-    per-segment time ties couple the stages)."""
-    if solver != "ipopt":
-        raise ProblemError(f"{spec.path}: key 'waypoints': waypoint problems are solved with --solver ipopt "
-                           f"only (the free segment times couple the stages; got '{solver}')")
-    return WaypointFlight(spec, compiled=compiled, ipopt_options=ipopt_options, progress=progress)
+                           ipopt_options: dict | None = None, compiled: bool = True,
+                           fatrop_options: dict | None = None) -> WaypointFlight:
+    """`build_problem`'s path for specs with waypoints. `solver="fatrop"` solves the same NLP with the
+    segment times as stage-wise states (`quadopt.ocp.fatrop_waypoints`); it has no progress line."""
+    if solver not in ("ipopt", "fatrop"):
+        raise ProblemError(f"{spec.path}: --solver: expected ipopt or fatrop for waypoint problems, got '{solver}'")
+    return WaypointFlight(spec, compiled=compiled, ipopt_options=ipopt_options, progress=progress,
+                          solver=solver, fatrop_options=fatrop_options)
 
 
 def solve_waypoints(spec: ProblemSpec | str, *, intervals: int | None = None, compiled: bool = True,
