@@ -179,8 +179,6 @@ def test_build_problem_dispatches_waypoints_and_the_solution_reports_passes():
                                   "iterations", "solve_time_s", "max_resimulation_error_m", "output_dir"}
     assert np.isfinite(sol.energy_J) and sol.energy_J > 0
     assert np.max(np.abs(np.linalg.norm(sol.X[:, 6:10], axis=1) - 1.0)) < 1e-6
-    with pytest.raises(ProblemError, match="--solver ipopt"):
-        build_problem(spec, solver="fatrop", compiled=False)
 
 
 def test_waypoint_builder_refuses_a_uniform_transcription():

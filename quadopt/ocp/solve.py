@@ -195,8 +195,9 @@ def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehi
                   fatrop_options: dict | None = None, compiled: bool = True, cache: bool = True) -> Problem:
     """Model + transcription + solver for a spec (a ProblemSpec, a problem name or a file).
 
-    `solver="fatrop"` gives a `quadopt.ocp.fatrop.FatropProblem` (same interface; no progress line);
-    problems that do not fit fatrop's stage structure raise ProblemError."""
+    `solver="fatrop"` gives a `quadopt.ocp.fatrop.FatropProblem` (same interface; no progress line),
+    or for waypoint problems a fatrop `WaypointFlight`; problems that do not fit fatrop's stage
+    structure raise ProblemError."""
     if not isinstance(spec, ProblemSpec):
         spec = load_problem(spec)
     if solver not in SOLVERS:
@@ -213,7 +214,7 @@ def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehi
     if spec.waypoints:  # fixed node per waypoint, free segment times: quadopt.ocp.waypoints
         from .waypoints import build_waypoint_problem
         return build_waypoint_problem(spec, solver=solver, progress=progress, ipopt_options=ipopt_options,
-                                      compiled=compiled)
+                                      compiled=compiled, fatrop_options=fatrop_options)
     key = (spec, solver, progress, tuple(sorted((ipopt_options or {}).items())),
            tuple(sorted((fatrop_options or {}).items())), compiled)
     if cache and key in _PROBLEM_CACHE:
