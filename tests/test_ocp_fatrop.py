@@ -152,16 +152,16 @@ def test_fatrop_waypoint_stages_carry_the_segment_clock(gates):
 def test_fatrop_circuit_from_the_cli_is_an_optimum_of_the_ipopt_nlp(tmp_path, capsys):
     """`quadopt solve circuit --solver fatrop`: solved, all 20 gates passed on the re-simulated path.
     The circuit is non-convex and the two solvers, from the same guess, end in different local optima
-    (measured: fatrop 8.75776 s, IPOPT 8.76124 s); so: fatrop's is no worse than IPOPT's, and it is
-    an optimum of IPOPT's NLP (IPOPT started there stays there). Compiled: minutes on a cold cache."""
+    (measured: fatrop 8.75776 s, IPOPT 8.76124 s), so neither's time is the other's reference; what
+    must hold is that fatrop's is an optimum of IPOPT's NLP (IPOPT started there stays there) and
+    no faster than the point-mass lower bound. Compiled: minutes on a cold cache."""
     assert main(["solve", "circuit", "--solver", "fatrop", "--json", "--out", str(tmp_path)]) == 0
     summary = json.loads(capsys.readouterr().out)
     details = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "solved" and details["waypoints_passed"] == details["waypoints_total"] == 20
     assert summary["max_resimulation_error_m"] < 0.01
     flight = build_problem("circuit")
-    T_ipopt = flight.solve().final_time_s
-    assert summary["final_time_s"] <= T_ipopt * (1 + 1e-4)
+    assert summary["final_time_s"] >= flight.point_mass.total_time
     with np.load(tmp_path / "solution.npz") as z:
         X, U, t = z["X"], z["U"], z["t"]
     assert np.max(np.abs(np.linalg.norm(X[:, 6:10], axis=1) - 1.0)) < 1e-6
