@@ -1,4 +1,4 @@
-"""Benchmark of the waypoint race (`quadopt bench circuit`): the shipped `circuit` problem (20
+"""Benchmarks of the waypoint race (`quadopt bench circuit`, `quadopt bench circuit-fatrop`): the shipped `circuit` problem (20
 waypoints, 2 laps, quaternion model) solved end to end from its default initial guess (point mass
 -> node allocation and guess -> one full-model IPOPT solve), no tuning, as `quadopt solve` does it.
 
@@ -6,6 +6,9 @@ Figures: the first run in the process (it includes compiling the per-interval st
 the codegen cache is cold: about 80 s on this machine, once), then the median of 3 runs (end to end,
 and IPOPT alone), iterations, final and lap times at N and at 4N and their ratios, the point-mass
 lower bound, the re-simulation error and the pass check on the re-simulated path.
+
+`circuit-fatrop` solves the same circuit NLP with fatrop and with IPOPT from the same guess (the
+two can end in different local optima of this non-convex problem).
 
 For scale, the plain CPC figures of DESIGN §5 (a 19-waypoint track, same machine) are *recorded*
 figures copied from DESIGN.md, not measured in this process: building that baseline is minutes to
@@ -79,4 +82,24 @@ def bench_circuit() -> list:
     return figures
 
 
-BENCHMARKS = {"circuit": bench_circuit}
+def bench_circuit_fatrop() -> list:
+    """circuit, N=300: fatrop against IPOPT on the same NLP and guess (NLP solve time, median of 3)"""
+    from .ocp.solve import build_problem
+    figures = []
+    for solver in ("ipopt", "fatrop"):
+        flight = build_problem("circuit", solver=solver)
+        flight.solve()  # warm-up: compile cache, first factorisation
+        secs = []
+        for _ in range(REPEAT):
+            sol = flight.solve()
+            secs.append(flight.stages[-1]["seconds"])
+        figures += [
+            {"name": f"{solver}: NLP solve, N=300 (median of {REPEAT})", "value": statistics.median(secs),
+             "unit": "s", "note": f"point-mass guess excluded; runs {', '.join(f'{v:.2f}' for v in secs)}"},
+            {"name": f"{solver}: final time", "value": sol.final_time_s, "unit": "s",
+             "note": f"{sol.iterations} iterations, {sol.return_status}, waypoints passed "
+                     f"{sum(p['passed'] for p in sol.passes)} of {len(sol.passes)}"}]
+    return figures
+
+
+BENCHMARKS = {"circuit": bench_circuit, "circuit-fatrop": bench_circuit_fatrop}

@@ -437,7 +437,8 @@ class FatropProblem:
             return None
         source = generate_source(self.stage.nlp_functions(), with_jac_sparsity=False)
         try:
-            return ca.external("nlp", str(build_library(source, ["-O1"])))
+            lib = build_library(source, ["-O1"], label=f"the fatrop NLP of {self.spec.name}")
+            return ca.external("nlp", str(lib))
         except (CompilerError, RuntimeError) as e:
             warnings.warn(f"fatrop: no compiled NLP ({e}); using the slower SX virtual machine", RuntimeWarning)
             return None

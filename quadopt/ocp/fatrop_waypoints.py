@@ -17,7 +17,7 @@ segment; a_N = DT_ref * sum sigma), so the optimum is the same. sigma_k stays th
 time-scaled model's step, with its bounds: the per-interval step is IPOPT's own
 (`transcription.step_functions`), generated with the rest into fatrop's oracle library.
 
-Measured on the circuit (N = 300, `python -m quadopt.ocp.fatrop_waypoints circuit`, warm cache,
+Measured on the circuit (N = 300, `quadopt bench circuit-fatrop`, warm cache,
 shared 2-core machine, median of 3 solves after a first one, 5 runs): fatrop 88 iterations,
 2.7-2.8 s (one run 6.6 s), 8.75776 s; IPOPT 68 iterations, 2.5-3.5 s, 8.76124 s: as fast, within
 this machine's noise; both pass all 20 gates. The NLP is non-convex and the two end in different
@@ -26,9 +26,6 @@ local optima from the same guess (the positions agree to 1.5 cm, the headings di
 """
 
 from __future__ import annotations
-
-import statistics
-import sys
 
 import numpy as np
 
@@ -73,23 +70,3 @@ class SegmentClock:
 
     def objective(self, st):
         return st.E[st.N][1]
-
-
-def compare_solvers(problem: str, repeats: int = 3) -> None:
-    """Print, per solver, the median NLP solve time (s, point-mass guess excluded) of `repeats` solves
-    after a first one, the iterations, the final time (s) and the waypoints passed."""
-    from .solve import build_problem
-    for solver in ("ipopt", "fatrop"):
-        flight = build_problem(problem, solver=solver)
-        flight.solve()
-        secs = []
-        for _ in range(repeats):
-            sol = flight.solve()
-            secs.append(flight.stages[-1]["seconds"])
-        print(f"{solver:6s} solve {statistics.median(secs):.3f} s (median of {repeats})  {sol.iterations} iterations  "
-              f"final time {sol.final_time_s:.6f} s  {sol.return_status}  "
-              f"passed {sum(p['passed'] for p in sol.passes)}/{len(sol.passes)}")
-
-
-if __name__ == "__main__":
-    compare_solvers(sys.argv[1] if len(sys.argv) > 1 else "circuit")
