@@ -217,7 +217,6 @@ class Transcription:
         self.w0 = np.zeros(pos)
         self.constraints: list[tuple[str, ca.SX, np.ndarray, np.ndarray]] = []
         self.objectives: list[tuple[str, ca.SX, float]] = []
-        self.fns = step_functions(model, integrator, substeps, compiled)
         self._solver_parts = None
 
     # ---- extension API --------------------------------------------------------------------------
@@ -324,7 +323,8 @@ class Transcription:
         Xm = ca.reshape(W[ca.DM(lay.X.ravel(order="F").tolist())], nx, N + 1)
         Um = ca.reshape(W[ca.DM(lay.U.ravel(order="F").tolist())], nu, N)
         hm = W[lay.T] / N if self.free_time else ca.MX(self.T / N)
-        fns = self.fns
+        # compiled here, not in __init__: fatrop builds its own library from the plain Functions
+        fns = step_functions(model, self.integrator, self.substeps, self.compiled)
         step_map = fns["step"].map(N)
         jac_map = fns["jac"].map(N)
         hess_map = fns["hess"].map(N)
