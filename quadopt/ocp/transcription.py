@@ -37,6 +37,7 @@ object and use only:
 
 from __future__ import annotations
 
+import math
 import os
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -126,12 +127,39 @@ def step_functions(model, integrator: str, substeps: int, compiled: bool = True)
         "hess_sp": H.sparsity(),
         "plain_step": F,
     }
+    fns["hess_parts"] = _split_outputs(fns["hess"], HESS_PART_INSTRUCTIONS) if compiled else [fns["hess"]]
     if compiled:
-        # the oracle's step: nlpsol differentiates the oracle once (final multipliers) -> first order
-        levels = {"jac": "none", "hess": "none", "step": "first"}
-        fns.update(compile_functions({k: (fns[k], d) for k, d in levels.items()}))
+        # the oracle's step: nlpsol differentiates the oracle once (final multipliers) -> first order;
+        # the largest jobs first, so the two cores finish together
+        jobs = {("hess_parts", i): (f, "none") for i, f in enumerate(fns["hess_parts"])}
+        jobs.update({("jac",): (fns["jac"], "none"), ("step",): (fns["step"], "first")})
+        done = compile_functions(jobs)
+        fns["hess_parts"] = [done[("hess_parts", i)] for i in range(len(fns["hess_parts"]))]
+        fns["jac"], fns["step"] = done[("jac",)], done[("step",)]
     _STEP_CACHE[key] = (model.f, fns)
     return fns
+
+
+# gcc's register allocation grows faster than linearly with a function's size: the circuit's step
+# Hessian (RK4 x 3 substeps, quaternion renormalised; 103k instructions) took 54 s at -O1 in one
+# piece, its two halves (64k + 50k) 21 s and 24 s side by side; the cold circuit build went from
+# about 80 s to 40 s. Each part recomputes the shared subexpressions: two parts cost +11 %
+# instructions, three +20-25 % evaluation time for no faster build (jac and step fill the 2 cores).
+HESS_PART_INSTRUCTIONS = 60_000
+
+
+def _split_outputs(f: ca.Function, max_instructions: int) -> list:
+    """`f` (one column output) as consecutive row blocks, each a Function of the same inputs, so that
+    each has about `max_instructions` or fewer; `[f]` when it is small already. The blocks' outputs
+    stacked are f's output."""
+    n_parts = math.ceil(f.n_instructions() / max_instructions)
+    if n_parts <= 1:
+        return [f]
+    args = f.sx_in()
+    out = f.call(args)[0]
+    cuts = np.linspace(0, out.numel(), n_parts + 1).round().astype(int)
+    return [ca.Function(f"{f.name()}_part{i + 1}of{n_parts}", args, [out[int(a):int(b)]], f.name_in(),
+                        f.name_out()) for i, (a, b) in enumerate(zip(cuts[:-1], cuts[1:]))]
 
 
 _STEP_CACHE: dict = {}
@@ -327,7 +355,6 @@ class Transcription:
         fns = step_functions(model, self.integrator, self.substeps, self.compiled)
         step_map = fns["step"].map(N)
         jac_map = fns["jac"].map(N)
-        hess_map = fns["hess"].map(N)
 
         # oracle (f, g) -- also what nlpsol differentiates once for the final multipliers
         f_mx, g_rest_mx = rest_g(W)
@@ -360,7 +387,8 @@ class Transcription:
         hr, hc = fns["hess_sp"].get_triplet()
         hr, hc = np.asarray(hr), np.asarray(hc)
         Hs = _Scatter(n_w, n_w)
-        hnz = hess_map(Xm[:, :N], Um, hm, ca.reshape(lam_g[:nx * N], nx, N))
+        lam_dyn = ca.reshape(lam_g[:nx * N], nx, N)
+        hnz = ca.vertcat(*[part.map(N)(Xm[:, :N], Um, hm, lam_dyn) for part in fns["hess_parts"]])
         iz = nx + nu
         n_h = (hr == iz).astype(int) + (hc == iz).astype(int)
         if self.free_time:

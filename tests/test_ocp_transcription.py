@@ -1,0 +1,54 @@
+"""The hand-built NLP derivatives of `quadopt.ocp.transcription` against casadi's own AD of the same
+NLP (an independent route), and the split of a large per-interval Hessian into compiled parts."""
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from quadopt.ocp import transcription as trn
+from quadopt.ocp.solve import build_transcription
+from quadopt.ocp.spec import load_problem
+
+
+def _point(tr, n_g, seed=3):
+    rng = np.random.default_rng(seed)
+    w = tr.w0 + 0.05 * rng.standard_normal(tr.layout.n_w)
+    return w, rng.standard_normal(n_g), 0.7
+
+
+@pytest.mark.parametrize("name", ["hop", "flip"])
+def test_jacobian_and_hessian_equal_casadi_ad_of_the_oracle(name, monkeypatch):
+    """jac_g and hess_lag (per-interval nonzeros scattered into the NLP) against the Jacobian and the
+    Lagrangian Hessian casadi derives itself from the oracle (f, g); the Hessian split into parts
+    (as for large steps) must give the same."""
+    spec = load_problem(name).with_changes(intervals=12)
+    _, tr_vm = build_transcription(spec, compiled=False)  # the reference: AD through the plain SX step
+    nlp = tr_vm.nlp_functions()["nlp"]
+    n_g = nlp["g"].numel()
+    lam_f, lam_g = ca.MX.sym("lf"), ca.MX.sym("lg", n_g)
+    J_ad = ca.Function("J", [nlp["x"], nlp["p"]], [ca.jacobian(nlp["g"], nlp["x"])])
+    lag = lam_f * nlp["f"] + ca.dot(lam_g, nlp["g"])
+    H_ad = ca.Function("H", [nlp["x"], nlp["p"], lam_f, lam_g], [ca.triu(ca.hessian(lag, nlp["x"])[0])])
+    w, lg, lf = _point(tr_vm, n_g)
+    for part_limit in (trn.HESS_PART_INSTRUCTIONS, 3000):
+        monkeypatch.setattr(trn, "HESS_PART_INSTRUCTIONS", part_limit)
+        trn._STEP_CACHE.clear()
+        _, tr = build_transcription(spec, compiled=True)
+        parts = tr.nlp_functions()
+        assert tr.layout.n_w == tr_vm.layout.n_w
+        J = parts["jac_g"](w, [])[1]
+        H = parts["hess_lag"](w, [], lf, lg)
+        np.testing.assert_allclose(ca.DM(J).full(), J_ad(w, []).full(), rtol=1e-10, atol=1e-10)
+        np.testing.assert_allclose(ca.DM(H).full(), H_ad(w, [], lf, lg).full(), rtol=1e-10, atol=1e-9)
+    trn._STEP_CACHE.clear()
+
+
+def test_split_parts_stack_to_the_whole_function():
+    x = ca.SX.sym("x", 4)
+    y = ca.vertcat(*[ca.sin(x[i % 4]) * ca.exp(x[(i + 1) % 4]) ** (i % 3 + 1) for i in range(40)])
+    f = ca.Function("f", [x], [y])
+    assert trn._split_outputs(f, 10 * f.n_instructions()) == [f]
+    parts = trn._split_outputs(f, f.n_instructions() // 4)
+    assert len(parts) >= 4 and all(p.n_instructions() < f.n_instructions() for p in parts)
+    v = np.array([0.3, -0.2, 0.7, 0.1])
+    np.testing.assert_array_equal(np.vstack([p(v).full() for p in parts]), f(v).full())
