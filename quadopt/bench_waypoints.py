@@ -3,7 +3,7 @@ waypoints, 2 laps, quaternion model) solved end to end from its default initial 
 -> node allocation and guess -> one full-model IPOPT solve), no tuning, as `quadopt solve` does it.
 
 Figures: the first run in the process (it includes compiling the per-interval step Functions when
-the codegen cache is cold: about 80 s on this machine, once), then the median of 3 runs (end to end,
+the codegen cache is cold: about 40 s on this machine, once), then the median of 3 runs (end to end,
 and IPOPT alone), iterations, final and lap times at N and at 4N and their ratios, the point-mass
 lower bound, the re-simulation error and the pass check on the re-simulated path.
 
