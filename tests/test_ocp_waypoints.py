@@ -219,7 +219,7 @@ def test_waypoint_problem_rejects_unsupported_objective():
         solve_waypoints(spec, compiled=False)
 
 
-# ---- the shipped circuit (slow: on a cold cache ~80 s compiling the step Functions; N and 4N) -----
+# ---- the shipped circuit (slow: on a cold cache ~40 s compiling the step Functions; N and 4N) -----
 @pytest.fixture(scope="module")
 def circuit():
     spec = load_problem("circuit")
