@@ -170,7 +170,9 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
 
 
 def _check_inputs(fail, scenario: Scenario, model: Model) -> None:
-    """Every schedule entry has nu inputs within [u_lb, u_ub] (for `wrench`: the bounding box)."""
+    """Every schedule entry has nu inputs within [u_lb, u_ub]; a wrench must also be one the rotors
+    can produce (its allocation, eq. 2.37 unsaturated, within the per-rotor thrust limits)."""
+    veh = model.vehicle
     for i, (_, u) in enumerate(scenario.schedule):
         if len(u) != model.nu:
             raise fail(f"schedule[{i}].u", f"{model.nu} values ({', '.join(model.input_names)})", f"{len(u)}")
@@ -178,7 +180,16 @@ def _check_inputs(fail, scenario: Scenario, model: Model) -> None:
             tol = 1e-9 * max(1.0, ub - lb)
             if not lb - tol <= v <= ub + tol:
                 raise fail(f"schedule[{i}].u[{j}]", f"{model.input_names[j]} within the limits of vehicle "
-                           f"{model.vehicle.name}, [{lb:.6g}, {ub:.6g}] {model.input_units[j]}", repr(v))
+                           f"{veh.name}, [{lb:.6g}, {ub:.6g}] {model.input_units[j]}", repr(v))
+        if model.inputs == "wrench":
+            thrust = np.asarray(model.rotor_thrust(np.asarray(u, float)), float).ravel()
+            tol = 1e-9 * veh.thrust_max_N
+            bad = np.nonzero((thrust < veh.thrust_min_N - tol) | (thrust > veh.thrust_max_N + tol))[0]
+            if bad.size:
+                k = int(bad[0])
+                raise fail(f"schedule[{i}].u", f"a wrench the rotors of vehicle {veh.name} can produce "
+                           f"(each rotor within [{veh.thrust_min_N:.6g}, {veh.thrust_max_N:.6g}] N)",
+                           f"{list(u)}, which needs {thrust[k]:.6g} N from rotor {k + 1}")
 
 
 def _check_initial_attitude(fail, scenario: Scenario, model: Model, x0: np.ndarray) -> None:

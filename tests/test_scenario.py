@@ -120,3 +120,17 @@ def test_cli_reports_a_bad_scenario_in_one_line(tmp_path):
     assert proc.returncode == 2 and "Traceback" not in proc.stderr, proc.stderr
     assert re.match(r"error: .*s\.toml: key 'attitude': expected ", proc.stderr)
     assert not (tmp_path / "out").exists()  # nothing written
+
+
+def test_wrench_inputs_must_be_producible_by_the_rotors(tmp_path):
+    """Full thrust on every rotor leaves no margin for a roll moment: the allocation puts one rotor
+    above thrust_max even though the wrench is inside its bounding box."""
+    from quadopt.vehicle import load_vehicle
+    v = load_vehicle("fpv250")
+    full = v.n_rotors * v.thrust_max_N
+    ok = _write(tmp_path, schedule=((0.0, [v.mass_kg * v.gravity_m_s2, 0.0, 0.0, 0.0]),))
+    ok.write_text(ok.read_text().replace('inputs = "thrust"', 'inputs = "wrench"'))
+    load_scenario(ok)  # hover: every rotor at m g / 4
+    bad = _write(tmp_path, schedule=((0.0, [full, 0.01, 0.0, 0.0]),))
+    bad.write_text(bad.read_text().replace('inputs = "thrust"', 'inputs = "wrench"'))
+    _fails(bad, "schedule[0].u", "a wrench the rotors of vehicle fpv250 can produce", "from rotor")
