@@ -13,64 +13,31 @@ def hover_thrust_N(vehicle: Vehicle) -> np.ndarray:
     return propulsion.allocation_matrix(vehicle) @ np.array([vehicle.weight_N, 0.0, 0.0, 0.0])
 
 
-def _motor_ranges(vehicle: Vehicle) -> dict[str, tuple[float, float, str]]:
-    """Figure name -> (low, high, unit) of what the motors can do."""
-    g = vehicle.gravity_m_s2
-    return {
-        "hover_thrust_per_motor_N": (vehicle.thrust_min_N, vehicle.thrust_max_N, "N"),
-        "hover_thrust_per_motor_g": (vehicle.thrust_min_N / g * 1000.0, vehicle.thrust_max_N / g * 1000.0, "g"),
-        "hover_rpm": (float(propulsion.thrust_to_rpm(vehicle, vehicle.thrust_min_N)), propulsion.rpm_max(vehicle),
-                      "rpm"),
-        "hover_pwm_us": (float(propulsion.thrust_to_pwm(vehicle, vehicle.thrust_min_N)), vehicle.pwm_max_us, "us"),
-    }
-
-
 def hover_warnings(vehicle: Vehicle) -> list[str]:
-    """One-line warnings when the vehicle cannot hover within its motor limits (empty if it can).
-
-    Such a file is legal (a what-if), but its hover thrust, rpm and pwm are outside the motor range.
-    """
+    """One-line warnings when some rotor's hover thrust leaves [thrust_min_N, thrust_max_N] (empty if
+    the vehicle can hover). Such a file is legal (a what-if), but its hover figures are then outside
+    the motor range."""
     thrust = hover_thrust_N(vehicle)
     lo, hi = vehicle.thrust_min_N, vehicle.thrust_max_N
-    tol = 1e-9 * hi
+    bad = np.flatnonzero((thrust < lo - 1e-9 * hi) | (thrust > hi + 1e-9 * hi))
+    if not bad.size:
+        return []
     ratio = vehicle.n_rotors * hi / vehicle.weight_N
     shown_ratio = f"{ratio:.2f}" if round(ratio, 2) < 1 else f"{ratio:.6f}"  # never "1.00 < 1"
-    with np.errstate(invalid="ignore"):
-        pwm = np.asarray(propulsion.thrust_to_pwm(vehicle, thrust), float)
-    beyond = "the hover thrust, rpm and pwm shown are outside the motor range"
-
-    def rotors(mask) -> str:
-        idx = np.flatnonzero(mask)
-        return "every rotor" if len(idx) == len(thrust) else "rotor " + ", ".join(str(i + 1) for i in idx)
-
-    warnings = []
-    above = thrust > hi + tol
-    if ratio < 1.0:
-        warnings.append(
-            f"cannot hover: thrust-to-weight {shown_ratio} < 1 ({vehicle.n_rotors} x motor.thrust_max_N = "
-            f"{vehicle.n_rotors * hi:.4g} N against a weight of {vehicle.weight_N:.4g} N); {beyond} "
-            f"(hover pwm {np.nanmax(pwm):.0f} us > motor.pwm_max_us = {vehicle.pwm_max_us:g} us)")
-    elif above.any():
-        warnings.append(
-            f"cannot hover: {rotors(above)} needs as much as {thrust.max():.4g} N, above motor.thrust_max_N = {hi:g} N "
-            f"(the rotor layout loads it unevenly); {beyond} (hover pwm up to {np.nanmax(pwm):.0f} us > "
-            f"motor.pwm_max_us = {vehicle.pwm_max_us:g} us)")
-    below = thrust < lo - tol
-    if below.any():
-        if thrust.min() < 0:
-            low = "a negative thrust: the rotor would have to pull, which no pwm gives"
-        else:
-            low = (f"hover pwm down to {np.min(pwm):.0f} us, below the {float(propulsion.thrust_to_pwm(vehicle, lo)):.0f} us "
-                   "of motor.thrust_min_N")
-        warnings.append(
-            f"cannot hover: {rotors(below)} needs as little as {thrust.min():.4g} N, below motor.thrust_min_N = {lo:g} N; "
-            f"{beyond} ({low})")
-    return warnings
+    which = "every rotor" if bad.size == thrust.size else "rotor " + ", ".join(str(i + 1) for i in bad)
+    with np.errstate(invalid="ignore"):  # a rotor that would have to pull has no pwm
+        pwm = np.asarray(propulsion.thrust_to_pwm(vehicle, thrust), float)[bad]
+    pwm_text = ", ".join(dict.fromkeys("none (negative thrust)" if np.isnan(v) else f"{v:.0f} us" for v in pwm))
+    need = ", ".join(dict.fromkeys(f"{thrust[i]:.4g}" for i in bad))  # each distinct value once
+    return [f"cannot hover: {which} would need {need} N, outside "
+            f"[motor.thrust_min_N, motor.thrust_max_N] = [{lo:g}, {hi:g}] N (thrust-to-weight "
+            f"{shown_ratio}{' < 1' if ratio < 1 else ''}); the hover thrust, rpm and pwm shown are outside "
+            f"the motor range (hover pwm {pwm_text}; motor range {vehicle.pwm_min_us:g}..{vehicle.pwm_max_us:g} us)"]
 
 
 def vehicle_report(vehicle: Vehicle) -> dict:
     """Parameters with provenance, derived hover figures (SI units; names carry the unit), and
-    `warnings` (see `hover_warnings`) with `out_of_range`: figure name -> the motor range it leaves."""
+    `warnings` (see `hover_warnings`) and `out_of_range`: the hover figures a warning makes meaningless."""
     hover_thrust = hover_thrust_N(vehicle)
     with np.errstate(invalid="ignore"):
         hover_rpm = propulsion.thrust_to_rpm(vehicle, hover_thrust)
@@ -105,19 +72,8 @@ def vehicle_report(vehicle: Vehicle) -> dict:
     }
     derived = {k: (None if np.isnan(v) else v) for k, v in derived.items()}  # a pulling rotor: no rpm, no pwm
     warnings = hover_warnings(vehicle)
-    out_of_range = {}
-    if warnings:  # flag each hover figure whose per-rotor values leave the motor range
-        with np.errstate(invalid="ignore"):
-            per_rotor = {"hover_thrust_per_motor_N": hover_thrust,
-                         "hover_thrust_per_motor_g": hover_thrust / vehicle.gravity_m_s2 * 1000.0,
-                         "hover_rpm": hover_rpm,
-                         "hover_pwm_us": propulsion.rpm_to_pwm(vehicle, hover_rpm)}
-        for key, (lo, hi, unit) in _motor_ranges(vehicle).items():
-            tol = 1e-9 * max(abs(lo), abs(hi))
-            bad = [i for i, x in enumerate(np.asarray(per_rotor[key], float), 1)
-                   if not lo - tol <= x <= hi + tol]  # nan (a rotor that would have to pull) is bad too
-            if bad:
-                which = "every rotor" if len(bad) == vehicle.n_rotors else "rotor " + ", ".join(map(str, bad))
-                out_of_range[key] = f"OUTSIDE the motor range {lo:.6g}..{hi:.6g} {unit} ({which}): cannot hover"
+    hover_figures = ("hover_thrust_per_motor_N", "hover_thrust_per_motor_g", "hover_rpm", "hover_pwm_us")
+    out_of_range = {k: "OUTSIDE the motor range: cannot hover (see the warning)" for k in hover_figures} \
+        if warnings else {}
     return {"name": vehicle.name, "description": vehicle.description, "file": vehicle.path,
             "parameters": parameters, "derived": derived, "warnings": warnings, "out_of_range": out_of_range}
