@@ -5,7 +5,6 @@ import multiprocessing as mp
 import os
 import subprocess
 import sys
-import warnings
 from pathlib import Path
 
 import casadi as ca
@@ -16,7 +15,7 @@ from quadopt.codegen import (
     compile_function,
     compile_stats,
 )
-from quadopt.codegen import host as codegen_host
+from quadopt.codegen import cache as codegen_cache
 
 RTOL = 1e-12
 OPT = "-O1"  # faster to compile; the default -O2 is exercised by the cache tests
@@ -185,18 +184,16 @@ def test_concurrent_builders_leave_one_valid_library(tmp_path):
 
 
 @pytest.mark.parametrize("cc", ["/nonexistent/bin/cc", "false"])
-def test_no_or_failing_compiler_falls_back_with_one_warning(monkeypatch, tmp_path, cc):
+def test_no_or_failing_compiler_falls_back_with_one_warning(monkeypatch, tmp_path, capsys, cc):
     monkeypatch.setenv("CC", cc)
-    monkeypatch.setattr(codegen_host, "_warned", False)
+    monkeypatch.setattr(codegen_cache, "_warned", False)
     F = rigid_body_step("Ffb")
     ns = {}
     exec(_small_function_code(), ns)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        Fc = compile_function(F, cache_dir=tmp_path)
-        Gc = compile_function(ns["G"], cache_dir=tmp_path)
-    msgs = [w for w in caught if "casadi virtual machine" in str(w.message)]
-    assert len(msgs) == 1 and issubclass(msgs[0].category, RuntimeWarning)
+    Fc = compile_function(F, cache_dir=tmp_path)
+    Gc = compile_function(ns["G"], cache_dir=tmp_path)
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if "casadi virtual machine" in ln]
+    assert len(lines) == 1 and ("not found" in lines[0] if cc.startswith("/") else "exit code 1" in lines[0])
     assert Fc is F and Gc is ns["G"]
     assert list(tmp_path.glob("*.so")) == [] and list(tmp_path.glob(".tmp-*")) == []
     x, u, h = random_point(np.random.default_rng(3))

@@ -4,16 +4,18 @@ See :mod:`quadopt.codegen.host` for what is generated and why, and :mod:`quadopt
 the cache layout and its concurrency guarantees.
 """
 
-from .cache import CompileStats, CompilerError, compile_stats, default_cache_dir
+from .cache import BuildCancelled, CompileStats, CompilerError, compile_stats, default_cache_dir
 from .host import (
     DERIVATIVE_LEVELS,
     OPT_LEVELS,
     compile_function,
+    compile_functions,
     derivative_functions,
     generate_source,
 )
 
 __all__ = [
+    "BuildCancelled",
     "CompileStats",
     "CompilerError",
     "compile_stats",
@@ -21,6 +23,7 @@ __all__ = [
     "DERIVATIVE_LEVELS",
     "OPT_LEVELS",
     "compile_function",
+    "compile_functions",
     "derivative_functions",
     "generate_source",
 ]

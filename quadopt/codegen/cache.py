@@ -1,23 +1,49 @@
-"""On-disk cache of compiled shared libraries, safe under concurrent builders.
+"""On-disk cache of compiled shared libraries: verified before loading, safe under concurrent builders.
 
-A library is stored as ``<cache_dir>/<key>.so`` (next to it ``<key>.c``, the source, for debugging),
-where ``key`` is the sha256 of
+Layout. An entry is three files in the cache directory, named by its ``key``:
 
-* the generated C source,
-* the compiler: the resolved path of the executable plus its size and mtime (so a compiler upgrade
-  invalidates the cache without running the compiler on a cache hit), and the full command,
-* the flags,
-* the casadi version (the loader in ``casadi.external`` must match the code generator).
+* ``<key>.so``, the library;
+* ``<key>.json``, its manifest: the library's size in bytes and sha256, the casadi version;
+* ``<key>.c``, the source (for debugging).
 
-Concurrency: the compiler writes a temporary file in the cache directory itself, which is then moved
-into place with :func:`os.replace` (atomic on POSIX within one file system). Two processes building
-the same entry both compile and the last rename wins; both results are identical, readers never see a
-half-written library, and no temporary files are left behind (they are removed on failure too).
+``key`` is the sha256 of the generated C source; of the compiler (the resolved path of the
+executable plus its size and mtime, so a compiler upgrade invalidates the cache without running
+the compiler on a hit; and the full command); of the flags; and of the casadi version (the loader in
+``casadi.external`` must match the code generator).
+
+Verification. A library is loaded only after :func:`verify_entry` passed: its manifest is present,
+its size and sha256 match the manifest, and :func:`quadopt.codegen.elfcheck.check_shared_library`
+finds a complete ELF shared object for this machine. A library that fails (cut short by a full disk
+or a killed copy, emptied, overwritten, or without a manifest) is never handed to ``dlopen``, where
+it could crash the process (SIGBUS); it is removed and rebuilt, with a one-line notice on stderr.
+
+Building and publishing. A build runs in a private directory ``.tmp-<pid>@<host>-XXXX/`` inside the
+cache (also the compiler's ``TMPDIR``, so its intermediate files land there too), and the compiler
+runs in its own process group. The output is checked like a cached library, then published under an
+exclusive ``flock`` on ``<cache>/.lock``: if a valid entry appeared meanwhile (a concurrent builder
+won) it is kept and this build discarded, else source, manifest and library are moved into place
+with :func:`os.replace` (atomic on POSIX within one file system), library last. A reader whose
+unlocked check fails checks again under the lock before it calls the entry corrupt, so a reader
+never mistakes a publication in progress for corruption.
+
+Interrupts. ``cancel`` (a :class:`threading.Event`) or a KeyboardInterrupt during a build kills the
+compiler's whole process group at once (no waiting for it), removes the build directory and raises
+(:class:`BuildCancelled`, or the KeyboardInterrupt itself); neither counts as a compiler failure nor
+prints the "compiled ... in N s" line.
+
+Leftovers. A build directory (or a temporary file of older quadopt versions) outlives its builder
+only if the process was killed outright. The first use of a cache directory in a process removes
+those whose builder is gone: on this host, a process id that no longer exists; otherwise (another
+host, or a name without a pid) one untouched for ``STALE_TMP_SECONDS``. A live builder's directory
+is never removed, so concurrent processes may share a cache.
 
 Location: an explicit ``cache_dir`` argument, else ``$QUADOPT_CACHE_DIR``, else
-``$XDG_CACHE_HOME/quadopt``, else ``~/.cache/quadopt``.
+``$XDG_CACHE_HOME/quadopt``, else ``~/.cache/quadopt``. A location that cannot be used (a file, a
+directory without write permission) raises :class:`CompilerError` naming it: callers fall back to
+the casadi VM with the one warning of :func:`warn_unavailable`. Cached entries in a read-only cache
+are still loaded.
 
-Size: a hit refreshes the entry's mtime, so mtime is the last use; after every build the cache is
+Size: a hit refreshes the library's mtime, so mtime is the last use; after every build the cache is
 pruned, least recently used first, to ``$QUADOPT_CACHE_MAX_MB`` (default ``DEFAULT_MAX_MB``). A
 build whose source exceeds ``NOTICE_SOURCE_BYTES`` says so on stderr first (the circuit's step
 Hessian takes gcc about a minute), so a long first solve is never silent.
@@ -25,11 +51,16 @@ Hessian takes gcc about a minute), so a long first solve is never silent.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
+import json
 import os
+import re
 import shlex
 import shutil
+import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -39,41 +70,64 @@ from pathlib import Path
 
 import casadi
 
+from .elfcheck import check_shared_library
+
 __all__ = [
     "CompileStats",
     "CompilerError",
+    "BuildCancelled",
     "compile_stats",
     "default_cache_dir",
     "resolve_compiler",
     "cache_key",
     "build_library",
+    "verify_entry",
+    "warn_unavailable",
     "cache_entries",
     "prune_cache",
     "max_cache_bytes",
     "clear_cache",
+    "clean_leftovers",
 ]
 
 LIB_SUFFIX = ".so"
+MANIFEST_SUFFIX = ".json"
 _TMP_PREFIX = ".tmp-"
+_LOCK_NAME = ".lock"
+_MANIFEST_FORMAT = 1
 DEFAULT_MAX_MB = 1024
 NOTICE_SOURCE_BYTES = 200_000
+STALE_TMP_SECONDS = 3600.0  # a build leftover of a process we cannot see (another host) after this
+LIVE_TMP_SECONDS = 86400.0  # ... and of a live process id (it may be a reused pid) after this
+_POLL_SECONDS = 0.05  # how often a running build looks at its cancel event
+
+# What the fallback costs, measured: `quadopt solve hop --json` solve_time_s, median of 3 on a 2-core
+# x86-64 machine, compiled (gcc -O1) vs CC=nosuchcc (the casadi VM): 0.17 s vs 0.65 s.
+VM_SLOWDOWN_NOTE = "about 4x slower (the hop's IPOPT solve: 0.65 s instead of 0.17 s)"
 
 
 class CompilerError(RuntimeError):
-    """The C compiler is missing or failed. Callers in quadopt catch it and fall back to the VM."""
+    """Compiled code is unavailable: the compiler is missing or failed, or the cache directory cannot
+    be used. Callers in quadopt catch it and fall back to the VM."""
+
+
+class BuildCancelled(Exception):
+    """A build stopped because its ``cancel`` event was set (not a compiler failure)."""
 
 
 @dataclasses.dataclass
 class CompileStats:
     """Process-wide counters, so tests and benchmarks can tell a cache hit from a build without timing.
 
-    ``compiles``: compiler invocations that produced a library. ``cache_hits``: libraries found on disk.
-    ``failures``: compiler missing or failing (each such call fell back to the casadi VM).
-    ``compile_seconds``: wall time spent in the compiler.
+    ``compiles``: compiler invocations that produced a library. ``cache_hits``: verified libraries
+    found on disk. ``rebuilt``: entries found corrupt (each was removed and built again).
+    ``failures``: compiler missing or failing, or no usable cache directory (each such call fell back
+    to the casadi VM). ``compile_seconds``: wall time spent in the compiler.
     """
 
     compiles: int = 0
     cache_hits: int = 0
+    rebuilt: int = 0
     failures: int = 0
     compile_seconds: float = 0.0
 
@@ -81,12 +135,36 @@ class CompileStats:
         return dataclasses.replace(self)
 
     def reset(self) -> None:
-        self.compiles = self.cache_hits = self.failures = 0
+        self.compiles = self.cache_hits = self.rebuilt = self.failures = 0
         self.compile_seconds = 0.0
 
 
 compile_stats = CompileStats()
 _stats_lock = threading.Lock()
+
+
+def _count(field: str, by: float = 1) -> None:
+    with _stats_lock:
+        setattr(compile_stats, field, getattr(compile_stats, field) + by)
+
+
+_warn_lock = threading.Lock()
+_warned = False
+
+
+def warn_unavailable(reason: str) -> None:
+    """Say once per process, on one stderr line, that compiled code is unavailable, why (the first
+    line of ``reason``), and what the casadi VM costs. (A plain line, not a Python warning: the OCP layer filters its RuntimeWarnings.)"""
+    global _warned
+    with _warn_lock:
+        if _warned:
+            return
+        _warned = True
+    reason = " ".join(str(reason).strip().split("\n")[0].split())  # the first line: the full log stays out
+    if len(reason) > 300:
+        reason = reason[:297] + "..."
+    print(f"quadopt: warning: C compilation unavailable ({reason}); using the casadi virtual machine "
+          f"instead: results are unchanged, {VM_SLOWDOWN_NOTE}", file=sys.stderr, flush=True)
 
 
 def default_cache_dir() -> Path:
@@ -100,6 +178,14 @@ def default_cache_dir() -> Path:
     return Path.home() / ".cache" / "quadopt"
 
 
+def describe_dir(directory: Path) -> str:
+    """The directory as a user would recognise it: with the variable that chose it, if any."""
+    env = os.environ.get("QUADOPT_CACHE_DIR")
+    if env and Path(env) == directory:
+        return f"QUADOPT_CACHE_DIR={directory}"
+    return str(directory)
+
+
 def resolve_compiler() -> tuple[list[str], str]:
     """The compiler command (``$CC`` if set, else ``cc``) and an identity string for the cache key.
 
@@ -110,7 +196,7 @@ def resolve_compiler() -> tuple[list[str], str]:
         cmd = ["cc"]
     exe = shutil.which(cmd[0])
     if exe is None:
-        raise CompilerError(f"C compiler {cmd[0]!r} not found (set CC to a working compiler)")
+        raise CompilerError(f"C compiler {cmd[0]!r} not found; set CC to a working compiler")
     real = os.path.realpath(exe)
     st = os.stat(real)
     identity = f"{shlex.join(cmd)}|{real}|{st.st_size}|{int(st.st_mtime)}"
@@ -125,72 +211,285 @@ def cache_key(source: str, compiler_identity: str, flags: list[str]) -> str:
     return h.hexdigest()
 
 
+def _sha256(path: Path) -> tuple[int, str]:
+    h, n = hashlib.sha256(), 0
+    with open(path, "rb") as fh:
+        while chunk := fh.read(1 << 20):
+            h.update(chunk)
+            n += len(chunk)
+    return n, h.hexdigest()
+
+
+def verify_entry(directory: str | os.PathLike, key: str) -> str | None:
+    """None if the entry ``key`` may be loaded; else why not (``"missing"`` if there is no library).
+
+    Checks, in order: the library exists; the manifest exists and parses; the library's size and
+    sha256 match it; the ELF sanity check passes.
+    """
+    directory = Path(directory)
+    lib = directory / f"{key}{LIB_SUFFIX}"
+    if not lib.is_file():
+        return "missing"
+    try:
+        manifest = json.loads((directory / f"{key}{MANIFEST_SUFFIX}").read_text())
+        want_size, want_hash = int(manifest["bytes"]), str(manifest["sha256"])
+    except FileNotFoundError:
+        return "no manifest to verify it"
+    except (OSError, ValueError, KeyError, TypeError):
+        return "an unreadable manifest"
+    try:
+        size, digest = _sha256(lib)
+    except OSError as exc:
+        return f"an unreadable library ({exc.strerror or exc})"
+    if size == 0:
+        return f"empty, the manifest says {want_size} bytes"
+    if size < want_size:
+        return f"cut short: {size} of {want_size} bytes"
+    if size != want_size:
+        return f"{size} bytes, the manifest says {want_size}"
+    if digest != want_hash:
+        return "its content differs from the recorded sha256"
+    return check_shared_library(lib)
+
+
+@contextlib.contextmanager
+def _cache_lock(directory: Path):
+    """An exclusive flock on ``<directory>/.lock`` (none if it cannot be opened: a read-only cache,
+    where nothing is published anyway)."""
+    try:
+        import fcntl
+        fd = os.open(directory / _LOCK_NAME, os.O_RDWR | os.O_CREAT, 0o666)
+    except (ImportError, OSError):
+        yield
+        return
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
+
+
+def _host_tag() -> str:
+    return re.sub(r"[^A-Za-z0-9]", "", socket.gethostname())[:32] or "host"
+
+
+_TMP_NAME = re.compile(r"^\.tmp-(\d+)@([A-Za-z0-9]*)-")
+_cleaned: set[str] = set()
+_cleaned_lock = threading.Lock()
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # another user's process
+        return True
+    except OSError:
+        return True
+    return True
+
+
+def _last_touched(path: Path) -> float:
+    t = path.lstat().st_mtime
+    if path.is_dir():
+        for child in path.iterdir():
+            with contextlib.suppress(OSError):
+                t = max(t, child.lstat().st_mtime)
+    return t
+
+
+def clean_leftovers(cache_dir: str | os.PathLike | None = None, now: float | None = None) -> list[str]:
+    """Remove the temporary files and build directories of builders that are gone (see the module
+    docstring for the rule); returns their names. Never touches a live builder's files."""
+    directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    now = time.time() if now is None else now
+    removed = []
+    host = _host_tag()
+    try:
+        candidates = [p for p in directory.iterdir() if p.name.startswith(_TMP_PREFIX)]
+    except OSError:
+        return removed
+    for p in candidates:
+        m = _TMP_NAME.match(p.name)
+        try:
+            age = now - _last_touched(p)
+        except OSError:  # removed meanwhile
+            continue
+        if m and m.group(2) == host:
+            gone = not _pid_alive(int(m.group(1))) or age > LIVE_TMP_SECONDS
+        else:
+            gone = age > STALE_TMP_SECONDS
+        if not gone:
+            continue
+        try:
+            if p.is_dir() and not p.is_symlink():
+                shutil.rmtree(p)
+            else:
+                p.unlink()
+            removed.append(p.name)
+        except FileNotFoundError:
+            pass
+        except OSError:  # read-only cache: nothing we can do, and nothing is harmed
+            pass
+    return removed
+
+
+def _clean_once(directory: Path) -> None:
+    name = str(directory.resolve())
+    with _cleaned_lock:
+        if name in _cleaned:
+            return
+        _cleaned.add(name)
+    clean_leftovers(directory)
+
+
 def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | None = None,
-                  label: str = "library") -> Path:
-    """Return the path of a shared library compiled from ``source``, building it if not cached.
+                  label: str = "library", cancel: threading.Event | None = None) -> Path:
+    """Return the path of a verified shared library compiled from ``source``, building it if it is
+    not cached (or rebuilding it, with a notice, if the cached entry is corrupt).
 
     ``flags`` are the optimisation and code-generation flags (e.g. ``["-O2"]``); ``-fPIC -shared``
-    and ``-lm`` are always added. ``label`` names the library in the notice printed before a long
-    build. Raises :class:`CompilerError` if the compiler is missing or fails.
+    and ``-lm`` are always added. ``label`` names the library in the notices. ``cancel``: when set,
+    a running build is killed and :class:`BuildCancelled` raised. Raises :class:`CompilerError` if
+    the compiler is missing or fails or the cache directory cannot be used (and counts a failure).
     """
     try:
         cmd, identity = resolve_compiler()
     except CompilerError:
-        with _stats_lock:
-            compile_stats.failures += 1
+        _count("failures")
         raise
     directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    directory.mkdir(parents=True, exist_ok=True)
     key = cache_key(source, identity, flags)
     target = directory / f"{key}{LIB_SUFFIX}"
-    if target.is_file():
-        _touch(target)
-        with _stats_lock:
-            compile_stats.cache_hits += 1
-        return target
-
-    fd_c, tmp_c = tempfile.mkstemp(dir=directory, prefix=_TMP_PREFIX, suffix=".c")
-    fd_so, tmp_so = tempfile.mkstemp(dir=directory, prefix=_TMP_PREFIX, suffix=LIB_SUFFIX)
-    os.close(fd_so)
+    if directory.is_dir():
+        _clean_once(directory)
+        problem = verify_entry(directory, key)
+        if problem is None:
+            return _hit(target)
+        if problem != "missing":
+            with _cache_lock(directory):
+                problem = verify_entry(directory, key)  # a publication may just have finished
+                if problem is None:
+                    return _hit(target)
+                if problem != "missing":
+                    print(f"quadopt: cache entry {key[:12]} ({label}) in {directory} is unusable ({problem}); "
+                          "rebuilding it", file=sys.stderr, flush=True)
+                    _count("rebuilt")
+                    with contextlib.suppress(OSError):
+                        _remove_entry(directory, key)
     try:
-        with os.fdopen(fd_c, "w") as fh:
-            fh.write(source)
-        argv = [*cmd, *flags, "-fPIC", "-shared", tmp_c, "-o", tmp_so, "-lm"]
+        return _build(source, cmd, flags, directory, key, label, cancel)
+    except CompilerError:
+        _count("failures")
+        raise
+
+
+def _hit(target: Path) -> Path:
+    _touch(target)
+    _count("cache_hits")
+    return target
+
+
+def _prepare_dir(directory: Path) -> Path:
+    """A private build directory inside ``directory``; CompilerError if the cache cannot be used."""
+    where = describe_dir(directory)
+    try:
+        directory.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise CompilerError(f"the cache directory {where} is not a directory") from None
+    except OSError as exc:
+        raise CompilerError(f"cannot create the cache directory {where}: {exc.strerror or exc}") from None
+    if not directory.is_dir():
+        raise CompilerError(f"the cache directory {where} is not a directory")
+    try:
+        return Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{os.getpid()}@{_host_tag()}-", dir=directory))
+    except OSError as exc:
+        raise CompilerError(f"cannot write in the cache directory {where}: {exc.strerror or exc}") from None
+
+
+def _build(source: str, cmd: list[str], flags: list[str], directory: Path, key: str, label: str,
+           cancel: threading.Event | None) -> Path:
+    if cancel is not None and cancel.is_set():
+        raise BuildCancelled(label)
+    work = _prepare_dir(directory)
+    try:
+        src, lib, log = work / f"{key}.c", work / f"{key}{LIB_SUFFIX}", work / "compiler.log"
+        try:
+            src.write_text(source)
+        except OSError as exc:
+            raise CompilerError(f"cannot write in the cache directory {describe_dir(directory)}: "
+                                f"{exc.strerror or exc}") from None
+        argv = [*cmd, *flags, "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"]
         notice = len(source) > NOTICE_SOURCE_BYTES
         if notice:
             print(f"quadopt: compiling {label} ({len(source) / 1e6:.1f} MB of C), once per machine; "
                   f"cached in {directory}", file=sys.stderr, flush=True)
         t0 = time.perf_counter()
-        try:
-            proc = subprocess.run(argv, capture_output=True, text=True)
-        except OSError as exc:
-            raise CompilerError(f"could not run {argv[0]!r}: {exc}") from exc
+        returncode = _run_compiler(argv, work, log, cancel, label)
         dt = time.perf_counter() - t0
+        if returncode != 0:
+            tail = log.read_text(errors="replace")[-2000:] if log.is_file() else ""
+            how = f"exit code {returncode}" if returncode > 0 else f"signal {-returncode}"
+            last = next((ln.strip() for ln in reversed(tail.splitlines()) if ln.strip()), "")
+            raise CompilerError(f"{cmd[0]} failed with {how} compiling {label}" + (f": {last}" if last else "")
+                                + f"\n{shlex.join(argv)}\n{tail}")
+        bad = check_shared_library(lib) if lib.is_file() else "no output file"
+        if bad is not None:
+            raise CompilerError(f"{shlex.join(argv)} did not produce a shared library: {bad}")
         if notice:
             print(f"quadopt: compiled {label} in {dt:.0f} s", file=sys.stderr, flush=True)
-        if proc.returncode != 0:
-            raise CompilerError(
-                f"{shlex.join(argv)} failed with exit code {proc.returncode}:\n{proc.stderr[-2000:]}"
-            )
-        os.chmod(tmp_so, 0o755)
-        # Source first, library last: the library's presence is what marks the entry complete.
-        os.replace(tmp_c, directory / f"{key}.c")
-        os.replace(tmp_so, target)
-        with _stats_lock:
-            compile_stats.compiles += 1
-            compile_stats.compile_seconds += dt
+        os.chmod(lib, 0o755)
+        size, digest = _sha256(lib)
+        manifest = work / "manifest.json"
+        manifest.write_text(json.dumps({"format": _MANIFEST_FORMAT, "bytes": size, "sha256": digest,
+                                        "casadi": casadi.__version__, "label": label}) + "\n")
+        with _cache_lock(directory):
+            if verify_entry(directory, key) is None:
+                pass  # a concurrent builder published first: keep its entry, discard this one
+            else:
+                os.replace(src, directory / f"{key}.c")
+                os.replace(manifest, directory / f"{key}{MANIFEST_SUFFIX}")
+                os.replace(lib, directory / f"{key}{LIB_SUFFIX}")  # last: completes the entry
+        _count("compiles")
+        _count("compile_seconds", dt)
         prune_cache(max_cache_bytes(), directory, keep=(key,))
-        return target
-    except BaseException:
-        with _stats_lock:
-            compile_stats.failures += 1
-        raise
+        return directory / f"{key}{LIB_SUFFIX}"
     finally:
-        for p in (tmp_c, tmp_so):
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def _run_compiler(argv: list[str], work: Path, log: Path, cancel: threading.Event | None,
+                  label: str) -> int:
+    """Run the compiler in its own process group (its TMPDIR the build directory); kill the group at
+    once on ``cancel`` or any exception (KeyboardInterrupt) and re-raise. Returns the exit code."""
+    env = dict(os.environ, TMPDIR=str(work))
+    with open(log, "wb") as out:
+        try:
+            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
+                                    env=env, cwd=work, start_new_session=True)
+        except OSError as exc:
+            raise CompilerError(f"could not run {argv[0]!r}: {exc.strerror or exc}") from None
+    try:
+        while True:
             try:
-                os.unlink(p)
-            except FileNotFoundError:
-                pass
+                return proc.wait(timeout=_POLL_SECONDS)
+            except subprocess.TimeoutExpired:
+                if cancel is not None and cancel.is_set():
+                    raise BuildCancelled(label) from None
+    except BaseException:
+        _kill_group(proc)
+        raise
+
+
+def _kill_group(proc: subprocess.Popen) -> None:
+    with contextlib.suppress(OSError):
+        if hasattr(os, "killpg"):
+            os.killpg(proc.pid, signal.SIGKILL)  # the compiler's own children (cc1, as, ld) too
+        else:
+            proc.kill()
+    with contextlib.suppress(Exception):
+        proc.wait(timeout=5)
 
 
 def _touch(path: Path) -> None:
@@ -210,9 +509,13 @@ def max_cache_bytes() -> int:
     return int(max(mb, 0.0) * 1e6)
 
 
+_ENTRY_SUFFIXES = (LIB_SUFFIX, MANIFEST_SUFFIX, ".c")  # library first: without it the entry is gone
+_KEY_FILE = re.compile(r"^[0-9a-f]{64}\.(c|json)$")
+
+
 def cache_entries(cache_dir: str | os.PathLike | None = None) -> list[dict]:
-    """The complete entries, least recently used first: ``{key, bytes, last_used}`` (bytes of the
-    library and its source together, last_used a POSIX time)."""
+    """The entries (a library present), least recently used first: ``{key, bytes, last_used}``
+    (bytes of the library, its manifest and its source together, last_used a POSIX time)."""
     directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     if not directory.is_dir():
         return []
@@ -222,17 +525,18 @@ def cache_entries(cache_dir: str | os.PathLike | None = None) -> list[dict]:
             continue
         try:
             st = lib.stat()
-            src = lib.with_suffix(".c")
-            size = st.st_size + (src.stat().st_size if src.is_file() else 0)
         except FileNotFoundError:  # removed meanwhile by another process
             continue
+        size = st.st_size
+        for suffix in _ENTRY_SUFFIXES[1:]:
+            with contextlib.suppress(OSError):
+                size += lib.with_suffix(suffix).stat().st_size
         out.append({"key": lib.stem, "bytes": size, "last_used": st.st_mtime})
     return sorted(out, key=lambda e: e["last_used"])
 
 
 def _remove_entry(directory: Path, key: str) -> None:
-    # library first: without it the entry is incomplete and a reader rebuilds it
-    for suffix in (LIB_SUFFIX, ".c"):
+    for suffix in _ENTRY_SUFFIXES:
         try:
             (directory / f"{key}{suffix}").unlink()
         except FileNotFoundError:
@@ -242,7 +546,8 @@ def _remove_entry(directory: Path, key: str) -> None:
 def prune_cache(max_bytes: int, cache_dir: str | os.PathLike | None = None,
                 keep: tuple[str, ...] = ()) -> list[str]:
     """Remove least recently used entries until the cache holds at most ``max_bytes``; never the
-    keys in ``keep``. Returns the removed keys. A library already loaded stays usable (POSIX)."""
+    keys in ``keep``. Returns the removed keys. A library already loaded stays usable (POSIX).
+    Raises OSError if an entry cannot be removed (a read-only cache)."""
     directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     entries = cache_entries(directory)
     total = sum(e["bytes"] for e in entries)
@@ -259,13 +564,14 @@ def prune_cache(max_bytes: int, cache_dir: str | os.PathLike | None = None,
 
 
 def clear_cache(cache_dir: str | os.PathLike | None = None) -> int:
-    """Remove every entry (and stale temporaries); returns the number of entries removed."""
+    """Remove every entry and the leftovers of builders that are gone; returns the number of entries
+    removed. Raises OSError if something cannot be removed (a read-only cache)."""
     directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     n = len(prune_cache(-1, directory))
-    for tmp in directory.glob(f"{_TMP_PREFIX}*") if directory.is_dir() else ():
-        try:
-            if time.time() - tmp.stat().st_mtime > 3600:  # a builder dead for an hour, not a live one
-                tmp.unlink()
-        except FileNotFoundError:
-            pass
+    if directory.is_dir():
+        for stray in directory.iterdir():  # sources and manifests whose library is gone
+            if _KEY_FILE.match(stray.name):
+                with contextlib.suppress(FileNotFoundError):
+                    stray.unlink()
+        clean_leftovers(directory)
     return n

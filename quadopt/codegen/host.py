@@ -41,19 +41,27 @@ expression, or another sweep direction). Third-order derivatives, and derivative
 
 Fallback
 --------
-If the compiler is missing or fails, ``compile_function`` warns once per process and returns ``f``
-itself (the casadi VM): every result is unchanged, only slower.
+If the compiler is missing or fails, or the cache directory cannot be used, ``compile_function``
+says so once per process on stderr (the reason, and what the VM costs) and returns ``f`` itself
+(the casadi VM): every result is unchanged, only slower.
+
+Several at once
+---------------
+``compile_functions`` builds several libraries side by side (the compiler runs in subprocesses).
+A KeyboardInterrupt while it waits kills every running compiler, drops the queued builds and
+propagates at once: nothing is reported compiled, no fallback is announced.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
+import os
 import threading
-import warnings
-from typing import Sequence
+from typing import Hashable, Sequence
 
 import casadi
 
-from .cache import CompilerError, build_library
+from .cache import CompilerError, build_library, warn_unavailable
 
 __all__ = [
     "DERIVATIVE_LEVELS",
@@ -61,29 +69,11 @@ __all__ = [
     "derivative_functions",
     "generate_source",
     "compile_function",
+    "compile_functions",
 ]
 
 DERIVATIVE_LEVELS = ("none", "first", "nlp")
 OPT_LEVELS = ("-O0", "-O1", "-O2", "-O3", "-Os")
-
-_warn_lock = threading.Lock()
-_warned = False
-
-
-def _warn_fallback(reason: str) -> None:
-    """Warn once per process that compiled code is unavailable."""
-    global _warned
-    with _warn_lock:
-        if _warned:
-            return
-        _warned = True
-    warnings.warn(
-        "quadopt.codegen: C compilation unavailable, using the (slower) casadi virtual machine "
-        f"instead; results are unchanged. Reason: {reason}",
-        RuntimeWarning,
-        stacklevel=3,
-    )
-
 
 def derivative_functions(f: casadi.Function, derivatives: str = "nlp") -> list[casadi.Function]:
     """``f`` and the derivative Functions generated with it at level ``derivatives``.
@@ -132,11 +122,13 @@ def compile_function(
     derivatives: str = "nlp",
     opt_level: str = "-O2",
     cache_dir=None,
+    cancel: threading.Event | None = None,
 ) -> casadi.Function:
     """Compiled equivalent of ``f`` (same name and signature), with derivatives per ``derivatives``.
 
     ``opt_level``: one of ``OPT_LEVELS``. ``cache_dir``: overrides the default cache location.
-    Falls back to ``f`` itself, with a one-time warning, if no working C compiler is available.
+    ``cancel``: when set, a build in progress is killed (:class:`~quadopt.codegen.cache.BuildCancelled`).
+    Falls back to ``f`` itself, with a one-time notice on stderr, if compiled code is unavailable.
     """
     if opt_level not in OPT_LEVELS:
         raise ValueError(f"unknown opt_level={opt_level!r}; valid: {', '.join(OPT_LEVELS)}")
@@ -145,13 +137,44 @@ def compile_function(
     funcs = derivative_functions(f, derivatives)
     source = generate_source(funcs, with_jac_sparsity=derivatives != "none")
     try:
-        path = build_library(source, [opt_level], cache_dir, label=f.name())
-        compiled = casadi.external(f.name(), str(path))
+        path = build_library(source, [opt_level], cache_dir, label=f.name(), cancel=cancel)
+        compiled = casadi.external(f.name(), str(path))  # verified by build_library first
     except (CompilerError, RuntimeError) as exc:
-        _warn_fallback(str(exc))
+        warn_unavailable(str(exc))
         return f
     _check_signature(f, compiled)
     return compiled
+
+
+def compile_functions(
+    jobs: dict[Hashable, tuple[casadi.Function, str]],
+    *,
+    opt_level: str = "-O2",
+    cache_dir=None,
+) -> dict[Hashable, casadi.Function]:
+    """``{key: (f, derivatives)}`` -> ``{key: compile_function(f, derivatives=...)}``, built side by
+    side (one thread per core, each waiting on its compiler subprocess; jobs start in the given order).
+
+    A KeyboardInterrupt (or any exception) kills the running compilers, cancels the queued jobs and
+    propagates within a fraction of a second; the builds' temporary files are removed first.
+    """
+    if not jobs:
+        return {}
+    cancel = threading.Event()
+    pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1)))
+    futures = {k: pool.submit(compile_function, f, derivatives=d, opt_level=opt_level, cache_dir=cache_dir,
+                              cancel=cancel) for k, (f, d) in jobs.items()}
+    try:
+        out = {k: fut.result() for k, fut in futures.items()}
+    except BaseException:
+        cancel.set()
+        pool.shutdown(wait=False, cancel_futures=True)
+        # the running builds notice within 50 ms, kill their compiler and remove their files
+        # (a future cancelled by shutdown() never counts as done for wait(): leave those out)
+        concurrent.futures.wait([f for f in futures.values() if not f.cancelled()], timeout=5)
+        raise
+    pool.shutdown()
+    return out
 
 
 def _check_signature(f: casadi.Function, g: casadi.Function) -> None:

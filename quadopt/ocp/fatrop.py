@@ -52,7 +52,6 @@ per-iteration history.
 from __future__ import annotations
 
 import time
-import warnings
 
 import casadi as ca
 import numpy as np
@@ -431,7 +430,7 @@ class FatropProblem:
         """All NLP functions generated into one C library (cached on disk by its source): casadi's
         External oracle then hands fatrop these functions instead of differentiating anything."""
         try:
-            from ..codegen.cache import CompilerError, build_library
+            from ..codegen.cache import CompilerError, build_library, warn_unavailable
             from ..codegen.host import generate_source
         except ImportError:
             return None
@@ -440,7 +439,7 @@ class FatropProblem:
             lib = build_library(source, ["-O1"], label=f"the fatrop NLP of {self.spec.name}")
             return ca.external("nlp", str(lib))
         except (CompilerError, RuntimeError) as e:
-            warnings.warn(f"fatrop: no compiled NLP ({e}); using the slower SX virtual machine", RuntimeWarning)
+            warn_unavailable(str(e))  # once per process, with the other compiled functions' fallback
             return None
 
     def solve(self, w0=None):

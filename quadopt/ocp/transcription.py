@@ -38,9 +38,6 @@ object and use only:
 from __future__ import annotations
 
 import math
-import os
-import warnings
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -63,15 +60,10 @@ def compile_functions(jobs: dict) -> dict:
     """{key: (Function, derivatives)} -> {key: compiled Function}, built side by side (gcc runs in
     subprocesses; a cold circuit build is gcc-bound, about a minute for its step Hessian alone)."""
     try:
-        from ..codegen import compile_function as _cf
+        from ..codegen import compile_functions as _cfs
     except ImportError:  # codegen not available: the VM gives identical results, slower
         return {k: f for k, (f, _) in jobs.items()}
-    # warning filters are process-wide: set them here, once, not in the worker threads
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", RuntimeWarning)
-        with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1))) as pool:
-            futures = {k: pool.submit(_cf, f, derivatives=d, opt_level="-O1") for k, (f, d) in jobs.items()}
-            return {k: fut.result() for k, fut in futures.items()}
+    return _cfs(jobs, opt_level="-O1")  # Ctrl-C kills the running compilers at once
 
 
 @dataclass
