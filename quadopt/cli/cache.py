@@ -5,8 +5,8 @@ from __future__ import annotations
 import json
 import time
 
-from ..codegen.cache import (DEFAULT_MAX_MB, cache_entries, clear_cache, default_cache_dir, max_cache_bytes,
-                              prune_cache)
+from ..codegen.cache import (DEFAULT_MAX_MB, cache_entries, clear_cache, default_cache_dir, describe_dir,
+                              max_cache_bytes, prune_cache)
 from ..errors import QuadoptError
 
 
@@ -23,14 +23,20 @@ def register(sub) -> None:
 
 def _run(args) -> int:
     directory = default_cache_dir()
+    if directory.exists() and not directory.is_dir():
+        raise QuadoptError(f"the cache directory {describe_dir(directory)} is not a directory")
+    if args.action == "prune" and args.max_mb is not None and args.max_mb < 0:
+        raise QuadoptError(f"--max-mb: expected a size >= 0 in MB, got {args.max_mb}")
     removed = 0
-    if args.action == "clear":
-        removed = clear_cache(directory)
-    elif args.action == "prune":
-        if args.max_mb is not None and args.max_mb < 0:
-            raise QuadoptError(f"--max-mb: expected a size >= 0 in MB, got {args.max_mb}")
-        limit = int(args.max_mb * 1e6) if args.max_mb is not None else max_cache_bytes()
-        removed = len(prune_cache(limit, directory))
+    try:
+        if args.action == "clear":
+            removed = clear_cache(directory)
+        elif args.action == "prune":
+            limit = int(args.max_mb * 1e6) if args.max_mb is not None else max_cache_bytes()
+            removed = len(prune_cache(limit, directory))
+    except OSError as e:  # a read-only cache
+        raise QuadoptError(f"cannot {args.action} the cache directory {describe_dir(directory)}: "
+                           f"{e.strerror or e}") from None
     entries = cache_entries(directory)
     total = sum(e["bytes"] for e in entries)
     info = {"directory": str(directory), "entries": len(entries), "megabytes": round(total / 1e6, 3),

@@ -181,7 +181,7 @@ def default_cache_dir() -> Path:
 def describe_dir(directory: Path) -> str:
     """The directory as a user would recognise it: with the variable that chose it, if any."""
     env = os.environ.get("QUADOPT_CACHE_DIR")
-    if env and Path(env) == directory:
+    if env and os.path.abspath(env) == os.path.abspath(directory):
         return f"QUADOPT_CACHE_DIR={directory}"
     return str(directory)
 
@@ -228,8 +228,11 @@ def verify_entry(directory: str | os.PathLike, key: str) -> str | None:
     """
     directory = Path(directory)
     lib = directory / f"{key}{LIB_SUFFIX}"
-    if not lib.is_file():
-        return "missing"
+    try:
+        if not lib.is_file():
+            return "missing"
+    except OSError as exc:
+        return f"an unreadable library ({exc.strerror or exc})"
     try:
         manifest = json.loads((directory / f"{key}{MANIFEST_SUFFIX}").read_text())
         want_size, want_hash = int(manifest["bytes"]), str(manifest["sha256"])
@@ -359,10 +362,17 @@ def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | 
     except CompilerError:
         _count("failures")
         raise
-    directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    # absolute: the compiler runs in the build directory, and casadi.external resolves relative paths itself
+    directory = Path(os.path.abspath(cache_dir if cache_dir is not None else default_cache_dir()))
     key = cache_key(source, identity, flags)
     target = directory / f"{key}{LIB_SUFFIX}"
-    if directory.is_dir():
+    try:
+        found = directory.is_dir()
+    except OSError as exc:
+        _count("failures")
+        raise CompilerError(f"cannot read the cache directory {describe_dir(directory)}: "
+                            f"{exc.strerror or exc}") from None
+    if found:
         _clean_once(directory)
         problem = verify_entry(directory, key)
         if problem is None:
