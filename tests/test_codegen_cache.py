@@ -272,7 +272,7 @@ def test_sigint_during_a_cold_build_stops_at_once_and_leaves_nothing(tmp_path, p
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=_env(cache, CC=str(cc_script)))
     try:
-        _wait_for(lambda: len(_cc_pids(tmp_path)) >= (2 if parallel else 1))
+        _wait_for(lambda: len(_cc_pids(tmp_path)) >= (min(2, os.cpu_count() or 1) if parallel else 1))
         t0 = time.monotonic()
         proc.send_signal(signal.SIGINT)
         out, err = proc.communicate(timeout=30)
@@ -288,6 +288,29 @@ def test_sigint_during_a_cold_build_stops_at_once_and_leaves_nothing(tmp_path, p
     assert pids and not any(_alive(p) for p in pids)  # killed, with their children (sleep)
     # the queued jobs never started a compiler
     assert len(pids) <= (os.cpu_count() or 1)
+
+
+def test_ctrl_c_while_a_solve_compiles_exits_130_at_once(tmp_path):
+    """`quadopt solve hop` on a cold cache (its step functions build side by side): exit 130 within
+    a second or two, no false "compiled" line or fallback warning, nothing left in the cache."""
+    cache = tmp_path / "cache"
+    cc_script = _slow_cc(tmp_path)
+    proc = subprocess.Popen([sys.executable, "-m", "quadopt", "solve", "hop", "--out", str(tmp_path / "out")],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=_env(cache, CC=str(cc_script)))
+    try:
+        _wait_for(lambda: _cc_pids(tmp_path))
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+        elapsed = time.monotonic() - t0
+    finally:
+        proc.kill()
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert elapsed < 2.0
+    assert "compiled" not in err and "unavailable" not in err
+    assert [p.name for p in cache.iterdir() if p.name.startswith(".tmp-")] == []
+    assert not any(_alive(p) for p in _cc_pids(tmp_path))
 
 
 def test_a_killed_build_leaves_files_that_the_next_run_removes(tmp_path):

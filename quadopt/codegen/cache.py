@@ -424,49 +424,54 @@ def _build(source: str, cmd: list[str], flags: list[str], directory: Path, key: 
         raise BuildCancelled(label)
     work = _prepare_dir(directory)
     try:
-        src, lib, log = work / f"{key}.c", work / f"{key}{LIB_SUFFIX}", work / "compiler.log"
-        try:
-            src.write_text(source)
-        except OSError as exc:
-            raise CompilerError(f"cannot write in the cache directory {describe_dir(directory)}: "
-                                f"{exc.strerror or exc}") from None
-        argv = [*cmd, *flags, "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"]
-        notice = len(source) > NOTICE_SOURCE_BYTES
-        if notice:
-            print(f"quadopt: compiling {label} ({len(source) / 1e6:.1f} MB of C), once per machine; "
-                  f"cached in {directory}", file=sys.stderr, flush=True)
-        t0 = time.perf_counter()
-        returncode = _run_compiler(argv, work, log, cancel, label)
-        dt = time.perf_counter() - t0
-        if returncode != 0:
-            tail = log.read_text(errors="replace")[-2000:] if log.is_file() else ""
-            how = f"exit code {returncode}" if returncode > 0 else f"signal {-returncode}"
-            last = next((ln.strip() for ln in reversed(tail.splitlines()) if ln.strip()), "")
-            raise CompilerError(f"{cmd[0]} failed with {how} compiling {label}" + (f": {last}" if last else "")
-                                + f"\n{shlex.join(argv)}\n{tail}")
-        bad = check_shared_library(lib) if lib.is_file() else "no output file"
-        if bad is not None:
-            raise CompilerError(f"{shlex.join(argv)} did not produce a shared library: {bad}")
-        if notice:
-            print(f"quadopt: compiled {label} in {dt:.0f} s", file=sys.stderr, flush=True)
-        os.chmod(lib, 0o755)
-        size, digest = _sha256(lib)
-        manifest = work / "manifest.json"
-        manifest.write_text(json.dumps({"format": _MANIFEST_FORMAT, "bytes": size, "sha256": digest,
-                                        "casadi": casadi.__version__, "label": label}) + "\n")
-        with _cache_lock(directory):
-            if verify_entry(directory, key) is None:
-                pass  # a concurrent builder published first: keep its entry, discard this one
-            else:
-                os.replace(src, directory / f"{key}.c")
-                os.replace(manifest, directory / f"{key}{MANIFEST_SUFFIX}")
-                os.replace(lib, directory / f"{key}{LIB_SUFFIX}")  # last: completes the entry
-        _count("compiles")
-        _count("compile_seconds", dt)
-        prune_cache(max_cache_bytes(), directory, keep=(key,))
-        return directory / f"{key}{LIB_SUFFIX}"
+        return _compile_and_publish(source, cmd, flags, directory, work, key, label, cancel)
+    except OSError as exc:  # a full disk, a file another user owns: no compiled code, no traceback
+        raise CompilerError(f"cannot write in the cache directory {describe_dir(directory)}: "
+                            f"{exc.strerror or exc}") from None
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
+
+def _compile_and_publish(source: str, cmd: list[str], flags: list[str], directory: Path, work: Path,
+                         key: str, label: str, cancel: threading.Event | None) -> Path:
+    src, lib, log = work / f"{key}.c", work / f"{key}{LIB_SUFFIX}", work / "compiler.log"
+    src.write_text(source)
+    argv = [*cmd, *flags, "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"]
+    notice = len(source) > NOTICE_SOURCE_BYTES
+    if notice:
+        print(f"quadopt: compiling {label} ({len(source) / 1e6:.1f} MB of C), once per machine; "
+              f"cached in {directory}", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    returncode = _run_compiler(argv, work, log, cancel, label)
+    dt = time.perf_counter() - t0
+    if returncode != 0:
+        tail = log.read_text(errors="replace")[-2000:] if log.is_file() else ""
+        how = f"exit code {returncode}" if returncode > 0 else f"signal {-returncode}"
+        last = next((ln.strip() for ln in reversed(tail.splitlines()) if ln.strip()), "")
+        raise CompilerError(f"{cmd[0]} failed with {how} compiling {label}" + (f": {last}" if last else "")
+                            + f"\n{shlex.join(argv)}\n{tail}")
+    bad = check_shared_library(lib) if lib.is_file() else "no output file"
+    if bad is not None:
+        raise CompilerError(f"{shlex.join(argv)} did not produce a shared library: {bad}")
+    if notice:
+        print(f"quadopt: compiled {label} in {dt:.0f} s", file=sys.stderr, flush=True)
+    os.chmod(lib, 0o755)
+    size, digest = _sha256(lib)
+    manifest = work / "manifest.json"
+    manifest.write_text(json.dumps({"format": _MANIFEST_FORMAT, "bytes": size, "sha256": digest,
+                                    "casadi": casadi.__version__, "label": label}) + "\n")
+    with _cache_lock(directory):
+        if verify_entry(directory, key) is None:
+            pass  # a concurrent builder published first: keep its entry, discard this one
+        else:
+            os.replace(src, directory / f"{key}.c")
+            os.replace(manifest, directory / f"{key}{MANIFEST_SUFFIX}")
+            os.replace(lib, directory / f"{key}{LIB_SUFFIX}")  # last: completes the entry
+    _count("compiles")
+    _count("compile_seconds", dt)
+    with contextlib.suppress(OSError):  # e.g. another user's entry in a shared cache
+        prune_cache(max_cache_bytes(), directory, keep=(key,))
+    return directory / f"{key}{LIB_SUFFIX}"
 
 
 def _run_compiler(argv: list[str], work: Path, log: Path, cancel: threading.Event | None,
