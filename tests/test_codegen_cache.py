@@ -20,6 +20,7 @@ import pytest
 
 import quadopt
 from quadopt.codegen import cache as cc
+from quadopt.codegen import leftovers
 from quadopt.codegen import compile_function
 from quadopt.codegen.elfcheck import check_shared_library
 
@@ -334,11 +335,11 @@ def test_a_killed_build_leaves_files_that_the_next_run_removes(tmp_path):
 
 
 def test_leftovers_rule_removes_dead_builders_files_and_keeps_live_ones(tmp_path):
-    host = cc._host_tag()
+    host = leftovers._host_tag()
     dead = subprocess.Popen(["true"])
     dead.wait()
     live = subprocess.Popen(["sleep", "60"])
-    old = time.time() - 2 * cc.STALE_TMP_SECONDS
+    old = time.time() - 2 * leftovers.STALE_TMP_SECONDS
     try:
         names = {
             f".tmp-{dead.pid}@{host}-a": True,     # this host, the builder is gone
@@ -359,7 +360,7 @@ def test_leftovers_rule_removes_dead_builders_files_and_keeps_live_ones(tmp_path
             if name.endswith(("-e", "-old.so")):
                 for q in (p, *(p.iterdir() if p.is_dir() else ())):
                     os.utime(q, (old, old))
-        removed = cc.clean_leftovers(tmp_path)
+        removed = leftovers.clean_leftovers(tmp_path)
         assert sorted(removed) == sorted(n for n, gone in names.items() if gone)
         assert sorted(p.name for p in tmp_path.iterdir()) == sorted(n for n, gone in names.items() if not gone)
     finally:

@@ -15,7 +15,7 @@ from quadopt.codegen import (
     compile_function,
     compile_stats,
 )
-from quadopt.codegen import cache as codegen_cache
+from quadopt.codegen import compiler as codegen_compiler
 
 RTOL = 1e-12
 OPT = "-O1"  # faster to compile; the default -O2 is exercised by the cache tests
@@ -186,7 +186,7 @@ def test_concurrent_builders_leave_one_valid_library(tmp_path):
 @pytest.mark.parametrize("cc", ["/nonexistent/bin/cc", "false"])
 def test_no_or_failing_compiler_falls_back_with_one_warning(monkeypatch, tmp_path, capsys, cc):
     monkeypatch.setenv("CC", cc)
-    monkeypatch.setattr(codegen_cache, "_warned", False)
+    monkeypatch.setattr(codegen_compiler, "_warned", False)
     F = rigid_body_step("Ffb")
     ns = {}
     exec(_small_function_code(), ns)

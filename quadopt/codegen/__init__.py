@@ -1,7 +1,8 @@
 """C code generation: host shared libraries (cached on disk) for fast evaluation and NLPs.
 
 See :mod:`quadopt.codegen.host` for what is generated and why, and :mod:`quadopt.codegen.cache` for
-the cache layout and its concurrency guarantees.
+the cache layout, its verification and its concurrency guarantees (with :mod:`~quadopt.codegen.compiler`,
+how the compiler runs and stops, and :mod:`~quadopt.codegen.leftovers`, what a killed build leaves).
 """
 
 from .cache import BuildCancelled, CompileStats, CompilerError, compile_stats, default_cache_dir

@@ -18,24 +18,15 @@ or a killed copy, emptied, overwritten, or without a manifest) is never handed t
 it could crash the process (SIGBUS); it is removed and rebuilt, with a one-line notice on stderr.
 
 Building and publishing. A build runs in a private directory ``.tmp-<pid>@<host>-XXXX/`` inside the
-cache (also the compiler's ``TMPDIR``, so its intermediate files land there too), and the compiler
-runs in its own process group. The output is checked like a cached library, then published under an
-exclusive ``flock`` on ``<cache>/.lock``: if a valid entry appeared meanwhile (a concurrent builder
-won) it is kept and this build discarded, else source, manifest and library are moved into place
-with :func:`os.replace` (atomic on POSIX within one file system), library last. A reader whose
-unlocked check fails checks again under the lock before it calls the entry corrupt, so a reader
-never mistakes a publication in progress for corruption.
-
-Interrupts. ``cancel`` (a :class:`threading.Event`) or a KeyboardInterrupt during a build kills the
-compiler's whole process group at once (no waiting for it), removes the build directory and raises
-(:class:`BuildCancelled`, or the KeyboardInterrupt itself); neither counts as a compiler failure nor
-prints the "compiled ... in N s" line.
-
-Leftovers. A build directory (or a temporary file of older quadopt versions) outlives its builder
-only if the process was killed outright. The first use of a cache directory in a process removes
-those whose builder is gone: on this host, a process id that no longer exists; otherwise (another
-host, or a name without a pid) one untouched for ``STALE_TMP_SECONDS``. A live builder's directory
-is never removed, so concurrent processes may share a cache.
+cache (see :mod:`quadopt.codegen.compiler` for how the compiler runs there, and how an interrupt
+stops it). Its output is checked like a cached library, then published under an exclusive ``flock``
+on ``<cache>/.lock``: if a valid entry appeared meanwhile (a concurrent builder won) it is kept and
+this build discarded, else source, manifest and library are moved into place with :func:`os.replace`
+(atomic on POSIX within one file system), library last. A reader whose unlocked check fails checks
+again under the lock before it calls the entry corrupt, so a publication in progress is never
+mistaken for corruption. The build directory is removed on success, failure and interrupt alike;
+one that outlives a killed process is removed by the next process that uses the cache
+(:mod:`quadopt.codegen.leftovers`, which never touches a live builder's files).
 
 Location: an explicit ``cache_dir`` argument, else ``$QUADOPT_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/quadopt``, else ``~/.cache/quadopt``. A location that cannot be used (a file, a
@@ -59,9 +50,6 @@ import os
 import re
 import shlex
 import shutil
-import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import threading
@@ -70,7 +58,9 @@ from pathlib import Path
 
 import casadi
 
+from .compiler import BuildCancelled, CompilerError, resolve_compiler, run_compiler, warn_unavailable
 from .elfcheck import check_shared_library
+from .leftovers import TMP_PREFIX, build_dir_prefix, clean_leftovers, clean_once
 
 __all__ = [
     "CompileStats",
@@ -92,27 +82,10 @@ __all__ = [
 
 LIB_SUFFIX = ".so"
 MANIFEST_SUFFIX = ".json"
-_TMP_PREFIX = ".tmp-"
 _LOCK_NAME = ".lock"
 _MANIFEST_FORMAT = 1
 DEFAULT_MAX_MB = 1024
 NOTICE_SOURCE_BYTES = 200_000
-STALE_TMP_SECONDS = 3600.0  # a build leftover of a process we cannot see (another host) after this
-LIVE_TMP_SECONDS = 86400.0  # ... and of a live process id (it may be a reused pid) after this
-_POLL_SECONDS = 0.05  # how often a running build looks at its cancel event
-
-# What the fallback costs, measured: `quadopt solve hop --json` solve_time_s, median of 3 on a 2-core
-# x86-64 machine, compiled (gcc -O1) vs CC=nosuchcc (the casadi VM): 0.17 s vs 0.65 s.
-VM_SLOWDOWN_NOTE = "about 4x slower (the hop's IPOPT solve: 0.65 s instead of 0.17 s)"
-
-
-class CompilerError(RuntimeError):
-    """Compiled code is unavailable: the compiler is missing or failed, or the cache directory cannot
-    be used. Callers in quadopt catch it and fall back to the VM."""
-
-
-class BuildCancelled(Exception):
-    """A build stopped because its ``cancel`` event was set (not a compiler failure)."""
 
 
 @dataclasses.dataclass
@@ -148,25 +121,6 @@ def _count(field: str, by: float = 1) -> None:
         setattr(compile_stats, field, getattr(compile_stats, field) + by)
 
 
-_warn_lock = threading.Lock()
-_warned = False
-
-
-def warn_unavailable(reason: str) -> None:
-    """Say once per process, on one stderr line, that compiled code is unavailable, why (the first
-    line of ``reason``), and what the casadi VM costs. (A plain line, not a Python warning: the OCP layer filters its RuntimeWarnings.)"""
-    global _warned
-    with _warn_lock:
-        if _warned:
-            return
-        _warned = True
-    reason = " ".join(str(reason).strip().split("\n")[0].split())  # the first line: the full log stays out
-    if len(reason) > 300:
-        reason = reason[:297] + "..."
-    print(f"quadopt: warning: C compilation unavailable ({reason}); using the casadi virtual machine "
-          f"instead: results are unchanged, {VM_SLOWDOWN_NOTE}", file=sys.stderr, flush=True)
-
-
 def default_cache_dir() -> Path:
     """``$QUADOPT_CACHE_DIR``, else ``$XDG_CACHE_HOME/quadopt``, else ``~/.cache/quadopt``."""
     env = os.environ.get("QUADOPT_CACHE_DIR")
@@ -184,23 +138,6 @@ def describe_dir(directory: Path) -> str:
     if env and os.path.abspath(env) == os.path.abspath(directory):
         return f"QUADOPT_CACHE_DIR={directory}"
     return str(directory)
-
-
-def resolve_compiler() -> tuple[list[str], str]:
-    """The compiler command (``$CC`` if set, else ``cc``) and an identity string for the cache key.
-
-    Raises :class:`CompilerError` if the executable cannot be found. Does not run the compiler.
-    """
-    cmd = shlex.split(os.environ.get("CC", "").strip() or "cc")
-    if not cmd:
-        cmd = ["cc"]
-    exe = shutil.which(cmd[0])
-    if exe is None:
-        raise CompilerError(f"C compiler {cmd[0]!r} not found; set CC to a working compiler")
-    real = os.path.realpath(exe)
-    st = os.stat(real)
-    identity = f"{shlex.join(cmd)}|{real}|{st.st_size}|{int(st.st_mtime)}"
-    return [exe, *cmd[1:]], identity
 
 
 def cache_key(source: str, compiler_identity: str, flags: list[str]) -> str:
@@ -272,81 +209,6 @@ def _cache_lock(directory: Path):
         os.close(fd)  # releases the lock
 
 
-def _host_tag() -> str:
-    return re.sub(r"[^A-Za-z0-9]", "", socket.gethostname())[:32] or "host"
-
-
-_TMP_NAME = re.compile(r"^\.tmp-(\d+)@([A-Za-z0-9]*)-")
-_cleaned: set[str] = set()
-_cleaned_lock = threading.Lock()
-
-
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # another user's process
-        return True
-    except OSError:
-        return True
-    return True
-
-
-def _last_touched(path: Path) -> float:
-    t = path.lstat().st_mtime
-    if path.is_dir():
-        for child in path.iterdir():
-            with contextlib.suppress(OSError):
-                t = max(t, child.lstat().st_mtime)
-    return t
-
-
-def clean_leftovers(cache_dir: str | os.PathLike | None = None, now: float | None = None) -> list[str]:
-    """Remove the temporary files and build directories of builders that are gone (see the module
-    docstring for the rule); returns their names. Never touches a live builder's files."""
-    directory = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    now = time.time() if now is None else now
-    removed = []
-    host = _host_tag()
-    try:
-        candidates = [p for p in directory.iterdir() if p.name.startswith(_TMP_PREFIX)]
-    except OSError:
-        return removed
-    for p in candidates:
-        m = _TMP_NAME.match(p.name)
-        try:
-            age = now - _last_touched(p)
-        except OSError:  # removed meanwhile
-            continue
-        if m and m.group(2) == host:
-            gone = not _pid_alive(int(m.group(1))) or age > LIVE_TMP_SECONDS
-        else:
-            gone = age > STALE_TMP_SECONDS
-        if not gone:
-            continue
-        try:
-            if p.is_dir() and not p.is_symlink():
-                shutil.rmtree(p)
-            else:
-                p.unlink()
-            removed.append(p.name)
-        except FileNotFoundError:
-            pass
-        except OSError:  # read-only cache: nothing we can do, and nothing is harmed
-            pass
-    return removed
-
-
-def _clean_once(directory: Path) -> None:
-    name = str(directory.resolve())
-    with _cleaned_lock:
-        if name in _cleaned:
-            return
-        _cleaned.add(name)
-    clean_leftovers(directory)
-
-
 def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | None = None,
                   label: str = "library", cancel: threading.Event | None = None) -> Path:
     """Return the path of a verified shared library compiled from ``source``, building it if it is
@@ -373,7 +235,7 @@ def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | 
         raise CompilerError(f"cannot read the cache directory {describe_dir(directory)}: "
                             f"{exc.strerror or exc}") from None
     if found:
-        _clean_once(directory)
+        clean_once(directory)
         problem = verify_entry(directory, key)
         if problem is None:
             return _hit(target)
@@ -413,7 +275,7 @@ def _prepare_dir(directory: Path) -> Path:
     if not directory.is_dir():
         raise CompilerError(f"the cache directory {where} is not a directory")
     try:
-        return Path(tempfile.mkdtemp(prefix=f"{_TMP_PREFIX}{os.getpid()}@{_host_tag()}-", dir=directory))
+        return Path(tempfile.mkdtemp(prefix=build_dir_prefix(), dir=directory))
     except OSError as exc:
         raise CompilerError(f"cannot write in the cache directory {where}: {exc.strerror or exc}") from None
 
@@ -442,7 +304,7 @@ def _compile_and_publish(source: str, cmd: list[str], flags: list[str], director
         print(f"quadopt: compiling {label} ({len(source) / 1e6:.1f} MB of C), once per machine; "
               f"cached in {directory}", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
-    returncode = _run_compiler(argv, work, log, cancel, label)
+    returncode = run_compiler(argv, work, log, cancel, label)
     dt = time.perf_counter() - t0
     if returncode != 0:
         tail = log.read_text(errors="replace")[-2000:] if log.is_file() else ""
@@ -474,39 +336,6 @@ def _compile_and_publish(source: str, cmd: list[str], flags: list[str], director
     return directory / f"{key}{LIB_SUFFIX}"
 
 
-def _run_compiler(argv: list[str], work: Path, log: Path, cancel: threading.Event | None,
-                  label: str) -> int:
-    """Run the compiler in its own process group (its TMPDIR the build directory); kill the group at
-    once on ``cancel`` or any exception (KeyboardInterrupt) and re-raise. Returns the exit code."""
-    env = dict(os.environ, TMPDIR=str(work))
-    with open(log, "wb") as out:
-        try:
-            proc = subprocess.Popen(argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT,
-                                    env=env, cwd=work, start_new_session=True)
-        except OSError as exc:
-            raise CompilerError(f"could not run {argv[0]!r}: {exc.strerror or exc}") from None
-    try:
-        while True:
-            try:
-                return proc.wait(timeout=_POLL_SECONDS)
-            except subprocess.TimeoutExpired:
-                if cancel is not None and cancel.is_set():
-                    raise BuildCancelled(label) from None
-    except BaseException:
-        _kill_group(proc)
-        raise
-
-
-def _kill_group(proc: subprocess.Popen) -> None:
-    with contextlib.suppress(OSError):
-        if hasattr(os, "killpg"):
-            os.killpg(proc.pid, signal.SIGKILL)  # the compiler's own children (cc1, as, ld) too
-        else:
-            proc.kill()
-    with contextlib.suppress(Exception):
-        proc.wait(timeout=5)
-
-
 def _touch(path: Path) -> None:
     try:
         os.utime(path)
@@ -536,7 +365,7 @@ def cache_entries(cache_dir: str | os.PathLike | None = None) -> list[dict]:
         return []
     out = []
     for lib in directory.glob(f"*{LIB_SUFFIX}"):
-        if lib.name.startswith(_TMP_PREFIX):
+        if lib.name.startswith(TMP_PREFIX):
             continue
         try:
             st = lib.stat()
