@@ -23,9 +23,10 @@ __all__ = ["CompilerError", "BuildCancelled", "resolve_compiler", "run_compiler"
 
 POLL_SECONDS = 0.05  # how often a running build looks at its cancel event
 
-# What the fallback costs, measured: `quadopt solve hop --json` solve_time_s, median of 3 on a 2-core
-# x86-64 machine, compiled (gcc -O1) vs CC=nosuchcc (the casadi VM): 0.17 s vs 0.65 s.
-VM_SLOWDOWN_NOTE = "about 4x slower (the hop's IPOPT solve: 0.65 s instead of 0.17 s)"
+# What the fallback costs, measured: `quadopt solve hop --json` solve_time_s, medians of 3 (idle) and 5 (loaded) on a 2-core
+# x86-64 machine, compiled (gcc -O1) vs CC=nosuchcc (the casadi VM): 0.17 s vs 0.65 s when idle,
+# 0.76 s vs 2.43 s with the machine loaded (load average 14).
+VM_SLOWDOWN_NOTE = "3-4x slower (the hop's IPOPT solve: 0.65 s instead of 0.17 s)"
 
 
 class CompilerError(RuntimeError):
