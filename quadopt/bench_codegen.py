@@ -48,9 +48,7 @@ def _median_time(fn, repeat: int) -> float:
 
 def _flight(model):
     """A non-trivial constant-input flight from near hover (rolling, pitching, yawing)."""
-    x0 = model.x_hover()
-    x0[6:9] = [0.1, -0.05, 0.2]
-    x0[9:12] = [0.2, -0.1, 0.05]
+    x0 = model.layout.pack(attitude=[0.1, -0.05, 0.2], rates=[0.2, -0.1, 0.05])  # an euler123 model
     u = model.u_hover * np.array([1.01, 0.995, 0.99, 1.005])
     return x0, u
 

@@ -19,18 +19,16 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from . import propulsion, rotations
+from . import propulsion
+from .attitude import KINDS, SINGULARITY_MARGIN_DEG, AttitudeKind, attitude_kind
 from .errors import QuadoptError
+from .state_layout import POSITION, RATES, VELOCITY, StateLayout, state_layout
 from .vehicle import Vehicle
 
-POSITION = ("x", "y", "z")
-VELOCITY = ("u", "v", "w")
-RATES = ("p", "q", "r")
-ATTITUDE_STATES = {
-    "euler123": ("phi", "theta", "psi"),
-    "euler121": ("phi1", "theta1", "psi1"),
-    "quaternion": ("qw", "qx", "qy", "qz"),
-}
+__all__ = ["Model", "build_model", "rigid_body_rhs", "POSITION", "VELOCITY", "RATES", "ATTITUDE_STATES",
+           "INPUT_KINDS", "PARAMETER_NAMES"]
+
+ATTITUDE_STATES = {name: kind.state_names for name, kind in KINDS.items()}  # kind -> its state names
 INPUT_KINDS = {
     # kind: (element names pattern, unit)
     "wrench": (("T", "l", "m", "n"), ("N", "N*m", "N*m", "N*m")),
@@ -89,44 +87,44 @@ class Model:
             raise QuadoptError(f"unknown state '{name}'; valid: {', '.join(self.state_names)}")
         return self.state_names.index(name)
 
+    @property
+    def attitude_kind(self) -> AttitudeKind:
+        """The attitude kind object of `attitude` (its name)."""
+        return attitude_kind(self.attitude)
+
+    @property
+    def layout(self) -> StateLayout:
+        """The named state layout: position, velocity, attitude and rates slices."""
+        return state_layout(self.attitude)
+
     def x_hover(self, position=(0.0, 0.0, 0.0), yaw: float = 0.0) -> np.ndarray:
-        """Hover state at `position` (m, NED) with heading `yaw` (rad), at rest."""
-        x = np.zeros(self.nx)
-        x[:3] = position
-        if self.attitude == "euler123":
-            x[8] = yaw
-        elif self.attitude == "euler121":
-            x[6:9] = rotations.euler123_to_euler121(np.array([0.0, 0.0, yaw]))
-        else:
-            x[6:10] = rotations.euler123_to_quat(np.array([0.0, 0.0, yaw]))
-        return x
+        """Hover state at `position` (m, NED) with heading `yaw` (rad), at rest.
+
+        Raises QuadoptError when that attitude is within SINGULARITY_MARGIN_DEG of the kind's
+        singularity: level flight has theta1 = |yaw| in the euler121 sequence, so euler121 hovers only
+        with a heading at least 1 deg from 0 and ±180 deg (no other 121 angles give the same rotation
+        farther from the singularity: the margin |sin theta1| is a property of the rotation).
+        """
+        kind = self.attitude_kind
+        att = kind.level(yaw)
+        if kind.near_singularity(att, SINGULARITY_MARGIN_DEG):
+            s = kind.singularity
+            raise QuadoptError(
+                f"no {kind.name} hover state at yaw = {np.degrees(yaw):.3g} deg: level flight there is within "
+                f"{SINGULARITY_MARGIN_DEG:g} deg of the {kind.name} singularity ({s.angle} = {s.where}: the "
+                f"angle rates divide by {s.divisor}); give a yaw away from it, or {s.avoid}")
+        return self.layout.pack(position=position, attitude=att)
 
     def attitude_dcm(self, x):
         """R_v^b (vehicle NED -> body) of a state; numeric or symbolic."""
-        return _DCM[self.attitude](x[6:6 + len(ATTITUDE_STATES[self.attitude])])
+        return self.attitude_kind.dcm(self.layout.split(x)[2])
 
 
-_DCM = {
-    "euler123": rotations.euler123_to_dcm,
-    "euler121": rotations.euler121_to_dcm,
-    "quaternion": rotations.quat_to_dcm,
-}
-
-
-def _attitude_rates(attitude: str, att, pqr, quaternion_stabilisation: float):
-    if attitude == "euler123":
-        return rotations.euler123_rates(att, pqr)
-    if attitude == "euler121":
-        return rotations.euler121_rates(att, pqr)
-    # Zero on the unit sphere; pulls a drifting norm back at rate `quaternion_stabilisation` (1/s).
-    return rotations.quat_rate(att, pqr) + quaternion_stabilisation * (1 - ca.sumsqr(att)) * att
-
-
-def rigid_body_rhs(attitude: str, x, wrench, mass, inertia, gravity, quaternion_stabilisation=0.0):
+def rigid_body_rhs(attitude: str | AttitudeKind, x, wrench, mass, inertia, gravity, quaternion_stabilisation=0.0):
     """xdot for state `x` under body wrench [T, l, m, n] (N, N·m): eqs. 2.16-2.35, any attitude kind."""
-    n_att = len(ATTITUDE_STATES[attitude])
-    pos, uvw, att, pqr = x[0:3], x[3:6], x[6:6 + n_att], x[6 + n_att:9 + n_att]
-    R_vb = _DCM[attitude](att)
+    kind = attitude_kind(attitude)
+    pos, uvw, att, pqr = state_layout(kind).split(x)
+    R_vb = kind.dcm(att)
     force_body = ca.vertcat(0, 0, -wrench[0])
     xyz_dot = ca.mtimes(R_vb.T, uvw)
     uvw_dot = force_body / mass + ca.mtimes(R_vb, ca.vertcat(0, 0, gravity)) - ca.cross(pqr, uvw)
@@ -136,7 +134,7 @@ def rigid_body_rhs(attitude: str, x, wrench, mass, inertia, gravity, quaternion_
         pqr_dot = ca.solve(inertia, net_moment)
     else:  # numeric: a sparse inverse keeps the diagonal case free of 0*x terms
         pqr_dot = ca.mtimes(ca.sparsify(ca.DM(np.linalg.inv(inertia))), net_moment)
-    att_dot = _attitude_rates(attitude, att, pqr, quaternion_stabilisation)
+    att_dot = kind.rates(att, pqr, quaternion_stabilisation)
     return ca.vertcat(xyz_dot, uvw_dot, att_dot, pqr_dot)
 
 
@@ -151,7 +149,7 @@ def build_model(vehicle: Vehicle, attitude: str = "euler123", inputs: str = "thr
         torque/thrust ratio, thrust coefficient); `Model.p0` holds the file's values.
     quaternion_stabilisation: gain (1/s) of a term that is zero at unit norm (quaternion only).
     """
-    att_names = _choose(ATTITUDE_STATES, attitude, "attitude kind")
+    layout = state_layout(attitude)  # an unknown kind lists the valid ones
     names, units = _choose(INPUT_KINDS, inputs, "input kind")
     n_rot = vehicle.n_rotors
     if inputs == "wrench":
@@ -170,7 +168,7 @@ def build_model(vehicle: Vehicle, attitude: str = "euler123", inputs: str = "thr
         p = None
         mass, kappa, k_rpm_s, inertia = vehicle.mass_kg, None, k_rpm, vehicle.inertia_kg_m2
 
-    x = ca.SX.sym("x", 6 + len(att_names) + 3)
+    x = ca.SX.sym("x", layout.nx)
     u = ca.SX.sym("u", len(input_names))
     mixer = ca.DM(propulsion.mixer_matrix(vehicle)) if kappa is None else propulsion.mixer_matrix(vehicle, kappa)
     if inputs == "wrench":
@@ -200,8 +198,8 @@ def build_model(vehicle: Vehicle, attitude: str = "euler123", inputs: str = "thr
     else:
         u_lb, u_ub = to_input(t_lb), to_input(t_ub)
     return Model(
-        f=f, wrench=wrench_fn, rotor_thrust=thrust_fn, vehicle=vehicle, attitude=attitude, inputs=inputs,
-        state_names=POSITION + VELOCITY + att_names + RATES, input_names=tuple(input_names),
+        f=f, wrench=wrench_fn, rotor_thrust=thrust_fn, vehicle=vehicle, attitude=layout.kind.name, inputs=inputs,
+        state_names=layout.names, input_names=tuple(input_names),
         input_units=tuple(input_units), u_lb=np.asarray(u_lb, float), u_ub=np.asarray(u_ub, float),
         u_hover=np.asarray(to_input(t_hover), float).ravel(),
         p0=p0 if symbolic_params else np.zeros(0),

@@ -8,16 +8,40 @@ wrench = [T, l, m, n] (N, N·m, body frame). As in PX4, the matrix is derived fr
 
 Rotor speeds are in rad/s unless a name says rpm. The functions work on floats, numpy arrays and
 casadi expressions alike.
+
+This module does not import `quadopt.vehicle`: the vehicle loader uses it to check a file's physics
+(mixer rank, pwm map), so the arrow runs vehicle -> propulsion. The functions take any object with the
+attributes of `PropulsionParameters`, which `quadopt.vehicle.Vehicle` has.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Protocol, Sequence
 
 import casadi as ca
 import numpy as np
 
-from .vehicle import Vehicle
+
+class RotorGeometry(Protocol):
+    """One rotor: position (m, body FRD) and spin sign (+1 ccw seen from above)."""
+
+    position_m: tuple[float, float, float]
+    spin_sign: int
+
+
+class PropulsionParameters(Protocol):
+    """The vehicle parameters propulsion reads (SI; `quadopt.vehicle.Vehicle` documents each)."""
+
+    rotors: Sequence[RotorGeometry]
+    torque_to_thrust_m: float
+    propeller_diameter_in: float
+    propeller_pitch_in: float
+    thrust_min_N: float
+    thrust_max_N: float
+    pwm_min_us: float
+    pwm_max_us: float
+    rpm_at_pwm_min: float
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 # Constants of the dynamic thrust formula, eq. 2.38 (inches, rpm, m/s -> N).
@@ -32,17 +56,17 @@ def dynamic_thrust_N(rpm, diameter_in, pitch_in, airspeed_m_s=0.0):
             * (_EQ238_SPEED * rpm * pitch_in - airspeed_m_s))
 
 
-def thrust_coeff_N_per_rpm2(vehicle: Vehicle) -> float:
+def thrust_coeff_N_per_rpm2(vehicle: PropulsionParameters) -> float:
     """Static thrust coefficient k with T = k * rpm^2 (N/rpm^2), from eq. 2.38 at zero airspeed."""
     return float(dynamic_thrust_N(1.0, vehicle.propeller_diameter_in, vehicle.propeller_pitch_in))
 
 
-def thrust_coeff_N_per_rad2(vehicle: Vehicle) -> float:
+def thrust_coeff_N_per_rad2(vehicle: PropulsionParameters) -> float:
     """The seed's thrust constant c with T = c * omega^2 (N/(rad/s)^2), eq. 2.36."""
     return thrust_coeff_N_per_rpm2(vehicle) * RPM_PER_RAD_S**2
 
 
-def mixer_matrix(vehicle: Vehicle, torque_to_thrust_m=None):
+def mixer_matrix(vehicle: PropulsionParameters, torque_to_thrust_m=None):
     """Mixer M (4 x n_rotors): [T, l, m, n] = M @ per-rotor thrust (N -> N, N·m; body FRD).
 
     `torque_to_thrust_m` overrides the vehicle's value; pass a casadi symbol to get a symbolic matrix.
@@ -60,49 +84,49 @@ def mixer_matrix(vehicle: Vehicle, torque_to_thrust_m=None):
     return np.array(m, dtype=float) if isinstance(m, ca.DM) else m
 
 
-def allocation_matrix(vehicle: Vehicle) -> np.ndarray:
+def allocation_matrix(vehicle: PropulsionParameters) -> np.ndarray:
     """Pseudo-inverse of the mixer: per-rotor thrust (N) = A @ [T, l, m, n] (minimum-norm for n > 4)."""
     return np.linalg.pinv(mixer_matrix(vehicle))
 
 
-def rpm_max(vehicle: Vehicle) -> float:
+def rpm_max(vehicle: PropulsionParameters) -> float:
     """Rotor speed (rpm) at the maximum thrust, through eq. 2.38."""
     return math.sqrt(vehicle.thrust_max_N / thrust_coeff_N_per_rpm2(vehicle))
 
 
-def pwm_to_rpm(vehicle: Vehicle, pwm_us):
+def pwm_to_rpm(vehicle: PropulsionParameters, pwm_us):
     """Linear rpm-pwm map from `rpm_at_pwm_min` at pwm_min to `rpm_max` at pwm_max (assumption)."""
     span = (rpm_max(vehicle) - vehicle.rpm_at_pwm_min) / (vehicle.pwm_max_us - vehicle.pwm_min_us)
     return vehicle.rpm_at_pwm_min + span * (pwm_us - vehicle.pwm_min_us)
 
 
-def rpm_to_pwm(vehicle: Vehicle, rpm):
+def rpm_to_pwm(vehicle: PropulsionParameters, rpm):
     """Inverse of `pwm_to_rpm` (us)."""
     span = (rpm_max(vehicle) - vehicle.rpm_at_pwm_min) / (vehicle.pwm_max_us - vehicle.pwm_min_us)
     return vehicle.pwm_min_us + (rpm - vehicle.rpm_at_pwm_min) / span
 
 
-def thrust_to_rpm(vehicle: Vehicle, thrust_N):
+def thrust_to_rpm(vehicle: PropulsionParameters, thrust_N):
     """Rotor speed (rpm) giving `thrust_N` (N >= 0) statically."""
     return (thrust_N / thrust_coeff_N_per_rpm2(vehicle)) ** 0.5
 
 
-def pwm_to_thrust(vehicle: Vehicle, pwm_us):
+def pwm_to_thrust(vehicle: PropulsionParameters, pwm_us):
     """Static thrust (N) at a pwm pulse width (us), through the rpm map and eq. 2.38."""
     return thrust_coeff_N_per_rpm2(vehicle) * pwm_to_rpm(vehicle, pwm_us) ** 2
 
 
-def pwm_to_torque(vehicle: Vehicle, pwm_us):
+def pwm_to_torque(vehicle: PropulsionParameters, pwm_us):
     """Rotor drag torque (N·m) at a pwm pulse width (us)."""
     return vehicle.torque_to_thrust_m * pwm_to_thrust(vehicle, pwm_us)
 
 
-def thrust_to_pwm(vehicle: Vehicle, thrust_N):
+def thrust_to_pwm(vehicle: PropulsionParameters, thrust_N):
     """Pwm pulse width (us) that gives `thrust_N` statically."""
     return rpm_to_pwm(vehicle, thrust_to_rpm(vehicle, thrust_N))
 
 
-def shaft_power_W(vehicle: Vehicle, thrust_N, torque_to_thrust_m=None):
+def shaft_power_W(vehicle: PropulsionParameters, thrust_N, torque_to_thrust_m=None):
     """Mechanical power of one rotor, Q * omega (W), at static thrust `thrust_N` (N).
 
     Q = kappa T and omega = sqrt(T / c), so P = kappa T^1.5 / sqrt(c).
@@ -111,12 +135,12 @@ def shaft_power_W(vehicle: Vehicle, thrust_N, torque_to_thrust_m=None):
     return kappa * thrust_N**1.5 / math.sqrt(thrust_coeff_N_per_rad2(vehicle))
 
 
-def saturate(vehicle: Vehicle, thrust_N):
+def saturate(vehicle: PropulsionParameters, thrust_N):
     """Clip each rotor's thrust to [thrust_min_N, thrust_max_N]."""
     return ca.fmin(ca.fmax(thrust_N, vehicle.thrust_min_N), vehicle.thrust_max_N)
 
 
-def allocation_function(vehicle: Vehicle) -> ca.Function:
+def allocation_function(vehicle: PropulsionParameters) -> ca.Function:
     """casadi Function `allocate(wrench) -> (thrust_N, omega_sq, pwm_us)`, eq. 2.37 with saturation.
 
     wrench = [T, l, m, n] (N, N·m, body FRD) -> per-rotor thrust via the mixer's pseudo-inverse,

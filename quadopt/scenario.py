@@ -17,7 +17,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import datafiles, rotations
+from . import datafiles
+from .attitude import SINGULARITY_MARGIN_DEG
 from .dynamics import Model, build_model
 from .errors import ProblemError, QuadoptError
 from .integrators import TABLEAUS
@@ -27,15 +28,13 @@ _REQUIRED = {"schema_version": int, "name": str, "description": str, "vehicle": 
              "inputs": str, "duration_s": float, "step_s": float, "method": str}
 _OPTIONAL = {"substeps": int, "switching": bool, "initial": dict, "schedule": list}
 
-# An initial attitude closer than this (deg) to its Euler singularity is rejected when the model cannot
-# leave the sequence: there the angle rates divide by ~0 (at the singularity the first step is NaN).
-SINGULARITY_MARGIN_DEG = 1.0
-# attitude kind -> (angle state, where it is singular, the divisor, how to avoid it)
-_SINGULAR = {
-    "euler121": ("theta1", "0 or ±180 deg, e.g. level", "sin theta1",
-                 'use attitude = "euler123" (with switching = true it flies through theta = ±90 deg) or '
-                 '"quaternion"; switching applies to euler123 only'),
-    "euler123": ("theta", "±90 deg", "cos theta", 'set switching = true or use attitude = "quaternion"'),
+# An initial attitude within SINGULARITY_MARGIN_DEG (deg) of its Euler singularity is rejected when the
+# model cannot leave the sequence: there the angle rates divide by ~0 (at the singularity the first step
+# is NaN). attitude kind -> how to avoid it, in this file's keys:
+_AVOID = {
+    "euler121": 'use attitude = "euler123" (with switching = true it flies through theta = ±90 deg) or '
+                '"quaternion"; switching applies to euler123 only',
+    "euler123": 'set switching = true or use attitude = "quaternion"',
 }
 
 
@@ -68,8 +67,9 @@ class Scenario:
         return self.vehicle
 
     def x0(self, model: Model) -> np.ndarray:
-        """Initial state: hover, with the [initial] states (SI units) set by name."""
-        x = model.x_hover()
+        """Initial state: at rest, level, heading north, with the [initial] states (SI units) set by name
+        (unchecked here: the loader refuses a start at a singularity with a message naming the key)."""
+        x = model.layout.pack()
         for name, value in self.initial.items():
             if name not in model.state_names:
                 raise ProblemError(f"{self.path}: key 'initial.{name}': expected a state name, one of "
@@ -195,13 +195,14 @@ def _check_inputs(fail, scenario: Scenario, model: Model) -> None:
 def _check_initial_attitude(fail, scenario: Scenario, model: Model, x0: np.ndarray) -> None:
     """Reject an initial attitude within SINGULARITY_MARGIN_DEG of the Euler singularity of a model
     that cannot leave it: Euler-121 (never switches), or Euler-123 with switching = false."""
-    if model.attitude not in _SINGULAR or (model.attitude == "euler123" and scenario.switching):
+    kind = model.attitude_kind
+    att = x0[model.layout.attitude]
+    if (kind.singularity is None or (kind.alternate and scenario.switching)
+            or not kind.near_singularity(att, SINGULARITY_MARGIN_DEG)):
         return
-    angle, where, divisor, fix = _SINGULAR[model.attitude]
-    margin = float(rotations.singularity_margin(model.attitude_dcm(x0), model.attitude[-3:]))
-    if margin < math.sin(math.radians(SINGULARITY_MARGIN_DEG)):
-        value = math.degrees(x0[model.state_names.index(angle)])
-        raise fail(f"initial.{angle}" if angle in scenario.initial else "attitude",
-                   f"an initial attitude at least {SINGULARITY_MARGIN_DEG:g} deg from the {model.attitude} "
-                   f"singularity ({angle} = {where}: the angle rates divide by {divisor})",
-                   f"{angle} = {value:.3g} deg with switching = {str(scenario.switching).lower()}; {fix}")
+    angle, where, divisor = kind.singularity.angle, kind.singularity.where, kind.singularity.divisor
+    value = math.degrees(att[kind.state_names.index(angle)])
+    raise fail(f"initial.{angle}" if angle in scenario.initial else "attitude",
+               f"an initial attitude at least {SINGULARITY_MARGIN_DEG:g} deg from the {kind.name} "
+               f"singularity ({angle} = {where}: the angle rates divide by {divisor})",
+               f"{angle} = {value:.3g} deg with switching = {str(scenario.switching).lower()}; {_AVOID[kind.name]}")

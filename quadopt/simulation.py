@@ -20,10 +20,12 @@ import casadi as ca
 import numpy as np
 
 from . import rotations
+from .attitude import EULER, SINGULARITY_MARGIN_DEG, attitude_kind
 from .dynamics import Model, build_model
 from .errors import QuadoptError
 from .fileio import atomic_write
 from .integrators import discretise
+from .state_layout import layout_of_names
 
 # Switch 123 -> 121 when |theta| exceeds 75°, back below 60°: the 121 sequence is far from its own
 # singularity in between (|sin theta1| >= |cos psi sin theta| ... >= 0.87 there, DESIGN §2).
@@ -55,14 +57,17 @@ class Trajectory:
         return self.x[:, :3]
 
     def quaternions(self) -> np.ndarray:
-        """Attitude of every sample as a unit quaternion (body -> inertial, scalar first), (K+1, 4)."""
-        if "qw" in self.state_names:
-            return self.x[:, 6:10]
+        """Attitude of every sample as a quaternion (body -> inertial, scalar first), (K+1, 4); unit
+        for Euler samples, the state itself for quaternion models."""
+        layout = layout_of_names(self.state_names)
+        att = self.x[:, layout.attitude]
+        if not layout.kind.sequence:
+            return att
+        sequence = self.sequence if self.sequence.size else np.full(len(self.t), layout.kind.sequence)
         out = np.empty((len(self.t), 4))
-        for seq in ("123", "121"):
-            rows = self.sequence == seq
-            if rows.any():
-                out[rows] = _attitude_map(f"euler{seq}_to_quat", rows.sum())(self.x[rows, 6:9].T).T
+        for seq in np.unique(sequence):  # a switching flight holds 123 and 121 samples
+            rows = sequence == seq
+            out[rows] = _attitude_map(EULER[seq].name, rows.sum())(att[rows].T).T
         return out
 
     def dcm(self) -> np.ndarray:
@@ -97,9 +102,8 @@ class Trajectory:
         return path
 
 
-_ATTITUDE_CONVERSIONS = {
-    "euler123_to_quat": (3, lambda a: rotations.dcm_to_quat(rotations.euler123_to_dcm(a))),
-    "euler121_to_quat": (3, lambda a: rotations.dcm_to_quat(rotations.euler121_to_dcm(a))),
+_CONVERSIONS = {  # name -> (input size, conversion): Euler kinds to quaternions, and two of quaternions
+    **{k.name: (3, k.to_quaternion) for k in EULER.values()},
     "quat_to_dcm": (4, lambda q: ca.vec(rotations.quat_to_dcm(q))),
     "quat_to_euler123": (4, rotations.quat_to_euler123),
 }
@@ -107,32 +111,34 @@ _ATTITUDE_CONVERSIONS = {
 
 @functools.lru_cache(maxsize=32)
 def _attitude_map(name: str, n: int) -> ca.Function:
-    """A rotations conversion as a casadi Function mapped over n samples (columns)."""
-    size, convert = _ATTITUDE_CONVERSIONS[name]
+    """A conversion of _CONVERSIONS as a casadi Function mapped over n samples (columns)."""
+    size, convert = _CONVERSIONS[name]
     a = ca.SX.sym("a", size)
     return ca.Function(name, [a], [convert(a)]).map(n)
 
 
 def _switching_step(model: Model, method: str, substeps: int) -> ca.Function:
-    """One step of the Euler model with 123/121 switching: z = [x; flag] (flag 0: 123, 1: 121)."""
-    vehicle = model.vehicle
-    F123 = discretise(model.f, method, substeps)
-    F121 = discretise(build_model(vehicle, "euler121", model.inputs).f, method, substeps)
+    """One step of an Euler model that switches to its alternate sequence (123 -> 121) near its
+    singularity and back once safely away: z = [x; flag] (flag 0: own sequence, 1: alternate)."""
+    own = model.attitude_kind
+    alt = attitude_kind(own.alternate)
+    att_slice = model.layout.attitude
+    F_own = discretise(model.f, method, substeps)
+    F_alt = discretise(build_model(model.vehicle, alt, model.inputs).f, method, substeps)
     z = ca.SX.sym("z", model.nx + 1)
     u = ca.SX.sym("u", model.nu)
     h = ca.SX.sym("h")
     x, flag = z[:model.nx], z[model.nx]
-    on_121 = flag > 0.5
-    x_next = ca.if_else(on_121, F121(x, u, h), F123(x, u, h))
-    att = x_next[6:9]
-    R = ca.if_else(on_121, rotations.euler121_to_dcm(att), rotations.euler123_to_dcm(att))
-    margin_123 = rotations.singularity_margin(R, "123")
-    go_121 = ca.logic_and(ca.logic_not(on_121), margin_123 < SWITCH_TO_121_MARGIN)
-    go_123 = ca.logic_and(on_121, margin_123 > SWITCH_TO_123_MARGIN)
-    att_next = ca.if_else(go_121, rotations.dcm_to_euler121(R),
-                          ca.if_else(go_123, rotations.dcm_to_euler123(R), att))
-    flag_next = ca.if_else(go_121, 1, ca.if_else(go_123, 0, flag))
-    z_next = ca.vertcat(x_next[:6], att_next, x_next[9:], flag_next)
+    on_alt = flag > 0.5
+    x_next = ca.if_else(on_alt, F_alt(x, u, h), F_own(x, u, h))
+    att = x_next[att_slice]
+    R = ca.if_else(on_alt, alt.dcm(att), own.dcm(att))
+    margin = rotations.singularity_margin(R, own.sequence)
+    go_alt = ca.logic_and(ca.logic_not(on_alt), margin < SWITCH_TO_121_MARGIN)
+    go_own = ca.logic_and(on_alt, margin > SWITCH_TO_123_MARGIN)
+    att_next = ca.if_else(go_alt, alt.from_dcm(R), ca.if_else(go_own, own.from_dcm(R), att))
+    flag_next = ca.if_else(go_alt, 1, ca.if_else(go_own, 0, flag))
+    z_next = ca.vertcat(x_next[:att_slice.start], att_next, x_next[att_slice.stop:], flag_next)
     return ca.Function("switching_step", [z, u, h], [z_next], ["x", "u", "h"], ["x_next"])
 
 
@@ -151,6 +157,8 @@ def simulate(model: Model, x0, duration_s: float | None, step_s, inputs=None, fe
     reference: an array (K, nr), row k passed as `r` to the feedback at step k (for example a
         reference state and input, or a time-varying gain, flattened).
     switching: for Euler-123 models, switch to the 121 sequence near theta = ±90° (seed §2.1).
+        A start within SINGULARITY_MARGIN_DEG (1 deg) of a singularity the model cannot leave
+        (euler121, or euler123 without switching) raises QuadoptError: the first step would be NaN.
     compiled: run the whole loop (steps, switching, feedback) as compiled C through the
         quadopt.codegen cache; False, or no C compiler (warned once), runs it in the casadi VM with
         identical results.
@@ -163,35 +171,52 @@ def simulate(model: Model, x0, duration_s: float | None, step_s, inputs=None, fe
     t = np.concatenate([[0.0], np.cumsum(steps)])
     u_seq = _input_schedule(model, inputs, t[:-1])
 
-    use_switching = switching and model.attitude == "euler123"
+    kind = model.attitude_kind
+    use_switching = switching and kind.alternate is not None
+    if not use_switching:
+        _refuse_singular_start(model, x0)
     ref = np.zeros((n_steps, 0)) if reference is None else np.asarray(reference, float).reshape(n_steps, -1)
     if (feedback is not None and feedback.n_in() == 3) != (ref.shape[1] > 0):
         raise QuadoptError("a reference needs a feedback (x, t, r) -> u, and such a feedback needs a reference")
     loop = _rollout(model, method, substeps, n_steps, use_switching, feedback, ref.shape[1], compiled)
-    z0 = _switching_start(x0) if use_switching else x0
+    z0 = _switching_start(model, x0) if use_switching else x0
     z_all, u_all = loop(z0, u_seq.T, t[:-1], steps[None, :], ref.T)
     z_all = np.hstack([z0[:, None], z_all.full()]).T
     if use_switching:
-        sequence = np.where(z_all[:, -1] > 0.5, "121", "123")
+        sequence = np.where(z_all[:, -1] > 0.5, attitude_kind(kind.alternate).sequence, kind.sequence)
         x_all = z_all[:, :-1]
     else:
-        default = {"euler123": "123", "euler121": "121"}.get(model.attitude, "")
-        sequence = np.full(n_steps + 1, default)
+        sequence = np.full(n_steps + 1, kind.sequence)
         x_all = z_all
     return Trajectory(t=t, x=x_all, u=u_all.full().T, state_names=model.state_names,
                       input_names=model.input_names, sequence=sequence)
 
 
-def _switching_start(x0: np.ndarray) -> np.ndarray:
-    """[x0; flag] for the switching loop: a start already inside the 121 band (|theta| > 75 deg)
-    begins in 121 angles, as the loop would after one step, so no step is taken near the 123
-    singularity."""
-    R = np.asarray(rotations.euler123_to_dcm(x0[6:9]), float)
-    if float(rotations.singularity_margin(R, "123")) >= SWITCH_TO_121_MARGIN:
+def _switching_start(model: Model, x0: np.ndarray) -> np.ndarray:
+    """[x0; flag] for the switching loop: a start already inside the alternate band (|theta| > 75 deg)
+    begins in the alternate (121) angles, as the loop would after one step, so no step is taken near
+    the own (123) singularity."""
+    own, att = model.attitude_kind, model.layout.attitude
+    if float(own.singularity_margin(x0[att])) >= SWITCH_TO_121_MARGIN:
         return np.append(x0, 0.0)
     z0 = np.append(x0, 1.0)
-    z0[6:9] = np.asarray(rotations.dcm_to_euler121(R), float).ravel()
+    z0[att] = np.asarray(attitude_kind(own.alternate).from_dcm(own.dcm(x0[att])), float).ravel()
     return z0
+
+
+def _refuse_singular_start(model: Model, x0: np.ndarray) -> None:
+    """QuadoptError for a start within SINGULARITY_MARGIN_DEG of a singularity the loop cannot leave."""
+    kind = model.attitude_kind
+    att = x0[model.layout.attitude]
+    if kind.singularity is None or not kind.near_singularity(att, SINGULARITY_MARGIN_DEG):
+        return
+    s = kind.singularity
+    value = math.degrees(att[kind.state_names.index(s.angle)])
+    leave = " (or simulate with switching=True)" if kind.alternate else ""
+    raise QuadoptError(
+        f"x0: {s.angle} = {value:.3g} deg is within {SINGULARITY_MARGIN_DEG:g} deg of the {kind.name} singularity "
+        f"({s.angle} = {s.where}: the angle rates divide by {s.divisor}), where the simulation returns NaN; "
+        f"start away from it, or {s.avoid}{leave}")
 
 
 _ROLLOUTS: collections.OrderedDict = collections.OrderedDict()  # small LRU of built loops

@@ -16,6 +16,7 @@ import numpy as np
 
 from . import datafiles
 from .errors import VehicleError
+from .propulsion import mixer_matrix, rpm_max, thrust_coeff_N_per_rpm2
 
 SCHEMA_VERSION = 1
 SPINS = ("ccw", "cw")  # seen from above; ccw rotors push the body's yaw along +z (down)
@@ -233,8 +234,6 @@ def _inertia(v, fail) -> np.ndarray:
 
 
 def _check_controllable(vehicle: Vehicle, fail) -> None:
-    from .propulsion import mixer_matrix  # local: propulsion depends on vehicle
-
     if np.linalg.matrix_rank(mixer_matrix(vehicle)) < 4:
         raise fail("rotors", "a rotor geometry that can produce thrust and all three moments (mixer of rank 4)")
 
@@ -243,8 +242,6 @@ def _check_pwm_map(vehicle: Vehicle, fail) -> None:
     """The linear rpm-pwm map must rise from `rpm_at_pwm_min` at pwm_min to the rpm of
     `thrust_max_N` (eq. 2.38) at pwm_max, and the thrust range must lie inside it, so that every
     thrust the allocation may command has a pulse width in [pwm_min_us, pwm_max_us]."""
-    from .propulsion import rpm_max, thrust_coeff_N_per_rpm2  # local: propulsion depends on vehicle
-
     top = rpm_max(vehicle)
     if vehicle.rpm_at_pwm_min >= top:
         raise fail("motor.rpm_at_pwm_min",

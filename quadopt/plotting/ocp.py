@@ -14,6 +14,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from ..fileio import save_figure as _save_atomic  # noqa: E402
+from ..state_layout import state_layout  # noqa: E402
 
 
 def _save(fig, path: Path, keep_open: bool) -> Path:
@@ -88,10 +89,10 @@ def plot_path(sol):
 
 
 def plot_states(sol):
-    groups = [("position (m)", slice(0, 3)), ("body velocity (m/s)", slice(3, 6))]
-    n_att = 4 if sol.attitude == "quaternion" else 3
-    groups += [("attitude" + ("" if n_att == 4 else " (rad)"), slice(6, 6 + n_att)),
-               ("body rates (rad/s)", slice(6 + n_att, 9 + n_att))]
+    layout = state_layout(sol.attitude)
+    unit = f" ({layout.kind.unit})" if layout.kind.unit else ""
+    groups = [("position (m)", layout.position), ("body velocity (m/s)", layout.velocity),
+              ("attitude" + unit, layout.attitude), ("body rates (rad/s)", layout.rates)]
     fig, axes = plt.subplots(len(groups), 1, figsize=(8, 9), sharex=True)
     for ax, (label, sl) in zip(axes, groups):
         for i in range(sl.start, sl.stop):
