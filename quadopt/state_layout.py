@@ -2,7 +2,7 @@
 
 Position (m, NED), body velocity (m/s, body FRD), the attitude states of a kind (`quadopt.attitude`)
 and the body rates (rad/s, body FRD), in this order for every model. Code asks a layout for the slice
-of a group by name instead of writing 6:9 or 10:13.
+of a group by name instead of writing literal index ranges.
 """
 
 from __future__ import annotations
