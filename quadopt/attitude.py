@@ -50,8 +50,9 @@ class Singularity:
 
 class AttitudeKind:
     """Interface of an attitude parametrisation (see the module docstring). Subclasses set `name`,
-    `state_names`, `sequence` (the Euler sequence, "" for none), `unit`, `singularity` (or None) and
-    `alternate` (the kind a simulation may switch to near the singularity, or None)."""
+    `state_names`, `sequence` (the Euler sequence, "" for none), `unit`, `singularity` (or None),
+    `alternate` (the kind a simulation may switch to near the singularity, or None) and `unit_norm`
+    (True when the states live on the unit sphere: a discrete step should be renormalised)."""
 
     name: str
     state_names: tuple[str, ...]
@@ -59,6 +60,7 @@ class AttitudeKind:
     unit: str
     singularity: Singularity | None
     alternate: str | None
+    unit_norm: bool
 
     @property
     def size(self) -> int:
@@ -132,6 +134,7 @@ class EulerAngles(AttitudeKind):
     singularity: Singularity
     alternate: str | None = None
     unit: str = "rad"
+    unit_norm: bool = False
 
     def dcm(self, att):
         return _EULER_MAPS[self.sequence][0](att)
@@ -163,6 +166,7 @@ class Quaternion(AttitudeKind):
     unit: str = ""
     singularity: None = None
     alternate: None = None
+    unit_norm: bool = True
 
     def dcm(self, att):
         return rotations.quat_to_dcm(att)
@@ -203,7 +207,7 @@ class Quaternion(AttitudeKind):
 
 EULER123 = EulerAngles(
     "euler123", "123", ("phi", "theta", "psi"),
-    Singularity("theta", "±90 deg", "cos theta", "switch to the 121 sequence near it, or use the quaternion"),
+    Singularity("theta", "±90 deg", "cos theta", "use 123 <-> 121 switching (switching=True) or the quaternion"),
     alternate="euler121")
 EULER121 = EulerAngles(
     "euler121", "121", ("phi1", "theta1", "psi1"),

@@ -212,11 +212,10 @@ def _refuse_singular_start(model: Model, x0: np.ndarray) -> None:
         return
     s = kind.singularity
     value = math.degrees(att[kind.state_names.index(s.angle)])
-    leave = " (or simulate with switching=True)" if kind.alternate else ""
     raise QuadoptError(
         f"x0: {s.angle} = {value:.3g} deg is within {SINGULARITY_MARGIN_DEG:g} deg of the {kind.name} singularity "
-        f"({s.angle} = {s.where}: the angle rates divide by {s.divisor}), where the simulation returns NaN; "
-        f"start away from it, or {s.avoid}{leave}")
+        f"({s.angle} = {s.where}: the angle rates divide by {s.divisor}, NaN at the singularity itself); "
+        f"start away from it, or {s.avoid}")
 
 
 _ROLLOUTS: collections.OrderedDict = collections.OrderedDict()  # small LRU of built loops
