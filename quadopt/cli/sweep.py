@@ -1,0 +1,40 @@
+"""`quadopt sweep SWEEP.toml [--scheduler ADDRESS] [--workers N] [--out DIR]`: run a design sweep or
+Monte-Carlo study on Dask (quadopt.sweep); thin: parse, load, call, report."""
+
+from __future__ import annotations
+
+import sys
+
+from ..errors import QuadoptError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sweep", help="run a parameter sweep on Dask (local cluster by default)")
+    p.add_argument("sweep", help="sweep file (see problems/sweeps/)")
+    p.add_argument("--scheduler", default=None,
+                   help="an existing Dask scheduler, tcp://host:8786 or tls://... (Dask's own configuration "
+                        "and security settings apply); default: a local cluster on 127.0.0.1")
+    p.add_argument("--workers", type=int, default=None, help="local cluster: worker processes (default: one per core)")
+    p.add_argument("--out", default=None, help="output folder (default: results/sweep/NAME); a rerun resumes it")
+    p.set_defaults(handler=_sweep)
+
+
+def _sweep(args) -> int:
+    try:
+        import dask.distributed  # noqa: F401
+        import pandas  # noqa: F401
+    except ImportError:
+        from ..sweep import EXTRA_HINT
+        raise QuadoptError(EXTRA_HINT) from None
+    from ..fileio import output_dir
+    from ..sweep import load_sweep, run
+    if args.workers is not None and args.workers < 1:
+        raise QuadoptError(f"--workers: expected an integer >= 1, got {args.workers}")
+    if args.workers is not None and args.scheduler is not None:
+        raise QuadoptError("--workers sizes the local cluster; an external --scheduler has its own workers")
+    sweep = load_sweep(args.sweep)  # every sample validated before any task starts
+    out = output_dir(args.out or f"results/sweep/{sweep.name}")
+    table = run(sweep, out=out, scheduler=args.scheduler, workers=args.workers, progress_stream=sys.stderr)
+    bad = int((table["status"] != "solved").sum()) if len(table) else 0
+    print(f"{len(table)} rows, {bad} not solved; {out}")
+    return 1 if bad else 0
