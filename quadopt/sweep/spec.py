@@ -96,7 +96,7 @@ def _flatten(table: dict, prefix: str = "") -> dict:
     out = {}
     for k, v in table.items():
         name = f"{prefix}{k}"
-        if isinstance(v, dict) and not (set(v) & set(_DISTRIBUTIONS)):
+        if isinstance(v, dict) and name not in overlay.PARAMETERS:  # a known name ends the path
             out.update(_flatten(v, f"{name}."))
         else:
             out[name] = v
