@@ -10,7 +10,7 @@ import sys
 
 from ..errors import QuadoptError
 
-BENCH_MODULES = ("quadopt.bench_codegen", "quadopt.bench_ocp", "quadopt.bench_waypoints")
+BENCH_MODULES = ("quadopt.bench_codegen", "quadopt.bench_ocp", "quadopt.bench_waypoints", "quadopt.bench_sweep")
 
 
 def registry() -> dict:

@@ -10,7 +10,7 @@ from ..errors import QuadoptError
 
 def register(sub) -> None:
     p = sub.add_parser("sweep", help="run a parameter sweep on Dask (local cluster by default)")
-    p.add_argument("sweep", help="sweep file (see problems/sweeps/)")
+    p.add_argument("sweep", help="sweep file, or the name of one in problems/sweeps/")
     p.add_argument("--scheduler", default=None,
                    help="an existing Dask scheduler, tcp://host:8786 or tls://... (Dask's own configuration "
                         "and security settings apply); default: a local cluster on 127.0.0.1")

@@ -35,7 +35,7 @@ import numpy as np
 
 from .. import datafiles
 from ..errors import QuadoptError
-from ..ocp.spec import resolve_problem_path
+from ..ocp.spec import problems_dirs, resolve_problem_path
 from ..vehicle import resolve_vehicle_path
 from . import overlay
 
@@ -103,11 +103,14 @@ def _flatten(table: dict, prefix: str = "") -> dict:
     return out
 
 
+def resolve_sweep_path(name_or_path: str | Path) -> Path:
+    """A sweep file, or a name looked up in the `sweeps/` folder of every problem folder."""
+    return datafiles.resolve(name_or_path, [d / "sweeps" for d in problems_dirs()], "sweep", SweepError)
+
+
 def load_sweep(path: str | Path) -> Sweep:
-    """Read and validate a sweep file (SweepError naming the file and key on any mistake)."""
-    path = Path(path)
-    if not path.is_file():
-        raise SweepError(f"{path}: sweep file not found")
+    """Read and validate a sweep file or named sweep (SweepError naming the file and key on any mistake)."""
+    path = resolve_sweep_path(path)
     data = datafiles.read_toml(path, SweepError)
     return parse_sweep(data, path)
 
