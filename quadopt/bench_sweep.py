@@ -3,7 +3,7 @@
 - `sweep`: the 20-point grid of problems/sweeps/hop-mass-tw.toml (hop, N = 30, mass x
   thrust-to-weight) on a loopback LocalCluster with 1 and then 2 worker processes, in this run;
   throughput in solves per minute (from the first submission to the last row stored; the cluster's
-  start is reported apart), the 2/1 ratio, and the per-task overhead against the same 20 tasks
+  start, with each worker's first import of casadi and quadopt.ocp, is reported apart), the 2/1 ratio, and the per-task overhead against the same 20 tasks
   solved directly in this process, one after the other (build + solve, no Dask, no files).
 - `sweep-warm`: the same grid on 2 workers with and without warm starts: summed IPOPT iterations and
   solve time, and whether the optima differ (a warm start may land in another local optimum).
@@ -25,6 +25,11 @@ def _sweep():
     return load_sweep(GRID)
 
 
+def _import_solver():
+    import quadopt.ocp  # noqa: F401
+    import quadopt.sweep.task  # noqa: F401
+
+
 def _timed_run(sweep, n_workers, **overrides):
     from dask.distributed import Client
     from .sweep import run
@@ -35,6 +40,7 @@ def _timed_run(sweep, n_workers, **overrides):
     t0 = time.perf_counter()
     with local_cluster(n_workers) as cluster, Client(cluster) as c:
         c.wait_for_workers(n_workers)
+        c.run(_import_solver)  # a worker's first import of casadi + quadopt.ocp belongs to its start
         start = time.perf_counter() - t0
         with tempfile.TemporaryDirectory() as out:
             t1 = time.perf_counter()

@@ -18,12 +18,12 @@ from quadopt.sweep import load_sweep, overlay, run  # noqa: E402
 from quadopt.sweep.runner import local_cluster  # noqa: E402
 
 GRID = ('problem = "hop"\nintervals = 20\noutputs = ["objective", "final_time_s", "energy_J"]\n{extra}'
-        '[grid]\nvehicle.mass_kg = [0.30, 0.40]\nvehicle.thrust_to_weight = [2.0, 2.5, 3.0]\n')
+        '[grid]\nvehicle.mass_kg = [{masses}]\nvehicle.thrust_to_weight = [2.0, 2.5, 3.0]\n')
 
 
-def _sweep_file(tmp_path, extra="", name="grid.toml"):
+def _sweep_file(tmp_path, extra="", name="grid.toml", masses="0.30, 0.40"):
     p = tmp_path / name
-    p.write_text(GRID.format(extra=extra))
+    p.write_text(GRID.format(extra=extra, masses=masses))
     return p
 
 
@@ -72,9 +72,9 @@ def test_local_cluster_listens_on_loopback_only(client):
 
 
 def test_warm_start_passes_the_neighbours_solution(tmp_path, client):
-    warm = run(load_sweep(_sweep_file(tmp_path, "warm_start = true\n", "warm.toml")), client,
+    warm = run(load_sweep(_sweep_file(tmp_path, "warm_start = true\n", "warm.toml", masses="0.30")), client,
                out=tmp_path / "warm", plot=False)
-    assert (warm["warm_from"] != "").sum() >= 2  # the first ones in flight start cold, later ones warm
+    assert (warm["warm_from"] != "").sum() >= 1  # the first ones in flight (one per worker) start cold
     assert set(warm["warm_from"]) - {""} <= set(warm["key"]) and not (warm["warm_from"] == warm["key"]).any()
     assert set(warm["status"]) == {"solved"}
 

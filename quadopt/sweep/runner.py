@@ -88,7 +88,7 @@ def run(sweep: Sweep | str | os.PathLike, client=None, *, out: str | os.PathLike
             prog.say(f"{len(pending)} tasks on {n_workers} workers ({len(rows)} already finished)"
                      + (f"; dashboard {link}" if link else "; no dashboard (install bokeh for one)"))
             warm = _WarmStart(sweep, rows) if sweep.warm_start else None
-            in_flight = 2 * n_workers if warm else len(pending)
+            in_flight = n_workers if warm else len(pending)  # warm: submit as neighbours finish
             queue = list(pending)
             futures = {}
 

@@ -28,7 +28,9 @@ def run_task(task: dict) -> dict:
         from ..ocp import build_problem
         spec, _ = overlay.materialise(task["vehicle_data"], task["vehicle_path"], task["problem_data"],
                                       task["problem_path"], task["params"])
-        prob = build_problem(spec, intervals=task["intervals"], solver=task["solver"], compiled=task["compiled"])
+        # cache=False: a worker runs many distinct problems; keeping each built one would grow without bound
+        prob = build_problem(spec, intervals=task["intervals"], solver=task["solver"], compiled=task["compiled"],
+                             cache=False)
         w0 = task.get("w0")
         sol = prob.solve() if w0 is None else prob.solve(w0)
         row["status"] = "solved" if sol.success else "failed"
