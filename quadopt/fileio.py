@@ -53,9 +53,9 @@ def save_figure(fig, path: str | os.PathLike, dpi: int = 110) -> Path:
 def output_dir(path: str | os.PathLike, option: str = "--out") -> Path:
     """Create the folder `path` (and its parents) and check it is writable; QuadoptError if not."""
     path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise QuadoptError(f"{option} {path}: expected a folder, but it is an existing file")
     try:
+        if path.exists() and not path.is_dir():
+            raise QuadoptError(f"{option} {path}: expected a folder, but it is an existing file")
         path.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise QuadoptError(f"{option} {path}: cannot create the folder ({e.strerror or e})") from None

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import datafiles, rotations
+from . import datafiles, naming, rotations
 from .dynamics import Model, build_model
 from .errors import ProblemError, QuadoptError
 from .integrators import TABLEAUS
@@ -123,6 +123,8 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
         if not ok:
             raise fail(key, f"a {'finite number' if typ is float else typ.__name__}", repr(v))
         values[key] = float(v) if typ is float else v
+    if naming.name_error(values["name"]):
+        raise fail("name", naming.name_error(values["name"]), repr(values["name"]))
     if values["schema_version"] != 1:
         raise fail("schema_version", "1", values["schema_version"])
     duration, step = values["duration_s"], values["step_s"]

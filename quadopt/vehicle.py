@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import datafiles
+from . import datafiles, naming
 from .errors import VehicleError
 
 SCHEMA_VERSION = 1
@@ -131,6 +131,8 @@ def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
     for key in ("name", "description"):
         if not isinstance(data.get(key), str) or not data[key]:
             raise fail(key, "a non-empty string")
+    if naming.name_error(data["name"]):
+        raise fail("name", naming.name_error(data["name"]))
 
     values: dict[str, object] = {}
     provenance: dict[str, str] = {}

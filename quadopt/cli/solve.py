@@ -40,22 +40,36 @@ def register(sub) -> None:
     p.set_defaults(handler=_solve)
 
     p = sub.add_parser("list", help="list the optimal-control problems")
-    p.add_argument("--json", action="store_true", help="print a JSON object name -> {description, file, model (the attitude model)}")
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON object name -> {description, file, model (the attitude model), shadows "
+                        "(files of the same name later in the search path)}; a broken file gives "
+                        "{file, error, broken: true}")
     p.set_defaults(handler=_list)
 
 
 def _list(args) -> int:
-    from ..ocp.spec import list_problems, load_problem
+    """Every problem in the search path; a broken file is reported on its own line (stderr) and
+    skipped, a name found in several folders is marked with the files it shadows."""
+    from ..errors import QuadoptError
+    from ..ocp.spec import list_problem_files, load_problem
 
-    found = {}
-    for name, path in list_problems().items():
-        spec = load_problem(path)
-        found[name] = {"description": spec.description, "file": str(path), "model": spec.model}
+    found, broken = {}, {}
+    for name, (path, *shadowed) in list_problem_files().items():
+        try:
+            spec = load_problem(path)
+        except QuadoptError as e:
+            broken[name] = {"file": str(path), "error": str(e)}
+            continue
+        found[name] = {"description": spec.description, "file": str(path), "model": spec.model,
+                       "shadows": [str(p) for p in shadowed]}
     if args.json:
-        print(json.dumps(found, indent=2))
-        return 0
-    for name, info in found.items():
-        print(f"{name:12s} {info['description']}")
+        print(json.dumps({**found, **{n: {**b, "broken": True} for n, b in broken.items()}}, indent=2))
+    else:
+        for name, info in found.items():
+            mark = f"  [{info['file']} shadows {', '.join(info['shadows'])}]" if info["shadows"] else ""
+            print(f"{name:12s} {info['description']}{mark}")
+    for name, info in broken.items():
+        print(f"warning: problem '{name}' skipped: {info['error']}", file=sys.stderr)
     return 0
 
 

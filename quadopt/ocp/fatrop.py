@@ -58,6 +58,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import ProblemError
+from ..naming import c_identifier
 from . import objectives
 from .transcription import _Scatter, step_functions
 
@@ -418,7 +419,7 @@ class FatropProblem:
         if nlp is None:
             nlp, opts["expand"] = self.stage.sx_nlp(), True
         try:
-            self.solver = ca.nlpsol(f"ocp_fatrop_{spec.name}".replace("-", "_"), "fatrop", nlp, opts)
+            self.solver = ca.nlpsol(c_identifier(f"ocp_fatrop_{spec.name}"), "fatrop", nlp, opts)
         except RuntimeError as e:
             raise ProblemError(f"{spec.path}: --solver fatrop: the NLP does not fit fatrop's stage structure "
                                f"({str(e).strip().splitlines()[-1][:300]}); use ipopt") from None

@@ -56,6 +56,7 @@ import numpy as np
 from ..dynamics import build_model
 from ..errors import ProblemError
 from ..vehicle import load_vehicle
+from ..naming import c_identifier
 from . import constraints, guess, objectives
 from .solution import Solution, max_position_error, resimulate, RESIM_SUBSTEPS
 from .spec import ProblemSpec, load_problem
@@ -142,7 +143,7 @@ class Problem:
             self.progress = _Progress(tr.layout.n_w, len(self.lbg), self.lbg, self.ubg)
             opts["iteration_callback"] = self.progress
         t0 = time.perf_counter()
-        self.solver = ca.nlpsol(f"ocp_{spec.name}".replace("-", "_"), solver, parts["nlp"], opts)
+        self.solver = ca.nlpsol(c_identifier(f"ocp_{spec.name}"), solver, parts["nlp"], opts)
         self.build_time = build_time + time.perf_counter() - t0
         self.terms = tr.objective_terms_function()
 

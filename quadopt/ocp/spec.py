@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .. import datafiles
+from .. import datafiles, naming
 from ..errors import ProblemError, QuadoptError
 
 SCHEMA_VERSION = 1
@@ -98,7 +98,7 @@ class Waypoint:
 @dataclass(frozen=True)
 class Obstacle:
     kind: str  # "sphere" | "cylinder" (vertical)
-    center_m: tuple  # sphere: (x, y, z); cylinder: (x, y) or (x, y, z) with z ignored
+    center_m: tuple  # sphere: (x, y, z); cylinder: (x, y) of its vertical axis
     radius_m: float
     margin_m: float = 0.0
 
@@ -153,6 +153,11 @@ def problems_dirs() -> list[Path]:
 def list_problems() -> dict[str, Path]:
     """Problem name -> file for every `*.toml` in the problem folders (first folder wins)."""
     return datafiles.list_named(problems_dirs())
+
+
+def list_problem_files() -> dict[str, list[Path]]:
+    """Problem name -> every file of that name in the problem folders, the one used first."""
+    return datafiles.list_all(problems_dirs())
 
 
 def resolve_problem_path(name_or_path: str | os.PathLike) -> Path:
@@ -270,6 +275,8 @@ def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
     if data.get("schema_version") != SCHEMA_VERSION:
         raise c.fail("schema_version", f"the integer {SCHEMA_VERSION}")
     name = c.string(data.get("name"), "name")
+    if naming.name_error(name):
+        raise c.fail("name", naming.name_error(name))
     description = c.string(data.get("description"), "description")
     if "vehicle" not in data:
         raise c.fail("vehicle", "a vehicle name (see `quadopt models`) or file path (missing)")
@@ -312,6 +319,7 @@ def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
                       c.number(ff.get("factor", 1.0), "time.fixed_from.factor", positive, "a positive number"))
         if fixed_from[0] == name:
             raise c.fail("time.fixed_from.problem", "another problem than this one")
+        _check_reference(c, fixed_from[0])
     if t_fixed is not None:
         t_guess = t_fixed
 
@@ -372,8 +380,11 @@ def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
         c.keys(o, _OBSTACLE, key)
         kind = c.string(o.get("kind"), f"{key}.kind", OBSTACLE_KINDS)
         n = 3 if kind == "sphere" else 2
+        what = "[x, y, z] of the centre" if kind == "sphere" else "[x, y] of the vertical axis (no z)"
         if "center_m" not in o:
-            raise c.fail(f"{key}.center_m", f"a list of {n} numbers (missing)")
+            raise c.fail(f"{key}.center_m", f"a list of {n} numbers {what} (missing)")
+        if not isinstance(o["center_m"], list) or len(o["center_m"]) != n:
+            raise c.fail(f"{key}.center_m", f"a list of {n} numbers {what}")
         obstacles.append(Obstacle(kind, c.vector(o["center_m"], f"{key}.center_m", n),
                                   c.number(o.get("radius_m"), f"{key}.radius_m", positive, "a positive number"),
                                   c.number(o.get("margin_m", 0.0), f"{key}.margin_m", lambda v: v >= 0,
@@ -424,15 +435,27 @@ def _check_states(c: _Checker, spec: ProblemSpec) -> None:
                              f"[{bounds[n][0]:.6g}, {bounds[n][1]:.6g}] (inconsistent bounds)")
 
 
+def _check_reference(c: _Checker, other: str) -> None:
+    """The problem named by time.fixed_from must exist (it is solved only when this one is built)."""
+    try:
+        resolve_problem_path(other)
+    except ProblemError as e:
+        raise c.fail("time.fixed_from.problem", f"the name of an existing problem ({e})") from None
+
+
 def _resolve_vehicle(c: _Checker, name: str, problem_path: str) -> str:
+    """The vehicle file a problem names (a relative path is read next to the problem file), loaded
+    once here so that a broken vehicle is reported against this file's `vehicle` key."""
     from ..errors import VehicleError
-    from ..vehicle import resolve_vehicle_path
+    from ..vehicle import load_vehicle, resolve_vehicle_path
     candidate = Path(name)
     if not candidate.is_absolute() and (candidate.suffix == ".toml" or os.sep in name) and problem_path != "<dict>":
         rel = Path(problem_path).parent / candidate
-        if rel.is_file():
-            return str(rel)
+        if datafiles.is_file(rel):
+            name = str(rel)
     try:
-        return str(resolve_vehicle_path(name))
+        path = str(resolve_vehicle_path(name))
+        load_vehicle(path)
     except VehicleError as e:
-        raise c.fail("vehicle", f"an existing vehicle ({e})") from None
+        raise c.fail("vehicle", f"an existing vehicle that loads ({e})") from None
+    return path

@@ -47,6 +47,7 @@ import casadi as ca
 import numpy as np
 
 from ..integrators import discretise
+from ..naming import c_identifier
 
 COMPILE_MIN_INSTRUCTIONS = 2000  # SX functions smaller than this run in the VM (compiling costs more)
 # ... and larger than this too: gcc time grows faster than linearly with source size (a whole-NLP
@@ -116,7 +117,7 @@ def step_functions(model, integrator: str, substeps: int, compiled: bool = True)
     xn = F(x, u, h)
     J = ca.jacobian(xn, z)
     H = ca.triu(ca.hessian(ca.dot(lam, xn), z)[0])
-    tag = f"{model.vehicle.name}_{model.attitude}_{model.inputs}_{integrator}{substeps}".replace("-", "_")
+    tag = c_identifier(f"{model.vehicle.name}_{model.attitude}_{model.inputs}_{integrator}{substeps}")
     fns = {
         "step": ca.Function(f"ocp_step_{tag}", [x, u, h], [xn], ["x", "u", "h"], ["x_next"]),
         "jac": ca.Function(f"ocp_step_jac_{tag}", [x, u, h], [xn, ca.vertcat(*J.nonzeros())],

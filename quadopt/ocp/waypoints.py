@@ -58,6 +58,7 @@ from .. import rotations
 from ..dynamics import build_model
 from ..errors import ProblemError
 from ..vehicle import load_vehicle
+from ..naming import c_identifier
 from . import constraints, objectives
 from .pointmass import PointMassResult, allocate_nodes, solve_point_mass
 from .solution import Solution, max_position_error, resimulate
@@ -312,7 +313,7 @@ class WaypointProblem:
         if progress:
             self.progress = _Progress(tr.layout.n_w, len(self.lbg), self.lbg, self.ubg)
             opts["iteration_callback"] = self.progress
-        self.solver = ca.nlpsol(f"ocp_wp_{spec.name}".replace("-", "_"), "ipopt", parts["nlp"], opts)
+        self.solver = ca.nlpsol(c_identifier(f"ocp_wp_{spec.name}"), "ipopt", parts["nlp"], opts)
         self.build_time = time.perf_counter() - t0
 
     def pack(self, X: np.ndarray, U: np.ndarray, dt: np.ndarray) -> np.ndarray:
