@@ -22,11 +22,23 @@ from .attitude import SINGULARITY_MARGIN_DEG
 from .dynamics import Model, build_model
 from .errors import ProblemError, QuadoptError
 from .integrators import TABLEAUS
+from .schema import Checker, Field
 from .vehicle import load_vehicle
 
-_REQUIRED = {"schema_version": int, "name": str, "description": str, "vehicle": str, "attitude": str,
-             "inputs": str, "duration_s": float, "step_s": float, "method": str}
-_OPTIONAL = {"substeps": int, "switching": bool, "initial": dict, "schedule": list}
+SCHEMA_VERSION = 1
+_FIELDS = (
+    Field("schema_version", "integer", what=f"the integer {SCHEMA_VERSION}"),
+    Field("name", "string"), Field("description", "string"),
+    Field("vehicle", "string", what="a vehicle name (see `quadopt models`) or file path"),
+    Field("attitude", "string"), Field("inputs", "string"),
+    Field("duration_s", "number", unit="s", lo=0, lo_open=True),
+    Field("step_s", "number", unit="s", lo=0, lo_open=True),
+    Field("method", "string", choices=tuple(TABLEAUS), what=f"an integration method, one of {', '.join(TABLEAUS)}"),
+    Field("substeps", "integer", default=1, lo=1),
+    Field("switching", "bool", default=True),
+    Field("initial", "table", default={}, what="a table of states by name (SI units)"),
+    Field("schedule", "array", default=[], what="an array of tables [[schedule]] with from_s and u"),
+)
 
 # An initial attitude within SINGULARITY_MARGIN_DEG (deg) of its Euler singularity is rejected when the
 # model cannot leave the sequence: there the angle rates divide by ~0 (at the singularity the first step
@@ -105,46 +117,23 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     p = datafiles.resolve(name_or_path, scenario_dirs(), "scenario", ProblemError)
     data = datafiles.read_toml(p, ProblemError)
 
-    def fail(key, expected, got=None):
-        return ProblemError(f"{p}: key '{key}': expected {expected}" + ("" if got is None else f", got {got}"))
-
-    for key in data:
-        if key not in _REQUIRED and key not in _OPTIONAL:
-            raise fail(key, f"one of {sorted({**_REQUIRED, **_OPTIONAL})} (unknown key)")
-    values = {}
-    for key, typ in {**_REQUIRED, **_OPTIONAL}.items():
-        if key not in data:
-            if key in _REQUIRED:
-                raise fail(key, f"a {typ.__name__} (missing key)")
-            continue
-        v = data[key]
-        ok = _is_number(v) if typ is float else (
-            isinstance(v, typ) and not (typ is int and isinstance(v, bool)))
-        if not ok:
-            raise fail(key, f"a {'finite number' if typ is float else typ.__name__}", repr(v))
-        values[key] = float(v) if typ is float else v
-    if naming.name_error(values["name"]):
-        raise fail("name", naming.name_error(values["name"]), repr(values["name"]))
-    if values["schema_version"] != 1:
-        raise fail("schema_version", "1", values["schema_version"])
+    c = Checker(str(p), ProblemError)
+    fail = c.fail
+    values = c.table(data, _FIELDS)
+    c.check(naming.name_error(values["name"]) is None, "name", naming.name_error(values["name"]), repr(values["name"]))
+    c.check(values["schema_version"] == SCHEMA_VERSION, "schema_version", f"the integer {SCHEMA_VERSION}",
+            values["schema_version"])
     duration, step = values["duration_s"], values["step_s"]
-    for key in ("duration_s", "step_s"):
-        if values[key] <= 0:
-            raise fail(key, "a positive number of seconds", values[key])
     n_steps = round(duration / step)
     if n_steps < 1 or not math.isclose(n_steps * step, duration, rel_tol=1e-9, abs_tol=1e-12):
         raise fail("step_s", f"a whole number of steps in duration_s = {duration} s "
                              f"(e.g. {duration / max(n_steps, 1):.6g} s)", f"{step} s")
-    if values["method"] not in TABLEAUS:
-        raise fail("method", f"an integration method, one of {', '.join(TABLEAUS)}", repr(values["method"]))
-    if values.get("substeps", 1) < 1:
-        raise fail("substeps", "an integer >= 1", values["substeps"])
-    initial = values.get("initial", {})
+    initial = values["initial"]
     for k, v in initial.items():
         if not _is_number(v):
             raise fail(f"initial.{k}", "a finite number", repr(v))
     schedule = []
-    for i, entry in enumerate(values.get("schedule", [])):
+    for i, entry in enumerate(values["schedule"]):
         if not isinstance(entry, dict) or set(entry) != {"from_s", "u"}:
             raise fail(f"schedule[{i}]", "a table with exactly 'from_s' (s) and 'u' (list of inputs)",
                        sorted(entry) if isinstance(entry, dict) else repr(entry))
@@ -160,7 +149,7 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     scenario = Scenario(
         name=values["name"], description=values["description"], path=str(p), vehicle=values["vehicle"],
         attitude=values["attitude"], inputs=values["inputs"], duration_s=duration, step_s=step,
-        method=values["method"], substeps=values.get("substeps", 1), switching=values.get("switching", True),
+        method=values["method"], substeps=values["substeps"], switching=values["switching"],
         initial=dict(initial), schedule=tuple(schedule))
     try:  # surface unknown vehicle / attitude / input kinds as errors naming this file
         model = scenario.model()

@@ -7,7 +7,6 @@ key name (SI unless the suffix says `_in`, `_us` or `_deg`). The body frame is f
 
 from __future__ import annotations
 
-import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,37 +16,44 @@ import numpy as np
 from . import datafiles, naming
 from .errors import VehicleError
 from .propulsion import mixer_matrix, rpm_max, thrust_coeff_N_per_rpm2
+from .schema import Checker, Field
 
 SCHEMA_VERSION = 1
 SPINS = ("ccw", "cw")  # seen from above; ccw rotors push the body's yaw along +z (down)
 
-# section -> key -> (kind, check, expectation). kind "scalar" | "vector3".
-_POSITIVE = (lambda v: v > 0, "a positive number")
-_NONNEG = (lambda v: v >= 0, "a number >= 0")
-_FRACTION = (lambda v: 0 < v <= 1, "a number in (0, 1]")
+def _positive(key, unit):
+    return Field(key, "number", unit=unit, lo=0, lo_open=True)
+
+
+def _nonneg(key, unit):
+    return Field(key, "number", unit=unit, lo=0)
+
+
+# section -> the quantities in it; each is written { value = ..., source|assumption = "..." }
 _QUANTITIES = {
-    "body": {
-        "mass_kg": ("scalar", *_POSITIVE),
-        "inertia_kg_m2": ("inertia", None, "3 diagonal entries or a 3x3 symmetric positive-definite matrix"),
-        "gravity_m_s2": ("scalar", *_POSITIVE),
-    },
-    "propeller": {
-        "diameter_in": ("scalar", *_POSITIVE),
-        "pitch_in": ("scalar", *_POSITIVE),
-    },
-    "motor": {
-        "thrust_max_N": ("scalar", *_POSITIVE),
-        "thrust_min_N": ("scalar", *_NONNEG),
-        "torque_to_thrust_m": ("scalar", *_POSITIVE),
-        "pwm_min_us": ("scalar", *_POSITIVE),
-        "pwm_max_us": ("scalar", *_POSITIVE),
-        "rpm_at_pwm_min": ("scalar", *_NONNEG),
-        "electrical_efficiency": ("scalar", *_FRACTION),
-    },
+    "body": (
+        _positive("mass_kg", "kg"),
+        Field("inertia_kg_m2", "array", unit="kg m^2, body frame",
+              what="3 diagonal entries or a 3x3 symmetric positive-definite matrix"),
+        _positive("gravity_m_s2", "m/s^2"),
+    ),
+    "propeller": (_positive("diameter_in", "in"), _positive("pitch_in", "in")),
+    "motor": (
+        _positive("thrust_max_N", "N"), _nonneg("thrust_min_N", "N"), _positive("torque_to_thrust_m", "m"),
+        _positive("pwm_min_us", "us"), _positive("pwm_max_us", "us"), _nonneg("rpm_at_pwm_min", "rpm"),
+        Field("electrical_efficiency", "number", default=1.0, lo=0, lo_open=True, hi=1),
+    ),
 }
-_OPTIONAL = {("motor", "electrical_efficiency")}
-_TOP_KEYS = {"schema_version", "name", "description", "rotors", *_QUANTITIES}
-_ROTOR_KEYS = {"position_m", "spin", "source"}
+_TOP = (
+    Field("schema_version", "integer", what=f"the integer {SCHEMA_VERSION}"),
+    Field("name", "string"), Field("description", "string"),
+)
+_ROTOR = (
+    Field("position_m", "vector", length=3, what="a list of 3 numbers [x, y, z] in metres, body frame FRD"),
+    Field("spin", "string", choices=SPINS, what=f"one of {list(SPINS)} (seen from above)"),
+    Field("source", "string", what="a string saying where the geometry comes from"),
+)
+_PROVENANCE_KEYS = {"value", "source", "assumption"}
 
 
 @dataclass(frozen=True)
@@ -120,55 +126,38 @@ def load_vehicle(name_or_path: str | os.PathLike) -> Vehicle:
 
 def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
     """Validate a parsed vehicle table (see module docstring for the format)."""
-
-    def fail(key: str, expected: str) -> VehicleError:
-        return VehicleError(f"{path}: key '{key}': expected {expected}")
-
-    for key in data:
-        if key not in _TOP_KEYS:
-            raise fail(key, f"one of {sorted(_TOP_KEYS)} (unknown key)")
-    if data.get("schema_version") != SCHEMA_VERSION:
-        raise fail("schema_version", f"the integer {SCHEMA_VERSION}")
-    for key in ("name", "description"):
-        if not isinstance(data.get(key), str) or not data[key]:
-            raise fail(key, "a non-empty string")
-    if naming.name_error(data["name"]):
-        raise fail("name", naming.name_error(data["name"]))
+    c = Checker(path, VehicleError)
+    fail = c.fail
+    top = c.table(data, _TOP, extra=("rotors", *_QUANTITIES))
+    c.check(top["schema_version"] == SCHEMA_VERSION, "schema_version", f"the integer {SCHEMA_VERSION}",
+            top["schema_version"])
+    c.check(naming.name_error(top["name"]) is None, "name", naming.name_error(top["name"]), repr(top["name"]))
 
     values: dict[str, object] = {}
     provenance: dict[str, str] = {}
-    for section, spec in _QUANTITIES.items():
-        table = data.get(section)
-        if not isinstance(table, dict):
-            raise fail(section, "a table [" + section + "]")
-        for key in table:
-            if key not in spec:
-                raise fail(f"{section}.{key}", f"one of {sorted(spec)} (unknown key)")
-        for key, (kind, check, expectation) in spec.items():
-            full = f"{section}.{key}"
-            if key not in table:
-                if (section, key) in _OPTIONAL:
-                    continue
-                raise fail(full, f"{expectation} (missing key)")
-            entry = table[key]
+    for section, fields in _QUANTITIES.items():
+        if section not in data:
+            raise fail(section, f"a table [{section}] (missing key)")
+        table = c.keys(data[section], {f.key for f in fields}, section)
+        for f in fields:
+            full = f"{section}.{f.key}"
+            if f.key not in table:
+                values[f.key] = c.value(table, f, section)  # the default, or "missing key"
+                continue
+            entry = table[f.key]
             if not isinstance(entry, dict) or "value" not in entry:
                 raise fail(full, "a table { value = ..., source = \"...\" } or { value = ..., assumption = \"...\" }")
-            extra = set(entry) - {"value", "source", "assumption"}
+            extra = set(entry) - _PROVENANCE_KEYS
             if extra:
                 raise fail(f"{full}.{sorted(extra)[0]}", "only 'value', 'source' and 'assumption' (unknown key)")
             notes = [entry.get("source"), entry.get("assumption")]
             if not any(isinstance(n, str) and n.strip() for n in notes):
                 raise fail(full, "a 'source' or an 'assumption' string saying where the value comes from")
             provenance[full] = entry.get("source") or "ASSUMPTION: " + entry["assumption"]
-            v = entry["value"]
-            if kind == "scalar":
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                    raise fail(full, "a finite number")
-                if not check(v):
-                    raise fail(full, f"{expectation}, got {v}")
-                values[key] = float(v)
+            if f.key == "inertia_kg_m2":
+                values[f.key] = _inertia(entry["value"], lambda e: fail(full, e))
             else:
-                values[key] = _inertia(v, lambda e: fail(full, e))
+                values[f.key] = c.convert(entry["value"], f, full)
 
     motor = values
     if motor["thrust_min_N"] >= motor["thrust_max_N"]:
@@ -186,18 +175,10 @@ def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
         key = f"rotors[{i}]"
         if not isinstance(r, dict):
             raise fail(key, "a table with position_m, spin, source")
-        for k in r:
-            if k not in _ROTOR_KEYS:
-                raise fail(f"{key}.{k}", f"one of {sorted(_ROTOR_KEYS)} (unknown key)")
-        pos = r.get("position_m")
-        if (not isinstance(pos, list) or len(pos) != 3
-                or not all(isinstance(c, (int, float)) and not isinstance(c, bool) for c in pos)):
-            raise fail(f"{key}.position_m", "a list of 3 numbers [x, y, z] in metres, body frame FRD")
-        if r.get("spin") not in SPINS:
-            raise fail(f"{key}.spin", f"one of {list(SPINS)} (seen from above)")
-        if not isinstance(r.get("source"), str) or not r["source"].strip():
+        r = c.table(r, _ROTOR, key)
+        if not r["source"].strip():
             raise fail(f"{key}.source", "a string saying where the geometry comes from")
-        rotors.append(Rotor(tuple(float(c) for c in pos), r["spin"]))
+        rotors.append(Rotor(r["position_m"], r["spin"]))
         provenance[key] = r["source"]
 
     vehicle = Vehicle(
@@ -207,7 +188,7 @@ def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
         thrust_max_N=values["thrust_max_N"], thrust_min_N=values["thrust_min_N"],
         torque_to_thrust_m=values["torque_to_thrust_m"], pwm_min_us=values["pwm_min_us"],
         pwm_max_us=values["pwm_max_us"], rpm_at_pwm_min=values["rpm_at_pwm_min"],
-        electrical_efficiency=values.get("electrical_efficiency", 1.0),
+        electrical_efficiency=values["electrical_efficiency"],
         rotors=tuple(rotors), provenance=provenance,
     )
     _check_pwm_map(vehicle, fail)

@@ -39,9 +39,10 @@ def test_the_readme_has_toml_snippets():
 
 
 @pytest.mark.parametrize("heading, line, text", _snippets(), ids=lambda v: str(v) if isinstance(v, int) else None)
-def test_readme_toml_snippet_loads(heading, line, text, tmp_path):
+def test_readme_toml_snippet_loads(heading, line, text, tmp_path, capsys):
     assert heading in LOADERS, f"README.md line {line}: a toml snippet under '## {heading}': name its loader"
     f = tmp_path / f"readme_line_{line}.toml"
     f.write_text(text)
     loaded = LOADERS[heading](f)
     assert loaded.path == str(f)
+    assert capsys.readouterr().err == "", "the README shows the current schema (no deprecation notice)"

@@ -41,7 +41,7 @@ def register(sub) -> None:
 
     p = sub.add_parser("list", help="list the optimal-control problems")
     p.add_argument("--json", action="store_true",
-                   help="print a JSON object name -> {description, file, model (the attitude model), shadows "
+                   help="print a JSON object name -> {description, file, attitude, model (the same, its version-1 name), shadows "
                         "(files of the same name later in the search path)}; a broken file gives "
                         "{file, error, broken: true}")
     p.set_defaults(handler=_list)
@@ -60,7 +60,8 @@ def _list(args) -> int:
         except QuadoptError as e:
             broken[name] = {"file": str(path), "error": str(e)}
             continue
-        found[name] = {"description": spec.description, "file": str(path), "model": spec.model,
+        found[name] = {"description": spec.description, "file": str(path), "attitude": spec.attitude,
+                       "model": spec.attitude,
                        "shadows": [str(p) for p in shadowed]}
     if args.json:
         print(json.dumps({**found, **{n: {**b, "broken": True} for n, b in broken.items()}}, indent=2))

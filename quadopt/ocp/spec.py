@@ -2,11 +2,11 @@
 
 The file format (units in key names, SI unless the key ends in `_deg`)::
 
-    schema_version = 1
-    name = "hop"
+    schema_version = 2          # version 1 called `attitude` `model`: it loads, with a notice
+    name = "hop"                # free text without '/' or '\\' (identifiers: quadopt.naming)
     description = "10 m hover to hover, minimum time"
     vehicle = "fpv250"          # a name in models/ or a path (relative to the problem file)
-    model = "euler123"          # "euler123" | "euler121" | "quaternion"
+    attitude = "euler123"       # "euler123" | "euler121" | "quaternion"
     inputs = "thrust"           # "thrust" | "omega_sq" | "pwm" | "wrench"
 
     [grid]
@@ -45,6 +45,7 @@ The file format (units in key names, SI unless the key ends in `_deg`)::
 
     [[waypoints]], [[obstacles]]   # reserved for the waypoint / obstacle builders (see constraints.py)
 
+Every key, its type, unit, bounds and default is declared once below (`quadopt.schema.Field`).
 A mistake raises `ProblemError` naming the file, the key and what was expected.
 """
 
@@ -52,28 +53,83 @@ from __future__ import annotations
 
 import math
 import os
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from .. import datafiles, naming
 from ..errors import ProblemError, QuadoptError
+from ..schema import Checker, Field, defaults
 
-SCHEMA_VERSION = 1
+SCHEMA_VERSION = 2  # version 1 (the attitude model under the key `model`) still loads, with a notice
 MODELS = ("euler123", "euler121", "quaternion")
 INPUTS = ("thrust", "omega_sq", "pwm", "wrench")
 OBJECTIVE_TERMS = ("time", "energy", "effort")
-_TOP = {"schema_version", "name", "description", "vehicle", "model", "inputs", "grid", "time",
-        "objective", "initial", "final", "bounds", "rotation", "guess", "waypoints", "obstacles"}
-_GRID = {"intervals", "integrator", "substeps"}
-_TIME = {"free", "guess_s", "min_s", "max_s", "fixed_s", "fixed_from"}
-_BOUNDARY = {"hover", "position_m", "velocity_m_s", "roll_deg", "pitch_deg", "yaw_deg", "yaw_free",
-             "quaternion", "states"}
-_ROTATION = {"p_deg", "q_deg", "r_deg"}
-_GUESS = {"roll_turns", "pitch_turns"}
-_WAYPOINT = {"position_m", "tolerance_m"}
-_OBSTACLE = {"kind", "center_m", "radius_m", "margin_m"}
+_POS = {"lo": 0, "lo_open": True}  # a positive number
+
+# The keys of each table, with their defaults (the ProblemSpec defaults below are read from here).
+_TOP = (
+    Field("schema_version", "integer", what=f"1 or {SCHEMA_VERSION}"),
+    Field("name", "string"), Field("description", "string"),
+    Field("vehicle", "string", what="a vehicle name (see `quadopt models`) or file path"),
+    Field("attitude", "string", default="euler123", choices=MODELS),
+    Field("inputs", "string", default="thrust", choices=INPUTS),
+    Field("grid", "table", default={}), Field("time", "table", default={"free": True}),
+    Field("objective", "table", default={"time": 1.0}),
+    Field("initial", "table", what="a table of initial conditions"), Field("final", "table", default={}),
+    Field("bounds", "table", default={}), Field("rotation", "table", default={}), Field("guess", "table", default={}),
+    Field("waypoints", "array", default=[], what="an array of tables [[waypoints]]"),
+    Field("obstacles", "array", default=[], what="an array of tables [[obstacles]]"),
+)
+_GRID = (
+    Field("intervals", "integer", default=100, lo=2),
+    Field("integrator", "string", default="rk4"),
+    Field("substeps", "integer", default=1, lo=1),
+)
+_TIME = (
+    Field("free", "bool", default=None),  # None: true unless fixed_s or fixed_from is given
+    Field("guess_s", "number", default=2.0, unit="s", **_POS),
+    Field("min_s", "number", default=0.05, unit="s", **_POS),
+    Field("max_s", "number", default=60.0, unit="s", **_POS),
+    Field("fixed_s", "number", default=None, unit="s", **_POS),
+    Field("fixed_from", "table", default=None),
+)
+_FIXED_FROM = (
+    Field("problem", "string", what="the name of another problem"),
+    Field("factor", "number", default=1.0, **_POS),
+)
+_OBJECTIVE = tuple(Field(t, "number", default=None, lo=0, what="a weight >= 0") for t in OBJECTIVE_TERMS)
+_BOUNDARY = (
+    Field("hover", "bool", default=False),
+    Field("position_m", "vector", default=None, length=3, free_ok=True, unit="m, NED"),
+    Field("velocity_m_s", "vector", default=None, length=3, free_ok=True, unit="m/s, body frame"),
+    Field("roll_deg", "number", default=None, unit="deg"),
+    Field("pitch_deg", "number", default=None, unit="deg"),
+    Field("yaw_deg", "number", default=None, unit="deg"),
+    Field("yaw_free", "bool", default=False),
+    Field("quaternion", "vector", default=None, length=4),
+    Field("states", "table", default={}, what="a table of state name = value"),
+)
+_ROTATION = tuple(Field(k, "number", default=None, unit="deg") for k in ("p_deg", "q_deg", "r_deg"))
+_GUESS = (Field("roll_turns", "number", default=0.0), Field("pitch_turns", "number", default=0.0))
+_WAYPOINT = (
+    Field("position_m", "vector", length=3, unit="m, NED"),
+    Field("tolerance_m", "number", default=0.1, unit="m", **_POS),
+)
+_SPEED = Field("speed_m_s", "number", unit="m/s", **_POS)
+_RANGE = Field("range", "vector", length=2, what="a list of 2 numbers [lower, upper]")
 OBSTACLE_KINDS = ("sphere", "cylinder")  # cylinder: vertical (along z), infinite height
+_OBSTACLE = (
+    Field("kind", "string", choices=OBSTACLE_KINDS),
+    Field("center_m", "vector", what="see _obstacle"),  # its length depends on the kind
+    Field("radius_m", "number", unit="m", **_POS),
+    Field("margin_m", "number", default=0.0, unit="m", lo=0),
+)
+_CENTER = {"sphere": Field("center_m", "vector", length=3, what="a list of 3 numbers [x, y, z] of the centre (m)"),
+           "cylinder": Field("center_m", "vector", length=2,
+                             what="a list of 2 numbers [x, y] of the vertical axis (no z) (m)")}
+_D = {**{f"grid.{k}": v for k, v in defaults(_GRID).items()}, **{f"time.{k}": v for k, v in defaults(_TIME).items()},
+      **{f"guess.{k}": v for k, v in defaults(_GUESS).items()}, **defaults(_TOP)}
 
 
 @dataclass(frozen=True)
@@ -111,15 +167,15 @@ class ProblemSpec:
     description: str
     path: str
     vehicle: str  # resolved path or name of the vehicle file
-    model: str = "euler123"
-    inputs: str = "thrust"
-    intervals: int = 100
-    integrator: str = "rk4"
-    substeps: int = 1
+    attitude: str = _D["attitude"]  # the attitude model, one of MODELS
+    inputs: str = _D["inputs"]
+    intervals: int = _D["grid.intervals"]
+    integrator: str = _D["grid.integrator"]
+    substeps: int = _D["grid.substeps"]
     free_time: bool = True
-    time_guess_s: float = 2.0
-    time_min_s: float = 0.05
-    time_max_s: float = 60.0
+    time_guess_s: float = _D["time.guess_s"]
+    time_min_s: float = _D["time.min_s"]
+    time_max_s: float = _D["time.max_s"]
     time_fixed_s: float | None = None
     time_fixed_from: tuple | None = None  # (problem, factor): resolved at solve time
     objective: tuple = (("time", 1.0),)  # ((term, weight), ...)
@@ -128,10 +184,15 @@ class ProblemSpec:
     bounds: tuple = ()  # ((state_name, lower, upper), ...)
     speed_max_m_s: float | None = None
     rotation_rad: tuple = ()  # ((rate_name, total_rad), ...)
-    guess_roll_turns: float = 0.0
-    guess_pitch_turns: float = 0.0
+    guess_roll_turns: float = _D["guess.roll_turns"]
+    guess_pitch_turns: float = _D["guess.pitch_turns"]
     waypoints: tuple = ()
     obstacles: tuple = ()
+
+    @property
+    def model(self) -> str:
+        """The attitude model: the key `model` of schema_version 1, kept for readers of that name."""
+        return self.attitude
 
     def weight(self, term: str) -> float:
         return dict(self.objective).get(term, 0.0)
@@ -174,91 +235,56 @@ def load_problem(name_or_path: str | os.PathLike) -> ProblemSpec:
 # ------------------------------------------------------------------------------------------------
 # validation
 # ------------------------------------------------------------------------------------------------
-class _Checker:
-    def __init__(self, path: str):
-        self.path = path
-
-    def fail(self, key: str, expected: str) -> ProblemError:
-        return ProblemError(f"{self.path}: key '{key}': expected {expected}")
-
-    def keys(self, table: Any, allowed: set, prefix: str) -> dict:
-        if not isinstance(table, dict):
-            raise self.fail(prefix, "a table")
-        for k in table:
-            if k not in allowed:
-                raise self.fail(f"{prefix}.{k}" if prefix else k,
-                                f"one of {sorted(allowed)} (unknown key)")
-        return table
-
-    def number(self, v, key, check=None, what="a number"):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise self.fail(key, what)
-        if check is not None and not check(v):
-            raise self.fail(key, what)
-        return float(v)
-
-    def integer(self, v, key, lo=1):
-        if isinstance(v, bool) or not isinstance(v, int) or v < lo:
-            raise self.fail(key, f"an integer >= {lo}")
-        return v
-
-    def string(self, v, key, choices=None):
-        if not isinstance(v, str) or not v:
-            raise self.fail(key, "a non-empty string")
-        if choices is not None and v not in choices:
-            raise self.fail(key, f"one of {', '.join(choices)}")
-        return v
-
-    def boolean(self, v, key):
-        if not isinstance(v, bool):
-            raise self.fail(key, "true or false")
-        return v
-
-    def vector(self, v, key, n, allow_free=False):
-        if not isinstance(v, list) or len(v) != n:
-            raise self.fail(key, f"a list of {n} numbers" + (' (or "free")' if allow_free else ""))
-        out = []
-        for i, e in enumerate(v):
-            if allow_free and e == "free":
-                out.append(None)
-            else:
-                out.append(self.number(e, f"{key}[{i}]",
-                                       what="a number" + (' or "free"' if allow_free else "")))
-        return tuple(out)
+_NOTIFIED: set = set()  # files whose version-1 notice was printed (once per file and process)
 
 
-def _boundary(c: _Checker, table, key: str) -> Boundary:
-    if table is None:
-        return Boundary()
-    t = c.keys(table, _BOUNDARY, key)
-    hover = c.boolean(t.get("hover", False), f"{key}.hover")
-    pos = c.vector(t["position_m"], f"{key}.position_m", 3, allow_free=True) if "position_m" in t else None
-    vel = c.vector(t["velocity_m_s"], f"{key}.velocity_m_s", 3, allow_free=True) if "velocity_m_s" in t else None
+def _version(c: Checker, data: dict) -> dict:
+    """`data` in the current schema: a version-1 table has its key `model` renamed to `attitude`
+    (with a one-line notice on stderr); files mixing the two keys are refused in either version."""
+    if not isinstance(data, dict):
+        raise c.fail("", "a table of keys")
+    version = data.get("schema_version")
+    c.check(version in (1, SCHEMA_VERSION) and not isinstance(version, bool), "schema_version",
+            f"1 or {SCHEMA_VERSION} (the current version)", repr(version))
+    if "model" in data and "attitude" in data:
+        raise c.fail("model", "only one of 'model' (schema_version 1) and 'attitude' (schema_version 2): "
+                              "both name the attitude model")
+    if version == SCHEMA_VERSION:
+        c.check("model" not in data, "model", "'attitude' (schema_version 2 renamed 'model' to 'attitude'; the "
+                                              "vehicle is the key 'vehicle')")
+        return data
+    c.check("attitude" not in data, "attitude", "schema_version = 2 for the key 'attitude' (version-1 files "
+                                                "call it 'model')")
+    if "model" in data:  # checked here, so that a mistake names the key as the file spells it
+        c.convert(data["model"], Field("model", "string", choices=MODELS), "model")
+    if c.path not in _NOTIFIED:
+        _NOTIFIED.add(c.path)
+        print(f"warning: {c.path}: schema_version = 1 is deprecated: set schema_version = 2 and rename the "
+              f"key 'model' to 'attitude'", file=sys.stderr)
+    return {("attitude" if k == "model" else k): v for k, v in data.items()}
+
+
+def _boundary(c: Checker, table, key: str) -> Boundary:
+    t = c.table(table, _BOUNDARY, key)
+    hover, pos, vel, yaw_free = t["hover"], t["position_m"], t["velocity_m_s"], t["yaw_free"]
     if hover and vel is not None:
         raise c.fail(f"{key}.velocity_m_s", "no velocity with hover = true (hover means at rest)")
-    yaw_free = c.boolean(t.get("yaw_free", False), f"{key}.yaw_free")
-    angles = [t.get("roll_deg"), t.get("pitch_deg"), t.get("yaw_deg")]
+    angles = [t["roll_deg"], t["pitch_deg"], t["yaw_deg"]]
     euler = None
     if any(a is not None for a in angles) or hover:
-        names = ("roll_deg", "pitch_deg", "yaw_deg")
-        euler = tuple(math.radians(c.number(a, f"{key}.{n}")) if a is not None else 0.0
-                      for a, n in zip(angles, names))
+        euler = tuple(math.radians(a) if a is not None else 0.0 for a in angles)
     if yaw_free:
-        if t.get("yaw_deg") is not None:
+        if t["yaw_deg"] is not None:
             raise c.fail(f"{key}.yaw_deg", "no yaw_deg together with yaw_free = true")
         euler = (euler or (0.0, 0.0, 0.0))[:2] + (None,)
-    quat = None
-    if "quaternion" in t:
-        quat = c.vector(t["quaternion"], f"{key}.quaternion", 4)
+    quat = t["quaternion"]
+    if quat is not None:
         n = math.sqrt(sum(q * q for q in quat))
         if abs(n - 1) > 1e-6:
             raise c.fail(f"{key}.quaternion", f"a unit quaternion (norm is {n:.6g})")
         if any(a is not None for a in angles) or yaw_free:
             raise c.fail(f"{key}.quaternion", "either a quaternion or roll/pitch/yaw angles, not both")
-    states = t.get("states", {})
-    if not isinstance(states, dict):
-        raise c.fail(f"{key}.states", "a table of state name = value")
-    st = tuple((n, c.number(v, f"{key}.states.{n}")) for n, v in states.items())
+    st = tuple((n, c.convert(v, Field(n, "number"), f"{key}.states.{n}")) for n, v in t["states"].items())
     from ..dynamics import RATES, VELOCITY
     moving = [(n, v) for n, v in st if n in VELOCITY + RATES and v != 0.0]  # zero at hover
     if hover and moving:
@@ -268,80 +294,41 @@ def _boundary(c: _Checker, table, key: str) -> Boundary:
                     quaternion=quat, states=st)
 
 
-def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
-    """Validate a parsed problem table (format in the module docstring)."""
-    c = _Checker(path)
-    c.keys(data, _TOP, "")
-    if data.get("schema_version") != SCHEMA_VERSION:
-        raise c.fail("schema_version", f"the integer {SCHEMA_VERSION}")
-    name = c.string(data.get("name"), "name")
-    if naming.name_error(name):
-        raise c.fail("name", naming.name_error(name))
-    description = c.string(data.get("description"), "description")
-    if "vehicle" not in data:
-        raise c.fail("vehicle", "a vehicle name (see `quadopt models`) or file path (missing)")
-    vehicle = _resolve_vehicle(c, c.string(data["vehicle"], "vehicle"), path)
-    model = c.string(data.get("model", "euler123"), "model", MODELS)
-    inputs = c.string(data.get("inputs", "thrust"), "inputs", INPUTS)
-
-    grid = c.keys(data.get("grid", {}), _GRID, "grid")
-    intervals = c.integer(grid.get("intervals", 100), "grid.intervals", lo=2)
-    integrator = c.string(grid.get("integrator", "rk4"), "grid.integrator")
-    try:
-        from ..integrators import get_tableau
-        get_tableau(integrator)
-    except (ValueError, KeyError, QuadoptError) as e:
-        raise c.fail("grid.integrator", f"a known integrator ({e})") from None
-    substeps = c.integer(grid.get("substeps", 1), "grid.substeps")
-
-    tt = c.keys(data.get("time", {"free": True}), _TIME, "time")
-    fixed = "fixed_s" in tt or "fixed_from" in tt
-    free = c.boolean(tt.get("free", not fixed), "time.free")
+def _time(c: Checker, table, name: str) -> dict:
+    """The [time] table: free (guess_s in [min_s, max_s]) or fixed (fixed_s or fixed_from)."""
+    tt = c.table(table, _TIME, "time")
+    fixed = tt["fixed_s"] is not None or tt["fixed_from"] is not None
+    free = (not fixed) if tt["free"] is None else tt["free"]
     if free == fixed:
         raise c.fail("time", "either free = true or one of fixed_s / fixed_from")
-    if "fixed_s" in tt and "fixed_from" in tt:
+    if tt["fixed_s"] is not None and tt["fixed_from"] is not None:
         raise c.fail("time.fixed_from", "only one of fixed_s and fixed_from")
-    positive = (lambda v: v > 0)
-    t_guess = c.number(tt.get("guess_s", 2.0), "time.guess_s", positive, "a positive number")
-    t_min = c.number(tt.get("min_s", 0.05), "time.min_s", positive, "a positive number")
-    t_max = c.number(tt.get("max_s", 60.0), "time.max_s", positive, "a positive number")
+    t_guess, t_min, t_max = tt["guess_s"], tt["min_s"], tt["max_s"]
     if not t_min < t_max:
         raise c.fail("time.max_s", f"a number greater than time.min_s = {t_min} (inconsistent bounds)")
     if free and not t_min <= t_guess <= t_max:
-        raise c.fail("time.guess_s", f"a number in [min_s, max_s] = [{t_min}, {t_max}]")
-    t_fixed = c.number(tt["fixed_s"], "time.fixed_s", positive, "a positive number") if "fixed_s" in tt else None
+        raise c.fail("time.guess_s", f"a number in [min_s, max_s] = [{t_min}, {t_max}]", t_guess)
     fixed_from = None
-    if "fixed_from" in tt:
-        ff = c.keys(tt["fixed_from"], {"problem", "factor"}, "time.fixed_from")
-        if "problem" not in ff:
-            raise c.fail("time.fixed_from.problem", "the name of another problem (missing)")
-        fixed_from = (c.string(ff["problem"], "time.fixed_from.problem"),
-                      c.number(ff.get("factor", 1.0), "time.fixed_from.factor", positive, "a positive number"))
+    if tt["fixed_from"] is not None:
+        ff = c.table(tt["fixed_from"], _FIXED_FROM, "time.fixed_from")
+        fixed_from = (ff["problem"], ff["factor"])
         if fixed_from[0] == name:
             raise c.fail("time.fixed_from.problem", "another problem than this one")
         _check_reference(c, fixed_from[0])
-    if t_fixed is not None:
-        t_guess = t_fixed
+    if tt["fixed_s"] is not None:
+        t_guess = tt["fixed_s"]
+    return dict(free_time=free, time_guess_s=t_guess, time_min_s=t_min, time_max_s=t_max,
+                time_fixed_s=tt["fixed_s"], time_fixed_from=fixed_from)
 
-    obj = c.keys(data.get("objective", {"time": 1.0}), set(OBJECTIVE_TERMS), "objective")
-    weights = tuple((k, c.number(v, f"objective.{k}", lambda w: w >= 0, "a weight >= 0"))
-                    for k, v in obj.items())
-    if not any(w > 0 for _, w in weights):
-        raise c.fail("objective", f"at least one positive weight among {', '.join(OBJECTIVE_TERMS)}")
-    if not free and dict(weights).get("time", 0) > 0 and all(w == 0 for k, w in weights if k != "time"):
-        raise c.fail("objective.time", "a free final time (time is fixed, so minimum time is meaningless)")
 
-    initial = _boundary(c, data.get("initial"), "initial")
-    final = _boundary(c, data.get("final"), "final")
-    if "initial" not in data:
-        raise c.fail("initial", "a table of initial conditions (missing)")
-
+def _bounds(c: Checker, table, attitude: str) -> tuple[tuple, float | None]:
+    """((state, lower, upper), ...) in SI units (`_deg` keys converted) and the speed bound."""
     bounds, speed = [], None
-    for k, v in c.keys(data.get("bounds", {}), _known_bound_names(model), "bounds").items():
+    for k, v in c.keys(table, _known_bound_names(attitude), "bounds").items():
         if k == "speed_m_s":
-            speed = c.number(v, "bounds.speed_m_s", positive, "a positive number")
+            speed = c.convert(v, _SPEED, "bounds.speed_m_s")
             continue
-        lo, hi = c.vector(v, f"bounds.{k}", 2)
+        lo, hi = c.convert(v, _RANGE, f"bounds.{k}")
         if not lo <= hi:
             raise c.fail(f"bounds.{k}", f"[lower, upper] with lower <= upper (got [{lo}, {hi}]: inconsistent bounds)")
         state = k[:-4] if k.endswith("_deg") else k
@@ -350,53 +337,63 @@ def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
         if k.endswith("_deg"):
             lo, hi = math.radians(lo), math.radians(hi)
         bounds.append((state, lo, hi))
+    return tuple(bounds), speed
 
-    rot = c.keys(data.get("rotation", {}), _ROTATION, "rotation")
-    rotation = tuple((k[0], math.radians(c.number(v, f"rotation.{k}"))) for k, v in rot.items())
-    if rotation and model != "quaternion":
-        raise c.fail("rotation", 'model = "quaternion" (large rotations need the quaternion model)')
-    guess = c.keys(data.get("guess", {}), _GUESS, "guess")
-    roll_turns = c.number(guess.get("roll_turns", 0.0), "guess.roll_turns")
-    pitch_turns = c.number(guess.get("pitch_turns", 0.0), "guess.pitch_turns")
+
+def _obstacle(c: Checker, o, key: str) -> Obstacle:
+    t = c.keys(o, {f.key for f in _OBSTACLE}, key)
+    kind = c.value(t, _OBSTACLE[0], key)
+    return Obstacle(kind, c.value(t, _CENTER[kind], key), c.value(t, _OBSTACLE[2], key),
+                    c.value(t, _OBSTACLE[3], key))
+
+
+def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
+    """Validate a parsed problem table (format in the module docstring; schema_version 1 or 2)."""
+    c = Checker(path, ProblemError)
+    top = c.table(_version(c, data), _TOP)
+    name = top["name"]
+    c.check(naming.name_error(name) is None, "name", naming.name_error(name), repr(name))
+    vehicle = _resolve_vehicle(c, top["vehicle"], path)
+    attitude = top["attitude"]
+
+    grid = c.table(top["grid"], _GRID, "grid")
+    try:
+        from ..integrators import get_tableau
+        get_tableau(grid["integrator"])
+    except (ValueError, KeyError, QuadoptError) as e:
+        raise c.fail("grid.integrator", f"a known integrator ({e})") from None
+    time = _time(c, top["time"], name)
+
+    obj = c.table(top["objective"], _OBJECTIVE, "objective")
+    weights = tuple((k, w) for k, w in obj.items() if w is not None)
+    if not any(w > 0 for _, w in weights):
+        raise c.fail("objective", f"at least one positive weight among {', '.join(OBJECTIVE_TERMS)}")
+    if (not time["free_time"] and dict(weights).get("time", 0) > 0
+            and all(w == 0 for k, w in weights if k != "time")):
+        raise c.fail("objective.time", "a free final time (time is fixed, so minimum time is meaningless)")
+
+    initial = _boundary(c, top["initial"], "initial")
+    final = _boundary(c, top["final"], "final")
+    bounds, speed = _bounds(c, top["bounds"], attitude)
+
+    rot = c.table(top["rotation"], _ROTATION, "rotation")
+    rotation = tuple((k[0], math.radians(v)) for k, v in rot.items() if v is not None)
+    if rotation and attitude != "quaternion":
+        raise c.fail("rotation", 'attitude = "quaternion" (large rotations need the quaternion model)')
+    guess = c.table(top["guess"], _GUESS, "guess")
 
     waypoints = []
-    wps = data.get("waypoints", [])
-    if not isinstance(wps, list):
-        raise c.fail("waypoints", "an array of tables [[waypoints]]")
-    for i, w in enumerate(wps):
-        key = f"waypoints[{i}]"
-        c.keys(w, _WAYPOINT, key)
-        if "position_m" not in w:
-            raise c.fail(f"{key}.position_m", "a list of 3 numbers (missing)")
-        waypoints.append(Waypoint(c.vector(w["position_m"], f"{key}.position_m", 3),
-                                  c.number(w.get("tolerance_m", 0.1), f"{key}.tolerance_m", positive,
-                                           "a positive number")))
-    obstacles = []
-    obs = data.get("obstacles", [])
-    if not isinstance(obs, list):
-        raise c.fail("obstacles", "an array of tables [[obstacles]]")
-    for i, o in enumerate(obs):
-        key = f"obstacles[{i}]"
-        c.keys(o, _OBSTACLE, key)
-        kind = c.string(o.get("kind"), f"{key}.kind", OBSTACLE_KINDS)
-        n = 3 if kind == "sphere" else 2
-        what = "[x, y, z] of the centre" if kind == "sphere" else "[x, y] of the vertical axis (no z)"
-        if "center_m" not in o:
-            raise c.fail(f"{key}.center_m", f"a list of {n} numbers {what} (missing)")
-        if not isinstance(o["center_m"], list) or len(o["center_m"]) != n:
-            raise c.fail(f"{key}.center_m", f"a list of {n} numbers {what}")
-        obstacles.append(Obstacle(kind, c.vector(o["center_m"], f"{key}.center_m", n),
-                                  c.number(o.get("radius_m"), f"{key}.radius_m", positive, "a positive number"),
-                                  c.number(o.get("margin_m", 0.0), f"{key}.margin_m", lambda v: v >= 0,
-                                           "a number >= 0")))
+    for i, w in enumerate(top["waypoints"]):
+        wp = c.table(w, _WAYPOINT, f"waypoints[{i}]")
+        waypoints.append(Waypoint(wp["position_m"], wp["tolerance_m"]))
+    obstacles = [_obstacle(c, o, f"obstacles[{i}]") for i, o in enumerate(top["obstacles"])]
 
     spec = ProblemSpec(
-        name=name, description=description, path=path, vehicle=vehicle, model=model, inputs=inputs,
-        intervals=intervals, integrator=integrator, substeps=substeps, free_time=free,
-        time_guess_s=t_guess, time_min_s=t_min, time_max_s=t_max, time_fixed_s=t_fixed,
-        time_fixed_from=fixed_from, objective=weights, initial=initial, final=final,
-        bounds=tuple(bounds), speed_max_m_s=speed, rotation_rad=rotation, guess_roll_turns=roll_turns,
-        guess_pitch_turns=pitch_turns, waypoints=tuple(waypoints), obstacles=tuple(obstacles))
+        name=name, description=top["description"], path=path, vehicle=vehicle, attitude=attitude,
+        inputs=top["inputs"], intervals=grid["intervals"], integrator=grid["integrator"],
+        substeps=grid["substeps"], **time, objective=weights, initial=initial, final=final,
+        bounds=bounds, speed_max_m_s=speed, rotation_rad=rotation, guess_roll_turns=guess["roll_turns"],
+        guess_pitch_turns=guess["pitch_turns"], waypoints=tuple(waypoints), obstacles=tuple(obstacles))
     _check_states(c, spec)
     return spec
 
@@ -411,23 +408,23 @@ def _known_bound_names(model: str) -> set:
     return names | {"speed_m_s"}
 
 
-def _check_states(c: _Checker, spec: ProblemSpec) -> None:
+def _check_states(c: Checker, spec: ProblemSpec) -> None:
     """State names in boundary conditions must exist in the chosen model; initial must be complete
     enough and consistent with the bounds."""
     from ..dynamics import ATTITUDE_STATES, POSITION, RATES, VELOCITY
-    names = POSITION + VELOCITY + ATTITUDE_STATES[spec.model] + RATES
+    names = POSITION + VELOCITY + ATTITUDE_STATES[spec.attitude] + RATES
     for which, b in (("initial", spec.initial), ("final", spec.final)):
         for n, _ in b.states:
             if n not in names:
-                raise c.fail(f"{which}.states.{n}", f"a state of the {spec.model} model: {', '.join(names)}")
-        if spec.model != "quaternion" and b.quaternion is not None:
-            raise c.fail(f"{which}.quaternion", 'model = "quaternion" (or give roll/pitch/yaw_deg)')
+                raise c.fail(f"{which}.states.{n}", f"a state of the {spec.attitude} model: {', '.join(names)}")
+        if spec.attitude != "quaternion" and b.quaternion is not None:
+            raise c.fail(f"{which}.quaternion", 'attitude = "quaternion" (or give roll/pitch/yaw_deg)')
     bounds = {n: (lo, hi) for n, lo, hi in spec.bounds}
     for which, b in (("initial", spec.initial), ("final", spec.final)):
         values = dict(b.states)
         if b.position_m:
             values.update({n: v for n, v in zip(POSITION, b.position_m) if v is not None})
-        if b.euler_rad and spec.model == "euler123":
+        if b.euler_rad and spec.attitude == "euler123":
             values.update({n: v for n, v in zip(ATTITUDE_STATES["euler123"], b.euler_rad) if v is not None})
         for n, v in values.items():
             if n in bounds and not bounds[n][0] <= v <= bounds[n][1]:
@@ -435,7 +432,7 @@ def _check_states(c: _Checker, spec: ProblemSpec) -> None:
                              f"[{bounds[n][0]:.6g}, {bounds[n][1]:.6g}] (inconsistent bounds)")
 
 
-def _check_reference(c: _Checker, other: str) -> None:
+def _check_reference(c: Checker, other: str) -> None:
     """The problem named by time.fixed_from must exist (it is solved only when this one is built)."""
     try:
         resolve_problem_path(other)
@@ -443,7 +440,7 @@ def _check_reference(c: _Checker, other: str) -> None:
         raise c.fail("time.fixed_from.problem", f"the name of an existing problem ({e})") from None
 
 
-def _resolve_vehicle(c: _Checker, name: str, problem_path: str) -> str:
+def _resolve_vehicle(c: Checker, name: str, problem_path: str) -> str:
     """The vehicle file a problem names (a relative path is read next to the problem file), loaded
     once here so that a broken vehicle is reported against this file's `vehicle` key."""
     from ..errors import VehicleError
