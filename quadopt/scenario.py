@@ -22,7 +22,7 @@ from .attitude import SINGULARITY_MARGIN_DEG
 from .dynamics import Model, build_model
 from .errors import ProblemError, QuadoptError
 from .integrators import TABLEAUS
-from .schema import Checker, Field
+from .schema import Checker, Field, is_number
 from .vehicle import load_vehicle
 
 SCHEMA_VERSION = 1
@@ -108,10 +108,6 @@ def list_scenarios() -> dict[str, Path]:
     return datafiles.list_named(scenario_dirs())
 
 
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
 def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     """Load a scenario by name (see `list_scenarios`) or path; ProblemError names file and key."""
     p = datafiles.resolve(name_or_path, scenario_dirs(), "scenario", ProblemError)
@@ -130,7 +126,7 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
                              f"(e.g. {duration / max(n_steps, 1):.6g} s)", f"{step} s")
     initial = values["initial"]
     for k, v in initial.items():
-        if not _is_number(v):
+        if not is_number(v):
             raise fail(f"initial.{k}", "a finite number", repr(v))
     schedule = []
     for i, entry in enumerate(values["schedule"]):
@@ -139,11 +135,11 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
                        sorted(entry) if isinstance(entry, dict) else repr(entry))
         from_s, u = entry["from_s"], entry["u"]
         previous = schedule[-1][0] if schedule else -math.inf
-        if not (_is_number(from_s) and max(0.0, previous) <= from_s < duration and from_s != previous):
+        if not (is_number(from_s) and max(0.0, previous) <= from_s < duration and from_s != previous):
             after = f", after schedule[{i - 1}].from_s = {previous} s" if schedule else ""
             raise fail(f"schedule[{i}].from_s", f"a time in [0, duration_s = {duration}) s{after} "
                                                 f"(entries in increasing time)", repr(from_s))
-        if not isinstance(u, list) or not all(_is_number(c) for c in u):
+        if not isinstance(u, list) or not all(is_number(c) for c in u):
             raise fail(f"schedule[{i}].u", "a list of finite numbers", repr(u))
         schedule.append((float(from_s), tuple(float(c) for c in u)))
     scenario = Scenario(

@@ -73,7 +73,8 @@ def _bounds_text(f: Field) -> str:
     return f" in {'(' if f.lo_open else '['}{lo:g}, {hi:g}{')' if f.hi_open else ']'}"
 
 
-def _is_number(v) -> bool:
+def is_number(v) -> bool:
+    """A finite int or float (not a bool)."""
     return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
 
 
@@ -115,7 +116,7 @@ class Checker:
         """`v` checked against `f` (numbers become float, vectors tuples; "free" becomes None)."""
         bad = self.fail(key, f.expectation(), _got(v))
         if f.kind == "number":
-            if not _is_number(v) or not f.in_bounds(v):
+            if not is_number(v) or not f.in_bounds(v):
                 raise bad
             return float(v)
         if f.kind == "integer":
@@ -145,7 +146,7 @@ class Checker:
             for i, e in enumerate(v):
                 if f.free_ok and e == "free":
                     out.append(None)
-                elif _is_number(e):
+                elif is_number(e):
                     out.append(float(e))
                 else:
                     raise self.fail(f"{key}[{i}]", "a number" + (' or "free"' if f.free_ok else ""), _got(e))

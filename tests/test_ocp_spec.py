@@ -221,3 +221,11 @@ def test_grid_boundaries(grid, key):
     parse_problem(_with(grid={"intervals": 2, "substeps": 1}), "x.toml")
     with pytest.raises(ProblemError, match=rf"^bad.toml: key '{re.escape(key)}': expected "):
         parse_problem(_with(grid=grid), "bad.toml")
+
+
+def test_a_broken_version_1_file_shows_only_its_error(tmp_path, capsys):
+    f = tmp_path / "v1.toml"
+    f.write_text(_v1(HOP).replace("[grid]\n", "[grid]\ncolour = 1\n"))
+    with pytest.raises(ProblemError, match="grid.colour"):
+        load_problem(f)
+    assert capsys.readouterr().err == ""

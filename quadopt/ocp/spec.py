@@ -239,8 +239,8 @@ _NOTIFIED: set = set()  # files whose version-1 notice was printed (once per fil
 
 
 def _version(c: Checker, data: dict) -> dict:
-    """`data` in the current schema: a version-1 table has its key `model` renamed to `attitude`
-    (with a one-line notice on stderr); files mixing the two keys are refused in either version."""
+    """`data` in the current schema: a version-1 table has its key `model` renamed to `attitude`;
+    files mixing the two keys are refused in either version."""
     if not isinstance(data, dict):
         raise c.fail("", "a table of keys")
     version = data.get("schema_version")
@@ -257,11 +257,16 @@ def _version(c: Checker, data: dict) -> dict:
                                                 "call it 'model')")
     if "model" in data:  # checked here, so that a mistake names the key as the file spells it
         c.convert(data["model"], Field("model", "string", choices=MODELS), "model")
-    if c.path not in _NOTIFIED:
-        _NOTIFIED.add(c.path)
-        print(f"warning: {c.path}: schema_version = 1 is deprecated: set schema_version = 2 and rename the "
-              f"key 'model' to 'attitude'", file=sys.stderr)
     return {("attitude" if k == "model" else k): v for k, v in data.items()}
+
+
+def _notify_version_1(path: str) -> None:
+    """The one-line deprecation notice, printed once per file and process, after the file loaded
+    (a broken file shows only its error)."""
+    if path not in _NOTIFIED:
+        _NOTIFIED.add(path)
+        print(f"warning: {path}: schema_version = 1 is deprecated: set schema_version = 2 and rename the "
+              f"key 'model' to 'attitude'", file=sys.stderr)
 
 
 def _boundary(c: Checker, table, key: str) -> Boundary:
@@ -395,6 +400,8 @@ def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
         bounds=bounds, speed_max_m_s=speed, rotation_rad=rotation, guess_roll_turns=guess["roll_turns"],
         guess_pitch_turns=guess["pitch_turns"], waypoints=tuple(waypoints), obstacles=tuple(obstacles))
     _check_states(c, spec)
+    if data.get("schema_version") == 1:
+        _notify_version_1(path)
     return spec
 
 
