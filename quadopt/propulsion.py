@@ -32,9 +32,18 @@ def dynamic_thrust_N(rpm, diameter_in, pitch_in, airspeed_m_s=0.0):
             * (_EQ238_SPEED * rpm * pitch_in - airspeed_m_s))
 
 
-def thrust_coeff_N_per_rpm2(vehicle: Vehicle) -> float:
-    """Static thrust coefficient k with T = k * rpm^2 (N/rpm^2), from eq. 2.38 at zero airspeed."""
+def eq238_thrust_coeff_N_per_rpm2(vehicle: Vehicle) -> float:
+    """Static thrust coefficient k with T = k * rpm^2 (N/rpm^2) that eq. 2.38 gives at zero airspeed
+    for the vehicle's propeller (whatever the vehicle file says it measured)."""
     return float(dynamic_thrust_N(1.0, vehicle.propeller_diameter_in, vehicle.propeller_pitch_in))
+
+
+def thrust_coeff_N_per_rpm2(vehicle: Vehicle) -> float:
+    """Static thrust coefficient k with T = k * rpm^2 (N/rpm^2): the file's measured
+    `motor.thrust_coeff_N_per_rpm2` when it has one (a calibrated model), else eq. 2.38."""
+    if vehicle.thrust_coeff_N_per_rpm2 is not None:
+        return vehicle.thrust_coeff_N_per_rpm2
+    return eq238_thrust_coeff_N_per_rpm2(vehicle)
 
 
 def thrust_coeff_N_per_rad2(vehicle: Vehicle) -> float:
@@ -70,16 +79,29 @@ def rpm_max(vehicle: Vehicle) -> float:
     return math.sqrt(vehicle.thrust_max_N / thrust_coeff_N_per_rpm2(vehicle))
 
 
+def rpm_pwm_slope(vehicle: Vehicle) -> float:
+    """Slope (rpm/us) of the rpm-pwm map at pwm_min: the map rises from `rpm_at_pwm_min` at pwm_min
+    to `rpm_max` at pwm_max with the file's curvature (rpm/us^2, 0 unless calibrated)."""
+    span = vehicle.pwm_max_us - vehicle.pwm_min_us
+    return (rpm_max(vehicle) - vehicle.rpm_at_pwm_min) / span - vehicle.rpm_pwm_curvature_rpm_per_us2 * span
+
+
 def pwm_to_rpm(vehicle: Vehicle, pwm_us):
-    """Linear rpm-pwm map from `rpm_at_pwm_min` at pwm_min to `rpm_max` at pwm_max (assumption)."""
-    span = (rpm_max(vehicle) - vehicle.rpm_at_pwm_min) / (vehicle.pwm_max_us - vehicle.pwm_min_us)
-    return vehicle.rpm_at_pwm_min + span * (pwm_us - vehicle.pwm_min_us)
+    """Rotor speed (rpm) at a pwm pulse width (us): r0 + s (pwm - pwm_min) + k2 (pwm - pwm_min)^2 with
+    r0 = `rpm_at_pwm_min`, k2 = `rpm_pwm_curvature_rpm_per_us2` and s such that pwm_max gives `rpm_max`."""
+    d = pwm_us - vehicle.pwm_min_us
+    rpm = vehicle.rpm_at_pwm_min + rpm_pwm_slope(vehicle) * d
+    k2 = vehicle.rpm_pwm_curvature_rpm_per_us2
+    return rpm + k2 * d**2 if k2 else rpm
 
 
 def rpm_to_pwm(vehicle: Vehicle, rpm):
-    """Inverse of `pwm_to_rpm` (us)."""
-    span = (rpm_max(vehicle) - vehicle.rpm_at_pwm_min) / (vehicle.pwm_max_us - vehicle.pwm_min_us)
-    return vehicle.pwm_min_us + (rpm - vehicle.rpm_at_pwm_min) / span
+    """Inverse of `pwm_to_rpm` (us); the map rises on [pwm_min, pwm_max] (checked when loading)."""
+    s, k2, excess = rpm_pwm_slope(vehicle), vehicle.rpm_pwm_curvature_rpm_per_us2, rpm - vehicle.rpm_at_pwm_min
+    if not k2:
+        return vehicle.pwm_min_us + excess / s
+    # Root of k2 d^2 + s d - excess = 0 in the form that does not cancel for small k2.
+    return vehicle.pwm_min_us + 2 * excess / (s + (s**2 + 4 * k2 * excess) ** 0.5)
 
 
 def thrust_to_rpm(vehicle: Vehicle, thrust_N):

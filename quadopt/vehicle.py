@@ -42,9 +42,14 @@ _QUANTITIES = {
         "pwm_max_us": ("scalar", *_POSITIVE),
         "rpm_at_pwm_min": ("scalar", *_NONNEG),
         "electrical_efficiency": ("scalar", *_FRACTION),
+        "thrust_coeff_N_per_rpm2": ("scalar", *_POSITIVE),
+        "rpm_pwm_curvature_rpm_per_us2": ("scalar", lambda v: True, "a number"),
     },
 }
-_OPTIONAL = {("motor", "electrical_efficiency")}
+# Optional: energy objectives; a measured thrust coefficient (else eq. 2.38) and a curved rpm-pwm map
+# (else linear), both written by `quadopt calibrate`.
+_OPTIONAL = {("motor", "electrical_efficiency"), ("motor", "thrust_coeff_N_per_rpm2"),
+             ("motor", "rpm_pwm_curvature_rpm_per_us2")}
 _TOP_KEYS = {"schema_version", "name", "description", "rotors", *_QUANTITIES}
 _ROTOR_KEYS = {"position_m", "spin", "source"}
 
@@ -83,6 +88,8 @@ class Vehicle:
     electrical_efficiency: float
     rotors: tuple[Rotor, ...]
     provenance: dict = field(default_factory=dict, compare=False)  # "section.key" -> source text
+    thrust_coeff_N_per_rpm2: float | None = None  # measured static T/rpm^2 (N/rpm^2); None: eq. 2.38
+    rpm_pwm_curvature_rpm_per_us2: float = 0.0  # quadratic term of the rpm-pwm map (rpm/us^2)
 
     @property
     def n_rotors(self) -> int:
@@ -206,6 +213,8 @@ def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
         pwm_max_us=values["pwm_max_us"], rpm_at_pwm_min=values["rpm_at_pwm_min"],
         electrical_efficiency=values.get("electrical_efficiency", 1.0),
         rotors=tuple(rotors), provenance=provenance,
+        thrust_coeff_N_per_rpm2=values.get("thrust_coeff_N_per_rpm2"),
+        rpm_pwm_curvature_rpm_per_us2=values.get("rpm_pwm_curvature_rpm_per_us2", 0.0),
     )
     _check_pwm_map(vehicle, fail)
     _check_controllable(vehicle, fail)
@@ -243,13 +252,18 @@ def _check_pwm_map(vehicle: Vehicle, fail) -> None:
     """The linear rpm-pwm map must rise from `rpm_at_pwm_min` at pwm_min to the rpm of
     `thrust_max_N` (eq. 2.38) at pwm_max, and the thrust range must lie inside it, so that every
     thrust the allocation may command has a pulse width in [pwm_min_us, pwm_max_us]."""
-    from .propulsion import rpm_max, thrust_coeff_N_per_rpm2  # local: propulsion depends on vehicle
+    from .propulsion import rpm_max, rpm_pwm_slope, thrust_coeff_N_per_rpm2  # local: propulsion depends on vehicle
 
     top = rpm_max(vehicle)
     if vehicle.rpm_at_pwm_min >= top:
         raise fail("motor.rpm_at_pwm_min",
                    f"less than {top:.6g} rpm, the rpm at motor.thrust_max_N = {vehicle.thrust_max_N:g} N "
                    f"through eq. 2.38 (the rpm at motor.pwm_max_us), got {vehicle.rpm_at_pwm_min:g}")
+    slope, span = rpm_pwm_slope(vehicle), vehicle.pwm_max_us - vehicle.pwm_min_us
+    k2 = vehicle.rpm_pwm_curvature_rpm_per_us2
+    if min(slope, slope + 2 * k2 * span) <= 0:  # the derivative is affine in pwm: check both ends
+        raise fail("motor.rpm_pwm_curvature_rpm_per_us2",
+                   f"a curvature that keeps the rpm-pwm map rising on [pwm_min_us, pwm_max_us], got {k2:g}")
     idle_thrust = thrust_coeff_N_per_rpm2(vehicle) * vehicle.rpm_at_pwm_min**2
     if vehicle.thrust_min_N < idle_thrust * (1 - 1e-6):  # 1e-6: the 6 digits printed below pass
         raise fail("motor.thrust_min_N",

@@ -57,6 +57,10 @@ def vehicle_report(vehicle: Vehicle) -> dict:
         "motor.rpm_at_pwm_min": vehicle.rpm_at_pwm_min,
         "motor.electrical_efficiency": vehicle.electrical_efficiency,
     }
+    if vehicle.thrust_coeff_N_per_rpm2 is not None:  # optional keys written by `quadopt calibrate`
+        values["motor.thrust_coeff_N_per_rpm2"] = vehicle.thrust_coeff_N_per_rpm2
+    if vehicle.rpm_pwm_curvature_rpm_per_us2:
+        values["motor.rpm_pwm_curvature_rpm_per_us2"] = vehicle.rpm_pwm_curvature_rpm_per_us2
     parameters = {k: {"value": v, "source": vehicle.provenance.get(k, "default")} for k, v in values.items()}
     for i, r in enumerate(vehicle.rotors, 1):
         parameters[f"rotors[{i}]"] = {"value": f"{list(r.position_m)} {r.spin}", "source": vehicle.provenance.get(f"rotors[{i}]", "")}
