@@ -20,6 +20,7 @@ import casadi as ca
 import numpy as np
 
 from . import rotations
+from .csvnames import header as unit_header
 from .dynamics import Model, build_model
 from .errors import QuadoptError
 from .fileio import atomic_write
@@ -86,7 +87,7 @@ class Trajectory:
                          input_names=np.array(self.input_names), sequence=self.sequence)
         else:
             u_padded = np.vstack([self.u, np.full((1, self.u.shape[1]), np.nan)])
-            header = ",".join(["t", *self.state_names, *self.input_names, "euler_sequence"])
+            header = ",".join([*unit_header(["t", *self.state_names, *self.input_names]), "euler_sequence"])
             seq = self.sequence if self.sequence.size else np.full(len(self.t), "")
             lines = [header] + [",".join(f"{v:.17g}" for v in (self.t[k], *self.x[k], *u_padded[k])) + f",{seq[k]}"
                                 for k in range(len(self.t))]

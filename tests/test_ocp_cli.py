@@ -17,12 +17,12 @@ def test_list_json(capsys):
 
 def test_solve_json_and_plots(tmp_path, capsys):
     out = tmp_path / "climb"
-    assert main(["solve", "climb", "--intervals", "50", "--json", "--plot", "--out", str(out)]) == 0
+    assert main(["solve", "climb", "--intervals", "50", "--json", "--plot", "--animate", "--out", str(out)]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert set(summary) == KEYS
     assert summary["status"] == "solved" and summary["output_dir"] == str(out) and summary["problem"] == "climb"
     for f in ("solution.npz", "states.csv", "inputs.csv", "summary.json", "path.png", "states.png",
-              "rotors.png", "convergence.png"):
+              "rotors.png", "convergence.png", "animation.gif"):
         assert (out / f).stat().st_size > 0
     assert json.loads((out / "summary.json").read_text())["solver"] == "ipopt"
 

@@ -33,6 +33,10 @@ def _run(args) -> int:
     out = output_dir(args.out or Path("results") / "simulate" / scenario.name)  # input checked: now the folder
     traj = simulate(model, x0, scenario.duration_s, scenario.step_s, inputs=inputs, method=scenario.method,
                     substeps=scenario.substeps, switching=scenario.switching, compiled=not args.vm)
+    import matplotlib
+
+    if not args.show:
+        matplotlib.use("Agg")  # files only: the CLI, not the library, picks the backend
     from ..plotting.simulation import plot_trajectory, save_figure
 
     traj.save(out / "trajectory.npz")

@@ -36,6 +36,7 @@ def register(sub) -> None:
     p.add_argument("--out", default=None, help="output folder (default: results/solve/NAME)")
     p.add_argument("--plot", action="store_true", help="write PNG plots into the output folder")
     p.add_argument("--show", action="store_true", help="open the plots in a window")
+    p.add_argument("--animate", action="store_true", help="write animation.gif: the vehicle's attitude along the path")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
     p.set_defaults(handler=_solve)
 
@@ -76,9 +77,17 @@ def _solve(args) -> int:
     sol = prob.solve()
     sol.save(out)
     pngs = []
+    if args.plot or args.show or args.animate:
+        import matplotlib
+
+        if not args.show:
+            matplotlib.use("Agg")  # files only: the CLI, not the library, picks the backend
     if args.plot or args.show:
         from ..plotting.ocp import plot_solution
         pngs = plot_solution(sol, out, show=args.show)
+    if args.animate:
+        from ..plotting.animation import animate_solution
+        pngs.append(animate_solution(sol, out / "animation.gif"))
     summary = sol.summary()
     if args.json:
         print(json.dumps(summary, indent=2))

@@ -5,7 +5,8 @@ Files written by `Solution.save(out_dir)` (each atomically: a temporary file in 
 
 - `solution.npz`: t (N+1,), X (N+1, nx), U (N, nu), rotor_thrust_N (N, n_rotors), u_lb, u_ub,
   resim_t, resim_X (the fine re-simulation), state_names, input_names, and the IPOPT history;
-- `states.csv` (t and every state per node), `inputs.csv` (interval start time and every input);
+- `states.csv` (t and every state per node), `inputs.csv` (interval start time and every input), with
+  the unit in each column name (`t_s`, `x_m`, `u_m_s`, `phi_rad`, `thrust1_N`: `quadopt.csvnames`);
 - `summary.json`: the keys of `Solution.summary()`.
 """
 
@@ -20,6 +21,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
+from ..csvnames import header
 from ..fileio import atomic_write
 from ..simulation import simulate
 
@@ -102,8 +104,8 @@ class Solution:
                  resim_X=self.resim_X if self.resim_X is not None else np.zeros((0, len(self.state_names))),
                  **{f"history_{k}": np.asarray(v, float) for k, v in self.history.items()})
         atomic_write(out / "solution.npz", buf.getvalue())
-        atomic_write(out / "states.csv", _csv(["t"] + list(self.state_names), np.column_stack([self.t, self.X])))
-        atomic_write(out / "inputs.csv", _csv(["t"] + list(self.input_names), np.column_stack([self.t[:-1], self.U])))
+        atomic_write(out / "states.csv", _csv(header(["t", *self.state_names]), np.column_stack([self.t, self.X])))
+        atomic_write(out / "inputs.csv", _csv(header(["t", *self.input_names]), np.column_stack([self.t[:-1], self.U])))
         details = self.details()
         atomic_write(out / "summary.json", (json.dumps(details, indent=2) + "\n").encode())
         return out

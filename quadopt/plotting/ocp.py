@@ -1,19 +1,22 @@
 """Figures of an optimal flight: 3D path (with waypoints and obstacles), states against time, rotor
-commands against their limits, and the solver's convergence. PNG by default."""
+commands against their limits, and the solver's convergence. PNG by default.
+
+Conventions: NED positions are drawn as north, east and altitude (-z, up); attitude as Euler-123
+roll, pitch and yaw in degrees whatever the model's attitude states (quaternion components only on
+request). This module never picks a matplotlib backend: the CLI does, or the notebook.
+"""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-if not os.environ.get("DISPLAY"):
-    matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..fileio import save_figure as _save_atomic  # noqa: E402
+from .. import propulsion
+from ..fileio import save_figure as _save_atomic
+from ..simulation import Trajectory
+from ..vehicle import load_vehicle
 
 
 def _save(fig, path: Path, keep_open: bool) -> Path:
@@ -57,6 +60,11 @@ def plot_path(sol):
         view.set_ylabel(ylabel)
         view.set_aspect("equal", adjustable="datalim")
         view.grid(alpha=0.3)
+    ends = ((0, "o", "tab:green", "start"), (-1, "s", "tab:red", "end"))
+    for k, marker, colour, label in ends:
+        ax.scatter([X[k, 0]], [X[k, 1]], [-X[k, 2]], marker=marker, s=50, color=colour, label=label, zorder=5)
+        for view, i, j, sign, _ in views:
+            view.plot(X[k, i], sign * X[k, j], marker, color=colour, ms=7, zorder=5)
     for k, wp in enumerate(sol.waypoints):
         p = wp.position_m
         ax.scatter([p[0]], [p[1]], [-p[2]], marker="*", s=80, color="tab:red",
@@ -87,37 +95,83 @@ def plot_path(sol):
     return fig
 
 
-def plot_states(sol):
-    groups = [("position (m)", slice(0, 3)), ("body velocity (m/s)", slice(3, 6))]
-    n_att = 4 if sol.attitude == "quaternion" else 3
-    groups += [("attitude" + ("" if n_att == 4 else " (rad)"), slice(6, 6 + n_att)),
-               ("body rates (rad/s)", slice(6 + n_att, 9 + n_att))]
-    fig, axes = plt.subplots(len(groups), 1, figsize=(8, 9), sharex=True)
-    for ax, (label, sl) in zip(axes, groups):
-        for i in range(sl.start, sl.stop):
-            ax.plot(sol.t, sol.X[:, i], label=sol.state_names[i])
+def flight(sol) -> Trajectory:
+    """The solution's nodes as a `Trajectory` (for its attitude conversions: Euler 123, DCM)."""
+    sequence = {"euler123": "123", "euler121": "121"}.get(sol.attitude, "")
+    return Trajectory(sol.t, sol.X, sol.U, tuple(sol.state_names), tuple(sol.input_names),
+                      np.full(len(sol.t), sequence) if sequence else np.array([]))
+
+
+def inertial_velocity(sol) -> np.ndarray:
+    """Velocity in the NED frame (m/s, (N+1, 3)): the body velocity u, v, w rotated by R_b^v."""
+    R = flight(sol).dcm()  # R_v^b per node
+    return np.einsum("kji,kj->ki", R, sol.X[:, 3:6])
+
+
+def plot_states(sol, quaternion: bool = False):
+    """States against time: position (north, east, altitude), inertial velocity and ground speed,
+    body velocity, roll/pitch/yaw (deg, Euler 123 for every attitude model), body rates (deg/s).
+    `quaternion=True` adds the quaternion components of a quaternion model."""
+    t = sol.t
+    v_ned = inertial_velocity(sol)
+    angles = np.degrees(np.unwrap(flight(sol).euler123(), axis=0))
+    panels = [
+        ("position (m)", [(sol.X[:, 0], "north x"), (sol.X[:, 1], "east y"), (-sol.X[:, 2], "altitude -z")]),
+        ("inertial velocity (m/s)", [(v_ned[:, 0], "north"), (v_ned[:, 1], "east"), (-v_ned[:, 2], "up (-down)"),
+                                     (np.hypot(v_ned[:, 0], v_ned[:, 1]), "ground speed"),
+                                     (np.linalg.norm(v_ned, axis=1), "speed")]),
+        ("body velocity (m/s)", [(sol.X[:, 3 + i], n) for i, n in enumerate(("u fwd", "v right", "w down"))]),
+        ("attitude (deg)", [(angles[:, i], n) for i, n in enumerate(("roll phi", "pitch theta", "yaw psi"))]),
+    ]
+    rates = sol.X[:, -3:]
+    panels.append(("body rates (deg/s)", [(np.degrees(rates[:, i]), n) for i, n in enumerate("pqr")]))
+    if quaternion and sol.attitude == "quaternion":
+        panels.append(("quaternion (-)", [(sol.X[:, 6 + i], n) for i, n in enumerate(("qw", "qx", "qy", "qz"))]))
+    fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.0 * len(panels) + 1), sharex=True,
+                             constrained_layout=True)
+    for ax, (label, curves) in zip(axes, panels):
+        for y, name in curves:
+            ax.plot(t, y, label=name)
         ax.set_ylabel(label)
-        ax.legend(fontsize=7, ncol=4, loc="best")
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
         ax.grid(alpha=0.3)
     axes[-1].set_xlabel("t (s)")
-    axes[0].set_title(f"{sol.problem}: states")
+    axes[0].set_title(f"{sol.problem}: states ({sol.attitude} model; attitude shown as Euler 123)")
     return fig
 
 
-def plot_rotors(sol):
-    fig, ax = plt.subplots(figsize=(8, 4))
-    t = np.append(sol.t[:-1], sol.t[-1])
-    for i in range(sol.rotor_thrust_N.shape[1]):
-        ax.step(t, np.append(sol.rotor_thrust_N[:, i], sol.rotor_thrust_N[-1, i]), where="post",
-                label=f"rotor {i + 1}")
+def rotor_views(sol) -> dict:
+    """Per-rotor thrust (N), speed (rpm), pwm (us) and shaft power (W) over the intervals, each with the
+    vehicle's limits: name -> (values (N, n_rotors), (lower, upper), unit)."""
+    v = load_vehicle(sol.model_file)
+    thrust = np.asarray(sol.rotor_thrust_N, float)
     lo, hi = sol.thrust_limits_N
-    for v in (lo, hi):
-        ax.axhline(v, color="k", ls="--", lw=0.8)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("rotor thrust (N)")
-    ax.set_title(f"{sol.problem}: rotor commands and limits [{lo:g}, {hi:g}] N")
-    ax.legend(fontsize=8, ncol=4)
-    ax.grid(alpha=0.3)
+    positive = np.maximum(thrust, 0.0)
+    return {
+        "thrust": (thrust, (lo, hi), "N"),
+        "speed": (propulsion.thrust_to_rpm(v, positive), tuple(propulsion.thrust_to_rpm(v, np.array([lo, hi]))), "rpm"),
+        "pwm": (propulsion.thrust_to_pwm(v, positive), (v.pwm_min_us, v.pwm_max_us), "us"),
+        "shaft power": (propulsion.shaft_power_W(v, positive), tuple(propulsion.shaft_power_W(v, np.array([lo, hi]))), "W"),
+    }
+
+
+def plot_rotors(sol):
+    """Rotor thrust, rpm, pwm and shaft power against time, limits dashed, legend beside the curves."""
+    views = rotor_views(sol)
+    fig, axes = plt.subplots(len(views), 1, figsize=(9, 8), sharex=True, constrained_layout=True)
+    t = np.append(sol.t[:-1], sol.t[-1])
+    for ax, (name, (values, limits, unit)) in zip(axes, views.items()):
+        for i in range(values.shape[1]):
+            ax.step(t, np.append(values[:, i], values[-1, i]), where="post", label=f"rotor {i + 1}")
+        for k, limit in enumerate(limits):
+            ax.axhline(limit, color="k", ls="--", lw=0.8, label="limits" if k == 0 else None)
+        ax.set_ylabel(f"{name} ({unit})")
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0)
+    axes[-1].set_xlabel("t (s)")
+    lo, hi = sol.thrust_limits_N
+    axes[0].set_title(f"{sol.problem}: rotor commands, thrust limits [{lo:g}, {hi:g}] N; "
+                      f"energy {sol.energy_J:.1f} J")
     return fig
 
 
@@ -136,6 +190,7 @@ def plot_convergence(sol):
         if vals.size:
             a2.semilogy(it, np.maximum(vals, 1e-20), label=label)
     a2.set_xlabel("iteration")
+    a2.set_ylabel("infeasibility, barrier (log)")
     a2.legend(fontsize=8)
     for a in (a1, a2):
         a.grid(alpha=0.3)

@@ -1,19 +1,16 @@
-"""Figure of a simulated flight: 3D path, position, attitude and rotor commands against time."""
+"""Figure of a simulated flight: 3D path, position, attitude and rotor commands against time.
+Never picks a matplotlib backend (the CLI does, or the notebook)."""
 
 from __future__ import annotations
 
 import os
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-if not os.environ.get("DISPLAY"):
-    matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..fileio import save_figure as _save_atomic  # noqa: E402
-from ..simulation import Trajectory  # noqa: E402
+from ..fileio import save_figure as _save_atomic
+from ..simulation import Trajectory
 
 
 def plot_trajectory(traj: Trajectory, title: str = "", input_limits=None, input_unit: str = ""):
