@@ -16,6 +16,7 @@ import numpy as np
 from .. import propulsion
 from ..fileio import save_figure as _save_atomic
 from ..simulation import Trajectory
+from ..state_layout import state_layout
 from ..vehicle import load_vehicle
 
 
@@ -97,15 +98,13 @@ def plot_path(sol):
 
 def flight(sol) -> Trajectory:
     """The solution's nodes as a `Trajectory` (for its attitude conversions: Euler 123, DCM)."""
-    sequence = {"euler123": "123", "euler121": "121"}.get(sol.attitude, "")
-    return Trajectory(sol.t, sol.X, sol.U, tuple(sol.state_names), tuple(sol.input_names),
-                      np.full(len(sol.t), sequence) if sequence else np.array([]))
+    return Trajectory(sol.t, sol.X, sol.U, tuple(sol.state_names), tuple(sol.input_names))
 
 
 def inertial_velocity(sol) -> np.ndarray:
     """Velocity in the NED frame (m/s, (N+1, 3)): the body velocity u, v, w rotated by R_b^v."""
     R = flight(sol).dcm()  # R_v^b per node
-    return np.einsum("kji,kj->ki", R, sol.X[:, 3:6])
+    return np.einsum("kji,kj->ki", R, sol.X[:, state_layout(sol.attitude).velocity])
 
 
 def plot_states(sol, quaternion: bool = False):
@@ -113,6 +112,7 @@ def plot_states(sol, quaternion: bool = False):
     body velocity, roll/pitch/yaw (deg, Euler 123 for every attitude model), body rates (deg/s).
     `quaternion=True` adds the quaternion components of a quaternion model."""
     t = sol.t
+    layout = state_layout(sol.attitude)
     v_ned = inertial_velocity(sol)
     angles = np.degrees(np.unwrap(flight(sol).euler123(), axis=0))
     panels = [
@@ -120,13 +120,14 @@ def plot_states(sol, quaternion: bool = False):
         ("inertial velocity (m/s)", [(v_ned[:, 0], "north"), (v_ned[:, 1], "east"), (-v_ned[:, 2], "up (-down)"),
                                      (np.hypot(v_ned[:, 0], v_ned[:, 1]), "ground speed"),
                                      (np.linalg.norm(v_ned, axis=1), "speed")]),
-        ("body velocity (m/s)", [(sol.X[:, 3 + i], n) for i, n in enumerate(("u fwd", "v right", "w down"))]),
+        ("body velocity (m/s)", [(sol.X[:, layout.velocity][:, i], n) for i, n in enumerate(("u fwd", "v right", "w down"))]),
         ("attitude (deg)", [(angles[:, i], n) for i, n in enumerate(("roll phi", "pitch theta", "yaw psi"))]),
     ]
-    rates = sol.X[:, -3:]
+    rates = sol.X[:, layout.rates]
     panels.append(("body rates (deg/s)", [(np.degrees(rates[:, i]), n) for i, n in enumerate("pqr")]))
-    if quaternion and sol.attitude == "quaternion":
-        panels.append(("quaternion (-)", [(sol.X[:, 6 + i], n) for i, n in enumerate(("qw", "qx", "qy", "qz"))]))
+    if quaternion and not layout.kind.sequence:  # a quaternion model: its own components on request
+        att = sol.X[:, layout.attitude]
+        panels.append(("quaternion (-)", [(att[:, i], n) for i, n in enumerate(layout.kind.state_names)]))
     fig, axes = plt.subplots(len(panels), 1, figsize=(9, 2.0 * len(panels) + 1), sharex=True,
                              constrained_layout=True)
     for ax, (label, curves) in zip(axes, panels):
