@@ -19,7 +19,19 @@ COMMAND_MODULES = ("models", "simulate", "solve", "export", "calibrate", "bench"
 
 DESCRIPTION = ("quadopt: quadrotor models, simulation, C export and optimal flights from one CasADi model. "
                "Run `quadopt COMMAND --help` for a command's options.")
-EPILOG = "exit codes: 0 success, 1 the solver or simulation failed (reason printed), 2 bad input"
+EPILOG = """examples:
+  quadopt models                                   list the vehicle files
+  quadopt model show fpv250                        parameters with provenance, hover thrust/rpm/pwm
+  quadopt simulate loop                            a pitch loop through 90 deg (results/simulate/loop)
+  quadopt list                                     the optimal-control problems
+  quadopt solve hop --plot                         minimum-time hop, plots in results/solve/hop
+  quadopt solve flip --plot --animate              ... and a GIF of the attitude along the path
+  quadopt export-c --model fpv250 --target stm32f4 --out build/fpv250_c
+  quadopt calibrate models/bench/fpv250-synthetic.csv --model fpv250 --out models/fpv250-calibrated.toml
+  quadopt bench hop                                speed against an in-process baseline
+  quadopt cache info                               the compiled-C cache on this machine
+
+exit codes: 0 success, 1 the solver or simulation failed (reason printed), 2 bad input"""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -30,7 +42,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="quadopt", description=DESCRIPTION, epilog=EPILOG)
+    parser = _Parser(prog="quadopt", description=DESCRIPTION, epilog=EPILOG,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(f".{name}", __name__).register(sub)
