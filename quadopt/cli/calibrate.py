@@ -42,17 +42,18 @@ def _run(args) -> int:
 
     vehicle = load_vehicle(args.model)
     cal = calibrate(read_bench_csv(args.bench), vehicle, rpm_map=args.rpm_map)
+    folder = None if args.no_plots else output_dir(args.plots or Path("results") / "calibrate" / Path(args.out).stem,
+                                                   "--plots")  # checked before anything is written
     out = write_calibrated_vehicle(cal, args.out)
     report = cal.report()
     report["output"] = str(out)
-    if not args.no_plots:
+    if folder is not None:
         import matplotlib
 
         matplotlib.use("Agg")  # files only: the CLI, not the library, picks the backend
         from ..fileio import save_figure
         from ..plotting.calibration import calibration_figures
 
-        folder = output_dir(args.plots or Path("results") / "calibrate" / out.stem, "--plots")
         report["plots"] = [str(save_figure(fig, folder / f"{name}.png"))
                            for name, fig in calibration_figures(cal).items()]
     for note in cal.notes:
