@@ -17,6 +17,7 @@ import copy
 import datetime
 import json
 import os
+import tomllib
 from pathlib import Path
 
 from .. import datafiles, propulsion
@@ -128,7 +129,7 @@ def write_calibrated_vehicle(cal: RotorCalibration, out: str | os.PathLike) -> P
     header += [f"  {line}" for line in cal.bench.comments[:3]]
     text = toml_text(data, header)
     try:
-        parse_vehicle(datafiles.tomllib.loads(text), str(out))
+        parse_vehicle(tomllib.loads(text), str(out))
     except VehicleError as e:
         raise CalibrationError(f"{cal.bench.path}: the fitted constants make an inconsistent vehicle: {e}") from None
     if not out.parent.is_dir():
