@@ -19,7 +19,7 @@ from .ocp import _equal_axes_3d, flight
 VEHICLE_SCALE = 0.08  # drawn arm length / the path's largest extent
 
 
-def animate_solution(sol, path: str | os.PathLike, frames: int = 40, fps: int = 12, dpi: int = 80) -> Path:
+def animate_solution(sol, path: str | os.PathLike, frames: int = 30, fps: int = 15, dpi: int = 80) -> Path:
     """Write a GIF of `sol` (a `quadopt.ocp` Solution) to `path` atomically; `frames` samples evenly
     spaced in node index. Returns the path."""
     path = Path(path)
