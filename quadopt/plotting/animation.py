@@ -16,7 +16,7 @@ from ..fileio import atomic_write
 from ..vehicle import load_vehicle
 from .ocp import _equal_axes_3d, flight
 
-VEHICLE_SCALE = 0.08  # drawn arm length / the path's largest extent
+VEHICLE_SCALE = 0.12  # drawn arm length / the path's largest extent
 
 
 def animate_solution(sol, path: str | os.PathLike, frames: int = 30, fps: int = 15, dpi: int = 80) -> Path:
@@ -25,11 +25,13 @@ def animate_solution(sol, path: str | os.PathLike, frames: int = 30, fps: int = 
     path = Path(path)
     vehicle = load_vehicle(sol.model_file)
     arms = np.array([r.position_m for r in vehicle.rotors])  # body FRD, m
-    nose = np.array([[0.0, 0.0, 0.0], [1.5 * np.abs(arms).max(), 0.0, 0.0]])
+    arm = np.abs(arms).max()
+    nose = np.array([[0.0, 0.0, 0.0], [1.5 * arm, 0.0, 0.0]])  # body x (forward)
+    thrust = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, -arm]])  # body -z: the thrust direction
     R = flight(sol).dcm()  # R_v^b per node
     P = np.column_stack([sol.X[:, 0], sol.X[:, 1], -sol.X[:, 2]])  # north, east, up
     extent = max(float(np.ptp(P, axis=0).max()), 1.0)
-    scale = VEHICLE_SCALE * extent / max(float(np.abs(arms).max()), 1e-9)
+    scale = VEHICLE_SCALE * extent / max(float(arm), 1e-9)
     up = np.diag([1.0, 1.0, -1.0])  # NED -> north, east, up
 
     fig = plt.figure(figsize=(6, 5))
@@ -40,7 +42,9 @@ def animate_solution(sol, path: str | os.PathLike, frames: int = 30, fps: int = 
     ax.set_ylabel("y east (m)")
     ax.set_zlabel("altitude -z (m)")
     arm_lines = [ax.plot([], [], [], color="tab:blue", lw=2)[0] for _ in arms]
-    nose_line, = ax.plot([], [], [], color="tab:red", lw=2)
+    nose_line, = ax.plot([], [], [], color="tab:red", lw=2, label="nose (body x)")
+    thrust_line, = ax.plot([], [], [], color="tab:green", lw=2, label="thrust (body -z)")
+    ax.legend(loc="upper left", fontsize=7)
     title = ax.set_title("")
     indices = np.unique(np.linspace(0, len(sol.t) - 1, frames).round().astype(int))
 
@@ -49,10 +53,11 @@ def animate_solution(sol, path: str | os.PathLike, frames: int = 30, fps: int = 
         for line, arm in zip(arm_lines, arms):
             seg = np.vstack([P[k], P[k] + to_world @ arm])
             line.set_data_3d(seg[:, 0], seg[:, 1], seg[:, 2])
-        seg = P[k] + (to_world @ nose.T).T
-        nose_line.set_data_3d(seg[:, 0], seg[:, 1], seg[:, 2])
+        for line, body in ((nose_line, nose), (thrust_line, thrust)):
+            seg = P[k] + (to_world @ body.T).T
+            line.set_data_3d(seg[:, 0], seg[:, 1], seg[:, 2])
         title.set_text(f"{sol.problem}: t = {sol.t[k]:.2f} s")
-        return [*arm_lines, nose_line, title]
+        return [*arm_lines, nose_line, thrust_line, title]
 
     anim = FuncAnimation(fig, draw, frames=indices, blit=False)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".gif")
