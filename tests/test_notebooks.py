@@ -4,10 +4,9 @@ here as well as a broken cell."""
 
 from pathlib import Path
 
+import jupytext  # the test extra installs jupytext, nbclient and ipykernel: missing is a failure
+import nbclient
 import pytest
-
-jupytext = pytest.importorskip("jupytext")
-nbclient = pytest.importorskip("nbclient")
 
 NOTEBOOKS = sorted((Path(__file__).resolve().parent.parent / "notebooks").glob("[0-9]*.py"))
 
