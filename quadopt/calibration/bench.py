@@ -45,10 +45,12 @@ class BenchData:
     ignored_columns: tuple[str, ...] = ()
 
     def column(self, name: str) -> np.ndarray | None:
+        """The column `name` (a key of COLUMNS, in its unit), or None when the file has none."""
         return getattr(self, name)
 
     @property
     def n_rows(self) -> int:
+        """Number of readings (rows) in the table."""
         return next(len(v) for v in (self.pwm_us, self.rpm, self.thrust_N, self.torque_N_m) if v is not None)
 
 

@@ -33,6 +33,7 @@ class Coefficient:
         return self.ci[0] <= x <= self.ci[1]
 
     def as_dict(self) -> dict:
+        """JSON-ready: value, unit, std_error, ci_low, ci_high, ci_level."""
         return {"value": self.value, "unit": self.unit, "std_error": self.std_error,
                 "ci_low": self.ci[0], "ci_high": self.ci[1], "ci_level": self.level}
 
@@ -48,6 +49,7 @@ class LinearFit:
 
     @property
     def beta(self) -> np.ndarray:
+        """The fitted coefficients, in the order of the columns of X."""
         return np.array([c.value for c in self.coefficients])
 
     @property

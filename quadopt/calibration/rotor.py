@@ -43,6 +43,7 @@ class RpmMap:
 
     @property
     def curvature_rpm_per_us2(self) -> float:
+        """The quadratic term (rpm/us^2); 0 for an affine map."""
         return float(self.fit.beta[2]) if self.kind == "quadratic" else 0.0
 
 
