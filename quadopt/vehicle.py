@@ -15,11 +15,12 @@ import numpy as np
 
 from . import datafiles, naming
 from .errors import VehicleError
-from .propulsion import mixer_matrix, rpm_max, thrust_coeff_N_per_rpm2
+from .propulsion import mixer_matrix, rpm_max, rpm_pwm_slope, thrust_coeff_N_per_rpm2
 from .schema import Checker, Field
 
 SCHEMA_VERSION = 1
 SPINS = ("ccw", "cw")  # seen from above; ccw rotors push the body's yaw along +z (down)
+
 
 def _positive(key, unit):
     return Field(key, "number", unit=unit, lo=0, lo_open=True)
@@ -41,7 +42,11 @@ _QUANTITIES = {
     "motor": (
         _positive("thrust_max_N", "N"), _nonneg("thrust_min_N", "N"), _positive("torque_to_thrust_m", "m"),
         _positive("pwm_min_us", "us"), _positive("pwm_max_us", "us"), _nonneg("rpm_at_pwm_min", "rpm"),
+        # optional: energy objectives; a measured thrust coefficient (None: eq. 2.38) and a curved
+        # rpm-pwm map (0: linear), both written by `quadopt calibrate`
         Field("electrical_efficiency", "number", default=1.0, lo=0, lo_open=True, hi=1),
+        Field("thrust_coeff_N_per_rpm2", "number", default=None, unit="N/rpm^2", lo=0, lo_open=True),
+        Field("rpm_pwm_curvature_rpm_per_us2", "number", default=0.0, unit="rpm/us^2"),
     ),
 }
 _TOP = (
@@ -90,6 +95,8 @@ class Vehicle:
     electrical_efficiency: float
     rotors: tuple[Rotor, ...]
     provenance: dict = field(default_factory=dict, compare=False)  # "section.key" -> source text
+    thrust_coeff_N_per_rpm2: float | None = None  # measured static T/rpm^2 (N/rpm^2); None: eq. 2.38
+    rpm_pwm_curvature_rpm_per_us2: float = 0.0  # quadratic term of the rpm-pwm map (rpm/us^2)
 
     @property
     def n_rotors(self) -> int:
@@ -190,6 +197,8 @@ def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
         pwm_max_us=values["pwm_max_us"], rpm_at_pwm_min=values["rpm_at_pwm_min"],
         electrical_efficiency=values["electrical_efficiency"],
         rotors=tuple(rotors), provenance=provenance,
+        thrust_coeff_N_per_rpm2=values["thrust_coeff_N_per_rpm2"],
+        rpm_pwm_curvature_rpm_per_us2=values["rpm_pwm_curvature_rpm_per_us2"],
     )
     _check_pwm_map(vehicle, fail)
     _check_controllable(vehicle, fail)
@@ -230,6 +239,11 @@ def _check_pwm_map(vehicle: Vehicle, fail) -> None:
         raise fail("motor.rpm_at_pwm_min",
                    f"less than {top:.6g} rpm, the rpm at motor.thrust_max_N = {vehicle.thrust_max_N:g} N "
                    f"through eq. 2.38 (the rpm at motor.pwm_max_us), got {vehicle.rpm_at_pwm_min:g}")
+    slope, span = rpm_pwm_slope(vehicle), vehicle.pwm_max_us - vehicle.pwm_min_us
+    k2 = vehicle.rpm_pwm_curvature_rpm_per_us2
+    if min(slope, slope + 2 * k2 * span) <= 0:  # the derivative is affine in pwm: check both ends
+        raise fail("motor.rpm_pwm_curvature_rpm_per_us2",
+                   f"a curvature that keeps the rpm-pwm map rising on [pwm_min_us, pwm_max_us], got {k2:g}")
     idle_thrust = thrust_coeff_N_per_rpm2(vehicle) * vehicle.rpm_at_pwm_min**2
     if vehicle.thrust_min_N < idle_thrust * (1 - 1e-6):  # 1e-6: the 6 digits printed below pass
         raise fail("motor.thrust_min_N",

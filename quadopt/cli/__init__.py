@@ -14,12 +14,24 @@ import sys
 from ..errors import QuadoptError
 
 # Sub-command modules, in the order `quadopt --help` lists them.
-COMMAND_MODULES = ("models", "simulate", "solve", "export", "bench", "cache")
+COMMAND_MODULES = ("models", "simulate", "solve", "export", "calibrate", "bench", "cache")
 
 
 DESCRIPTION = ("quadopt: quadrotor models, simulation, C export and optimal flights from one CasADi model. "
                "Run `quadopt COMMAND --help` for a command's options.")
-EPILOG = "exit codes: 0 success, 1 the solver or simulation failed (reason printed), 2 bad input"
+EPILOG = """examples:
+  quadopt models                                   list the vehicle files
+  quadopt model show fpv250                        parameters with provenance, hover thrust/rpm/pwm
+  quadopt simulate loop                            a pitch loop through 90 deg (results/simulate/loop)
+  quadopt list                                     the optimal-control problems
+  quadopt solve hop --plot                         minimum-time hop, plots in results/solve/hop
+  quadopt solve flip --plot --animate              ... and a GIF of the attitude along the path
+  quadopt export-c --model fpv250 --target stm32f4 --out build/fpv250_c
+  quadopt calibrate models/bench/fpv250-synthetic.csv --model fpv250 --out models/fpv250-calibrated.toml
+  quadopt bench hop                                speed against an in-process baseline
+  quadopt cache info                               the compiled-C cache on this machine
+
+exit codes: 0 success, 1 the solver or simulation failed (reason printed), 2 bad input"""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -43,8 +55,13 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
+<<<<<<< HEAD
     parser = _Parser(prog="quadopt", description=DESCRIPTION, epilog=EPILOG)
     parser.add_argument("--version", action="version", version=_version())
+=======
+    parser = _Parser(prog="quadopt", description=DESCRIPTION, epilog=EPILOG,
+                     formatter_class=argparse.RawDescriptionHelpFormatter)
+>>>>>>> main
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(f".{name}", __name__).register(sub)
