@@ -55,13 +55,9 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-<<<<<<< HEAD
-    parser = _Parser(prog="quadopt", description=DESCRIPTION, epilog=EPILOG)
-    parser.add_argument("--version", action="version", version=_version())
-=======
     parser = _Parser(prog="quadopt", description=DESCRIPTION, epilog=EPILOG,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
->>>>>>> main
+    parser.add_argument("--version", action="version", version=_version())
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for name in COMMAND_MODULES:
         importlib.import_module(f".{name}", __name__).register(sub)
