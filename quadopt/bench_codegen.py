@@ -5,7 +5,7 @@
   CasADi VM. Medians of several runs. Goal: >= 50x faster and < 1 us per step.
 - ``stm32``: the `export_model` package cross-compiled for the Cortex-M4F: exact instructions per RK4
   step (12 states, 1 substep; goal <= 2000) and per mixer call on the emulated STM32F405 (the
-  dev-only ``qemu-insn-count`` plugin; n/a where it is absent); flash and static RAM of an image
+  project's own QEMU plugin, quadopt/data/qemu_plugin, built on first use); flash and static RAM of an image
   holding only the export and the libm it pulls in (goal < 16 KiB flash, zero heap); stack per call
   from ``-fstack-usage`` (goal < 1 KiB), with the stack painted on target as a cross-check.
 """
@@ -138,9 +138,7 @@ def stm32() -> list:
         step_args = [x0[None, :], u[None, :], np.array([[STEP_S]])]
         figures = []
         tool_note = ""
-        if fwm.insn_count_tool() is None:
-            tool_note = "qemu-insn-count absent (dev-only: ../shared/tools, or $QUADOPT_QEMU_INSN_COUNT)"
-        elif not tc[fwm.QEMU]:
+        if not tc[fwm.QEMU]:
             tool_note = "qemu-system-arm absent"
         n_step = fwm.count_instructions(pkg, f"{pkg.package_name}_rk4_step", step_args, tmp / "insn_step") if not tool_note else None
         n_mix = fwm.count_instructions(pkg, f"{pkg.package_name}_mixer", [wrench[None, :]], tmp / "insn_mix") if not tool_note else None

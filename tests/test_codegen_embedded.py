@@ -268,10 +268,37 @@ def test_harness_sources_are_package_data(monkeypatch):
                                              "stm32f405.ld"}
 
 
-def test_insn_count_returns_none_without_the_plugin(monkeypatch, tmp_path):
-    monkeypatch.setattr(fwm, "insn_count_tool", lambda: None)
+def test_instruction_counter_is_package_data_built_into_the_compile_cache(host_cc):
+    import quadopt
+    from quadopt.codegen import cache
+
+    src = fwm.plugin_source()
+    assert src.resolve().is_relative_to(Path(quadopt.__file__).parent.resolve())  # no outside folder
+    lib = fwm.plugin_library()
+    before = cache.compile_stats.snapshot()
+    assert fwm.plugin_library() == lib and lib.is_file()  # second use: a cache hit, no compile
+    assert cache.compile_stats.cache_hits == before.cache_hits + 1
+    assert cache.compile_stats.compiles == before.compiles
+    assert lib.parent == cache.default_cache_dir()
+
+
+def test_insn_count_returns_none_without_qemu(monkeypatch, tmp_path):
+    monkeypatch.setattr(fwm, "toolchain", lambda: {fwm.ARM_GCC: None, fwm.ARM_NM: None, fwm.QEMU: None})
     pkg = export_package(exported()[1:], tmp_path / "pkg", package_name="qt")
     assert fwm.count_instructions(pkg, "qt_mix", [np.zeros((1, 4))], tmp_path / "b") is None
+
+
+@pytest.mark.embedded
+def test_instruction_counts_are_per_call_and_repeatable(cross, m4f, tmp_path):
+    """One emulator run counts every call of a table, one window per call; the same case twice
+    costs the same."""
+    _, pkg, _, _, _ = m4f
+    t = random_inputs(n=5)["mix"]
+    counts = fwm.count_instructions_many(pkg, "qt_mix", t, tmp_path / "b")
+    assert counts.shape == (5,) and counts.min() > 20
+    # atan2f/expf take data-dependent paths; the same case twice gives the same count
+    again = fwm.count_instructions_many(pkg, "qt_mix", [np.vstack([t[0][:1], t[0][:1]])], tmp_path / "c")
+    assert again[0] == again[1] == counts[0]
 
 
 # ------------------------------------------------------------------ the real model

@@ -20,11 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
+from quadopt.codegen.cache import CompilerError, build_library
 from quadopt.codegen.embedded import CORTEX_M4F_FLAGS, EmbeddedPackage, ExportedSymbol
 
 __all__ = [
     "QEMU_CMD", "toolchain", "firmware_dir", "make_cases", "build_harness", "run_harness", "HarnessResult",
-    "forbidden_symbols", "elf_forbidden_symbols", "export_sizes", "stack_usage", "count_instructions", "insn_count_tool",
+    "forbidden_symbols", "elf_forbidden_symbols", "export_sizes", "stack_usage", "count_instructions",
+    "count_instructions_many", "plugin_source", "plugin_library",
     "reference_outputs",
 ]
 
@@ -34,8 +36,8 @@ QEMU_CMD = [QEMU, "-M", "netduinoplus2", "-display", "none", "-monitor", "none",
 FORBIDDEN = re.compile(r"^(malloc|calloc|realloc|free|printf|sprintf|snprintf|puts|scanf|sscanf|"
                        r"_printf_.*|__aeabi_d\w*|__aeabi_[fi]2d|__aeabi_d2\w*|__extendsfdf2|__truncdfsf2|"
                        r"_sbrk|abort|assert|__assert_func)$")
-_REPO = Path(__file__).resolve().parents[2]  # the checkout (used only to find the dev-only insn-count tool)
 _PACKAGE_FIRMWARE = Path(__file__).resolve().parents[1] / "data" / "firmware"
+_PACKAGE_PLUGIN = Path(__file__).resolve().parents[1] / "data" / "qemu_plugin"
 
 
 def toolchain() -> dict:
@@ -184,6 +186,7 @@ class SuiteResult:
     rcs: np.ndarray
     stack_bytes: int
     real_bytes: int           # sizeof(real) on target, as the firmware reports it
+    insns: np.ndarray | None = None  # instructions of each call (run_harness(count=True)), else None
 
 
 @dataclass
@@ -196,8 +199,21 @@ class HarnessResult:
     stderr: str = ""
 
 
-def run_harness(exe, *, platform: str = "qemu", timeout: float = 60, extra_qemu=()) -> HarnessResult:
+def run_harness(exe, *, platform: str = "qemu", timeout: float = 60, extra_qemu=(),
+                count: bool = False) -> HarnessResult:
+    """Run a harness built by build_harness and parse its output. count=True (qemu only) also
+    counts the guest instructions of every call with quadopt's plugin (SuiteResult.insns)."""
     exe = Path(exe)
+    counts_file = exe.with_name(exe.stem + ".insns")
+    if count:
+        if platform != "qemu":
+            raise ValueError("instruction counts need platform='qemu'")
+        addr = _probe_addresses(exe)
+        if "," in str(counts_file):
+            raise ValueError(f"QEMU plugin arguments cannot hold a comma: {counts_file}")
+        extra_qemu = [*extra_qemu, "-plugin", f"{plugin_library()},start={addr['qh_probe_start']:#x},"
+                      f"stop={addr['qh_probe_stop']:#x},out={counts_file}", "-d", "plugin"]
+        counts_file.unlink(missing_ok=True)
     cmd = [*QEMU_CMD, *extra_qemu, "-kernel", exe] if platform == "qemu" else [exe]
     p = _run(cmd, timeout=timeout, check=False)
     res = HarnessResult(exit_code=p.returncode, failures=-1, errors=-1, stdout=p.stdout, stderr=p.stderr)
@@ -218,6 +234,17 @@ def run_harness(exe, *, platform: str = "qemu", timeout: float = 60, extra_qemu=
             cur = None
         elif tok[0] == "R":
             res.failures, res.errors = int(tok[1]), int(tok[2])
+    if count:
+        if not counts_file.is_file():
+            raise RuntimeError(f"the QEMU plugin wrote no counts ({counts_file}):\n{p.stderr[-800:]}")
+        insns = np.array([int(v) for v in counts_file.read_text().split()], dtype=np.int64)
+        off = 0
+        for s in res.suites.values():  # one window per call, suites and cases in order
+            n = s.outputs.shape[0]
+            s.insns = insns[off:off + n]
+            off += n
+        if off != len(insns):
+            raise RuntimeError(f"{len(insns)} instruction windows for {off} calls")
     return res
 
 
@@ -313,43 +340,53 @@ def stack_usage(package: EmbeddedPackage, build_dir) -> dict:
 
 
 # ----------------------------------------------------------------------------------------------
-# instruction counts (dev machines only; for `quadopt bench`, not for tests)
+# instruction counts: quadopt's own QEMU plugin (package data), built on first use
 
 
-def insn_count_tool() -> Path | None:
-    """Directory of the qemu-insn-count plugin sources, or None where this dev-only tool is absent."""
-    cands = [os.environ.get("QUADOPT_QEMU_INSN_COUNT"), _REPO.parent / "shared" / "tools" / "qemu-insn-count"]
-    for c in cands:
-        if c and (Path(c) / "build.sh").is_file() and (Path(c) / "insn_count.c").is_file():
-            return Path(c)
-    return None
+def plugin_source() -> Path:
+    """The C source of quadopt's QEMU instruction-count plugin (package data)."""
+    return _PACKAGE_PLUGIN / "insn_windows.c"
 
 
-def count_instructions(package: EmbeddedPackage, c_name: str, inputs, build_dir, *,
-                       timeout: float = 60) -> int | None:
-    """Exact guest instructions of ONE call of c_name on the emulated M4F (between the noinline
-    probe markers around the call in the harness), or None if the plugin, QEMU or the cross
-    compiler is missing. `inputs`: one (1, size) array per function input. Instructions, not cycles."""
-    tool = insn_count_tool()
-    tc = toolchain()
-    if tool is None or not tc[ARM_GCC] or not tc[QEMU] or not tc[ARM_NM] or not shutil.which("cc"):
-        return None
-    b = Path(build_dir)
-    b.mkdir(parents=True, exist_ok=True)
-    try:
-        plugin = Path(_run(["sh", tool / "build.sh", b / "insn"]).stdout.strip().splitlines()[-1])
-    except (RuntimeError, subprocess.SubprocessError, IndexError):
-        return None
-    sym = package.symbol(c_name)
-    dtype = np.float32 if package.precision == "float" else np.float64
-    suite = make_cases(sym, [np.atleast_2d(np.asarray(a))[:1] for a in inputs], dtype)
-    elf = build_harness(package, [suite], b, platform="qemu", rtol=1e30, atol=1e30)
+def plugin_library() -> Path:
+    """The plugin as a host shared library, compiled with the host compiler on first use and kept
+    in the compile cache (quadopt.codegen.cache). Raises CompilerError without a host compiler."""
+    return build_library(plugin_source().read_text(), ["-O2"], label="QEMU instruction-count plugin")
+
+
+def _probe_addresses(elf) -> dict:
     addr = {}
     for line in _run([ARM_NM, elf]).stdout.splitlines():
         parts = line.split()
         if len(parts) == 3 and parts[2] in ("qh_probe_start", "qh_probe_stop"):
             addr[parts[2]] = int(parts[0], 16)
-    p = _run([*QEMU_CMD, "-plugin", f"{plugin},start={addr['qh_probe_start']:#x},stop={addr['qh_probe_stop']:#x}",
-              "-d", "plugin", "-kernel", elf], timeout=timeout, check=False)
-    m = re.search(r"insn_count between start and stop: (\d+)", p.stdout + p.stderr)
-    return int(m.group(1)) if m else None
+    return addr
+
+
+def count_instructions(package: EmbeddedPackage, c_name: str, inputs, build_dir, *,
+                       timeout: float = 60) -> int | None:
+    """Exact guest instructions of ONE call of c_name on the emulated M4F (between the noinline
+    probe markers around the call in the harness), or None if QEMU, the cross compiler or a host
+    compiler is missing. `inputs`: one (1, size) array per function input. Instructions, not cycles."""
+    counts = count_instructions_many(package, c_name, [np.atleast_2d(np.asarray(a))[:1] for a in inputs],
+                                     build_dir, timeout=timeout)
+    return None if counts is None else int(counts[0])
+
+
+def count_instructions_many(package: EmbeddedPackage, c_name: str, inputs, build_dir, *,
+                            timeout: float = 120) -> np.ndarray | None:
+    """Instructions of one call of c_name per case (one emulator run for all cases); inputs: one
+    (n_cases, size) array per function input. None where a tool is missing."""
+    tc = toolchain()
+    if not tc[ARM_GCC] or not tc[QEMU] or not tc[ARM_NM]:
+        return None
+    try:
+        plugin_library()
+    except CompilerError:
+        return None
+    sym = package.symbol(c_name)
+    dtype = np.float32 if package.precision == "float" else np.float64
+    suite = make_cases(sym, inputs, dtype)
+    elf = build_harness(package, [suite], build_dir, platform="qemu", rtol=1e30, atol=1e30)
+    res = run_harness(elf, platform="qemu", timeout=timeout, count=True)
+    return res.suites[sym.c_name].insns
