@@ -36,7 +36,7 @@ import casadi as ca
 import numpy as np
 
 from . import propulsion
-from .codegen.embedded import ArgDoc, EmbeddedPackage, ExportedFunction, export_package
+from .codegen.embedded import ArgDoc, EmbeddedPackage, ExportedFunction, Guard, export_package
 from .dynamics import Model, build_model
 from .errors import QuadoptError
 from .integrators import discretise
@@ -44,11 +44,14 @@ from .vehicle import Vehicle, load_vehicle
 
 __all__ = [
     "DEFAULT_PRECISION", "CONTROL_INPUTS", "STATE_DOCS", "export_model", "model_functions",
-    "default_control_law", "package_name_for",
+    "default_control_law", "package_name_for", "ATTITUDES", "H_MAX_S", "SINGULAR_COS",
 ]
 
 DEFAULT_PRECISION = {"stm32f4": "float", "host": "double"}
 CONTROL_INPUTS = ("wrench", "thrust")
+ATTITUDES = ("euler123", "quaternion")  # exported attitude kinds (build_model has euler121 too)
+H_MAX_S = 0.05            # longest step the exported step accepts (s): 20 Hz; beyond, ERR_STEP
+SINGULAR_COS = 1e-2       # Euler 123: SINGULAR when |cos(theta)| < this (theta within 0.57 deg of +-90 deg)
 
 # name -> (unit, meaning) of every state any attitude kind uses (DESIGN §3).
 STATE_DOCS = {
@@ -150,7 +153,8 @@ def _control_law(model: Model, control_model: Model, law) -> ExportedFunction:
     hover = ", ".join(f"{v:.6g}" for v in _clean(control_model.u_hover))
     if isinstance(law, ExportedFunction):
         return ExportedFunction(_with_names(law.function, "control_law", [d.name for d in law.inputs],
-                                            [d.name for d in law.outputs]), law.doc, law.inputs, law.outputs)
+                                            [d.name for d in law.outputs]), law.doc, law.inputs, law.outputs,
+                                law.guard)
     if law is None:
         fn = default_control_law(model, control_model)
         doc = (f"Control law entry point, default law: u = u_ref (feed-forward pass-through; x and x_ref are "
@@ -170,53 +174,92 @@ def _control_law(model: Model, control_model: Model, law) -> ExportedFunction:
     else:
         raise TypeError(f"control_law must be None, a casadi.Function or an ExportedFunction, "
                         f"got {type(law).__name__}")
+    hover_u = [float(v) for v in _clean(control_model.u_hover)]
     return ExportedFunction(
         fn, doc,
         [ArgDoc("x", model.nx, _state_docs(model, " (current state)")),
          ArgDoc("x_ref", model.nx, _state_docs(model, " (reference state)")),
          ArgDoc("u_ref", control_model.nu, _input_docs(control_model, " (feed-forward reference)"))],
-        [ArgDoc("u", control_model.nu, _input_docs(control_model, " (command)"))])
+        [ArgDoc("u", control_model.nu, _input_docs(control_model, " (command)"))],
+        Guard(safe={"u": hover_u}, hold={"u": "u_ref"},
+              doc=f"u = u_ref if u_ref is finite, else the hover {u_name} ({hover})."))
+
+
+def _renormalised_step(model: Model, step_fn: ca.Function) -> ca.Function:
+    """The quaternion step with the quaternion of x_next scaled back to unit norm (RK4 drifts it)."""
+    x, u, h = (ca.SX.sym(n, step_fn.size1_in(i)) for i, n in enumerate(("x", "u", "h")))
+    y = step_fn(x, u, h)
+    i = model.index("qw")
+    q = y[i:i + 4]
+    return ca.Function(step_fn.name(), [x, u, h], [ca.vertcat(y[:i], q / ca.sqrt(ca.sumsqr(q)), y[i + 4:])],
+                       ["x", "u", "h"], ["x_next"])
 
 
 def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4", attitude: str = "euler123",
-                    control_law=None, control_input: str = "wrench") -> list:
-    """The ExportedFunctions of `export_model` (rhs, <method>_step, mixer, pwm_to_thrust, control_law)."""
+                    control_law=None, control_input: str = "wrench", h_max: float = H_MAX_S) -> list:
+    """The ExportedFunctions of `export_model` (rhs, <method>_step, mixer, pwm_to_thrust, control_law),
+    each with its Guard (statuses and safe output, see quadopt.codegen.embedded.STATUS)."""
     if control_input not in CONTROL_INPUTS:
         raise QuadoptError(f"unknown control input {control_input!r}; valid: {', '.join(CONTROL_INPUTS)}")
+    if attitude not in ATTITUDES:
+        raise QuadoptError(f"attitude {attitude!r} is not exported; valid: {', '.join(ATTITUDES)}")
     model = build_model(vehicle, attitude, "thrust")
     control_model = model if control_input == "thrust" else build_model(vehicle, attitude, "wrench")
     nx, n_rot = model.nx, vehicle.n_rotors
     frames = "NED inertial frame, body frame front-right-down (FRD), thrust along -z_body"
+    singular = attitude == "euler123"
+    theta = model.index("theta") if singular else None
+    sing_doc = (f" Status SINGULAR when |cos(theta)| < {SINGULAR_COS:g} (theta within "
+                f"{90 - np.degrees(np.arccos(SINGULAR_COS)):.2f} deg of +-90 deg), where the Euler rates blow up."
+                if singular else "")
+    trim = [float(v) for v in model.x_hover()]
     rhs = ExportedFunction(
         _with_names(model.f, "rhs", ["x", "u"], ["xdot"]),
         f"Right-hand side xdot = f(x, u) of the {vehicle.name} 6-DOF model ({attitude} attitude, per-rotor "
-        f"thrust inputs). {frames}. Vehicle: {vehicle.description} (file {Path(vehicle.path).name}).",
+        f"thrust inputs). {frames}. Vehicle: {vehicle.description} (file {Path(vehicle.path).name}).{sing_doc}",
         [ArgDoc("x", nx, _state_docs(model)), ArgDoc("u", n_rot, _input_docs(model))],
-        [ArgDoc("xdot", nx, _state_rate_docs(model))])
+        [ArgDoc("xdot", nx, _state_rate_docs(model))],
+        Guard(singular=(("x", theta),) if singular else (), singular_margin=SINGULAR_COS, doc="xdot = 0."))
 
     step_fn = discretise(model.f, method, substeps)
+    renorm = ""
+    if attitude == "quaternion":
+        step_fn = _renormalised_step(model, step_fn)
+        renorm = " The quaternion of x_next is renormalised to unit length inside the step."
     step = ExportedFunction(
         _with_names(step_fn, f"{method}_step", ["x", "u", "h"], ["x_next"]),
         f"One {method.upper()} step of the {vehicle.name} model: x_next = x(t + h) for xdot = f(x, u) with u held "
         f"constant; the step h is split into {substeps} equal {method.upper()} substep(s) (fixed at export). "
-        f"{frames}.",
+        f"{frames}.{renorm}{sing_doc}",
         [ArgDoc("x", nx, _state_docs(model, " at t")), ArgDoc("u", n_rot, _input_docs(model, ", held over the step")),
-         ArgDoc("h", 1, [("h", "s", "step length (> 0)")])],
-        [ArgDoc("x_next", nx, _state_docs(model, " at t + h"))])
+         ArgDoc("h", 1, [("h", "s", f"step length, 0 < h <= {h_max:g}")])],
+        [ArgDoc("x_next", nx, _state_docs(model, " at t + h"))],
+        Guard(safe={"x_next": trim}, hold={"x_next": "x"}, step=("h", float(h_max)),
+              singular=(("x", theta), ("x_next", theta)) if singular else (), singular_margin=SINGULAR_COS,
+              doc="x_next = x (the state held) if x is finite, else the trim state (at rest at the origin, "
+                  "level, heading 0)."))
 
     lo, hi = vehicle.thrust_min_N, vehicle.thrust_max_N
     alloc = propulsion.allocation_function(vehicle)
+    idle_thrust = float(propulsion.pwm_to_thrust(vehicle, vehicle.pwm_min_us))
+    idle = {"thrust_N": [idle_thrust] * n_rot,
+            "omega_sq": [idle_thrust / propulsion.thrust_coeff_N_per_rad2(vehicle)] * n_rot,
+            "pwm_us": [float(vehicle.pwm_min_us)] * n_rot}
     mixer = ExportedFunction(
         _with_names(alloc, "mixer", ["wrench"], ["thrust_N", "omega_sq", "pwm_us"]),
         f"Mixer: wrench [T, l, m, n] -> per-rotor thrust (pseudo-inverse of the geometric mixer, eq. 2.37), "
         f"each clipped to [{lo:g}, {hi:g}] N (saturation: the wrench is then not met exactly), -> squared rotor "
         f"speed (T = c omega^2, eq. 2.36) -> pwm pulse width (eq. 2.38 and the vehicle's linear rpm-pwm map, "
-        f"[{vehicle.pwm_min_us:g}, {vehicle.pwm_max_us:g}] us). {frames}.",
+        f"[{vehicle.pwm_min_us:g}, {vehicle.pwm_max_us:g}] us). {frames}. Status SATURATED when a rotor is at a "
+        "thrust limit.",
         [ArgDoc("wrench", 4, [(n, u, m) for n, u, m in zip(("T", "l", "m", "n"), ("N", "N*m", "N*m", "N*m"),
                                                              _WRENCH_MEANING)])],
         [ArgDoc("thrust_N", n_rot, _rotor_docs(vehicle, "thrust{i}", "N", "saturated thrust")),
          ArgDoc("omega_sq", n_rot, _rotor_docs(vehicle, "omega{i}_sq", "(rad/s)^2", "squared speed")),
-         ArgDoc("pwm_us", n_rot, _rotor_docs(vehicle, "pwm{i}", "us", "pwm pulse width"))])
+         ArgDoc("pwm_us", n_rot, _rotor_docs(vehicle, "pwm{i}", "us", "pwm pulse width"))],
+        Guard(safe=idle, saturation=("thrust_N", lo, hi),
+              doc=f"every motor at pwm_min: pwm_us = {vehicle.pwm_min_us:g} us, thrust_N = {idle_thrust:.6g} N "
+                  f"(the static thrust at pwm_min), omega_sq to match."))
 
     pwm = ca.SX.sym("pwm_us", n_rot)
     clamped = ca.fmin(ca.fmax(pwm, vehicle.pwm_min_us), vehicle.pwm_max_us)
@@ -228,7 +271,9 @@ def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4",
         f"{vehicle.pwm_max_us:g}] us (the ESC range), mapped to rpm linearly (an assumption of the vehicle file) "
         "and to thrust by eq. 2.38 at zero airspeed.",
         [ArgDoc("pwm_us", n_rot, _rotor_docs(vehicle, "pwm{i}", "us", "pwm pulse width"))],
-        [ArgDoc("thrust_N", n_rot, _rotor_docs(vehicle, "thrust{i}", "N", "static thrust along -z_body"))])
+        [ArgDoc("thrust_N", n_rot, _rotor_docs(vehicle, "thrust{i}", "N", "static thrust along -z_body"))],
+        Guard(safe={"thrust_N": idle["thrust_N"]},
+              doc=f"thrust_N = {idle_thrust:.6g} N on every rotor (the static thrust at pwm_min)."))
 
     return [rhs, step, mixer, pwm_to_thrust, _control_law(model, control_model, control_law)]
 
@@ -271,15 +316,15 @@ def _example(pkg: str, model: Model, control_model: Model, method: str, real: st
           f"  {real} thrust[{P}_MIXER_THRUST_N_SIZE], omega_sq[{P}_MIXER_OMEGA_SQ_SIZE], "
           f"pwm[{P}_MIXER_PWM_US_SIZE];",
           f"  const {real} h = {_literal(h, real)}; /* s */",
-          "  int k, i, status = 0;",
+          "  int k, i, status = 0; /* 1 once any call returns an error status (< 0) */",
           f"  for (k = 0; k < {n_steps}; k++) {{",
-          f"    status |= {pkg}_control_law(x, x_ref, u_ref, u, &control_law_work);"]
+          f"    if ({pkg}_control_law(x, x_ref, u_ref, u, &control_law_work) < 0) status = 1;"]
     if control_model.inputs == "wrench":
-        L.append(f"    status |= {pkg}_mixer(u, thrust, omega_sq, pwm, &mixer_work); /* pwm -> ESCs */")
+        L.append(f"    if ({pkg}_mixer(u, thrust, omega_sq, pwm, &mixer_work) < 0) status = 1; /* pwm -> ESCs */")
     else:
         L += ["    for (i = 0; i < " + f"{P}_MIXER_THRUST_N_SIZE" + "; i++) thrust[i] = u[i];",
               "    (void)omega_sq; (void)pwm; (void)mixer_work;"]
-    L += [f"    status |= {step}(x, thrust, h, x_next, &{method}_step_work);",
+    L += [f"    if ({step}(x, thrust, h, x_next, &{method}_step_work) < 0) status = 1;",
           f"    for (i = 0; i < {P}_{method.upper()}_STEP_X_SIZE; i++) x[i] = x_next[i];",
           "  }"]
     if target == "host":

@@ -250,7 +250,8 @@ def test_qemu_step_and_mixer_agree_with_python(qemu_run, stm32, vehicle):
     for s, name in zip(suites, FUNCTIONS):
         got = res.suites[f"fpv250_{name}"]
         assert got.real_bytes == 4, "the STM32 export must be single precision"
-        assert got.outputs.shape == (N, s["expected"].shape[1]) and not got.rcs.any()
+        assert got.outputs.shape == (N, s["expected"].shape[1])
+        assert set(got.rcs) <= ({0, 1} if name == "mixer" else {0}), (name, set(got.rcs))  # OK or SATURATED
         errs = per_output_normwise(stm32["pkg"], name, got.outputs, s["expected"])
         assert max(errs.values()) < 1e-5, (name, errs)
         assert 0 <= got.stack_bytes < 1024, (name, got.stack_bytes)  # painted stack, libm included
@@ -261,6 +262,8 @@ def test_qemu_step_and_mixer_agree_with_python(qemu_run, stm32, vehicle):
     at_limit = np.isclose(thrust, vehicle.thrust_min_N, atol=1e-6) | np.isclose(thrust, vehicle.thrust_max_N, rtol=1e-6)
     saturated = at_limit.any(axis=1)
     assert 10 < saturated.sum() < N - 10
+    # the status says so, case by case: 1 (SATURATED) exactly where a rotor is at a limit
+    np.testing.assert_array_equal(res.suites["fpv250_mixer"].rcs, saturated.astype(int))
     assert np.all(thrust >= vehicle.thrust_min_N) and np.all(thrust <= vehicle.thrust_max_N * (1 + 1e-6))
     M = propulsion.mixer_matrix(vehicle)
     free = ~saturated

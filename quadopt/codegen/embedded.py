@@ -27,13 +27,15 @@ import casadi as ca
 
 __all__ = [
     "ArgDoc", "ExportedFunction", "ExportedSymbol", "EmbeddedPackage", "export_package",
-    "compile_flags", "WARNING_FLAGS", "CORTEX_M4F_FLAGS", "MATH_FUNCTIONS",
+    "compile_flags", "WARNING_FLAGS", "CORTEX_M4F_FLAGS", "MATH_FUNCTIONS", "Guard", "STATUS",
+    "BOUNDED_FUNCTIONS", "TRIG_ACCURATE_RAD",
 ]
 
 PRECISIONS = {"float": "float", "double": "double"}
 TARGETS = ("stm32f4", "host")
 
-WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wdouble-promotion", "-Werror")
+WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wdouble-promotion", "-Wmissing-prototypes",
+                 "-Wconversion", "-Wshadow", "-Werror")
 CORTEX_M4F_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard")
 
 # C99 <math.h> double functions CasADi may emit, mapped to their float versions for precision="float".
@@ -61,12 +63,54 @@ class ArgDoc:
     elements: list = field(default_factory=list)
 
 
+# The status every wrapper returns: name -> (value, meaning). Negative: the outputs hold the
+# function's safe output (Guard). Positive: the outputs are valid, with a warning.
+STATUS = {
+    "OK": (0, "outputs valid"),
+    "SATURATED": (1, "mixer: at least one rotor is at a thrust limit; outputs valid, the wrench is not met exactly"),
+    "SINGULAR": (2, "Euler 123: |cos(theta)| below the margin at the input or output state; outputs computed, "
+                    "but the attitude kinematics are near their singularity (angles wind up)"),
+    "ERR_WORK": (-1, "work is NULL; nothing written"),
+    "ERR_NONFINITE": (-2, "an input element is NaN or +-inf; the safe output was written"),
+    "ERR_STEP": (-3, "the step h is outside (0, h_max]; the safe output was written"),
+    "ERR_OVERFLOW": (-4, "finite inputs gave a non-finite output (values beyond the real type's range); "
+                         "the safe output was written"),
+}
+
+# float precision: these run in the package's own bounded-cost code instead of newlib's libm
+# (whose sinf/cosf take longer the larger the argument): sin, cos, tan by Cody-Waite reduction to
+# [-pi/4, pi/4] and fixed-degree polynomials; fmin/fmax as a compare (inputs are checked finite).
+BOUNDED_FUNCTIONS = ("sin", "cos", "tan", "fmin", "fmax")
+TRIG_ACCURATE_RAD = 8192.0  # |angle| up to this: the reduction is exact enough for float results
+
+
+@dataclass(frozen=True)
+class Guard:
+    """The checks a wrapper makes around the generated call, and its safe output.
+
+    safe: output name -> values written on an error status (default: zeros);
+    hold: output name -> input name whose copy is written instead, when that input is finite;
+    step: (input name, h_max): ERR_STEP unless 0 < h <= h_max;
+    saturation: (output name, lo, hi): SATURATED when an element equals lo or hi;
+    singular: ((argument name, element index), ...) of angles whose |cos| below singular_margin
+    gives SINGULAR; doc: one sentence on the safe output, for the header and the README."""
+
+    safe: dict = field(default_factory=dict)
+    hold: dict = field(default_factory=dict)
+    step: tuple | None = None
+    saturation: tuple | None = None
+    singular: tuple = ()
+    singular_margin: float = 1e-3
+    doc: str = ""
+
+
 @dataclass(frozen=True)
 class ExportedFunction:
     function: ca.Function
     doc: str
     inputs: list
     outputs: list
+    guard: Guard = field(default_factory=Guard)
 
 
 @dataclass(frozen=True)
@@ -84,6 +128,7 @@ class ExportedSymbol:
     sz_w: int
     header: Path
     source: Path
+    guard: Guard = field(default_factory=Guard)
 
     @property
     def macro(self) -> str:
@@ -180,6 +225,20 @@ def _validate(ef: ExportedFunction):
     names = [d.name for d in ef.inputs] + [d.name for d in ef.outputs]
     if len(set(names)) != len(names):
         raise ValueError(f"{f.name()}: input and output names must differ: {names}")
+    g, ins, outs = ef.guard, {d.name: d for d in ef.inputs}, {d.name: d for d in ef.outputs}
+    for o, vals in g.safe.items():
+        if o not in outs or len(vals) != outs[o].size:
+            raise ValueError(f"{f.name()}: safe output {o!r} must name an output and give {outs.get(o)} values")
+    for o, i in g.hold.items():
+        if o not in outs or i not in ins or outs[o].size != ins[i].size:
+            raise ValueError(f"{f.name()}: hold {o!r} <- {i!r} needs an output and an input of one size")
+    if g.step is not None and (g.step[0] not in ins or ins[g.step[0]].size != 1 or not g.step[1] > 0):
+        raise ValueError(f"{f.name()}: step guard {g.step!r} must name a scalar input and a positive h_max")
+    if g.saturation is not None and g.saturation[0] not in outs:
+        raise ValueError(f"{f.name()}: saturation guard names no output: {g.saturation!r}")
+    for name, idx in g.singular:
+        if name not in names or not 0 <= idx < {**ins, **outs}[name].size:
+            raise ValueError(f"{f.name()}: singular guard {(name, idx)!r} names no element")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -203,6 +262,17 @@ def _suffix_float_literals(code: str) -> str:
         pos = m.end()
     out.append(_FLOAT_LITERAL.sub(r"\1f", code[pos:]))
     return "".join(out)
+
+
+def _static_helpers(code: str) -> str:
+    """`static` on the definitions of CasADi's internal helpers (the names it #defines through
+    CASADI_PREFIX, e.g. casadi_sq, casadi_fmin) that it leaves external: they are used only in
+    this file, and -Wmissing-prototypes wants every external function declared in a header."""
+    names = set(re.findall(r"^#define (casadi_\w+) CASADI_PREFIX\(\w+\)", code, re.M))
+    def fix(m):
+        return m.group(0) if m.group(1).startswith("static") else "static " + m.group(0)
+    pat = re.compile(r"^([A-Za-z_][\w \t\*]*?)\b(" + "|".join(map(re.escape, sorted(names))) + r")\(", re.M)
+    return pat.sub(lambda m: fix(m) if m.group(2) in names else m.group(0), code) if names else code
 
 
 def _matching_brace(code: str, open_idx: int) -> int:
@@ -255,13 +325,65 @@ def _math_header(pkg: str, precision: str) -> str:
     lines = [f"/* {pkg}_math.h: math functions for the generated code ({precision} precision). */",
              f"#ifndef {guard}", f"#define {guard}", "#include <math.h>"]
     if precision == "float":
+        lines += _BOUNDED_MATH.replace("PKG", pkg).replace("ACCURATE", f"{TRIG_ACCURATE_RAD:.1f}f").splitlines()
         lines.append("/* CasADi emits the double functions; map them to the float ones so that no")
         lines.append("   soft-double code (__aeabi_d*) is linked on a single-precision FPU. */")
         for fn in MATH_FUNCTIONS:
             lines.append(f"#undef {fn}")
-            lines.append(f"#define {fn}(...) {fn}f(__VA_ARGS__)")
+            target = f"{pkg}_{fn}f" if fn in BOUNDED_FUNCTIONS else f"{fn}f"
+            lines.append(f"#define {fn}(...) {target}(__VA_ARGS__)")
     lines += [f"#endif /* {guard} */", ""]
     return "\n".join(lines)
+
+
+# Single-precision sin/cos/tan with a bounded cost: Cody-Waite reduction by pi/4 (pi/4 split in
+# three parts, so k * part is exact for k < 2^13) to r in [-pi/4, pi/4], then the minimax
+# polynomials of sin and cos on that interval (the Cephes single-precision coefficients). No loop
+# and no call: the only data-dependent paths are the octant selection and the clamps, so every
+# finite argument costs the same few instructions (newlib's sinf/cosf take a slow path for large
+# arguments). Beyond |x| = ACCURATE rad the result is finite but meaningless.
+_BOUNDED_MATH = r"""
+/* Bounded-cost trigonometry (see the README: worst-case instruction counts). */
+static inline float PKG_trig_reduce(float ax, unsigned *octant) {
+  float t = ax * 1.27323954473516f; /* 4/pi */
+  float y, r;
+  unsigned k;
+  if (!(t < ACCURATE)) t = ACCURATE; /* large |x|: finite garbage instead of an unbounded loop */
+  k = (unsigned)t;
+  k = (k + 1u) & ~1u; /* even octant: r in [-pi/4, pi/4] */
+  y = (float)k;
+  r = ((ax - y * 0.78515625f) - y * 2.4187564849853515625e-4f) - y * 3.77489497744594108e-8f;
+  if (r > 0.7853982f) r = 0.7853982f;
+  if (r < -0.7853982f) r = -0.7853982f;
+  *octant = k & 7u;
+  return r;
+}
+static inline float PKG_sin_poly(float r) {
+  float z = r * r;
+  return ((-1.9515295891e-4f * z + 8.3321608736e-3f) * z - 1.6666654611e-1f) * z * r + r;
+}
+static inline float PKG_cos_poly(float r) {
+  float z = r * r;
+  return ((2.443315711809948e-5f * z - 1.388731625493765e-3f) * z + 4.166664568298827e-2f) * z * z
+         - 0.5f * z + 1.0f;
+}
+static inline void PKG_sincosf(float x, float *s, float *c) {
+  unsigned j;
+  float r = PKG_trig_reduce(fabsf(x), &j);
+  float ps = PKG_sin_poly(r), pc = PKG_cos_poly(r);
+  float sv = (j == 2u || j == 6u) ? pc : ps, cv = (j == 2u || j == 6u) ? ps : pc;
+  if (j >= 4u) sv = -sv;
+  if (j == 2u || j == 4u) cv = -cv;
+  *s = x < 0.0f ? -sv : sv;
+  *c = cv;
+}
+static inline float PKG_sinf(float x) { float s, c; PKG_sincosf(x, &s, &c); return s; }
+static inline float PKG_cosf(float x) { float s, c; PKG_sincosf(x, &s, &c); return c; }
+static inline float PKG_tanf(float x) { float s, c; PKG_sincosf(x, &s, &c); return s / c; }
+/* inputs are checked finite before any generated code runs, so a compare is fmin/fmax */
+static inline float PKG_fminf(float a, float b) { return a < b ? a : b; }
+static inline float PKG_fmaxf(float a, float b) { return a > b ? a : b; }
+"""
 
 
 def _comment_block(text: str, indent: str = " * ") -> list:
@@ -284,6 +406,29 @@ def _elem_macro(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_]", "_", name).upper()
 
 
+def _statuses(g: Guard) -> list:
+    """The status names a function with guard g can return."""
+    names = ["OK"]
+    if g.saturation is not None:
+        names.append("SATURATED")
+    if g.singular:
+        names.append("SINGULAR")
+    names += ["ERR_WORK", "ERR_NONFINITE"] + (["ERR_STEP"] if g.step is not None else []) + ["ERR_OVERFLOW"]
+    return names
+
+
+def _safe_doc(s: ExportedSymbol) -> str:
+    if s.guard.doc:
+        return s.guard.doc
+    parts = []
+    for d in s.outputs:
+        src = s.guard.hold.get(d.name)
+        vals = ", ".join(f"{v:g}" for v in _safe_values(s, d))
+        parts.append(f"{d.name} = a copy of {src} if {src} is finite, else ({vals})" if src
+                     else f"{d.name} = ({vals})")
+    return "; ".join(parts) + "."
+
+
 def _function_header(pkg: str, s: ExportedSymbol, ef: ExportedFunction, real: str, precision: str) -> str:
     M = s.macro
     guard = f"{M}_H"
@@ -294,8 +439,13 @@ def _function_header(pkg: str, s: ExportedSymbol, ef: ExportedFunction, real: st
           " * vectors are caller-owned arrays of the sizes below. Inputs and outputs must not overlap.",
           f" * Work memory is caller-supplied: one {s.c_name}_work_t per concurrent caller, e.g.",
           f" *   static {s.c_name}_work_t work;   (no malloc, no global state inside the library)",
-          f" * The function is reentrant given distinct work structs. Returns 0 on success, -1 if work",
-          " * is NULL, otherwise CasADi's nonzero status.", " *", " * Inputs:"]
+          f" * The function is reentrant given distinct work structs.",
+          f" * Returns a status ({pkg}_status.h): {pkg.upper()}_OK (0); a positive warning with valid outputs",
+          " * (" + ", ".join(f"{pkg.upper()}_{n}" for n in _statuses(s.guard) if STATUS[n][0] > 0) + ");"
+          " or a negative error (" + ", ".join(f"{pkg.upper()}_{n}" for n in _statuses(s.guard) if STATUS[n][0] < 0)
+          + ") after writing the safe output:"]
+    L += _comment_block(_safe_doc(s), " *   ")
+    L += [" *", " * Inputs:"]
     for kind, docs in (("in", s.inputs), ("out", s.outputs)):
         if kind == "out":
             L.append(" * Outputs:")
@@ -303,7 +453,8 @@ def _function_header(pkg: str, s: ExportedSymbol, ef: ExportedFunction, real: st
             L.append(f" *   {d.name}[{d.size}]")
             for i, (en, unit, meaning) in enumerate(d.elements):
                 L.append(f" *     [{i:2d}] {en:<10s} [{unit}]  {meaning}")
-    L += [" */", f"#ifndef {guard}", f"#define {guard}", "", "#ifdef __cplusplus", 'extern "C" {', "#endif", ""]
+    L += [" */", f"#ifndef {guard}", f"#define {guard}", f'#include "{pkg}_status.h"', "",
+          "#ifdef __cplusplus", 'extern "C" {', "#endif", ""]
     for d in list(s.inputs) + list(s.outputs):
         L.append(f"#define {M}_{d.name.upper()}_SIZE {d.size}")
         for i, (en, _unit, _m) in enumerate(d.elements):
@@ -322,22 +473,110 @@ def _function_header(pkg: str, s: ExportedSymbol, ef: ExportedFunction, real: st
     return "\n".join(L)
 
 
+def _status_header(pkg: str, real: str) -> str:
+    P = pkg.upper()
+    L = [f"/* {pkg}_status.h -- the status every {pkg} function returns, and helpers of the wrappers.",
+         " * Negative: an error; the outputs hold the function's documented safe output.",
+         " * Positive: the outputs are valid, with a warning. */",
+         f"#ifndef {P}_STATUS_H", f"#define {P}_STATUS_H", ""]
+    for name, (value, meaning) in STATUS.items():
+        v = f"({value})" if value < 0 else str(value)
+        L.append(f"#define {P}_{name} {v} /* {meaning} */")
+    L += ["", "#endif", ""]
+    return "\n".join(L)
+
+
+def _guard_source(pkg: str, real: str) -> str:
+    """Static helpers of the wrappers (src/, not part of the API)."""
+    return "\n".join([
+        f"/* {pkg}_guard.h -- finiteness test used by the wrappers (no libm call: a compare). */",
+        f"#ifndef {pkg.upper()}_GUARD_H", f"#define {pkg.upper()}_GUARD_H",
+        f"static inline int {pkg}_all_finite(const {real} *v, int n) {{",
+        "  int i, ok = 1;",
+        f"  /* |v| <= max is false for NaN and +-inf; no early exit, so the cost does not depend on v */",
+        f"  for (i = 0; i < n; i++) ok &= (v[i] <= {_max_literal(real)} && v[i] >= -{_max_literal(real)});",
+        "  return ok;", "}", "#endif", ""])
+
+
+def _max_literal(real: str) -> str:
+    return "3.40282347e+38f" if real == "float" else "1.7976931348623157e+308"
+
+
+def _real_literal(v: float, real: str) -> str:
+    v = float(v)
+    if v == 0.0:
+        return "0.0f" if real == "float" else "0.0"
+    return repr(v) + ("f" if real == "float" else "")
+
+
+def _safe_values(s: ExportedSymbol, d: ArgDoc) -> list:
+    vals = s.guard.safe.get(d.name)
+    return [0.0] * d.size if vals is None else [float(v) for v in vals]
+
+
 def _wrapper_source(pkg: str, s: ExportedSymbol, real: str) -> str:
-    L = [f"/* {s.c_name}.c -- thin wrapper over the CasADi-generated {s.core_name}(). */",
-         f'#include "{s.c_name}.h"', f'#include "{pkg}_casadi.h"', "", _signature(s, real) + " {",
-         "  if (!work) return -1;"]
+    P, g = pkg.upper(), s.guard
+    by_name = {d.name: d for d in s.inputs}
+    ref = lambda d: f"&{d.name}" if d.size == 1 else d.name  # noqa: E731 - input as a pointer
+    L = [f"/* {s.c_name}.c -- checked wrapper over the CasADi-generated {s.core_name}(). */",
+         f'#include "{s.c_name}.h"', f'#include "{pkg}_casadi.h"', f'#include "{pkg}_math.h"',
+         f'#include "{pkg}_guard.h"', ""]
+    for d in s.outputs:
+        L.append(f"static const {real} safe_{d.name}[{d.size}] = "
+                 f"{{{', '.join(_real_literal(v, real) for v in _safe_values(s, d))}}};")
+    # the safe output: a copy of the held input where that input is finite, else the constants
+    params = [_param_decl(real, d, True) for d in s.inputs] + [_param_decl(real, d, False) for d in s.outputs]
+    L += ["", f"static void write_safe({', '.join(params)}) {{", "  int i;"]
+    used = set()
+    for d in s.outputs:
+        src = g.hold.get(d.name)
+        if src is not None:
+            used.add(src)
+            L.append(f"  const int held_{d.name} = {pkg}_all_finite({ref(by_name[src])}, {d.size});")
+    for d in s.outputs:
+        src = g.hold.get(d.name)
+        value = (f"held_{d.name} ? {ref(by_name[src])}[i] : safe_{d.name}[i]" if src is not None
+                 else f"safe_{d.name}[i]")
+        L.append(f"  for (i = 0; i < {d.size}; i++) {d.name}[i] = {value};")
+    for d in s.inputs:
+        if d.name not in used:
+            L.append(f"  (void){d.name};")
+    L += ["}", ""]
+    args = ", ".join([d.name for d in s.inputs] + [d.name for d in s.outputs])
+    L += [_signature(s, real) + " {", f"  int rc;", f"  if (!work) return {P}_ERR_WORK;"]
+    finite = " ||\n      ".join(f"!{pkg}_all_finite({ref(d)}, {d.size})" for d in s.inputs)
+    L += [f"  if ({finite}) {{", f"    write_safe({args});", f"    return {P}_ERR_NONFINITE;", "  }"]
+    if g.step is not None:
+        h, h_max = g.step
+        L += [f"  if (!({h} > {_real_literal(0.0, real)} && {h} <= {_real_literal(h_max, real)})) {{",
+              f"    write_safe({args});", f"    return {P}_ERR_STEP;", "  }"]
     for i, d in enumerate(s.inputs):
-        L.append(f"  work->arg[{i}] = {'&' if d.size == 1 else ''}{d.name};")
+        L.append(f"  work->arg[{i}] = {ref(d)};")
     for i, d in enumerate(s.outputs):
         L.append(f"  work->res[{i}] = {d.name};")
-    L += [f"  return {s.core_name}(work->arg, work->res, work->iw, work->w, 0);", "}", ""]
+    L += [f"  rc = {s.core_name}(work->arg, work->res, work->iw, work->w, 0);"]
+    outs_finite = " ||\n      ".join(f"!{pkg}_all_finite({d.name}, {d.size})" for d in s.outputs)
+    L += [f"  if (rc != 0 ||\n      {outs_finite}) {{", f"    write_safe({args});", f"    return {P}_ERR_OVERFLOW;", "  }"]
+    if g.singular:
+        tests = " ||\n      ".join(f"fabs(cos({name}[{idx}])) < {_real_literal(g.singular_margin, real)}"
+                                   for name, idx in g.singular)
+        L += [f"  if ({tests}) return {P}_SINGULAR;"]
+    if g.saturation is not None:
+        out, lo, hi = g.saturation
+        size = next(d.size for d in s.outputs if d.name == out)
+        L += ["  {", "    int i, at_limit = 0;",
+              f"    for (i = 0; i < {size}; i++) at_limit |= ({out}[i] <= {_real_literal(lo, real)} || "
+              f"{out}[i] >= {_real_literal(hi, real)});",
+              f"    if (at_limit) return {P}_SATURATED;", "  }"]
+    L += [f"  return {P}_OK;", "}", ""]
     return "\n".join(L)
 
 
 def _umbrella(pkg: str, symbols, precision: str, real: str) -> str:
     guard = f"{pkg.upper()}_H"
     L = [f"/* {pkg}.h -- all functions of the {pkg} export. */", f"#ifndef {guard}", f"#define {guard}",
-         f"#define {pkg.upper()}_PRECISION_{precision.upper()} 1", f"typedef {real} {pkg}_real;"]
+         f"#define {pkg.upper()}_PRECISION_{precision.upper()} 1", f"typedef {real} {pkg}_real;",
+         f'#include "{pkg}_status.h"']
     L += [f'#include "{s.c_name}.h"' for s in symbols]
     L += [f"#endif /* {guard} */", ""]
     return "\n".join(L)
@@ -350,7 +589,7 @@ def _example(pkg: str, symbols, real: str, target: str) -> str:
     L.append("")
     for s in symbols:
         L.append(f"static {s.c_name}_work_t {s.c_name}_work; /* caller-supplied scratch memory */")
-    L += ["", "int main(void) {", "  int status = 0;"]
+    L += ["", "int main(void) {", "  int status = 0; /* 1 if any call returned an error status (< 0) */"]
     for s in symbols:
         L.append("  {")
         for d in s.inputs:
@@ -359,7 +598,7 @@ def _example(pkg: str, symbols, real: str, target: str) -> str:
         for d in s.outputs:
             L.append(f"    static {real} {d.name}[{d.size}];")
         args = [d.name for d in s.inputs] + [d.name for d in s.outputs] + [f"&{s.c_name}_work"]
-        L.append(f"    status |= {s.c_name}({', '.join(args)});")
+        L.append(f"    if ({s.c_name}({', '.join(args)}) < 0) status = 1;")
         if target == "host":
             d = s.outputs[0]
             L.append(f'    printf("{s.c_name}: {d.name}[0] = %g\\n", (double){d.name}[0]);')
@@ -461,19 +700,23 @@ def export_package(functions, out_dir, *, precision: str = "float", target: str 
     code = csrc.read_text()
     if "#include <math.h>" not in code:
         raise RuntimeError("unexpected CasADi output: no '#include <math.h>' to redirect")
-    code = code.replace("#include <math.h>", f'#include "{pkg}_math.h"', 1)
+    # the entry points' own header too, so that every external function has a prototype
+    code = code.replace("#include <math.h>", f'#include "{pkg}_math.h"\n#include "{pkg}_casadi.h"', 1)
     if precision == "float":
         code = _suffix_float_literals(code)
-    code = _void_unused_parameters(code)
+    code = _void_unused_parameters(_static_helpers(code))
     csrc.write_text(code)
     (out / "src" / f"{pkg}_math.h").write_text(_math_header(pkg, precision))
+    (out / "src" / f"{pkg}_guard.h").write_text(_guard_source(pkg, real))
+    (out / "include" / f"{pkg}_status.h").write_text(_status_header(pkg, real))
 
     symbols = []
     for ef, c_name, g in prepared:
         ws = _work_sizes(code, g)
         s = ExportedSymbol(c_name=c_name, core_name=g.name(), function=g, inputs=tuple(ef.inputs),
                            outputs=tuple(ef.outputs), sz_arg=ws["arg"], sz_res=ws["res"], sz_iw=ws["iw"],
-                           sz_w=ws["w"], header=out / "include" / f"{c_name}.h", source=out / "src" / f"{c_name}.c")
+                           sz_w=ws["w"], header=out / "include" / f"{c_name}.h", source=out / "src" / f"{c_name}.c",
+                           guard=ef.guard)
         s.header.write_text(_function_header(pkg, s, ef, real, precision))
         s.source.write_text(_wrapper_source(pkg, s, real))
         symbols.append(s)

@@ -4,7 +4,8 @@
                   K <name> <stack bytes used by the first call, -1 if unknown>
                   R <failures> <errors>
    Tolerance: per output argument (group), max |out - expect| <= atol + rtol * max |expect|.
-   Exit code: 0 all within tolerance, 1 some case out of tolerance or rc != 0.
+   Exit code: 0 all within tolerance, 1 some case out of tolerance or an error status (rc < 0;
+   a positive rc is a warning with valid outputs, e.g. a saturated mixer).
    No printf: a tiny hex/decimal printer keeps libc out, so the symbol guards mean something. */
 #include "qh_harness.h"
 
@@ -62,7 +63,7 @@ int main(void) {
         }
         if (!(err <= qh_atol + qh_rtol * ref)) bad = 1;
       }
-      if (rc != 0) errors++;
+      if (rc < 0) errors++;
       else if (bad) failures++;
     }
     puts_("K "); puts_(S->name); put(' '); put_dec(stack); put('\n'); flush();
