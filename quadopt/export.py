@@ -30,12 +30,13 @@ gain matrix as an extra input); either way it is exported as ``<pkg>_control_law
 from __future__ import annotations
 
 import re
+import tempfile
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 
-from . import propulsion
+from . import export_cost, propulsion
 from .codegen.embedded import ArgDoc, EmbeddedPackage, ExportedFunction, Guard, export_package
 from .dynamics import Model, build_model
 from .errors import QuadoptError
@@ -360,13 +361,18 @@ def _readme_extra(vehicle: Vehicle, model: Model, control_model: Model, method: 
 
 def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | None = None,
                  substeps: int = 1, control_law=None, control_input: str = "wrench", method: str = "rk4",
-                 attitude: str = "euler123", package_name: str | None = None) -> EmbeddedPackage:
+                 attitude: str = "euler123", package_name: str | None = None, h_max: float = H_MAX_S,
+                 measure_cost: bool | None = None) -> EmbeddedPackage:
     """Write the C99 export of `vehicle` (a Vehicle, or a name/path for load_vehicle) into out_dir.
 
     target: "stm32f4" (Cortex-M4F) or "host"; precision: "float" or "double" (default float for
     stm32f4, double for host); substeps: RK substeps per call of the step, fixed at export;
     control_law: None (u = u_ref), a casadi.Function (x, x_ref, u_ref) -> u, or an ExportedFunction;
-    control_input: what u is, "wrench" [T, l, m, n] or per-rotor "thrust".
+    control_input: what u is, "wrench" [T, l, m, n] or per-rotor "thrust"; attitude: "euler123" or
+    "quaternion" (renormalised inside the step); h_max: longest accepted step (s).
+    measure_cost: count the instructions of every function on the emulated STM32F405 (hover,
+    typical, adversarial sweep) and write them into the README; default: for a float stm32f4
+    export where qemu-system-arm and the cross compiler are installed.
     Returns the EmbeddedPackage (its symbols hold the exact functions that were generated).
     """
     if not isinstance(vehicle, Vehicle):
@@ -378,13 +384,23 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
         raise QuadoptError(f"unknown precision {precision!r}; valid: float, double")
     if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
         raise QuadoptError(f"substeps must be an integer >= 1, got {substeps!r}")
+    if not (isinstance(h_max, (int, float)) and np.isfinite(h_max) and h_max > 0):
+        raise QuadoptError(f"h_max must be a positive number of seconds, got {h_max!r}")
     pkg = package_name or package_name_for(vehicle)
     functions = model_functions(vehicle, substeps=int(substeps), method=method, attitude=attitude,
-                                control_law=control_law, control_input=control_input)
+                                control_law=control_law, control_input=control_input, h_max=float(h_max))
     model = build_model(vehicle, attitude, "thrust")
     control_model = model if control_input == "thrust" else build_model(vehicle, attitude, "wrench")
     real = "float" if precision == "float" else "double"
     example = _example(pkg, model, control_model, method, real, target, h=0.002, n_steps=500)
-    return export_package(functions, out_dir, precision=precision, target=target, package_name=pkg,
-                          readme_extra=_readme_extra(vehicle, model, control_model, method, int(substeps), pkg),
-                          example_source=example)
+    package = export_package(functions, out_dir, precision=precision, target=target, package_name=pkg,
+                             readme_extra=_readme_extra(vehicle, model, control_model, method, int(substeps), pkg),
+                             example_source=example)
+    if target == "stm32f4" and precision == "float":
+        costs = None
+        if measure_cost is not False and method == "rk4" and control_input == "wrench":
+            with tempfile.TemporaryDirectory(prefix="quadopt-cost-") as tmp:
+                costs = export_cost.measure(package, vehicle, attitude, tmp)
+        readme = package.out_dir / "README.md"
+        readme.write_text(readme.read_text() + "\n" + export_cost.readme_section(costs, pkg))
+    return package

@@ -108,7 +108,7 @@ def _export_and_build(tmp_path_factory, target, precision):
     _need(tools)
     d = tmp_path_factory.mktemp(f"export_{target}_{precision or 'default'}")
     pkg = export_model(load_vehicle("fpv250"), d / "fpv250_c", target=target, precision=precision,
-                       substeps=SUBSTEPS)
+                       substeps=SUBSTEPS, measure_cost=False)  # the cost: test_export_flight.py
     cmds = readme_build_commands((pkg.out_dir / "README.md").read_text())
     log = []
     for cmd in cmds:

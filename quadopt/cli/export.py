@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import QuadoptError
-from ..export import DEFAULT_PRECISION, export_model
+from ..export import ATTITUDES, DEFAULT_PRECISION, export_model
 from ..fileio import output_dir
 from ..vehicle import load_vehicle
 
@@ -23,6 +23,9 @@ def register(sub) -> None:
     p.add_argument("--precision", choices=("float", "double"), default=None,
                    help="default: float for stm32f4, double for host")
     p.add_argument("--substeps", type=int, default=1, help="RK4 substeps per step call (default 1)")
+    p.add_argument("--attitude", choices=ATTITUDES, default="euler123",
+                   help="euler123 (default; status SINGULAR near theta = +-90 deg) or quaternion "
+                        "(renormalised inside the step)")
     p.set_defaults(handler=_run)
 
 
@@ -31,11 +34,12 @@ def _run(args) -> int:
         raise QuadoptError(f"--substeps must be >= 1, got {args.substeps}")
     load_vehicle(args.model)  # a bad vehicle is reported before any folder is created
     out = output_dir(args.out)
-    pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps)
+    pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps,
+                       attitude=args.attitude)
     built = (".o", ".a", ".su", ".elf")  # left by an earlier build in the same folder
     files = sorted(p.relative_to(out) for p in out.rglob("*")
                    if p.is_file() and p.suffix not in built and p != out / "example" / "main")
-    print(f"wrote {pkg.package_name} ({pkg.precision} precision, target {pkg.target}) to {out}/:")
+    print(f"wrote {pkg.package_name} ({args.attitude}, {pkg.precision} precision, target {pkg.target}) to {out}/:")
     for f in files:
         print(f"  {f}")
     print("functions: " + ", ".join(s.c_name for s in pkg.symbols) + f"  (docs: {out}/README.md, include/*.h)")

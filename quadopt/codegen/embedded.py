@@ -68,7 +68,7 @@ class ArgDoc:
 STATUS = {
     "OK": (0, "outputs valid"),
     "SATURATED": (1, "mixer: at least one rotor is at a thrust limit; outputs valid, the wrench is not met exactly"),
-    "SINGULAR": (2, "Euler 123: |cos(theta)| below the margin at the input or output state; outputs computed, "
+    "SINGULAR": (2, "Euler 123: abs(cos(theta)) below the margin at the input or output state; outputs computed, "
                     "but the attitude kinematics are near their singularity (angles wind up)"),
     "ERR_WORK": (-1, "work is NULL; nothing written"),
     "ERR_NONFINITE": (-2, "an input element is NaN or +-inf; the safe output was written"),
@@ -492,14 +492,12 @@ def _guard_source(pkg: str, real: str) -> str:
         f"/* {pkg}_guard.h -- finiteness test used by the wrappers (no libm call: a compare). */",
         f"#ifndef {pkg.upper()}_GUARD_H", f"#define {pkg.upper()}_GUARD_H",
         f"static inline int {pkg}_all_finite(const {real} *v, int n) {{",
-        "  int i, ok = 1;",
-        f"  /* |v| <= max is false for NaN and +-inf; no early exit, so the cost does not depend on v */",
-        f"  for (i = 0; i < n; i++) ok &= (v[i] <= {_max_literal(real)} && v[i] >= -{_max_literal(real)});",
-        "  return ok;", "}", "#endif", ""])
-
-
-def _max_literal(real: str) -> str:
-    return "3.40282347e+38f" if real == "float" else "1.7976931348623157e+308"
+        "  int i;",
+        f"  {real} acc = {_real_literal(0.0, real)};",
+        "  /* v - v is 0 for a finite v and NaN for NaN or +-inf (IEEE 754; no -ffast-math), so acc is",
+        "     0 exactly when every element is finite. No branch on the data: the cost is fixed. */",
+        "  for (i = 0; i < n; i++) acc += v[i] - v[i];",
+        f"  return acc == {_real_literal(0.0, real)};", "}", "#endif", ""])
 
 
 def _real_literal(v: float, real: str) -> str:
@@ -624,6 +622,24 @@ def _makefile(pkg: str, symbols, precision: str, target: str) -> str:
             "\nclean:\n\trm -f $(OBJS) lib$(PKG).a example/main src/*.su\n")
 
 
+_FLAGS_DOC = [
+    "The flags, and why each is needed:", "",
+    "- `-std=c99 -Wall -Wextra -Wpedantic -Werror`: portable C99, every warning an error (the package has none).",
+    "- `-Wdouble-promotion`: no float silently promoted to double (double is software-emulated on the "
+    "M4F's single-precision FPU: slow, and it links the soft-double library).",
+    "- `-Wconversion`: no implicit conversion that may change a value (double to float, float to int).",
+    "- `-Wmissing-prototypes`: every external function is declared in a header, so a caller and the "
+    "definition cannot disagree on a signature.",
+    "- `-Wshadow`: no local name hides another.",
+    "- `-fno-math-errno`: `sqrtf` becomes the one `vsqrt.f32` instruction, and no libm function writes "
+    "`errno`; with errno, newlib links its reentrancy struct: measured on the FPV250 export with Debian's "
+    "newlib, 0 B of RAM with the flag and 1,080 B of `.data` without it.",
+    "- `-fsingle-precision-constant` (float): unsuffixed literals are float.",
+    "- `-mcpu=cortex-m4 -mthumb -mfpu=fpv4-sp-d16 -mfloat-abi=hard` (stm32f4): the M4F and its FPU, floats "
+    "passed in FPU registers; `-ffunction-sections -fdata-sections`: link with `-Wl,--gc-sections` to keep "
+    "only the functions you call.", ""]
+
+
 def _readme(pkg: str, symbols, precision: str, target: str, real: str, extra: str) -> str:
     flags = " ".join(compile_flags(precision, target))
     L = [f"# {pkg}: generated C export", "",
@@ -633,11 +649,21 @@ def _readme(pkg: str, symbols, precision: str, target: str, real: str, extra: st
          "## Build", "", "```sh", "make            # -> lib" + pkg + ".a", "make example    # example/main", "```", "",
          "or by hand:", "", "```sh",
          f"{'gcc' if target == 'host' else 'arm-none-eabi-gcc'} {flags} -Iinclude -Isrc -c src/*.c", "```", ""]
+    L += _FLAGS_DOC
     if precision == "float":
-        L += ["`src/" + pkg + "_math.h` maps `sin`, `cos`, `sqrt`, ... to `sinf`, `cosf`, `sqrtf`, ... and every "
-              "literal in the generated code carries an `f` suffix; `-fsingle-precision-constant` and "
+        L += ["`src/" + pkg + "_math.h` maps `sqrt`, ... to `sqrtf`, ..., and `sin`, `cos`, `tan`, `fmin`, `fmax` to "
+              f"the package's own bounded-cost versions (`{pkg}_sinf`, ...: Cody-Waite reduction to [-pi/4, pi/4] "
+              f"and fixed polynomials, no loop; accurate for |angle| <= {TRIG_ACCURATE_RAD:g} rad, finite beyond). "
+              "Every literal in the generated code carries an `f` suffix; `-fsingle-precision-constant` and "
               "`-Wdouble-promotion -Werror` guard against any double arithmetic slipping in. Link with `-lm`.", ""]
-    L += ["## Functions", ""]
+    L += ["## Status", "",
+          f"Every function returns an `int` status (`include/{pkg}_status.h`). Negative: an error, and the outputs "
+          "hold the function's safe output (below, and in each header). Positive: a warning, the outputs are valid.",
+          "", "| status | value | meaning |", "|---|---|---|"]
+    L += [f"| `{pkg.upper()}_{n}` | {v} | {m} |" for n, (v, m) in STATUS.items()]
+    L += ["", "| function | statuses | safe output on an error |", "|---|---|---|"]
+    L += [f"| `{s.c_name}` | {', '.join(_statuses(s.guard))} | {_safe_doc(s)} |" for s in symbols]
+    L += ["", "## Functions", ""]
     for s in symbols:
         L += [f"### `{s.c_name}`", "", "```c", _signature(s, real) + ";", "```", "",
               f"Work struct `{s.c_name}_work_t`: sz_arg={s.sz_arg}, sz_res={s.sz_res}, sz_iw={s.sz_iw}, "
