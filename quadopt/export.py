@@ -36,7 +36,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from . import export_cost, propulsion
+from . import export_cost, export_firmware, propulsion
 from .codegen.embedded import ArgDoc, EmbeddedPackage, ExportedFunction, Guard, export_package
 from .dynamics import Model, build_model
 from .errors import QuadoptError
@@ -359,6 +359,29 @@ def _readme_extra(vehicle: Vehicle, model: Model, control_model: Model, method: 
         f"runs the same chain against `{pkg}_{method}_step` as a simulation.", ""])
 
 
+_FIRMWARE_README = """
+## Firmware: a fixed-rate loop on the STM32F405
+
+`make qemu` builds `firmware/fw.elf` (the library, a startup file with SysTick at 1 kHz, a linker script for
+the STM32F405) and runs it in QEMU (`-M netduinoplus2`): 1000 ticks of control_law -> mixer -> rk4_step, then
+a report over semihosting (ticks, overruns, error and warning statuses, the final state and pwm). Replace
+`{pkg}_control_law` by your law; on a vehicle the state comes from your estimator and pwm goes to the ESC timers.
+
+Into your own firmware: add `src/*.c` to the build with `-Iinclude -Isrc` and the flags above (or link
+`lib{pkg}.a`), include `{pkg}.h`, keep one `static` work struct per function and caller, and call from the
+rate loop; check the status (`< 0`: the outputs are the safe output).
+
+- Bare metal: as `firmware/main.c` does, from a timer interrupt or a SysTick-paced loop (drop `semihost.c`:
+  on a board without a debugger attached, semihosting halts).
+- PX4: add the sources to a module's `CMakeLists.txt` (`px4_add_module(... SRCS src/*.c INCLUDES include src)`)
+  and call them from the module's `Run()` on each `vehicle_angular_velocity` update; publish pwm through
+  the actuator outputs.
+- Betaflight: add the sources to the make build (`src/main/...` and the `SRC` list of the target's make
+  file), call the mixer from the PID loop task in place of the motor mixing, with the pwm in microseconds
+  mapped to the motor protocol's range.
+"""
+
+
 def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | None = None,
                  substeps: int = 1, control_law=None, control_input: str = "wrench", method: str = "rk4",
                  attitude: str = "euler123", package_name: str | None = None, h_max: float = H_MAX_S,
@@ -393,9 +416,13 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
     control_model = model if control_input == "thrust" else build_model(vehicle, attitude, "wrench")
     real = "float" if precision == "float" else "double"
     example = _example(pkg, model, control_model, method, real, target, h=0.002, n_steps=500)
+    firmware = target == "stm32f4" and precision == "float" and method == "rk4" and control_input == "wrench"
     package = export_package(functions, out_dir, precision=precision, target=target, package_name=pkg,
-                             readme_extra=_readme_extra(vehicle, model, control_model, method, int(substeps), pkg),
-                             example_source=example)
+                             readme_extra=_readme_extra(vehicle, model, control_model, method, int(substeps), pkg)
+                             + (_FIRMWARE_README.format(pkg=pkg) if firmware else ""),
+                             example_source=example,
+                             extra_files=export_firmware.firmware_files(pkg, model, control_model) if firmware else None,
+                             makefile_extra=export_firmware.MAKE_RULES if firmware else "")
     if target == "stm32f4" and precision == "float":
         costs = None
         if measure_cost is not False and method == "rk4" and control_input == "wrench":

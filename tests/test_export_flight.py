@@ -196,3 +196,21 @@ def test_quaternion_step_renormalises(tmp_path, vehicle):
     got = res.suites["fpv250_rk4_step"].outputs
     assert res.failures == 0 and res.errors == 0, res.stdout[-800:]
     np.testing.assert_allclose(np.linalg.norm(got[:, 6:10], axis=1), 1.0, rtol=0, atol=1e-14)
+
+
+def test_make_qemu_boots_the_fixed_rate_loop(exported, vehicle):
+    """`make qemu` (the README's command) builds the firmware and runs 1000 SysTick-paced ticks of
+    control_law -> mixer -> step from hover: no overrun, no error, hover held, hover pwm."""
+    import subprocess
+
+    out = exported["pkg"].out_dir
+    p = subprocess.run(["make", "-s", "qemu"], cwd=out, capture_output=True, text=True, timeout=120)
+    assert p.returncode == 0, p.stdout + p.stderr
+    m = re.search(r"loop: 1000 ticks at 1000 Hz in (\d+) ticks, overruns (\d+), errors (\d+), warnings (\d+)", p.stdout)
+    assert m and int(m.group(1)) >= 1000 and m.groups()[1:] == ("0", "0", "0"), p.stdout
+    pos = [float(v) for v in re.search(r"x (\S+) m, y (\S+) m, z (\S+) m", p.stdout).groups()]
+    assert np.all(np.abs(pos) < 1e-3), pos
+    pwm = [float(v) for v in re.search(r"pwm: (.*) us", p.stdout).group(1).split()]
+    hover_pwm = float(propulsion.thrust_to_pwm(vehicle, vehicle.weight_N / 4))
+    np.testing.assert_allclose(pwm, hover_pwm, rtol=1e-5)
+    assert "make qemu" in (out / "README.md").read_text()

@@ -690,11 +690,14 @@ def _readme(pkg: str, symbols, precision: str, target: str, real: str, extra: st
 
 
 def export_package(functions, out_dir, *, precision: str = "float", target: str = "stm32f4",
-                   package_name: str, readme_extra: str = "", example_source: str | None = None) -> EmbeddedPackage:
+                   package_name: str, readme_extra: str = "", example_source: str | None = None,
+                   extra_files: dict | None = None, makefile_extra: str = "") -> EmbeddedPackage:
     """Write a self-contained C99 package for `functions` (a list of ExportedFunction) into out_dir.
 
     readme_extra: Markdown appended to the README; example_source: the text of example/main.c (default:
-    call every function once on zero inputs). The example must build under the package's flags."""
+    call every function once on zero inputs). The example must build under the package's flags.
+    extra_files: {relative path: text} written as they are (e.g. a firmware folder); makefile_extra:
+    rules appended to the Makefile."""
     _check_choice("precision", precision, PRECISIONS)
     _check_choice("target", target, TARGETS)
     _check_ident("package_name", package_name)
@@ -750,7 +753,10 @@ def export_package(functions, out_dir, *, precision: str = "float", target: str 
     (out / "include" / f"{pkg}.h").write_text(_umbrella(pkg, symbols, precision, real))
     (out / "example" / "main.c").write_text(example_source if example_source is not None
                                              else _example(pkg, symbols, real, target))
-    (out / "Makefile").write_text(_makefile(pkg, symbols, precision, target))
+    for rel, text in (extra_files or {}).items():
+        (out / rel).parent.mkdir(parents=True, exist_ok=True)
+        (out / rel).write_text(text)
+    (out / "Makefile").write_text(_makefile(pkg, symbols, precision, target) + makefile_extra)
     (out / "README.md").write_text(_readme(pkg, symbols, precision, target, real, readme_extra))
     return EmbeddedPackage(out_dir=out, package_name=pkg, precision=precision, target=target,
                            symbols=tuple(symbols), sources=(csrc,) + tuple(s.source for s in symbols),
