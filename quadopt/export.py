@@ -363,7 +363,8 @@ _FIRMWARE_README = """
 ## Firmware: a fixed-rate loop on the STM32F405
 
 `make qemu` builds `firmware/fw.elf` (the library, a startup file with SysTick at 1 kHz, a linker script for
-the STM32F405) and runs it in QEMU (`-M netduinoplus2`): 1000 ticks of control_law -> mixer -> rk4_step, then
+the STM32F405) and runs it in QEMU (`-M netduinoplus2 -icount shift=3`: 8 ns per instruction, so the timing does not depend on
+the host's load): 1000 ticks of control_law -> mixer -> rk4_step, then
 a report over semihosting (ticks, overruns, error and warning statuses, the final state and pwm). Replace
 `{pkg}_control_law` by your law; on a vehicle the state comes from your estimator and pwm goes to the ESC timers.
 

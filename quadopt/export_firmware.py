@@ -20,9 +20,11 @@ N_STEPS = 1000
 _BOARD = Path(__file__).resolve().parent / "data" / "firmware_loop"
 
 MAKE_RULES = """
-# The example firmware: a fixed-rate loop on the STM32F405, run in QEMU (netduinoplus2).
+# The example firmware: a fixed-rate loop on the STM32F405, run in QEMU (netduinoplus2). With
+# -icount shift=3 the emulated clock advances 8 ns per instruction (about 125 MHz, an M4 below
+# its 168 MHz), so ticks and overruns do not depend on the load of the host.
 FW_SRCS = firmware/startup.c firmware/semihost.c firmware/main.c
-QEMU = qemu-system-arm -M netduinoplus2 -display none -monitor none -serial none \\
+QEMU = qemu-system-arm -M netduinoplus2 -icount shift=3 -display none -monitor none -serial none \\
   -chardev stdio,id=sh -semihosting-config enable=on,target=native,chardev=sh
 .PHONY: qemu firmware
 firmware: firmware/fw.elf
