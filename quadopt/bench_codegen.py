@@ -3,11 +3,12 @@
 - ``host-sim``: 10,000 RK4 steps of the FPV250 model as one compiled C call (a compiled ``mapaccum``,
   the loop `simulate(..., compiled=True)` runs) against the same steps as a Python loop over the
   CasADi VM. Medians of several runs. Goal: >= 50x faster and < 1 us per step.
-- ``stm32``: the `export_model` package cross-compiled for the Cortex-M4F: exact instructions per RK4
-  step (12 states, 1 substep; goal <= 2000) and per mixer call on the emulated STM32F405 (the
-  project's own QEMU plugin, quadopt/data/qemu_plugin, built on first use); flash and static RAM of an image
-  holding only the export and the libm it pulls in (goal < 16 KiB flash, zero heap); stack per call
-  from ``-fstack-usage`` (goal < 1 KiB), with the stack painted on target as a cross-check.
+- ``stm32``: the `export_model` package (Euler 123 and quaternion) cross-compiled for the Cortex-M4F:
+  per function, exact instructions at hover, along an aggressive manoeuvre and the worst of an
+  adversarial sweep (quadopt.export_cost) on the emulated STM32F405 (the project's own QEMU plugin,
+  quadopt/data/qemu_plugin, built on first use; goal: bound <= 1.3 x hover); stack per call from
+  ``-fstack-usage``; flash and static RAM of an image holding only the export and the libm it pulls
+  in (goal < 16 KiB flash, zero heap).
 """
 from __future__ import annotations
 
@@ -116,74 +117,44 @@ def host_sim() -> list:
 
 
 def stm32() -> list:
-    """STM32F4 export: instructions per RK4 step and per mixer call (emulated M4F), flash/RAM, stack."""
+    """STM32F4 export, Euler 123 and quaternion: per function hover / typical / worst-case
+    instructions (emulated M4F, quadopt's QEMU plugin), flash, stack and RAM."""
+    from . import export_cost
     from .codegen import firmware as fwm
     from .export import export_model
-    from .dynamics import build_model
     from .vehicle import load_vehicle
 
     tc = fwm.toolchain()
-    cross = all(tc[t] for t in (fwm.ARM_GCC, fwm.ARM_NM, fwm.ARM_SIZE))
-    names = ["instructions per RK4 step (12 states, 1 substep)", "instructions per mixer call",
-             "flash of the export incl. libm", "static RAM of the export", "max stack per call (-fstack-usage)"]
-    if not cross:
-        return [_figure(n, None, "", "arm-none-eabi toolchain absent") for n in names]
+    if not all(tc[t] for t in (fwm.ARM_GCC, fwm.ARM_NM, fwm.ARM_SIZE, fwm.QEMU)):
+        return [_figure("STM32F4 export", None, "", "arm-none-eabi toolchain or qemu-system-arm absent")]
     vehicle = load_vehicle(VEHICLE)
-    model = build_model(vehicle, "euler123", "thrust")
+    figures = []
     with tempfile.TemporaryDirectory(prefix="quadopt-bench-stm32-") as tmp:
         tmp = Path(tmp)
-        pkg = export_model(vehicle, tmp / "pkg", target="stm32f4", precision="float", substeps=1)
-        x0, u = _flight(model)
-        wrench = np.array([vehicle.weight_N * 1.1, 0.01, -0.01, 0.002])
-        step_args = [x0[None, :], u[None, :], np.array([[STEP_S]])]
-        figures = []
-        tool_note = ""
-        if not tc[fwm.QEMU]:
-            tool_note = "qemu-system-arm absent"
-        n_step = fwm.count_instructions(pkg, f"{pkg.package_name}_rk4_step", step_args, tmp / "insn_step") if not tool_note else None
-        n_mix = fwm.count_instructions(pkg, f"{pkg.package_name}_mixer", [wrench[None, :]], tmp / "insn_mix") if not tool_note else None
-        note = tool_note or "exact guest instructions on QEMU netduinoplus2 (not cycles; ~1.5-2x cycles on an M4)"
-        figures.append(_figure(names[0], n_step, "insn",
-                               note + ("" if n_step is None else f"; goal <= 2000: {'met' if n_step <= 2000 else 'NOT met'}")))
-        figures.append(_figure(names[1], n_mix, "insn", tool_note or "unsaturated wrench near hover"))
-
-        sizes = fwm.export_sizes(pkg, tmp / "size")
-        heap = [s for s in fwm.elf_forbidden_symbols(sizes["elf"]) if s in ("malloc", "free", "_sbrk", "calloc", "realloc")]
-        figures.append(_figure(names[2], sizes["flash"], "bytes",
-                               f"{sizes['flash'] / 1024:.1f} KiB, all 5 functions, --gc-sections; goal < 16 KiB: "
-                               f"{'met' if sizes['flash'] < 16 * 1024 else 'NOT met'}"))
-        work = max(s.work_bytes(4, 4) for s in pkg.symbols)
-        figures.append(_figure(names[3], sizes["ram"], "bytes",
-                               f".data+.bss; heap: {'none (no malloc/_sbrk linked)' if not heap else heap}; "
-                               f"caller-supplied work struct <= {work} B"))
-
-        stack = fwm.stack_usage(pkg, tmp / "stack")
-        worst = max(stack, key=lambda k: stack[k]["bound"])
-        painted = _painted_stack(fwm, pkg, model, vehicle, step_args, wrench, tmp / "paint") if tc[fwm.QEMU] else None
-        bound = stack[worst]["bound"]
-        figures.append(_figure(names[4], bound, "bytes",
-                               f"{worst} (wrapper + generated code; libm not included); goal < 1 KiB: "
-                               f"{'met' if bound < 1024 else 'NOT met'}"
-                               + (f"; painted on target incl. libm: max {painted} B" if painted is not None else "")))
+        for att in ("euler123", "quaternion"):
+            pkg = export_model(vehicle, tmp / att, target="stm32f4", precision="float", attitude=att,
+                               measure_cost=False)
+            costs = export_cost.measure(pkg, vehicle, att, tmp / f"cost_{att}")
+            sizes = fwm.export_sizes(pkg, tmp / f"size_{att}")
+            stack = fwm.stack_usage(pkg, tmp / f"stack_{att}")
+            heap = [s for s in fwm.elf_forbidden_symbols(sizes["elf"]) if s in ("malloc", "free", "_sbrk")]
+            for name, c in costs.items():
+                b = export_cost.bound(c["worst"])
+                sym = pkg.symbol(f"{pkg.package_name}_{name}")
+                figures.append(_figure(
+                    f"{att} {name}: worst-case instructions", c["worst"], "insn",
+                    f"hover {c['hover']}, typical mean {c['typical_mean']:.0f} / max {c['typical_max']}, "
+                    f"sweep of {c['n_adversarial']}; bound {b} = {b / c['hover']:.2f} x hover (goal <= 1.3: "
+                    f"{'met' if b <= 1.3 * c['hover'] else 'NOT met'}); stack {stack[sym.c_name]['bound']} B "
+                    f"(-fstack-usage), work struct {sym.work_bytes(4, 4)} B"))
+            figures.append(_figure(f"{att}: flash of the export incl. libm", sizes["flash"], "bytes",
+                                   f"all 5 functions, --gc-sections; goal < 16 KiB: "
+                                   f"{'met' if sizes['flash'] < 16 * 1024 else 'NOT met'}"))
+            figures.append(_figure(f"{att}: static RAM of the export", sizes["ram"], "bytes",
+                                   f".data+.bss; heap: {'none' if not heap else heap}"))
+    figures.append(_figure("runtime parameters (--parameters runtime)", None, "",
+                           "not implemented: baked-in constants only"))
     return figures
-
-
-def _painted_stack(fwm, pkg, model, vehicle, step_args, wrench, build_dir):
-    """Deepest stack any exported function really used on the emulated M4F (stack painting)."""
-    inputs = {
-        "rhs": step_args[:2], "rk4_step": step_args, "mixer": [wrench[None, :]],
-        "pwm_to_thrust": [np.full((1, vehicle.n_rotors), 0.5 * (vehicle.pwm_min_us + vehicle.pwm_max_us))],
-        "control_law": [step_args[0], step_args[0], wrench[None, :]],
-    }
-    inputs = {f"{pkg.package_name}_{k}": v for k, v in inputs.items()}
-    suites = [fwm.make_cases(s, inputs[s.c_name], np.float32) for s in pkg.symbols if s.c_name in inputs]
-    try:
-        res = fwm.run_harness(fwm.build_harness(pkg, suites, build_dir, platform="qemu"), timeout=60)
-    except RuntimeError:
-        return None
-    if res.exit_code != 0 or not res.suites:
-        return None
-    return max(s.stack_bytes for s in res.suites.values())
 
 
 BENCHMARKS = {"host-sim": host_sim, "stm32": stm32}
