@@ -3,7 +3,7 @@
 - ``host-sim``: 10,000 RK4 steps of the FPV250 model as one compiled C call (a compiled ``mapaccum``,
   the loop `simulate(..., compiled=True)` runs) against the same steps as a Python loop over the
   CasADi VM. Medians of several runs. Goal: >= 50x faster and < 1 us per step.
-- ``stm32``: the `export_model` package (Euler 123 and quaternion) cross-compiled for the Cortex-M4F:
+- ``stm32``: the `export_model` package (Euler 123 and quaternion, baked-in and runtime parameters) cross-compiled for the Cortex-M4F:
   per function, exact instructions at hover, along an aggressive manoeuvre and the worst of an
   adversarial sweep (quadopt.export_cost) on the emulated STM32F405 (the project's own QEMU plugin,
   quadopt/data/qemu_plugin, built on first use; goal: bound <= 1.3 x hover); stack per call from
@@ -129,29 +129,29 @@ def stm32() -> list:
     figures = []
     with tempfile.TemporaryDirectory(prefix="quadopt-bench-stm32-") as tmp:
         tmp = Path(tmp)
-        for att in ("euler123", "quaternion"):
-            pkg = export_model(vehicle, tmp / att, target="stm32f4", precision="float", attitude=att,
-                               measure_cost=False)
-            costs = export_cost.measure(pkg, vehicle, att, tmp / f"cost_{att}")
-            sizes = fwm.export_sizes(pkg, tmp / f"size_{att}")
-            stack = fwm.stack_usage(pkg, tmp / f"stack_{att}")
+        for att, params in (("euler123", "baked"), ("euler123", "runtime"), ("quaternion", "baked"),
+                            ("quaternion", "runtime")):
+            tag = f"{att}-{params}"
+            pkg = export_model(vehicle, tmp / tag, target="stm32f4", precision="float", attitude=att,
+                               parameters=params, measure_cost=False)
+            costs = export_cost.measure(pkg, vehicle, att, tmp / f"cost_{tag}")
+            sizes = fwm.export_sizes(pkg, tmp / f"size_{tag}")
+            stack = fwm.stack_usage(pkg, tmp / f"stack_{tag}")
             heap = [s for s in fwm.elf_forbidden_symbols(sizes["elf"]) if s in ("malloc", "free", "_sbrk")]
             for name, c in costs.items():
                 b = export_cost.bound(c["worst"])
                 sym = pkg.symbol(f"{pkg.package_name}_{name}")
                 figures.append(_figure(
-                    f"{att} {name}: worst-case instructions", c["worst"], "insn",
+                    f"{tag} {name}: worst-case instructions", c["worst"], "insn",
                     f"hover {c['hover']}, typical mean {c['typical_mean']:.0f} / max {c['typical_max']}, "
                     f"sweep of {c['n_adversarial']}; bound {b} = {b / c['hover']:.2f} x hover (goal <= 1.3: "
                     f"{'met' if b <= 1.3 * c['hover'] else 'NOT met'}); stack {stack[sym.c_name]['bound']} B "
                     f"(-fstack-usage), work struct {sym.work_bytes(4, 4)} B"))
-            figures.append(_figure(f"{att}: flash of the export incl. libm", sizes["flash"], "bytes",
+            figures.append(_figure(f"{tag}: flash of the export incl. libm", sizes["flash"], "bytes",
                                    f"all 5 functions, --gc-sections; goal < 16 KiB: "
                                    f"{'met' if sizes['flash'] < 16 * 1024 else 'NOT met'}"))
-            figures.append(_figure(f"{att}: static RAM of the export", sizes["ram"], "bytes",
+            figures.append(_figure(f"{tag}: static RAM of the export", sizes["ram"], "bytes",
                                    f".data+.bss; heap: {'none' if not heap else heap}"))
-    figures.append(_figure("runtime parameters (--parameters runtime)", None, "",
-                           "not implemented: baked-in constants only"))
     return figures
 
 

@@ -45,12 +45,13 @@ from .vehicle import Vehicle, load_vehicle
 
 __all__ = [
     "DEFAULT_PRECISION", "CONTROL_INPUTS", "STATE_DOCS", "export_model", "model_functions",
-    "default_control_law", "package_name_for", "ATTITUDES", "H_MAX_S", "SINGULAR_COS",
+    "default_control_law", "package_name_for", "ATTITUDES", "PARAMETERS", "H_MAX_S", "SINGULAR_COS",
 ]
 
 DEFAULT_PRECISION = {"stm32f4": "float", "host": "double"}
 CONTROL_INPUTS = ("wrench", "thrust")
 ATTITUDES = ("euler123", "quaternion")  # exported attitude kinds (build_model has euler121 too)
+PARAMETERS = ("baked", "runtime")  # vehicle numbers as constants, or from a const struct per call
 H_MAX_S = 0.05            # longest step the exported step accepts (s): 20 Hz; beyond, ERR_STEP
 SINGULAR_COS = 1e-2       # Euler 123: SINGULAR when |cos(theta)| < this (theta within 0.57 deg of +-90 deg)
 
@@ -186,24 +187,55 @@ def _control_law(model: Model, control_model: Model, law) -> ExportedFunction:
               doc=f"u = u_ref if u_ref is finite, else the hover {u_name} ({hover})."))
 
 
+def _runtime_allocation(vehicle: Vehicle, attitude: str) -> ca.Function:
+    """allocate(wrench, params) -> (thrust_N, omega_sq, pwm_us) with the caller's torque and thrust
+    coefficients: the model's own mixer path (rotor_thrust of the wrench model), the rotor limits,
+    T = k rpm^2, and the ESC's pwm -> rpm map of the vehicle file."""
+    wm = build_model(vehicle, attitude, "wrench", symbolic_params=True)
+    w, p = ca.SX.sym("wrench", 4), ca.SX.sym("params", len(wm.parameter_names))
+    k_rpm = p[wm.parameter_names.index("thrust_coeff_N_per_rpm2")]
+    thrust = propulsion.saturate(vehicle, wm.rotor_thrust(w, p))
+    rpm = ca.sqrt(thrust / k_rpm)
+    omega_sq = (rpm / propulsion.RPM_PER_RAD_S) ** 2
+    return ca.Function("allocate", [w, p], [thrust, omega_sq, propulsion.rpm_to_pwm(vehicle, rpm)],
+                       ["wrench", "params"], ["thrust_N", "omega_sq", "pwm_us"])
+
+
 def _renormalised_step(model: Model, step_fn: ca.Function) -> ca.Function:
     """The quaternion step with the quaternion of x_next scaled back to unit norm (RK4 drifts it)."""
-    x, u, h = (ca.SX.sym(n, step_fn.size1_in(i)) for i, n in enumerate(("x", "u", "h")))
-    y = step_fn(x, u, h)
+    args = [ca.SX.sym(step_fn.name_in(i), step_fn.size1_in(i)) for i in range(step_fn.n_in())]
+    y = step_fn(*args)
     i = model.index("qw")
     q = y[i:i + 4]
-    return ca.Function(step_fn.name(), [x, u, h], [ca.vertcat(y[:i], q / ca.sqrt(ca.sumsqr(q)), y[i + 4:])],
-                       ["x", "u", "h"], ["x_next"])
+    return ca.Function(step_fn.name(), args, [ca.vertcat(y[:i], q / ca.sqrt(ca.sumsqr(q)), y[i + 4:])],
+                       step_fn.name_in(), ["x_next"])
+
+
+def _params_arg(model: Model, pkg: str) -> ArgDoc:
+    """The runtime parameters as a C struct (PARAMETER_NAMES of build_model), default the file's."""
+    meaning = {"mass_kg": ("kg", "vehicle mass"), "Ixx_kg_m2": ("kg*m^2", "inertia about body x"),
+               "Iyy_kg_m2": ("kg*m^2", "inertia about body y"), "Izz_kg_m2": ("kg*m^2", "inertia about body z"),
+               "torque_to_thrust_m": ("m", "rotor drag torque / thrust (yaw moment coefficient)"),
+               "thrust_coeff_N_per_rpm2": ("N/rpm^2", "static thrust coefficient, T = k rpm^2")}
+    els = [(n, *meaning[n]) for n in model.parameter_names]
+    return ArgDoc("params", len(els), els, struct=f"{pkg}_params_t", default=tuple(float(v) for v in model.p0))
 
 
 def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4", attitude: str = "euler123",
-                    control_law=None, control_input: str = "wrench", h_max: float = H_MAX_S) -> list:
+                    control_law=None, control_input: str = "wrench", h_max: float = H_MAX_S,
+                    parameters: str = "baked", package_name: str | None = None) -> list:
     """The ExportedFunctions of `export_model` (rhs, <method>_step, mixer, pwm_to_thrust, control_law),
     each with its Guard (statuses and safe output, see quadopt.codegen.embedded.STATUS)."""
     if control_input not in CONTROL_INPUTS:
         raise QuadoptError(f"unknown control input {control_input!r}; valid: {', '.join(CONTROL_INPUTS)}")
     if attitude not in ATTITUDES:
         raise QuadoptError(f"attitude {attitude!r} is not exported; valid: {', '.join(ATTITUDES)}")
+    if parameters not in PARAMETERS:
+        raise QuadoptError(f"unknown parameters {parameters!r}; valid: {', '.join(PARAMETERS)}")
+    runtime = parameters == "runtime"
+    pmodel = build_model(vehicle, attitude, "thrust", symbolic_params=True) if runtime else None
+    par = [_params_arg(pmodel, package_name or package_name_for(vehicle))] if runtime else []
+    par_names = ["params"] if runtime else []
     model = build_model(vehicle, attitude, "thrust")
     control_model = model if control_input == "thrust" else build_model(vehicle, attitude, "wrench")
     nx, n_rot = model.nx, vehicle.n_rotors
@@ -215,25 +247,25 @@ def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4",
                 if singular else "")
     trim = [float(v) for v in model.x_hover()]
     rhs = ExportedFunction(
-        _with_names(model.f, "rhs", ["x", "u"], ["xdot"]),
+        _with_names(pmodel.f if runtime else model.f, "rhs", ["x", "u", *par_names], ["xdot"]),
         f"Right-hand side xdot = f(x, u) of the {vehicle.name} 6-DOF model ({attitude} attitude, per-rotor "
         f"thrust inputs). {frames}. Vehicle: {vehicle.description} (file {Path(vehicle.path).name}).{sing_doc}",
-        [ArgDoc("x", nx, _state_docs(model)), ArgDoc("u", n_rot, _input_docs(model))],
+        [ArgDoc("x", nx, _state_docs(model)), ArgDoc("u", n_rot, _input_docs(model)), *par],
         [ArgDoc("xdot", nx, _state_rate_docs(model))],
         Guard(singular=(("x", theta),) if singular else (), singular_margin=SINGULAR_COS, doc="xdot = 0."))
 
-    step_fn = discretise(model.f, method, substeps)
+    step_fn = discretise(pmodel.f if runtime else model.f, method, substeps)
     renorm = ""
     if attitude == "quaternion":
         step_fn = _renormalised_step(model, step_fn)
         renorm = " The quaternion of x_next is renormalised to unit length inside the step."
     step = ExportedFunction(
-        _with_names(step_fn, f"{method}_step", ["x", "u", "h"], ["x_next"]),
+        _with_names(step_fn, f"{method}_step", ["x", "u", "h", *par_names], ["x_next"]),
         f"One {method.upper()} step of the {vehicle.name} model: x_next = x(t + h) for xdot = f(x, u) with u held "
         f"constant; the step h is split into {substeps} equal {method.upper()} substep(s) (fixed at export). "
         f"{frames}.{renorm}{sing_doc}",
         [ArgDoc("x", nx, _state_docs(model, " at t")), ArgDoc("u", n_rot, _input_docs(model, ", held over the step")),
-         ArgDoc("h", 1, [("h", "s", f"step length, 0 < h <= {h_max:g}")])],
+         ArgDoc("h", 1, [("h", "s", f"step length, 0 < h <= {h_max:g}")]), *par],
         [ArgDoc("x_next", nx, _state_docs(model, " at t + h"))],
         Guard(safe={"x_next": trim}, hold={"x_next": "x"}, step=("h", float(h_max)),
               singular=(("x", theta), ("x_next", theta)) if singular else (), singular_margin=SINGULAR_COS,
@@ -241,20 +273,20 @@ def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4",
                   "level, heading 0)."))
 
     lo, hi = vehicle.thrust_min_N, vehicle.thrust_max_N
-    alloc = propulsion.allocation_function(vehicle)
+    alloc = _runtime_allocation(vehicle, attitude) if runtime else propulsion.allocation_function(vehicle)
     idle_thrust = float(propulsion.pwm_to_thrust(vehicle, vehicle.pwm_min_us))
     idle = {"thrust_N": [idle_thrust] * n_rot,
             "omega_sq": [idle_thrust / propulsion.thrust_coeff_N_per_rad2(vehicle)] * n_rot,
             "pwm_us": [float(vehicle.pwm_min_us)] * n_rot}
     mixer = ExportedFunction(
-        _with_names(alloc, "mixer", ["wrench"], ["thrust_N", "omega_sq", "pwm_us"]),
+        _with_names(alloc, "mixer", ["wrench", *par_names], ["thrust_N", "omega_sq", "pwm_us"]),
         f"Mixer: wrench [T, l, m, n] -> per-rotor thrust (pseudo-inverse of the geometric mixer, eq. 2.37), "
         f"each clipped to [{lo:g}, {hi:g}] N (saturation: the wrench is then not met exactly), -> squared rotor "
         f"speed (T = c omega^2, eq. 2.36) -> pwm pulse width (eq. 2.38 and the vehicle's linear rpm-pwm map, "
         f"[{vehicle.pwm_min_us:g}, {vehicle.pwm_max_us:g}] us). {frames}. Status SATURATED when a rotor is at a "
         "thrust limit.",
         [ArgDoc("wrench", 4, [(n, u, m) for n, u, m in zip(("T", "l", "m", "n"), ("N", "N*m", "N*m", "N*m"),
-                                                             _WRENCH_MEANING)])],
+                                                             _WRENCH_MEANING)]), *par],
         [ArgDoc("thrust_N", n_rot, _rotor_docs(vehicle, "thrust{i}", "N", "saturated thrust")),
          ArgDoc("omega_sq", n_rot, _rotor_docs(vehicle, "omega{i}_sq", "(rad/s)^2", "squared speed")),
          ArgDoc("pwm_us", n_rot, _rotor_docs(vehicle, "pwm{i}", "us", "pwm pulse width"))],
@@ -264,14 +296,19 @@ def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4",
 
     pwm = ca.SX.sym("pwm_us", n_rot)
     clamped = ca.fmin(ca.fmax(pwm, vehicle.pwm_min_us), vehicle.pwm_max_us)
-    pwm_fn = ca.Function("pwm_to_thrust", [pwm], [propulsion.pwm_to_thrust(vehicle, clamped)],
-                         ["pwm_us"], ["thrust_N"])
+    if runtime:  # T = k rpm^2 with the caller's k; the ESC's pwm -> rpm map stays the file's
+        k = ca.SX.sym("params", len(par[0].elements))
+        pwm_fn = ca.Function("pwm_to_thrust", [pwm, k], [k[-1] * propulsion.pwm_to_rpm(vehicle, clamped) ** 2],
+                             ["pwm_us", "params"], ["thrust_N"])
+    else:
+        pwm_fn = ca.Function("pwm_to_thrust", [pwm], [propulsion.pwm_to_thrust(vehicle, clamped)],
+                             ["pwm_us"], ["thrust_N"])
     pwm_to_thrust = ExportedFunction(
         pwm_fn,
         f"Static rotor thrust from the pwm pulse width: the pulse is clamped to [{vehicle.pwm_min_us:g}, "
         f"{vehicle.pwm_max_us:g}] us (the ESC range), mapped to rpm linearly (an assumption of the vehicle file) "
         "and to thrust by eq. 2.38 at zero airspeed.",
-        [ArgDoc("pwm_us", n_rot, _rotor_docs(vehicle, "pwm{i}", "us", "pwm pulse width"))],
+        [ArgDoc("pwm_us", n_rot, _rotor_docs(vehicle, "pwm{i}", "us", "pwm pulse width")), *par],
         [ArgDoc("thrust_N", n_rot, _rotor_docs(vehicle, "thrust{i}", "N", "static thrust along -z_body"))],
         Guard(safe={"thrust_N": idle["thrust_N"]},
               doc=f"thrust_N = {idle_thrust:.6g} N on every rotor (the static thrust at pwm_min)."))
@@ -294,7 +331,7 @@ def _literal(v: float, real: str) -> str:
 
 
 def _example(pkg: str, model: Model, control_model: Model, method: str, real: str, target: str,
-             h: float, n_steps: int) -> str:
+             h: float, n_steps: int, par: str = "") -> str:
     """example/main.c: hover from the trim state through control_law -> mixer -> step."""
     P = pkg.upper()
     step = f"{pkg}_{method}_step"
@@ -321,11 +358,11 @@ def _example(pkg: str, model: Model, control_model: Model, method: str, real: st
           f"  for (k = 0; k < {n_steps}; k++) {{",
           f"    if ({pkg}_control_law(x, x_ref, u_ref, u, &control_law_work) < 0) status = 1;"]
     if control_model.inputs == "wrench":
-        L.append(f"    if ({pkg}_mixer(u, thrust, omega_sq, pwm, &mixer_work) < 0) status = 1; /* pwm -> ESCs */")
+        L.append(f"    if ({pkg}_mixer(u{par}, thrust, omega_sq, pwm, &mixer_work) < 0) status = 1; /* pwm -> ESCs */")
     else:
         L += ["    for (i = 0; i < " + f"{P}_MIXER_THRUST_N_SIZE" + "; i++) thrust[i] = u[i];",
               "    (void)omega_sq; (void)pwm; (void)mixer_work;"]
-    L += [f"    if ({step}(x, thrust, h, x_next, &{method}_step_work) < 0) status = 1;",
+    L += [f"    if ({step}(x, thrust, h{par}, x_next, &{method}_step_work) < 0) status = 1;",
           f"    for (i = 0; i < {P}_{method.upper()}_STEP_X_SIZE; i++) x[i] = x_next[i];",
           "  }"]
     if target == "host":
@@ -386,14 +423,16 @@ rate loop; check the status (`< 0`: the outputs are the safe output).
 def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | None = None,
                  substeps: int = 1, control_law=None, control_input: str = "wrench", method: str = "rk4",
                  attitude: str = "euler123", package_name: str | None = None, h_max: float = H_MAX_S,
-                 measure_cost: bool | None = None) -> EmbeddedPackage:
+                 parameters: str = "baked", measure_cost: bool | None = None) -> EmbeddedPackage:
     """Write the C99 export of `vehicle` (a Vehicle, or a name/path for load_vehicle) into out_dir.
 
     target: "stm32f4" (Cortex-M4F) or "host"; precision: "float" or "double" (default float for
     stm32f4, double for host); substeps: RK substeps per call of the step, fixed at export;
     control_law: None (u = u_ref), a casadi.Function (x, x_ref, u_ref) -> u, or an ExportedFunction;
     control_input: what u is, "wrench" [T, l, m, n] or per-rotor "thrust"; attitude: "euler123" or
-    "quaternion" (renormalised inside the step); h_max: longest accepted step (s).
+    "quaternion" (renormalised inside the step); h_max: longest accepted step (s); parameters:
+    "baked" (the vehicle's numbers as constants) or "runtime" (mass, inertia, torque and thrust
+    coefficients from a `const <pkg>_params_t *params` argument of rhs, step, mixer, pwm_to_thrust).
     measure_cost: count the instructions of every function on the emulated STM32F405 (hover,
     typical, adversarial sweep) and write them into the README; default: for a float stm32f4
     export where qemu-system-arm and the cross compiler are installed.
@@ -412,17 +451,20 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
         raise QuadoptError(f"h_max must be a positive number of seconds, got {h_max!r}")
     pkg = package_name or package_name_for(vehicle)
     functions = model_functions(vehicle, substeps=int(substeps), method=method, attitude=attitude,
-                                control_law=control_law, control_input=control_input, h_max=float(h_max))
+                                control_law=control_law, control_input=control_input, h_max=float(h_max),
+                                parameters=parameters, package_name=pkg)
     model = build_model(vehicle, attitude, "thrust")
     control_model = model if control_input == "thrust" else build_model(vehicle, attitude, "wrench")
     real = "float" if precision == "float" else "double"
-    example = _example(pkg, model, control_model, method, real, target, h=0.002, n_steps=500)
+    par = f", &{pkg}_params_default" if parameters == "runtime" else ""
+    example = _example(pkg, model, control_model, method, real, target, h=0.002, n_steps=500, par=par)
     firmware = target == "stm32f4" and precision == "float" and method == "rk4" and control_input == "wrench"
     package = export_package(functions, out_dir, precision=precision, target=target, package_name=pkg,
                              readme_extra=_readme_extra(vehicle, model, control_model, method, int(substeps), pkg)
                              + (_FIRMWARE_README.format(pkg=pkg) if firmware else ""),
                              example_source=example,
-                             extra_files=export_firmware.firmware_files(pkg, model, control_model) if firmware else None,
+                             extra_files=export_firmware.firmware_files(pkg, model, control_model, par)
+                             if firmware else None,
                              makefile_extra=export_firmware.MAKE_RULES if firmware else "")
     if target == "stm32f4" and precision == "float":
         costs = None

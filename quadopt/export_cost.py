@@ -136,9 +136,16 @@ def measure(pkg, vehicle, attitude: str, build_dir, *, n_adversarial: int = 1000
             "adversarial": adversarial_inputs(model, wmodel, n_adversarial, seed)}
     dtype = np.float32 if pkg.precision == "float" else np.float64
     suites = []
+    p0 = build_model(vehicle, attitude, "thrust", symbolic_params=True).p0
+    rng = np.random.default_rng(seed + 1)
     for name in functions:
         sym = pkg.symbol(f"{pkg.package_name}_{name}")
         for kind, inputs in sets.items():
+            inputs = {k: list(v) for k, v in inputs.items()}
+            if any(d.struct for d in sym.inputs):  # runtime parameters: the file's, or scaled 1e-3..1e3
+                n = inputs[name][0].shape[0]
+                scale = 10.0 ** rng.uniform(-3, 3, (n, len(p0))) if kind == "adversarial" else np.ones((n, len(p0)))
+                inputs[name].append(p0 * scale)
             if [d.size for d in sym.inputs] != [a.shape[1] for a in inputs[name]]:
                 continue  # a plugged law with another signature: not measured
             st = fwm.make_cases(sym, inputs[name], dtype)

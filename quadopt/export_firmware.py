@@ -40,7 +40,7 @@ def _lit(v) -> str:
     return "0.0f" if v == 0 else repr(v) + "f"
 
 
-def _main(pkg: str, model, control_model) -> str:
+def _main(pkg: str, model, control_model, par: str = "") -> str:
     P = pkg.upper()
     x0 = ", ".join(_lit(v) for v in model.x_hover())
     u_ref = ", ".join(_lit(0.0 if abs(v) < 1e-12 else v) for v in np.asarray(control_model.u_hover, float))
@@ -105,9 +105,9 @@ int main(void) {{
     last = loop_ticks;
     rc = {pkg}_control_law(x, x_ref, u_ref, u, &law_work);
     if (rc < 0) errors++;
-    rc = {pkg}_mixer(u, thrust, omega_sq, pwm, &mixer_work); /* on a vehicle: pwm -> ESC timers */
+    rc = {pkg}_mixer(u{par}, thrust, omega_sq, pwm, &mixer_work); /* on a vehicle: pwm -> ESC timers */
     if (rc < 0) errors++; else if (rc > 0) warnings++;
-    rc = {pkg}_rk4_step(x, thrust, h, x_next, &step_work);
+    rc = {pkg}_rk4_step(x, thrust, h{par}, x_next, &step_work);
     if (rc < 0) errors++; else if (rc > 0) warnings++;
     for (i = 0; i < {P}_RK4_STEP_X_SIZE; i++) x[i] = x_next[i];
   }}
@@ -123,8 +123,9 @@ int main(void) {{
 """
 
 
-def firmware_files(pkg: str, model, control_model) -> dict:
-    """{relative path: text} of the package's firmware/ folder."""
+def firmware_files(pkg: str, model, control_model, par: str = "") -> dict:
+    """{relative path: text} of the package's firmware/ folder; par: the extra argument of the mixer
+    and the step for runtime parameters (e.g. ", &fpv250_params_default"), else empty."""
     files = {f"firmware/{p.name}": p.read_text() for p in sorted(_BOARD.iterdir()) if p.is_file()}
-    files["firmware/main.c"] = _main(pkg, model, control_model)
+    files["firmware/main.c"] = _main(pkg, model, control_model, par)
     return files

@@ -214,3 +214,47 @@ def test_make_qemu_boots_the_fixed_rate_loop(exported, vehicle):
     hover_pwm = float(propulsion.thrust_to_pwm(vehicle, vehicle.weight_N / 4))
     np.testing.assert_allclose(pwm, hover_pwm, rtol=1e-5)
     assert "make qemu" in (out / "README.md").read_text()
+
+
+def test_runtime_parameters_match_a_retuned_vehicle(vehicle, tmp_path):
+    """--parameters runtime: one export, a struct of a re-tuned vehicle (heavier, other inertia and
+    yaw coefficient) gives that vehicle's step and mixer, checked against the baked-in library
+    model of the re-tuned vehicle file; the thrust coefficient scales thrust as T = k rpm^2."""
+    _need()
+    pkg = export_model(vehicle, tmp_path / "rt", parameters="runtime", measure_cost=False)
+    inertia = vehicle.inertia_kg_m2.copy()
+    inertia[np.diag_indices(3)] *= [1.3, 0.8, 1.1]
+    retuned = dataclasses.replace(vehicle, mass_kg=vehicle.mass_kg * 1.2, inertia_kg_m2=inertia,
+                                  torque_to_thrust_m=vehicle.torque_to_thrust_m * 0.7)
+    k_file = propulsion.thrust_coeff_N_per_rpm2(vehicle)
+    p = np.array([retuned.mass_kg, *np.diag(inertia), retuned.torque_to_thrust_m, k_file])
+    n = 64
+    rng = np.random.default_rng(5)
+    model = build_model(retuned, "euler123", "thrust")
+    x = np.tile(model.x_hover(), (n, 1)) + rng.uniform(-1, 1, (n, 12))
+    u = rng.uniform(vehicle.thrust_min_N, vehicle.thrust_max_N, (n, 4))
+    h = rng.uniform(1e-3, 1e-2, (n, 1))
+    P = np.tile(p, (n, 1))
+    F = discretise(model.f, "rk4", 1)
+    step = fwm.make_cases(dataclasses.replace(pkg.symbol("fpv250_rk4_step"), function=ca.Function(
+        "ref", [xs := ca.SX.sym("x", 12), us := ca.SX.sym("u", 4), hs := ca.SX.sym("h"), ca.SX.sym("p", 6)],
+        [F(xs, us, hs)])), [x, u, h, P], np.float32)
+    w = np.column_stack([rng.uniform(1, 6, n), rng.uniform(-0.05, 0.05, (n, 3))])
+    ws = ca.SX.sym("w", 4)
+    mix = fwm.make_cases(dataclasses.replace(pkg.symbol("fpv250_mixer"), function=ca.Function(
+        "ref", [ws, ca.SX.sym("p", 6)], propulsion.allocation_function(retuned)(ws))), [w, P], np.float32)
+    pwm = rng.uniform(vehicle.pwm_min_us, vehicle.pwm_max_us, (n, 4))
+    pw = ca.SX.sym("pwm", 4)
+    p_k = p.copy()
+    p_k[5] *= 1.1
+    thrust = fwm.make_cases(dataclasses.replace(pkg.symbol("fpv250_pwm_to_thrust"), function=ca.Function(
+        "ref", [pw, ca.SX.sym("p", 6)], [1.1 * propulsion.pwm_to_thrust(vehicle, pw)])),
+        [pwm, np.tile(p_k, (n, 1))], np.float32)
+    res = fwm.run_harness(fwm.build_harness(pkg, [step, mix, thrust], tmp_path / "b", rtol=1e-5, atol=1e-6),
+                          timeout=60)
+    assert res.exit_code == 0 and res.failures == 0 and res.errors == 0, res.stdout[-800:]
+    # and the default struct is the vehicle file: the firmware, built with it, holds hover
+    import subprocess
+    r = subprocess.run(["make", "-s", "qemu"], cwd=pkg.out_dir, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and "errors 0" in r.stdout, r.stdout + r.stderr
+    assert "z 0.000000 m" in r.stdout or "z -0.000000 m" in r.stdout, r.stdout

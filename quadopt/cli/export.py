@@ -6,7 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import QuadoptError
-from ..export import ATTITUDES, DEFAULT_PRECISION, export_model
+from ..export import ATTITUDES, DEFAULT_PRECISION, PARAMETERS, export_model
 from ..fileio import output_dir
 from ..vehicle import load_vehicle
 
@@ -26,6 +26,9 @@ def register(sub) -> None:
     p.add_argument("--attitude", choices=ATTITUDES, default="euler123",
                    help="euler123 (default; status SINGULAR near theta = +-90 deg) or quaternion "
                         "(renormalised inside the step)")
+    p.add_argument("--parameters", choices=PARAMETERS, default="baked",
+                   help="baked (default: the vehicle's numbers as constants) or runtime (mass, inertia, torque "
+                        "and thrust coefficients from a const struct passed to each call)")
     p.set_defaults(handler=_run)
 
 
@@ -35,7 +38,7 @@ def _run(args) -> int:
     load_vehicle(args.model)  # a bad vehicle is reported before any folder is created
     out = output_dir(args.out)
     pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps,
-                       attitude=args.attitude)
+                       attitude=args.attitude, parameters=args.parameters)
     built = (".o", ".a", ".su", ".elf")  # left by an earlier build in the same folder
     files = sorted(p.relative_to(out) for p in out.rglob("*")
                    if p.is_file() and p.suffix not in built and p != out / "example" / "main")

@@ -61,6 +61,8 @@ class ArgDoc:
     name: str
     size: int
     elements: list = field(default_factory=list)
+    struct: str = ""      # input only: passed as `const <struct> *name`, one member per element
+    default: tuple = ()   # with struct: values of the exported `const <struct> <struct>_default`
 
 
 # The status every wrapper returns: name -> (value, meaning). Negative: the outputs hold the
@@ -391,6 +393,8 @@ def _comment_block(text: str, indent: str = " * ") -> list:
 
 
 def _param_decl(real: str, d: ArgDoc, is_input: bool) -> str:
+    if is_input and d.struct:
+        return f"const {d.struct} *{d.name}"
     if is_input:
         return f"{real} {d.name}" if d.size == 1 else f"const {real} {d.name}[{d.size}]"
     return f"{real} *{d.name}" if d.size == 1 else f"{real} {d.name}[{d.size}]"
@@ -453,7 +457,10 @@ def _function_header(pkg: str, s: ExportedSymbol, ef: ExportedFunction, real: st
             L.append(f" *   {d.name}[{d.size}]")
             for i, (en, unit, meaning) in enumerate(d.elements):
                 L.append(f" *     [{i:2d}] {en:<10s} [{unit}]  {meaning}")
-    L += [" */", f"#ifndef {guard}", f"#define {guard}", f'#include "{pkg}_status.h"', "",
+    L += [" */", f"#ifndef {guard}", f"#define {guard}", f'#include "{pkg}_status.h"']
+    if any(d.struct for d in s.inputs):
+        L.append(f'#include "{pkg}_params.h"')
+    L += ["",
           "#ifdef __cplusplus", 'extern "C" {', "#endif", ""]
     for d in list(s.inputs) + list(s.outputs):
         L.append(f"#define {M}_{d.name.upper()}_SIZE {d.size}")
@@ -471,6 +478,28 @@ def _function_header(pkg: str, s: ExportedSymbol, ef: ExportedFunction, real: st
           f"}} {s.c_name}_work_t;", "",
           _signature(s, real) + ";", "", "#ifdef __cplusplus", "}", "#endif", f"#endif /* {guard} */", ""]
     return "\n".join(L)
+
+
+def _params_header(pkg: str, structs: dict, real: str) -> str:
+    P = pkg.upper()
+    L = [f"/* {pkg}_params.h -- parameters read at run time (--parameters runtime). */",
+         f"#ifndef {P}_PARAMS_H", f"#define {P}_PARAMS_H", ""]
+    for name, d in structs.items():
+        L.append("typedef struct {")
+        L += [f"  {real} {en}; /* [{unit}] {meaning} */" for en, unit, meaning in d.elements]
+        L += [f"}} {name};", "",
+              f"/* the vehicle file's values (in flash); copy and change it for a re-tuned vehicle */",
+              f"extern const {name} {name[:-2] if name.endswith('_t') else name}_default;", ""]
+    L += ["#endif", ""]
+    return "\n".join(L)
+
+
+def _params_source(pkg: str, structs: dict, real: str) -> str:
+    L = [f"/* {pkg}_params.c -- the vehicle file's parameter values. */", f'#include "{pkg}_params.h"', ""]
+    for name, d in structs.items():
+        vals = ", ".join(_real_literal(v, real) for v in d.default)
+        L.append(f"const {name} {name[:-2] if name.endswith('_t') else name}_default = {{{vals}}};")
+    return "\n".join(L + [""])
 
 
 def _status_header(pkg: str, real: str) -> str:
@@ -541,7 +570,14 @@ def _wrapper_source(pkg: str, s: ExportedSymbol, real: str) -> str:
             L.append(f"  (void){d.name};")
     L += ["}", ""]
     args = ", ".join([d.name for d in s.inputs] + [d.name for d in s.outputs])
-    L += [_signature(s, real) + " {", f"  int rc;", f"  if (!work) return {P}_ERR_WORK;"]
+    L += [_signature(s, real) + " {", f"  int rc;"]
+    structs = [d for d in s.inputs if d.struct]
+    for d in structs:  # the struct's members as the array the generated code reads
+        L.append(f"  {real} {d.name}_v[{d.size}];")
+    L.append(f"  if (!work{''.join(f' || !{d.name}' for d in structs)}) return {P}_ERR_WORK;")
+    for d in structs:
+        L += [f"  {d.name}_v[{i}] = {d.name}->{e[0]};" for i, e in enumerate(d.elements)]
+    ref = lambda d: f"{d.name}_v" if d.struct else (f"&{d.name}" if d.size == 1 else d.name)  # noqa: E731
     finite = " ||\n      ".join(f"!{pkg}_all_finite({ref(d)}, {d.size})" for d in s.inputs)
     L += [f"  if ({finite}) {{", f"    write_safe({args});", f"    return {P}_ERR_NONFINITE;", "  }"]
     if g.step is not None:
@@ -605,10 +641,11 @@ def _example(pkg: str, symbols, real: str, target: str) -> str:
     return "\n".join(L)
 
 
-def _makefile(pkg: str, symbols, precision: str, target: str) -> str:
+def _makefile(pkg: str, symbols, precision: str, target: str, params: bool = False) -> str:
     cc, ar = ("gcc", "ar") if target == "host" else ("arm-none-eabi-gcc", "arm-none-eabi-ar")
     flags = " ".join(compile_flags(precision, target))
-    srcs = " ".join([f"src/{pkg}_casadi.c"] + [f"src/{s.c_name}.c" for s in symbols])
+    srcs = " ".join([f"src/{pkg}_casadi.c"] + [f"src/{s.c_name}.c" for s in symbols]
+                    + ([f"src/{pkg}_params.c"] if params else []))
     example_rule = ("example/main: example/main.c lib$(PKG).a\n\t$(CC) $(CFLAGS) -o $@ $< -L. -l$(PKG) -lm\n"
                     if target == "host" else
                     "example/main: example/main.c lib$(PKG).a\n"
@@ -753,11 +790,16 @@ def export_package(functions, out_dir, *, precision: str = "float", target: str 
     (out / "include" / f"{pkg}.h").write_text(_umbrella(pkg, symbols, precision, real))
     (out / "example" / "main.c").write_text(example_source if example_source is not None
                                              else _example(pkg, symbols, real, target))
+    structs = {d.struct: d for ef in functions for d in ef.inputs if d.struct}
+    if structs:
+        (out / "include" / f"{pkg}_params.h").write_text(_params_header(pkg, structs, real))
+        (out / "src" / f"{pkg}_params.c").write_text(_params_source(pkg, structs, real))
     for rel, text in (extra_files or {}).items():
         (out / rel).parent.mkdir(parents=True, exist_ok=True)
         (out / rel).write_text(text)
-    (out / "Makefile").write_text(_makefile(pkg, symbols, precision, target) + makefile_extra)
+    (out / "Makefile").write_text(_makefile(pkg, symbols, precision, target, bool(structs)) + makefile_extra)
     (out / "README.md").write_text(_readme(pkg, symbols, precision, target, real, readme_extra))
+    extra_src = (out / "src" / f"{pkg}_params.c",) if structs else ()
     return EmbeddedPackage(out_dir=out, package_name=pkg, precision=precision, target=target,
-                           symbols=tuple(symbols), sources=(csrc,) + tuple(s.source for s in symbols),
+                           symbols=tuple(symbols), sources=(csrc,) + tuple(s.source for s in symbols) + extra_src,
                            include_dirs=(out / "include", out / "src"))

@@ -136,7 +136,9 @@ def _cases_text(package: EmbeddedPackage, suites, rtol, atol) -> str:
         L.append("};")
         args, off = [], 0
         for d in sym.inputs:
-            args.append(f"in[{off}]" if d.size == 1 else f"in + {off}")
+            # a parameter struct of n reals is laid out as n reals (one type, no padding)
+            args.append(f"(const {d.struct} *)(const void *)(in + {off})" if d.struct
+                        else f"in[{off}]" if d.size == 1 else f"in + {off}")
             off += d.size
         off = 0
         for d in sym.outputs:
