@@ -38,6 +38,7 @@ import numpy as np
 
 from . import export_cost, export_firmware, propulsion
 from .codegen.embedded import ArgDoc, EmbeddedPackage, ExportedFunction, Guard, export_package
+from .attitude import attitude_kind
 from .dynamics import Model, build_model
 from .errors import QuadoptError
 from .integrators import discretise
@@ -203,11 +204,12 @@ def _runtime_allocation(vehicle: Vehicle, attitude: str) -> ca.Function:
 
 def _renormalised_step(model: Model, step_fn: ca.Function) -> ca.Function:
     """The quaternion step with the quaternion of x_next scaled back to unit norm (RK4 drifts it)."""
+    kind = attitude_kind(model.attitude)
     args = [ca.SX.sym(step_fn.name_in(i), step_fn.size1_in(i)) for i in range(step_fn.n_in())]
     y = step_fn(*args)
     i = model.index("qw")
-    q = y[i:i + 4]
-    return ca.Function(step_fn.name(), args, [ca.vertcat(y[:i], q / ca.sqrt(ca.sumsqr(q)), y[i + 4:])],
+    att = kind.normalised(y[i:i + kind.size])
+    return ca.Function(step_fn.name(), args, [ca.vertcat(y[:i], att, y[i + kind.size:])],
                        step_fn.name_in(), ["x_next"])
 
 
@@ -256,7 +258,7 @@ def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4",
 
     step_fn = discretise(pmodel.f if runtime else model.f, method, substeps)
     renorm = ""
-    if attitude == "quaternion":
+    if attitude_kind(attitude).unit_norm:
         step_fn = _renormalised_step(model, step_fn)
         renorm = " The quaternion of x_next is renormalised to unit length inside the step."
     step = ExportedFunction(

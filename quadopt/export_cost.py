@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .codegen.embedded import TRIG_ACCURATE_RAD
 from .dynamics import Model, build_model
 from .integrators import discretise
 
@@ -87,9 +88,9 @@ def _wild(rng, shape, top=30):
 
 def _angles(rng, n):
     """Angles on the data-dependent paths of the trig reduction and near the Euler singularity."""
-    k = rng.integers(-8400, 8400, n)
+    k = rng.integers(-10500, 10500, n)  # octants up to past the clamp
     near_octant = k * np.pi / 4 + rng.choice([-1, 1], n) * 10.0 ** rng.uniform(-7, -1, n)
-    near_clamp = rng.choice([-1, 1], n) * (8192 * np.pi / 4 + rng.uniform(-5, 5, n))
+    near_clamp = rng.choice([-1, 1], n) * (TRIG_ACCURATE_RAD + rng.uniform(-5, 5, n))
     near_singular = rng.choice([-1, 1], n) * (np.pi / 2 + rng.uniform(-2e-2, 2e-2, n))
     wound = rng.choice([-1, 1], n) * 10.0 ** rng.uniform(0, 30, n)
     small = rng.uniform(-np.pi, np.pi, n)

@@ -338,3 +338,32 @@ def test_qemu_real_fpv250_rk4_step(cross, tmp_path):
     assert res.exit_code == 0, res.stdout[-800:]
     assert normwise(res.suites["fpv250_rk4_step"].outputs, suite["expected"]) < 1e-5
     assert fwm.forbidden_symbols(pkg, tmp_path / "nm")["forbidden"] == []
+
+
+def test_bounded_trig_is_accurate_to_8192_rad_and_finite_beyond(host_cc, tmp_path):
+    """The float package's own sin/cos/tan (Cody-Waite reduction, fixed polynomials) against numpy
+    in double on the same float inputs: within 3e-7 (sin, cos) and 1e-6 relative (tan) up to 8192 rad,
+    finite and in [-1, 1] (sin, cos) far beyond."""
+    from quadopt.codegen.embedded import TRIG_ACCURATE_RAD
+
+    a = ca.SX.sym("a", 8)
+    f = ca.Function("trig", [a], [ca.vertcat(ca.sin(a), ca.cos(a), ca.tan(a))], ["a"], ["y"])
+    ef = ExportedFunction(f, "sin, cos, tan", [ArgDoc("a", 8, [(f"a{i}", "rad", "angle") for i in range(8)])],
+                          [ArgDoc("y", 24, [(f"y{i}", "-", "value") for i in range(24)])])
+    pkg = export_package([ef], tmp_path / "pkg", precision="float", target="host", package_name="qt")
+    rng = np.random.default_rng(0)
+    n = 500
+    x = np.concatenate([rng.uniform(-7, 7, (n // 2, 8)),
+                        rng.choice([-1, 1], (n // 2, 8)) * 10 ** rng.uniform(-40, np.log10(TRIG_ACCURATE_RAD), (n // 2, 8))])
+    x = x.astype(np.float32).astype(float)
+    far = rng.choice([-1, 1], (50, 8)) * 10 ** rng.uniform(4, 38, (50, 8))
+    suite = fwm.make_cases(pkg.symbol("qt_trig"), [np.vstack([x, far])], np.float32)
+    res = fwm.run_harness(fwm.build_harness(pkg, [suite], tmp_path / "b", platform="host", rtol=1e30, atol=1e30),
+                          platform="host")
+    y = res.suites["qt_trig"].outputs
+    s, c, t = y[:n, :8], y[:n, 8:16], y[:n, 16:]
+    assert np.max(np.abs(s - np.sin(x))) < 3e-7 and np.max(np.abs(c - np.cos(x))) < 3e-7
+    ok = np.abs(np.cos(x)) > 0.1
+    assert np.max(np.abs(t - np.tan(x))[ok] / np.abs(np.tan(x))[ok].clip(1e-30)) < 1e-6
+    beyond = y[n:, :16]
+    assert np.all(np.isfinite(beyond)) and np.all(np.abs(beyond) <= 1.0)

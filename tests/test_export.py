@@ -346,12 +346,18 @@ def test_substeps_are_fixed_at_export(tmp_path, vehicle):
 
 def test_cli_export_c_writes_the_package(tmp_path, capsys):
     out = tmp_path / "fpv250_c"
-    assert cli_main(["export-c", "--model", "fpv250", "--target", "stm32f4", "--out", str(out), "--substeps", "2"]) == 0
+    assert cli_main(["export-c", "--model", "fpv250", "--target", "stm32f4", "--out", str(out), "--substeps", "2",
+                     "--no-cost"]) == 0
     text = capsys.readouterr().out
     assert "make -C" in text and "src/fpv250_casadi.c" in text and "include/fpv250_mixer.h" in text
     umbrella = (out / "include" / "fpv250.h").read_text()
     assert "FPV250_PRECISION_FLOAT" in umbrella and "sinf" in (out / "src" / "fpv250_math.h").read_text()
     assert "2 equal RK4 substep" in (out / "include" / "fpv250_rk4_step.h").read_text()
+    assert "Not measured at export" in (out / "README.md").read_text()
+    assert cli_main(["export-c", "--model", "fpv250", "--out", str(tmp_path / "q"), "--attitude", "quaternion",
+                     "--parameters", "runtime", "--no-cost"]) == 0
+    q_step = (tmp_path / "q" / "include" / "fpv250_rk4_step.h").read_text()
+    assert "renormalised" in q_step and "const fpv250_params_t *params" in q_step and "[ 6] qw" in q_step
     assert cli_main(["export-c", "--model", "fpv250", "--target", "host", "--out", str(tmp_path / "h")]) == 0
     assert "FPV250_PRECISION_DOUBLE" in (tmp_path / "h" / "include" / "fpv250.h").read_text()
 
@@ -379,7 +385,7 @@ def test_documented_work_struct_sizes_are_what_the_compiler_lays_out(tmp_path, t
     from quadopt.codegen.embedded import compile_flags
     cc = "gcc" if target == "host" else fwm.ARM_GCC
     _need([cc])
-    pkg = export_model("fpv250", tmp_path / "pkg", target=target, precision=precision)
+    pkg = export_model("fpv250", tmp_path / "pkg", target=target, precision=precision, measure_cost=False)
     pointer = ctypes.sizeof(ctypes.c_void_p) if target == "host" else 4
     real = 4 if precision == "float" else 8
     lines = [f'#include "{pkg.package_name}.h"']

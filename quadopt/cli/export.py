@@ -29,6 +29,9 @@ def register(sub) -> None:
     p.add_argument("--parameters", choices=PARAMETERS, default="baked",
                    help="baked (default: the vehicle's numbers as constants) or runtime (mass, inertia, torque "
                         "and thrust coefficients from a const struct passed to each call)")
+    p.add_argument("--no-cost", action="store_true",
+                   help="skip measuring the instruction counts on the emulated STM32F405 (about 5 s; the "
+                        "package README then says how to measure them)")
     p.set_defaults(handler=_run)
 
 
@@ -38,7 +41,8 @@ def _run(args) -> int:
     load_vehicle(args.model)  # a bad vehicle is reported before any folder is created
     out = output_dir(args.out)
     pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps,
-                       attitude=args.attitude, parameters=args.parameters)
+                       attitude=args.attitude, parameters=args.parameters,
+                       measure_cost=False if args.no_cost else None)
     built = (".o", ".a", ".su", ".elf")  # left by an earlier build in the same folder
     files = sorted(p.relative_to(out) for p in out.rglob("*")
                    if p.is_file() and p.suffix not in built and p != out / "example" / "main")

@@ -11,14 +11,18 @@
       src/<pkg>_<fn>.c           thin wrappers
       example/main.c
 
-Post-processing of the CasADi output is limited to three textual, verifiable steps:
-``#include <math.h>`` -> ``#include "<pkg>_math.h"``; (float only) an ``f`` suffix on every floating
-literal outside strings/comments; ``(void)param;`` for parameters a function body never names.
+Post-processing of the CasADi output is limited to four textual, verifiable steps:
+``#include <math.h>`` -> ``#include "<pkg>_math.h"`` plus the entry points' own header; (float only)
+an ``f`` suffix on every floating literal outside strings/comments; ``(void)param;`` for parameters
+a function body never names; ``static`` on CasADi's internal helpers.
+Each wrapper checks its inputs and outputs (`Guard`) and returns a status (`STATUS`); for float,
+sin/cos/tan/fmin/fmax are the package's own bounded-cost versions (`BOUNDED_FUNCTIONS`).
 Compile flags are in `compile_flags`; the package must build under ``-Wall -Wextra -Wpedantic
--Wdouble-promotion -Werror`` (no ``-Wno-unused-parameter``).
+-Wdouble-promotion -Wmissing-prototypes -Wconversion -Wshadow -Werror`` (no ``-Wno-*``).
 """
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -327,7 +331,8 @@ def _math_header(pkg: str, precision: str) -> str:
     lines = [f"/* {pkg}_math.h: math functions for the generated code ({precision} precision). */",
              f"#ifndef {guard}", f"#define {guard}", "#include <math.h>"]
     if precision == "float":
-        lines += _BOUNDED_MATH.replace("PKG", pkg).replace("ACCURATE", f"{TRIG_ACCURATE_RAD:.1f}f").splitlines()
+        octants = TRIG_ACCURATE_RAD * 4 / math.pi  # the clamp is on x * 4/pi
+        lines += _BOUNDED_MATH.replace("PKG", pkg).replace("ACCURATE", f"{octants:.1f}f").splitlines()
         lines.append("/* CasADi emits the double functions; map them to the float ones so that no")
         lines.append("   soft-double code (__aeabi_d*) is linked on a single-precision FPU. */")
         for fn in MATH_FUNCTIONS:
@@ -339,11 +344,11 @@ def _math_header(pkg: str, precision: str) -> str:
 
 
 # Single-precision sin/cos/tan with a bounded cost: Cody-Waite reduction by pi/4 (pi/4 split in
-# three parts, so k * part is exact for k < 2^13) to r in [-pi/4, pi/4], then the minimax
+# three parts, Cephes' sinf constants, accurate for |x| <= 8192 rad) to r in [-pi/4, pi/4], then the minimax
 # polynomials of sin and cos on that interval (the Cephes single-precision coefficients). No loop
 # and no call: the only data-dependent paths are the octant selection and the clamps, so every
 # finite argument costs the same few instructions (newlib's sinf/cosf take a slow path for large
-# arguments). Beyond |x| = ACCURATE rad the result is finite but meaningless.
+# arguments). Beyond |x| = TRIG_ACCURATE_RAD the result is finite but meaningless.
 _BOUNDED_MATH = r"""
 /* Bounded-cost trigonometry (see the README: worst-case instruction counts). */
 static inline float PKG_trig_reduce(float ax, unsigned *octant) {
