@@ -1,7 +1,7 @@
 """OCP benchmarks: `BENCHMARKS[name]() -> list of {name, value, unit, note}`.
 
-- `hop`: the DESIGN §5 hop (N = 100) solved with a warm compile cache (median of RUNS solves of the
-  same built problem, from the default guess), against the plain-Opti baseline of DESIGN §5 built
+- `hop`: the benchmark hop (10 m, hover to hover) (N = 100) solved with a warm compile cache (median of RUNS solves of the
+  same built problem, from the default guess), against the plain-Opti baseline built
   and solved in the same process (median of 3), and their ratio. It also prints IPOPT's own time
   (the solve minus every NLP function evaluation, from casadi's per-function timers) and baseline /
   that time: the speedup that would remain if the functions cost nothing, i.e. the ceiling MUMPS
@@ -40,7 +40,7 @@ def _median(fn, runs=RUNS):
 
 
 def plain_opti_hop(N: int = 100):
-    """DESIGN §5 baseline: casadi Opti, the RK4 step as an SX Function mapped over the intervals,
+    """The plain baseline: casadi Opti, the RK4 step as an SX Function mapped over the intervals,
     bounds as subject_to, IPOPT/MUMPS with default options. Returns (Opti, solve closure)."""
     from .dynamics import build_model
     from .integrators import discretise

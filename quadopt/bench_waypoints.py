@@ -10,8 +10,8 @@ lower bound, the re-simulation error and the pass check on the re-simulated path
 `circuit-fatrop` solves the same circuit NLP with fatrop and with IPOPT from the same guess (the
 two can end in different local optima of this non-convex problem).
 
-For scale, the plain CPC figures of DESIGN §5 (a 19-waypoint track, same machine) are *recorded*
-figures copied from DESIGN.md, not measured in this process: building that baseline is minutes to
+For scale, the plain CPC figures (a 19-waypoint track, same machine, measured before quadopt existed) are
+*recorded* figures, not measured in this process: building that baseline is minutes to
 half an hour per run.
 """
 
@@ -21,7 +21,7 @@ import statistics
 import time
 
 REPEAT = 3
-# DESIGN §5, plain CasADi + IPOPT implementation of CPC (Foehn et al. 2021), 19 waypoints, quaternion
+# Recorded on this machine type before quadopt: plain CasADi + IPOPT implementation of CPC (Foehn et al. 2021), 19 waypoints, quaternion
 # model: (N, solve time s or None, iterations, result)
 CPC_RECORDED = ((200, 69.0, 466, "lap 20.0 s"), (400, 4.2 * 60, 887, "lap 17.88 s"),
                 (800, None, 2300, "still iterating after 30 min, > 2,300 iterations"))

@@ -1,6 +1,6 @@
 """The 6-DOF quadrotor model (seed eqs. 2.16-2.35) as one casadi Function `f(x, u[, p]) -> xdot`.
 
-Frames: NED inertial, body front-right-down. States (DESIGN §3):
+Frames: NED inertial, body front-right-down. States (README, Conventions):
 
 - Euler 123: `x y z u v w phi theta psi p q r`  (m, m/s body, rad, rad/s body)
 - Euler 121: `x y z u v w phi1 theta1 psi1 p q r`  (the seed's alternative sequence, §2.1.3)

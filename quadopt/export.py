@@ -19,7 +19,7 @@ five functions, each `<pkg>_<name>(inputs..., outputs..., &work)`:
 ==================  ===========================================================================
 
 Every element of every input and output is documented in the headers with its name, unit and
-meaning: NED inertial frame, body frame front-right-down, state order of the model (DESIGN §3).
+meaning: NED inertial frame, body frame front-right-down, state order of the model (README, Conventions).
 Every number in the generated code comes from the vehicle file; none is written here.
 
 A control law is plugged in as a `casadi.Function` ``(x[nx], x_ref[nx], u_ref[nu]) -> u[nu]`` (its
@@ -56,7 +56,7 @@ PARAMETERS = ("baked", "runtime")  # vehicle numbers as constants, or from a con
 H_MAX_S = 0.05            # longest step the exported step accepts (s): 20 Hz; beyond, ERR_STEP
 SINGULAR_COS = 1e-2       # Euler 123: SINGULAR when |cos(theta)| < this (theta within 0.57 deg of +-90 deg)
 
-# name -> (unit, meaning) of every state any attitude kind uses (DESIGN §3).
+# name -> (unit, meaning) of every state any attitude kind uses (README, Conventions).
 STATE_DOCS = {
     "x": ("m", "north position, NED inertial frame"),
     "y": ("m", "east position, NED inertial frame"),

@@ -1,6 +1,6 @@
 """Rotations: elementary frame rotations, Euler 123/121 DCMs, rate maps, conversions, quaternions.
 
-Conventions (DESIGN.md §3):
+Conventions (README, Conventions):
 
 * Every DCM ``R`` returned or accepted here is ``R_v^b``: it maps components of a vector in the
   vehicle (NED) frame to components in the body (FRD) frame, ``p_b = R @ p_v``.

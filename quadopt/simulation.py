@@ -29,7 +29,7 @@ from .integrators import discretise
 from .state_layout import layout_of_names
 
 # Switch 123 -> 121 when |theta| exceeds 75°, back below 60°: the 121 sequence is far from its own
-# singularity in between (|sin theta1| >= |cos psi sin theta| ... >= 0.87 there, DESIGN §2).
+# singularity in between (|sin theta1| >= |cos psi sin theta| ... >= 0.87 there, README, Conventions).
 SWITCH_TO_121_MARGIN = math.cos(math.radians(75.0))
 SWITCH_TO_123_MARGIN = math.cos(math.radians(60.0))
 

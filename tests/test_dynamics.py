@@ -47,7 +47,7 @@ def test_free_fall_is_g_in_every_attitude(att, uvw, pqr):
 
 
 def test_euler123_model_equals_printed_seed_equations():
-    """Eqs. 2.33-2.35 are printed correctly (DESIGN §2); with eq. 2.17 they are an independent oracle."""
+    """Eqs. 2.33-2.35 are printed correctly (README, seed errata); with eq. 2.17 they are an independent oracle."""
     m = build_model(V, "euler123", "wrench")
     rng = np.random.default_rng(1)
     Ixx, Iyy, Izz = np.diag(V.inertia_kg_m2)

@@ -57,7 +57,7 @@ def test_hop_respects_point_mass_lower_bound(solutions):
     a = t_max * math.sin(tilt)
     assert sol.success
     assert sol.final_time_s >= 2 * math.sqrt(10.0 / a)
-    assert sol.final_time_s == pytest.approx(1.3258, rel=0.01)  # DESIGN §5 reference optimum
+    assert sol.final_time_s == pytest.approx(1.3258, rel=0.01)  # reference optimum of an independent plain-Opti solve of the same formulation
 
 
 def test_hop_min_time_decreases_and_converges_as_N_doubles():

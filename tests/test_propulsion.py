@@ -65,7 +65,7 @@ def test_eq_2_38_thrust_coefficient_and_max_rpm():
     k = 4.392399e-8 * 5**3.5 / math.sqrt(3) * 4.23333e-4 * 3
     assert propulsion.thrust_coeff_N_per_rpm2(PLUS) == pytest.approx(k, rel=1e-12)
     assert 9.0e-9 == pytest.approx(k, rel=2e-3)
-    assert 16000 < propulsion.rpm_max(PLUS) < 16400  # DESIGN §2: about 16,200 rpm at 240 g
+    assert 16000 < propulsion.rpm_max(PLUS) < 16400  # eq. 2.38 for a 5x3 propeller: about 16,200 rpm at 240 g
     # Thrust vanishes when the airspeed reaches the pitch speed.
     rpm = 12000.0
     assert abs(propulsion.dynamic_thrust_N(rpm, 5, 3, 4.23333e-4 * rpm * 3)) < 1e-15
