@@ -36,26 +36,42 @@ def register(sub) -> None:
     p.add_argument("--out", default=None, help="output folder (default: results/solve/NAME)")
     p.add_argument("--plot", action="store_true", help="write PNG plots into the output folder")
     p.add_argument("--show", action="store_true", help="open the plots in a window")
+    p.add_argument("--animate", action="store_true", help="write animation.gif: the vehicle's attitude along the path")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
     p.set_defaults(handler=_solve)
 
     p = sub.add_parser("list", help="list the optimal-control problems")
-    p.add_argument("--json", action="store_true", help="print a JSON object name -> {description, file, model (the attitude model)}")
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON object name -> {description, file, attitude, model (the same, its version-1 name), shadows "
+                        "(files of the same name later in the search path)}; a broken file gives "
+                        "{file, error, broken: true}")
     p.set_defaults(handler=_list)
 
 
 def _list(args) -> int:
-    from ..ocp.spec import list_problems, load_problem
+    """Every problem in the search path; a broken file is reported on its own line (stderr) and
+    skipped, a name found in several folders is marked with the files it shadows."""
+    from ..errors import QuadoptError
+    from ..ocp.spec import list_problem_files, load_problem
 
-    found = {}
-    for name, path in list_problems().items():
-        spec = load_problem(path)
-        found[name] = {"description": spec.description, "file": str(path), "model": spec.model}
+    found, broken = {}, {}
+    for name, (path, *shadowed) in list_problem_files().items():
+        try:
+            spec = load_problem(path)
+        except QuadoptError as e:
+            broken[name] = {"file": str(path), "error": str(e)}
+            continue
+        found[name] = {"description": spec.description, "file": str(path), "attitude": spec.attitude,
+                       "model": spec.attitude,
+                       "shadows": [str(p) for p in shadowed]}
     if args.json:
-        print(json.dumps(found, indent=2))
-        return 0
-    for name, info in found.items():
-        print(f"{name:12s} {info['description']}")
+        print(json.dumps({**found, **{n: {**b, "broken": True} for n, b in broken.items()}}, indent=2))
+    else:
+        for name, info in found.items():
+            mark = f"  [{info['file']} shadows {', '.join(info['shadows'])}]" if info["shadows"] else ""
+            print(f"{name:12s} {info['description']}{mark}")
+    for name, info in broken.items():
+        print(f"warning: problem '{name}' skipped: {info['error']}", file=sys.stderr)
     return 0
 
 
@@ -76,9 +92,17 @@ def _solve(args) -> int:
     sol = prob.solve()
     sol.save(out)
     pngs = []
+    if args.plot or args.show or args.animate:
+        import matplotlib
+
+        if not args.show:
+            matplotlib.use("Agg")  # files only: the CLI, not the library, picks the backend
     if args.plot or args.show:
         from ..plotting.ocp import plot_solution
         pngs = plot_solution(sol, out, show=args.show)
+    if args.animate:
+        from ..plotting.animation import animate_solution
+        pngs.append(animate_solution(sol, out / "animation.gif"))
     summary = sol.summary()
     if args.json:
         print(json.dumps(summary, indent=2))
