@@ -35,7 +35,7 @@ def cluster(tmp_path_factory, codegen_cache_dir):
     """{address, workers: [Popen, Popen]}; every process on 127.0.0.1, stopped at the end."""
     d = tmp_path_factory.mktemp("cluster")
     sched_file = d / "scheduler.json"
-    common = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    common = dict(stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True, cwd=d,
                   env={**os.environ, "QUADOPT_CACHE_DIR": str(codegen_cache_dir)})
     procs = [subprocess.Popen([DASK, "scheduler", "--host", "127.0.0.1", "--port", "0", "--no-dashboard",
                                "--scheduler-file", str(sched_file)], **common)]
@@ -55,7 +55,7 @@ def cluster(tmp_path_factory, codegen_cache_dir):
                 os.killpg(p.pid, signal.SIGTERM)
         for p in procs:
             try:
-                p.wait(timeout=30)
+                p.wait(timeout=10)  # a worker alone can linger reconnecting: then SIGKILL
             except subprocess.TimeoutExpired:
                 os.killpg(p.pid, signal.SIGKILL)
 
