@@ -136,7 +136,7 @@ def _switching_step(model: Model, method: str, substeps: int) -> ca.Function:
     return ca.Function("switching_step", [z, u, h], [z_next], ["x", "u", "h"], ["x_next"])
 
 
-def simulate(model: Model, x0, duration_s: float | None, step_s, inputs=None, feedback=None,
+def simulate(model: Model, x0, duration_s: float | None, step_s, inputs=None, control_law=None,
              reference=None, method: str = "rk4", substeps: int = 1, switching: bool = True,
              compiled: bool = True) -> Trajectory:
     """Integrate `model` from `x0` for `duration_s` seconds with steps of `step_s` seconds.
@@ -145,11 +145,14 @@ def simulate(model: Model, x0, duration_s: float | None, step_s, inputs=None, fe
 
     inputs: None (hover inputs), an array (nu,) held constant, an array (K, nu) with one row per
         step, or a callable t -> u (evaluated at each step's start).
-    feedback: a casadi Function `(x, t) -> u` evaluated inside the loop (overrides `inputs`), or
-        `(x, t, r) -> u` with `reference`. For the switching Euler model it receives the state in
-        the active sequence's angles.
-    reference: an array (K, nr), row k passed as `r` to the feedback at step k (for example a
-        reference state and input, or a time-varying gain, flattened).
+    control_law: a casadi Function `(x, x_ref, u_ref[, p]) -> u` (the one control-law convention,
+        docs/CONTRACTS.md), evaluated inside the loop at each step's start and held over the step
+        (zero-order hold; overrides `inputs`). x and x_ref are in the model's state order, u_ref and
+        u in its input kind; the optional `p` carries per-step law data (e.g. a gain K_k, flattened).
+        For the switching Euler model it receives the state in the active sequence's angles.
+    reference: with a control law, an array (K, nx + nu [+ np]): row k is [x_ref_k, u_ref_k, p_k]
+        at step k; None means hover at the origin, x_ref = `model.x_hover()`, u_ref = `model.u_hover`
+        (laws without `p` only).
     switching: for Euler-123 models, switch to the 121 sequence near theta = ±90° (seed §2.1).
     compiled: run the whole loop (steps, switching, feedback) as compiled C through the
         quadopt.codegen cache; False, or no C compiler (warned once), runs it in the casadi VM with
@@ -164,10 +167,8 @@ def simulate(model: Model, x0, duration_s: float | None, step_s, inputs=None, fe
     u_seq = _input_schedule(model, inputs, t[:-1])
 
     use_switching = switching and model.attitude == "euler123"
-    ref = np.zeros((n_steps, 0)) if reference is None else np.asarray(reference, float).reshape(n_steps, -1)
-    if (feedback is not None and feedback.n_in() == 3) != (ref.shape[1] > 0):
-        raise QuadoptError("a reference needs a feedback (x, t, r) -> u, and such a feedback needs a reference")
-    loop = _rollout(model, method, substeps, n_steps, use_switching, feedback, ref.shape[1], compiled)
+    ref = _reference_rows(model, control_law, reference, n_steps)
+    loop = _rollout(model, method, substeps, n_steps, use_switching, control_law, ref.shape[1], compiled)
     z0 = _switching_start(x0) if use_switching else x0
     z_all, u_all = loop(z0, u_seq.T, t[:-1], steps[None, :], ref.T)
     z_all = np.hstack([z0[:, None], z_all.full()]).T
@@ -180,6 +181,29 @@ def simulate(model: Model, x0, duration_s: float | None, step_s, inputs=None, fe
         x_all = z_all
     return Trajectory(t=t, x=x_all, u=u_all.full().T, state_names=model.state_names,
                       input_names=model.input_names, sequence=sequence)
+
+
+def _reference_rows(model: Model, law, reference, n_steps: int) -> np.ndarray:
+    """The per-step rows [x_ref, u_ref, p] for `law`, checked against its signature."""
+    if law is None:
+        if reference is not None:
+            raise QuadoptError("a reference needs a control_law (x, x_ref, u_ref[, p]) -> u")
+        return np.zeros((n_steps, 0))
+    sizes = [law.numel_in(i) for i in range(law.n_in())]
+    if law.n_in() not in (3, 4) or sizes[:3] != [model.nx, model.nx, model.nu] or law.numel_out(0) != model.nu:
+        raise QuadoptError(f"control_law {law.name()!r} must be (x[{model.nx}], x_ref[{model.nx}], "
+                           f"u_ref[{model.nu}][, p]) -> u[{model.nu}]; it takes {sizes}")
+    width = sum(sizes[1:])
+    if reference is None:
+        if law.n_in() == 4:
+            raise QuadoptError(f"control_law {law.name()!r} takes per-step data p: give a reference")
+        return np.tile(np.concatenate([model.x_hover(), model.u_hover]), (n_steps, 1))
+    ref = np.asarray(reference, float)
+    if ref.ndim == 1:
+        ref = np.tile(ref, (n_steps, 1))
+    if ref.shape != (n_steps, width):
+        raise QuadoptError(f"reference must have shape ({n_steps}, {width}) (rows [x_ref, u_ref, p]), got {ref.shape}")
+    return ref
 
 
 def _switching_start(x0: np.ndarray) -> np.ndarray:
@@ -197,11 +221,11 @@ def _switching_start(x0: np.ndarray) -> np.ndarray:
 _ROLLOUTS: collections.OrderedDict = collections.OrderedDict()  # small LRU of built loops
 
 
-def _rollout(model: Model, method: str, substeps: int, n_steps: int, use_switching: bool, feedback,
+def _rollout(model: Model, method: str, substeps: int, n_steps: int, use_switching: bool, law,
              n_ref: int, compiled: bool) -> ca.Function:
     """The whole simulation loop as one Function (z0, U, t, h, R) -> (Z, U_applied), built once per
     model and settings (kept in a small LRU; the key holds the model so its id stays unique)."""
-    key = (id(model), method, substeps, n_steps, use_switching, id(feedback), n_ref, compiled)
+    key = (id(model), method, substeps, n_steps, use_switching, id(law), n_ref, compiled)
     if key in _ROLLOUTS:
         _ROLLOUTS.move_to_end(key)
         return _ROLLOUTS[key][0]
@@ -211,10 +235,12 @@ def _rollout(model: Model, method: str, substeps: int, n_steps: int, use_switchi
     tk = ca.SX.sym("tk")
     h = ca.SX.sym("h")
     r = ca.SX.sym("r", n_ref)
-    if feedback is None:
+    if law is None:
         u_applied = uk
     else:
-        u_applied = feedback(z[:model.nx], tk, r) if n_ref else feedback(z[:model.nx], tk)
+        nx, nu = model.nx, model.nu
+        extra = [r[nx + nu:]] if law.n_in() == 4 else []
+        u_applied = law(z[:nx], r[:nx], r[nx:nx + nu], *extra)
     one = ca.Function("advance", [z, uk, tk, h, r], [step(z, u_applied, h), u_applied])
     # mapaccum feeds output 0 back as input 0 and stacks every output over the steps.
     loop = one.mapaccum("rollout", n_steps, [0], [0])
@@ -222,7 +248,7 @@ def _rollout(model: Model, method: str, substeps: int, n_steps: int, use_switchi
         from .codegen import compile_function
 
         loop = compile_function(loop, derivatives="none")
-    _ROLLOUTS[key] = (loop, model, feedback)
+    _ROLLOUTS[key] = (loop, model, law)
     if len(_ROLLOUTS) > 16:
         _ROLLOUTS.popitem(last=False)
     return loop

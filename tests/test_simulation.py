@@ -82,47 +82,49 @@ def test_rk4_agrees_with_dop853_on_the_model():
     assert np.allclose(traj.x[-1], ref.y[:, -1], rtol=1e-10, atol=1e-10)
 
 
-def test_feedback_law_runs_inside_the_loop():
+def test_control_law_runs_inside_the_loop():
     import casadi as ca
 
     m = build_model(V, "euler123", "thrust")
-    x, t = ca.SX.sym("x", 12), ca.SX.sym("t")
-    # Altitude hold on w only: thrust = hover + k * w (w > 0 is sinking in NED).
+    x, xr, ur = ca.SX.sym("x", 12), ca.SX.sym("x_ref", 12), ca.SX.sym("u_ref", 4)
+    # Altitude hold on w only: thrust = u_ref + k (w - w_ref) (w > 0 is sinking in NED); no reference
+    # given: x_ref and u_ref are the hover trim.
     k = 0.5
-    law = ca.Function("law", [x, t], [m.u_hover + k * x[5] * ca.DM.ones(4)])
+    law = ca.Function("law", [x, xr, ur], [ur + k * (x[5] - xr[5]) * ca.DM.ones(4)])
     x0 = m.x_hover((0, 0, -1))
     x0[5] = 1.0
-    traj = simulate(m, x0, 0.5, 1e-3, feedback=law)
+    traj = simulate(m, x0, 0.5, 1e-3, control_law=law)
     assert np.allclose(traj.u, m.u_hover + k * traj.x[:-1, 5:6], atol=1e-12)
     # u is held over each step, so w' = -(4 k / m) w_k: w_{k+1} = (1 - 4 k h / m) w_k exactly.
     assert traj.x[-1, 5] == pytest.approx((1 - 4 * k * 1e-3 / V.mass_kg) ** 500, rel=1e-9)
 
 
 def test_compiled_loop_equals_a_python_loop_of_the_model_step():
-    """The whole compiled loop (time-varying steps, feedback with a per-step reference) against
-    an explicit Python loop over the VM step Function."""
+    """The whole compiled loop (time-varying steps, a control law with a per-step reference and
+    per-step data p) against an explicit Python loop over the VM step Function."""
     import casadi as ca
 
     from quadopt.integrators import discretise
 
     m = build_model(V, "quaternion", "thrust")
     n, rng = 40, np.random.default_rng(5)
-    x, t, r = ca.SX.sym("x", 13), ca.SX.sym("t"), ca.SX.sym("r", 4 + 13)
+    x, xr, ur, p = ca.SX.sym("x", 13), ca.SX.sym("x_ref", 13), ca.SX.sym("u_ref", 4), ca.SX.sym("p", 1)
     gain = rng.uniform(-0.05, 0.05, (4, 13))
-    law = ca.Function("law", [x, t, r], [r[:4] - gain @ (x - r[4:]) + 0.1 * ca.sin(t)])
+    law = ca.Function("law", [x, xr, ur, p], [ur - gain @ (x - xr) + 0.1 * ca.sin(p)])
     x0 = m.x_hover((0, 0, -1))
-    ref = np.hstack([m.u_hover + rng.uniform(-0.1, 0.1, (n, 4)), x0 + rng.uniform(-0.1, 0.1, (n, 13))])
+    ref = np.hstack([x0 + rng.uniform(-0.1, 0.1, (n, 13)), m.u_hover + rng.uniform(-0.1, 0.1, (n, 4)),
+                     rng.uniform(0, 1, (n, 1))])
     steps = rng.uniform(0.005, 0.02, n)
-    traj = simulate(m, x0, None, steps, feedback=law, reference=ref, compiled=True)
+    traj = simulate(m, x0, None, steps, control_law=law, reference=ref, compiled=True)
     F = discretise(m.f, "rk4", 1)
     xk, tk = ca.DM(x0), 0.0
     for k in range(n):
-        uk = law(xk, tk, ref[k])
+        uk = law(xk, ref[k, :13], ref[k, 13:17], ref[k, 17:])
         assert np.allclose(traj.u[k], np.array(uk).ravel(), rtol=1e-12, atol=1e-13)
         xk, tk = F(xk, uk, steps[k]), tk + steps[k]
         assert np.allclose(traj.x[k + 1], np.array(xk).ravel(), rtol=1e-12, atol=1e-13)
     assert traj.t[-1] == pytest.approx(steps.sum())
-    vm = simulate(m, x0, None, steps, feedback=law, reference=ref, compiled=False)
+    vm = simulate(m, x0, None, steps, control_law=law, reference=ref, compiled=False)
     assert np.allclose(vm.x, traj.x, rtol=1e-12, atol=1e-13)
 
 
