@@ -45,7 +45,8 @@ _QUANTITIES = {
     },
 }
 _OPTIONAL = {("motor", "electrical_efficiency")}
-_TOP_KEYS = {"schema_version", "name", "description", "rotors", *_QUANTITIES}
+# "control": Bryson's-rule limits for LQR, validated by quadopt.lqr.weights
+_TOP_KEYS = {"schema_version", "name", "description", "rotors", "control", *_QUANTITIES}
 _ROTOR_KEYS = {"position_m", "spin", "source"}
 
 

@@ -1,0 +1,87 @@
+"""Bryson's rule weights: Q = diag(1 / largest acceptable deviation^2) over the 12 error states,
+R = diag(1 / largest input deviation^2) over the wrench [T, l, m, n]. The defaults live in the
+vehicle file's `[control]` table, each a `{ value, source | assumption }` like every vehicle number:
+
+    [control]
+    position_m = { value = [0.5, 0.5, 0.03], assumption = "..." } # m, x y z (one number: all axes)
+    velocity_m_s = { value = 1.0, assumption = "..." }            # m/s, body axes
+    attitude_deg = { value = 30.0, assumption = "..." }           # deg (error rotation vector)
+    rate_deg_s = { value = 200.0, assumption = "..." }            # deg/s, body rates
+    thrust_N = { value = 3.0, assumption = "..." }                # N, collective thrust deviation
+    roll_pitch_moment_N_m = { value = 0.1, assumption = "..." }   # N·m, l and m
+    yaw_moment_N_m = { value = 0.03, assumption = "..." }         # N·m, n
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .. import datafiles
+from ..errors import VehicleError
+from ..vehicle import Vehicle
+
+# key -> (unit factor to SI, how many error states / inputs it covers)
+STATE_KEYS = {"position_m": (1.0, 3), "velocity_m_s": (1.0, 3), "attitude_deg": (math.pi / 180, 3),
+              "rate_deg_s": (math.pi / 180, 3)}
+INPUT_KEYS = {"thrust_N": (1.0, 1), "roll_pitch_moment_N_m": (1.0, 2), "yaw_moment_N_m": (1.0, 1)}
+
+
+@dataclass(frozen=True)
+class Bryson:
+    """Largest acceptable deviations (SI: m, m/s, rad, rad/s) and largest wrench deviations (N, N·m)."""
+
+    state_max: np.ndarray  # (12,)
+    input_max: np.ndarray  # (4,) for [T, l, m, n]
+    source: str
+
+    @property
+    def Q(self) -> np.ndarray:
+        return np.diag(1.0 / self.state_max**2)
+
+    @property
+    def R(self) -> np.ndarray:
+        return np.diag(1.0 / self.input_max**2)
+
+
+def bryson_from_vehicle(vehicle: Vehicle) -> Bryson:
+    """The `[control]` table of the vehicle's file (VehicleError naming the file and key if absent or bad)."""
+    path = vehicle.path
+    try:
+        data = datafiles.read_toml(path, VehicleError)
+    except FileNotFoundError:
+        raise VehicleError(f"{path}: key 'control': expected a vehicle file with a [control] table "
+                           "(or give Q and R explicitly)") from None
+    table = data.get("control")
+    if not isinstance(table, dict):
+        raise VehicleError(f"{path}: key 'control': expected a table [control] with the Bryson's-rule "
+                           f"limits {', '.join([*STATE_KEYS, *INPUT_KEYS])} (or give Q and R explicitly)")
+    return parse_control_table(table, path)
+
+
+def parse_control_table(table: dict, path: str) -> Bryson:
+    """Validate a `[control]` table (see the module docstring)."""
+    known = {**STATE_KEYS, **INPUT_KEYS}
+    for k in table:
+        if k not in known:
+            raise VehicleError(f"{path}: key 'control.{k}': expected one of {sorted(known)} (unknown key)")
+    values = {}
+    for k, (factor, count) in known.items():
+        entry = table.get(k)
+        full = f"control.{k}"
+        if not isinstance(entry, dict) or "value" not in entry:
+            raise VehicleError(f"{path}: key '{full}': expected a table {{ value = ..., source | assumption = "
+                               "\"...\" }" + (" (missing key)" if entry is None else ""))
+        if not any(isinstance(entry.get(n), str) and entry[n].strip() for n in ("source", "assumption")):
+            raise VehicleError(f"{path}: key '{full}': expected a 'source' or an 'assumption' string")
+        v = entry["value"]
+        items = v if isinstance(v, list) and len(v) == count else [v]
+        if not all(not isinstance(c, bool) and isinstance(c, (int, float)) and math.isfinite(c) and c > 0
+                   for c in items):
+            what = "a positive number" + (f" or a list of {count} positive numbers" if count > 1 else "")
+            raise VehicleError(f"{path}: key '{full}.value': expected {what}, got {v!r}")
+        values[k] = np.broadcast_to(np.array(items, float) * factor, (count,)).copy()
+    return Bryson(np.concatenate([values[k] for k in STATE_KEYS]),
+                  np.concatenate([values[k] for k in INPUT_KEYS]), f"{path} [control]")
