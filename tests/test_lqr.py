@@ -72,6 +72,17 @@ def test_zoh_of_a_double_integrator_is_exact():
 
 
 @pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_discrete_step_linearisation_equals_the_exact_zoh_at_trim(attitude):
+    """Jacobians of the RK4 step over one period (TVLQR) against expm of the augmented matrix."""
+    from quadopt.lqr.linearise import discrete_error_dynamics
+    m = build_model(V, attitude, "wrench")
+    tr = forward_flight_trim(m, 3.0)
+    Ad, Bd = zoh(*(np.array(M) for M in error_dynamics(m)(tr.x, tr.u)), 0.004)
+    Ad2, Bd2 = (np.array(M) for M in discrete_error_dynamics(m, 0.004)(tr.x, tr.u))
+    assert np.abs(Ad2 - Ad).max() < 1e-9 and np.abs(Bd2 - Bd).max() < 1e-9 * np.abs(Bd).max()
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
 @pytest.mark.parametrize("rate_hz", [None, 250.0, 1000.0])
 def test_riccati_residual_and_stable_closed_loop(attitude, rate_hz):
     res, *_ = hover_lqr(V, rate_hz, attitude=attitude)

@@ -68,3 +68,23 @@ def check_controllable(A: np.ndarray, B: np.ndarray, discrete: bool = False, nam
             raise QuadoptError(f"uncontrollable: the {kind}-time mode with eigenvalue {lam:.4g} (states "
                                f"{', '.join(states)}) cannot be moved by the inputs (PBH rank test), so no "
                                "LQR gain can place it")
+
+
+def discrete_error_dynamics(model: Model, dt_s: float, substeps: int = 4) -> ca.Function:
+    """casadi Function `(x_ref, u_ref) -> (Ad, Bd)`: the linearisation of one control period
+    (RK4 with `substeps` steps over dt_s s, the input held: zero-order hold) in error coordinates,
+    delta_{k+1} = Ad delta_k + Bd du_k, the error taken against the reference propagated over the
+    same period. At a trim point it agrees with `zoh(*error_dynamics(...))` to the RK4 error; along
+    a moving reference it also follows the reference's change within the period (which frozen A, B
+    do not). It costs no matrix exponential, so a whole gain schedule is one mapped call."""
+    from ..integrators import discretise
+
+    local, retract = error_functions(model)
+    F = discretise(model.f, "rk4", substeps)
+    xr, ur = ca.SX.sym("x_ref", model.nx), ca.SX.sym("u_ref", model.nu)
+    d, du = ca.SX.sym("delta", N_ERROR), ca.SX.sym("du", model.nu)
+    e_next = local(F(retract(xr, d), ur + du, dt_s), F(xr, ur, dt_s))
+    zero = ca.DM.zeros(N_ERROR + model.nu)
+    Ad = ca.substitute(ca.jacobian(e_next, d), ca.vertcat(d, du), zero)
+    Bd = ca.substitute(ca.jacobian(e_next, du), ca.vertcat(d, du), zero)
+    return ca.Function("discrete_error_dynamics", [xr, ur], [Ad, Bd], ["x_ref", "u_ref"], ["Ad", "Bd"])

@@ -3,8 +3,8 @@ R = diag(1 / largest input deviation^2) over the wrench [T, l, m, n]. The defaul
 vehicle file's `[control]` table, each a `{ value, source | assumption }` like every vehicle number:
 
     [control]
-    position_m = { value = [0.5, 0.5, 0.03], assumption = "..." } # m, x y z (one number: all axes)
-    velocity_m_s = { value = 1.0, assumption = "..." }            # m/s, body axes
+    position_m = { value = [0.2, 0.2, 0.03], assumption = "..." } # m, x y z (one number: all axes)
+    velocity_m_s = { value = 0.5, assumption = "..." }            # m/s, body axes
     attitude_deg = { value = 30.0, assumption = "..." }           # deg (error rotation vector)
     rate_deg_s = { value = 200.0, assumption = "..." }            # deg/s, body rates
     thrust_N = { value = 3.0, assumption = "..." }                # N, collective thrust deviation

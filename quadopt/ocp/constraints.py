@@ -28,9 +28,27 @@ from ..errors import ProblemError
 
 
 def rotor_limits(tr, spec) -> None:
-    m = tr.model
-    tr.lbw[tr.layout.U] = m.u_lb[:, None]
-    tr.ubw[tr.layout.U] = m.u_ub[:, None]
+    lb, ub = reserved_input_bounds(tr.model, spec.thrust_reserve)
+    tr.lbw[tr.layout.U] = lb[:, None]
+    tr.ubw[tr.layout.U] = ub[:, None]
+
+
+def reserved_input_bounds(model, reserve: float):
+    """Input bounds with `reserve` of the per-rotor thrust range kept free at each end (for a
+    tracking controller): rotor thrust in [lo + r (hi - lo), hi - r (hi - lo)], in the model's input
+    kind (for wrench inputs, the box of those thrusts)."""
+    if reserve == 0:
+        return model.u_lb, model.u_ub
+    from ..dynamics import _thrust_to_input, _wrench_box
+    from ..propulsion import mixer_matrix
+    v = model.vehicle
+    span = v.thrust_max_N - v.thrust_min_N
+    lo = np.full(v.n_rotors, v.thrust_min_N + reserve * span)
+    hi = np.full(v.n_rotors, v.thrust_max_N - reserve * span)
+    if model.inputs == "wrench":
+        return _wrench_box(mixer_matrix(v), lo, hi)
+    to_input = _thrust_to_input(v, model.inputs)
+    return np.asarray(to_input(lo), float), np.asarray(to_input(hi), float)
 
 
 def _node(which: str, N: int) -> int:
@@ -103,6 +121,8 @@ def _attitude_condition(tr, spec, which, b, k) -> None:
 
 def state_bounds(tr, spec) -> None:
     for n, lo, hi in spec.bounds:
+        if n in RATES:  # the thrust reserve keeps the same share of the rate bounds for the tracker
+            lo, hi = lo * (1 - spec.thrust_reserve), hi * (1 - spec.thrust_reserve)
         tr.bound_states(n, lo, hi, slice(1, None))
 
 

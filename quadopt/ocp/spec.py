@@ -45,6 +45,9 @@ The file format (units in key names, SI unless the key ends in `_deg`)::
 
     [[waypoints]], [[obstacles]]   # reserved for the waypoint / obstacle builders (see constraints.py)
 
+    thrust_reserve = 0.15       # optional, in [0, 0.5): share of the rotor thrust range kept free for a
+                                # tracking controller at each end, and of each body-rate bound
+
 A mistake raises `ProblemError` naming the file, the key and what was expected.
 """
 
@@ -64,7 +67,8 @@ MODELS = ("euler123", "euler121", "quaternion")
 INPUTS = ("thrust", "omega_sq", "pwm", "wrench")
 OBJECTIVE_TERMS = ("time", "energy", "effort")
 _TOP = {"schema_version", "name", "description", "vehicle", "model", "inputs", "grid", "time",
-        "objective", "initial", "final", "bounds", "rotation", "guess", "waypoints", "obstacles"}
+        "objective", "initial", "final", "bounds", "rotation", "guess", "waypoints", "obstacles",
+        "thrust_reserve"}
 _GRID = {"intervals", "integrator", "substeps"}
 _TIME = {"free", "guess_s", "min_s", "max_s", "fixed_s", "fixed_from"}
 _BOUNDARY = {"hover", "position_m", "velocity_m_s", "roll_deg", "pitch_deg", "yaw_deg", "yaw_free",
@@ -132,6 +136,7 @@ class ProblemSpec:
     guess_pitch_turns: float = 0.0
     waypoints: tuple = ()
     obstacles: tuple = ()
+    thrust_reserve: float = 0.0  # share of the thrust range (each end) and rate bounds left to a tracker
 
     def weight(self, term: str) -> float:
         return dict(self.objective).get(term, 0.0)
@@ -385,7 +390,9 @@ def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
         time_guess_s=t_guess, time_min_s=t_min, time_max_s=t_max, time_fixed_s=t_fixed,
         time_fixed_from=fixed_from, objective=weights, initial=initial, final=final,
         bounds=tuple(bounds), speed_max_m_s=speed, rotation_rad=rotation, guess_roll_turns=roll_turns,
-        guess_pitch_turns=pitch_turns, waypoints=tuple(waypoints), obstacles=tuple(obstacles))
+        guess_pitch_turns=pitch_turns, waypoints=tuple(waypoints), obstacles=tuple(obstacles),
+        thrust_reserve=c.number(data.get("thrust_reserve", 0.0), "thrust_reserve", lambda v: 0 <= v < 0.5,
+                                "a number in [0, 0.5): the share of the thrust range kept for the tracker"))
     _check_states(c, spec)
     return spec
 
