@@ -14,7 +14,7 @@ import sys
 from ..errors import QuadoptError
 
 # Sub-command modules, in the order `quadopt --help` lists them.
-COMMAND_MODULES = ("models", "simulate", "solve", "export", "bench", "cache")
+COMMAND_MODULES = ("models", "simulate", "solve", "track", "lqr", "export", "bench", "cache")
 
 
 DESCRIPTION = ("quadopt: quadrotor models, simulation, C export and optimal flights from one CasADi model. "

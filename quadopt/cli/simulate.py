@@ -19,10 +19,15 @@ def register(sub) -> None:
     p.add_argument("--vm", action="store_true", help="run the loop in the casadi VM instead of compiled C")
     p.add_argument("--show", action="store_true", help="open the plot in a window")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
+    from .recover import register_options
+    register_options(p)
     p.set_defaults(handler=_run)
 
 
 def _run(args) -> int:
+    if args.controller != "none":  # closed loop from a disturbance (quadopt/cli/recover.py)
+        from .recover import run_controller
+        return run_controller(args)
     if args.list:
         for name, path in list_scenarios().items():
             print(f"{name:14s} {load_scenario(path).description}")

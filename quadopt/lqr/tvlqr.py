@@ -58,8 +58,10 @@ def plan_from_solution(solution, model: Model | None = None) -> Plan:
                 getattr(solution, "problem", "plan"))
 
 
-def load_plan(folder) -> Plan:
-    """A Plan from a result folder written by `quadopt solve` (solution.npz and summary.json)."""
+def load_plan(folder, waypoints_from_problem: bool = False) -> Plan:
+    """A Plan from a result folder written by `quadopt solve` (solution.npz and summary.json).
+    With `waypoints_from_problem`, the waypoints are read from the problem the summary names when
+    it is found (quadopt.ocp.spec) and has as many as the summary's passes."""
     folder = Path(folder)
     if not folder.is_dir():
         raise QuadoptError(f"{folder}: result folder not found")
@@ -85,7 +87,17 @@ def load_plan(folder) -> Plan:
             or not np.all(np.isfinite(X)) or not np.all(np.isfinite(U)) or np.any(np.diff(t) <= 0)):
         raise QuadoptError(f"{npz}: corrupt: expected t (N+1,) increasing, X (N+1, {model.nx}), U (N, {model.nu}) "
                            f"finite, states {' '.join(model.state_names)}")
-    return Plan(t, X, U, model, (), str(info.get("problem", folder.name)))
+    name = str(info.get("problem", folder.name))
+    waypoints = ()
+    if waypoints_from_problem and info.get("passes"):
+        from ..ocp.spec import load_problem
+        try:
+            spec = load_problem(name)
+        except QuadoptError:
+            spec = None
+        if spec is not None and len(spec.waypoints) == len(info["passes"]):
+            waypoints = tuple((tuple(w.position_m), float(w.tolerance_m)) for w in spec.waypoints)
+    return Plan(t, X, U, model, waypoints, name)
 
 
 @dataclass(frozen=True)

@@ -45,10 +45,14 @@ def reserved_input_bounds(model, reserve: float):
     span = v.thrust_max_N - v.thrust_min_N
     lo = np.full(v.n_rotors, v.thrust_min_N + reserve * span)
     hi = np.full(v.n_rotors, v.thrust_max_N - reserve * span)
-    if model.inputs == "wrench":
-        return _wrench_box(mixer_matrix(v), lo, hi)
-    to_input = _thrust_to_input(v, model.inputs)
-    return np.asarray(to_input(lo), float), np.asarray(to_input(hi), float)
+    kind = model.inputs.split("_ts")[0]  # a time-scaled model (waypoints) appends sigma: kept as is
+    if kind == "wrench":
+        lb, ub = _wrench_box(mixer_matrix(v), lo, hi)
+    else:
+        to_input = _thrust_to_input(v, kind)
+        lb, ub = np.asarray(to_input(lo), float), np.asarray(to_input(hi), float)
+    n = lb.size
+    return np.concatenate([lb, model.u_lb[n:]]), np.concatenate([ub, model.u_ub[n:]])
 
 
 def _node(which: str, N: int) -> int:
