@@ -53,25 +53,54 @@ def _deviation(traj: Trajectory, schedule: Schedule, plan: Plan) -> np.ndarray:
     return np.linalg.norm(traj.x[:, :3] - ref, axis=1)
 
 
+def _plan_pass_times(plan: Plan) -> np.ndarray:
+    """When the plan passes each waypoint: its own pass times if it carries them, else the closest
+    node of the first visit within tolerance after the previous pass (nearest node if none)."""
+    if plan.pass_times_s is not None and len(plan.pass_times_s) == len(plan.waypoints):
+        return np.asarray(plan.pass_times_s, float)
+    P, out, start = plan.x[:, :3], [], 0
+    for pos, tol in plan.waypoints:
+        d = np.linalg.norm(P[start:] - np.asarray(pos), axis=1)
+        inside = np.nonzero(d <= tol)[0]
+        if inside.size:
+            i = inside[0]
+            leave = np.nonzero(d[i:] > tol)[0]
+            stop = i + (leave[0] if leave.size else d.size - i)
+            j = start + i + int(np.argmin(d[i:stop]))
+        else:
+            j = start + int(np.argmin(d))
+        out.append(plan.t[j])
+        start = j
+    return np.array(out)
+
+
 def _passes(traj: Trajectory, plan: Plan) -> np.ndarray:
-    """Closest approach to each waypoint, searched within +-half the time to the neighbouring
-    passes of the plan (so a track that visits a point twice is judged at the right visit)."""
+    """Closest approach (m) to each waypoint within the part of the flight between the midpoints
+    to the neighbouring planned passes (so a gate visited on two laps is judged at the right visit)."""
     if not plan.waypoints:
         return np.zeros(0)
-    fine = plan.x[:, :3]
-    t_pass, start = [], 0
-    for pos, _ in plan.waypoints:  # the plan's own passes, in order
-        d = np.linalg.norm(fine[start:] - np.asarray(pos), axis=1)
-        j = start + int(np.argmin(d))
-        t_pass.append(plan.t[j])
-        start = j
-    t_pass = np.array(t_pass)
+    t_pass = _plan_pass_times(plan)
     edges = np.concatenate([[-np.inf], 0.5 * (t_pass[1:] + t_pass[:-1]), [np.inf]])
     out = []
     for j, (pos, _) in enumerate(plan.waypoints):
         rows = (traj.t >= edges[j]) & (traj.t <= edges[j + 1])
-        out.append(np.min(np.linalg.norm(traj.x[rows, :3] - np.asarray(pos), axis=1)))
+        idx = np.nonzero(rows)[0]
+        if idx.size == 0:  # a window between two samples: the nearest sample
+            idx = np.array([int(np.argmin(np.abs(traj.t - t_pass[j])))])
+        lo, hi = max(idx[0] - 1, 0), min(idx[-1] + 1, len(traj.t) - 1)
+        out.append(_polyline_distance(traj.x[lo:hi + 1, :3], np.asarray(pos, float)))
     return np.array(out)
+
+
+def _polyline_distance(P: np.ndarray, w: np.ndarray) -> float:
+    """Smallest distance (m) from point w to the polyline through the samples P (the flown path
+    between samples is closer to straight than to the samples alone)."""
+    if len(P) == 1:
+        return float(np.linalg.norm(P[0] - w))
+    a, b = P[:-1], P[1:]
+    ab = b - a
+    s = np.clip(np.einsum("ij,ij->i", w - a, ab) / np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300), 0, 1)
+    return float(np.min(np.linalg.norm(a + s[:, None] * ab - w, axis=1)))
 
 
 def track(plan: Plan, rate_hz: float = 250.0, mismatch: Mismatch = Mismatch(), Q=None, R=None,

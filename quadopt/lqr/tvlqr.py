@@ -35,6 +35,7 @@ class Plan:
     model: Model
     waypoints: tuple = ()  # ((position_m, tolerance_m), ...) when the plan passes waypoints
     name: str = "plan"
+    pass_times_s: tuple | None = None  # when the plan passes each waypoint (s), if known
 
 
 def _input_kind(input_names) -> str:
@@ -54,8 +55,11 @@ def plan_from_solution(solution, model: Model | None = None) -> Plan:
     if model is None:
         model = build_model(load_vehicle(solution.model_file), solution.attitude, _input_kind(solution.input_names))
     wps = tuple((tuple(w.position_m), float(w.tolerance_m)) for w in getattr(solution, "waypoints", ()) or ())
+    passes = getattr(solution, "passes", None) or []
+    times = tuple(p.get("time_s") for p in passes)
+    times = times if times and None not in times else None
     return Plan(np.asarray(solution.t, float), np.asarray(x, float), np.asarray(u, float), model, wps,
-                getattr(solution, "problem", "plan"))
+                getattr(solution, "problem", "plan"), times)
 
 
 def load_plan(folder, waypoints_from_problem: bool = False) -> Plan:
@@ -88,7 +92,7 @@ def load_plan(folder, waypoints_from_problem: bool = False) -> Plan:
         raise QuadoptError(f"{npz}: corrupt: expected t (N+1,) increasing, X (N+1, {model.nx}), U (N, {model.nu}) "
                            f"finite, states {' '.join(model.state_names)}")
     name = str(info.get("problem", folder.name))
-    waypoints = ()
+    waypoints, times = (), None
     if waypoints_from_problem and info.get("passes"):
         from ..ocp.spec import load_problem
         try:
@@ -97,7 +101,9 @@ def load_plan(folder, waypoints_from_problem: bool = False) -> Plan:
             spec = None
         if spec is not None and len(spec.waypoints) == len(info["passes"]):
             waypoints = tuple((tuple(w.position_m), float(w.tolerance_m)) for w in spec.waypoints)
-    return Plan(t, X, U, model, waypoints, name)
+            times = tuple(p.get("time_s") for p in info["passes"])
+            times = None if None in times else times
+    return Plan(t, X, U, model, waypoints, name, times)
 
 
 @dataclass(frozen=True)
