@@ -54,7 +54,7 @@ def plant_model(model: Model, mismatch: Mismatch = Mismatch()) -> Model:
     xdot = base.f(x[:nx], u_applied)
     wind = ca.DM(np.asarray(mismatch.wind_N, float))
     if np.any(np.asarray(mismatch.wind_N) != 0):
-        xdot = xdot + ca.vertcat(ca.DM.zeros(3), ca.mtimes(model.attitude_dcm(x), wind) / flown.mass_kg,
+        xdot = xdot + ca.vertcat(ca.DM.zeros(3), ca.mtimes(model.attitude_dcm(x[:nx]), wind) / flown.mass_kg,
                                  ca.DM.zeros(nx - 6))
     if lag:
         xdot = ca.vertcat(xdot, (u - u_applied) / mismatch.motor_tau_s)
