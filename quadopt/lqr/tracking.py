@@ -10,7 +10,7 @@ from ..simulation import Trajectory, simulate
 from .closedloop import closed_loop
 from .law import scheduled_law
 from .plant import Mismatch, plant_model, plant_state
-from .tvlqr import Plan, Schedule, gain_schedule
+from .tvlqr import Plan, Schedule, gain_schedule, plan_states
 
 
 @dataclass
@@ -49,7 +49,8 @@ class TrackResult:
 
 
 def _deviation(traj: Trajectory, schedule: Schedule, plan: Plan) -> np.ndarray:
-    ref = np.vstack([schedule.x_ref[:, :3], plan.x[-1, :3]])
+    t_end = schedule.t[-1] + 1 / schedule.rate_hz  # the last sample, less than one period after t_N
+    ref = np.vstack([schedule.x_ref[:, :3], plan_states(plan, [t_end])[:, :3]])
     return np.linalg.norm(traj.x[:, :3] - ref, axis=1)
 
 

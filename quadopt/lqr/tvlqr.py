@@ -122,26 +122,36 @@ class Schedule:
         return np.hstack([self.x_ref, self.u_ref, self.K.transpose(0, 2, 1).reshape(len(self.t), -1)])
 
 
+def plan_states(plan: Plan, times, substeps: int = 4) -> np.ndarray:
+    """The plan's state at `times` (s, within [t_0, t_N]): integrated (RK4, `substeps`) from the
+    start node of the interval holding each time under that interval's input, (len(times), nx)."""
+    times = np.atleast_1d(np.asarray(times, float))
+    i = np.clip(np.searchsorted(plan.t, times, side="right") - 1, 0, len(plan.u) - 1)
+    F = discretise(plan.model.f, "rk4", substeps).map(times.size)
+    return np.array(F(plan.x[i].T, plan.u[i].T, (times - plan.t[i])[None, :])).T
+
+
 def resample(plan: Plan, rate_hz: float, substeps: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t_k, x*_k, u*_k) at the control instants k / rate_hz in [0, T): x*_k is integrated (RK4,
+    """(t_k, x*_k, u*_k) at the control instants k / rate_hz covering [0, T] (the last period may
+    reach past T, where the last input is held): x*_k is integrated (RK4,
     `substeps`) from the start node of the interval holding t_k under that interval's input; u*_k
     is the plan's input averaged over [t_k, t_k + 1 / rate_hz]."""
     if not (np.isfinite(rate_hz) and rate_hz > 0):
         raise QuadoptError(f"the control rate must be > 0 Hz, got {rate_hz}")
     T = plan.t[-1] - plan.t[0]
-    S = int(np.floor(T * rate_hz + 1e-9))
+    S = int(np.ceil(T * rate_hz - 1e-9))  # the last period may end up to one period after t_N
     if S < 1:
         raise QuadoptError(f"the control rate {rate_hz} Hz gives no step within the {T:.3g} s plan")
     tk = plan.t[0] + np.arange(S) / rate_hz
+    xk = plan_states(plan, tk, substeps)
     i = np.clip(np.searchsorted(plan.t, tk, side="right") - 1, 0, len(plan.u) - 1)
-    F = discretise(plan.model.f, "rk4", substeps).map(S)
-    xk = np.array(F(plan.x[i].T, plan.u[i].T, (tk - plan.t[i])[None, :])).T
     # u*_k: the plan's input averaged over the control period (its integral is piecewise linear),
     # so a switch inside a period is held for the right share of it
     cum = np.vstack([np.zeros(plan.u.shape[1]), np.cumsum(plan.u * np.diff(plan.t)[:, None], axis=0)])
     t_end = np.minimum(tk + 1.0 / rate_hz, plan.t[-1])
     uk = np.column_stack([(np.interp(t_end, plan.t, c) - np.interp(tk, plan.t, c)) for c in cum.T]) \
-        / (t_end - tk)[:, None]
+        / np.maximum(t_end - tk, 1e-300)[:, None]
+    uk[t_end - tk < 1e-12] = plan.u[-1]
     return tk, xk, uk
 
 
@@ -149,11 +159,12 @@ def gain_schedule(plan: Plan, rate_hz: float = 250.0, Q=None, R=None, Q_final=No
     """TVLQR gains along `plan` at `rate_hz`: for each control step the error dynamics of one
     control period about (x*_k, wrench*_k) with the input held (ZOH; `discrete_error_dynamics`), then P_k = Q + Phi'P_{k+1}(Phi - Gamma K_k),
     K_k = (R + Gamma'P_{k+1}Gamma)^-1 Gamma'P_{k+1}Phi backwards from P_S = Q_final (default Q).
-    Q, R default to Bryson's rule from the vehicle file ([control])."""
+    Q, R default to Bryson's rule from the vehicle file ([control] with its [control.tracking]
+    overrides)."""
     tk, xk, uk = resample(plan, rate_hz)
     m = plan.model
     if Q is None or R is None:
-        b = bryson_from_vehicle(m.vehicle)
+        b = bryson_from_vehicle(m.vehicle, "tracking")
         Q = b.Q if Q is None else Q
         R = b.R if R is None else R
     Q, R = check_weights(Q, R, 12, 4)

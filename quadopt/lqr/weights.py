@@ -10,6 +10,9 @@ vehicle file's `[control]` table, each a `{ value, source | assumption }` like e
     thrust_N = { value = 3.0, assumption = "..." }                # N, collective thrust deviation
     roll_pitch_moment_N_m = { value = 0.1, assumption = "..." }   # N·m, l and m
     yaw_moment_N_m = { value = 0.03, assumption = "..." }         # N·m, n
+
+    [control.tracking]          # optional: limits that differ when tracking a plan (TVLQR)
+    position_m = { value = 0.05, assumption = "..." }
 """
 
 from __future__ import annotations
@@ -46,8 +49,9 @@ class Bryson:
         return np.diag(1.0 / self.input_max**2)
 
 
-def bryson_from_vehicle(vehicle: Vehicle) -> Bryson:
-    """The `[control]` table of the vehicle's file (VehicleError naming the file and key if absent or bad)."""
+def bryson_from_vehicle(vehicle: Vehicle, purpose: str = "hover") -> Bryson:
+    """The `[control]` table of the vehicle's file (VehicleError naming the file and key if absent or
+    bad); purpose "tracking" applies the `[control.tracking]` overrides (TVLQR along a plan)."""
     path = vehicle.path
     try:
         data = datafiles.read_toml(path, VehicleError)
@@ -58,12 +62,22 @@ def bryson_from_vehicle(vehicle: Vehicle) -> Bryson:
     if not isinstance(table, dict):
         raise VehicleError(f"{path}: key 'control': expected a table [control] with the Bryson's-rule "
                            f"limits {', '.join([*STATE_KEYS, *INPUT_KEYS])} (or give Q and R explicitly)")
-    return parse_control_table(table, path)
+    return parse_control_table(table, path, purpose)
 
 
-def parse_control_table(table: dict, path: str) -> Bryson:
+def parse_control_table(table: dict, path: str, purpose: str = "hover") -> Bryson:
     """Validate a `[control]` table (see the module docstring)."""
     known = {**STATE_KEYS, **INPUT_KEYS}
+    table = dict(table)
+    overrides = table.pop("tracking", {})
+    if not isinstance(overrides, dict):
+        raise VehicleError(f"{path}: key 'control.tracking': expected a table of overrides [control.tracking]")
+    for k in overrides:
+        if k not in known:
+            raise VehicleError(f"{path}: key 'control.tracking.{k}': expected one of {sorted(known)} (unknown key)")
+    if purpose == "tracking":
+        checked = parse_control_table({**table, **overrides}, path)  # validated through the same path
+        return Bryson(checked.state_max, checked.input_max, f"{path} [control] with [control.tracking]")
     for k in table:
         if k not in known:
             raise VehicleError(f"{path}: key 'control.{k}': expected one of {sorted(known)} (unknown key)")
