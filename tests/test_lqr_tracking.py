@@ -24,10 +24,15 @@ def _hover_plan(attitude="euler123", duration=4.0, n=40):
 def test_gain_schedule_of_a_long_hover_converges_to_the_stationary_dare_gain(attitude):
     """Far from the end of the horizon the backward Riccati recursion reaches the fixed point of
     the DARE: K_0 equals the hover LQR gain at the same rate."""
-    sched = gain_schedule(_hover_plan(attitude), 250.0)
-    K_inf = hover_lqr(V, 250.0, attitude=attitude)[0].K
+    from quadopt.lqr import bryson_from_vehicle
+    b = bryson_from_vehicle(V)  # the hover weights, given to both designs
+    Q, R = b.Q, b.R
+    sched = gain_schedule(_hover_plan(attitude), 250.0, Q, R)
+    K_inf = hover_lqr(V, 250.0, Q, R, attitude=attitude)[0].K
     assert np.linalg.norm(sched.K[0] - K_inf) <= 1e-8 * np.linalg.norm(K_inf)
     assert sched.K.shape == (1000, 4, 12) and sched.t[1] == pytest.approx(0.004)
+    # the default weights for tracking are the vehicle file's [control.tracking] ones (5 cm)
+    assert bryson_from_vehicle(V, "tracking").state_max[0] == 0.05
 
 
 def test_resampled_plan_lies_on_the_plan_and_averages_its_inputs():
@@ -87,3 +92,27 @@ def test_missing_or_corrupt_result_folders_are_bad_input(tmp_path, hop_reserved)
     (out / "summary.json").write_text(json.dumps({"model": "x"}))
     with pytest.raises(QuadoptError, match="summary.json: corrupt"):
         load_plan(out)
+
+
+@pytest.mark.slow
+def test_circuit_with_reserve_and_gate_margin_is_flown_through_every_gate_in_closed_loop():
+    """The circuit planned with a 15 % thrust reserve and its gates tightened from 0.3 m to 0.25 m
+    (5 cm left for the tracker), tracked at 250 Hz: every one of the 20 original 0.3 m gates is
+    passed in closed loop with the true mass and with mass +10 %; open loop the heavier vehicle
+    misses them (for comparison)."""
+    import dataclasses
+
+    from quadopt.ocp import solve
+    from quadopt.ocp.spec import load_problem
+
+    spec = load_problem("circuit")
+    planned = spec.with_changes(thrust_reserve=0.15, waypoints=tuple(
+        dataclasses.replace(w, tolerance_m=w.tolerance_m - 0.05) for w in spec.waypoints))
+    sol = solve(planned)
+    assert sol.success
+    plan = dataclasses.replace(plan_from_solution(sol),
+                               waypoints=tuple((tuple(w.position_m), w.tolerance_m) for w in spec.waypoints))
+    for mass_scale in (1.0, 1.1):
+        res = track(plan, 250.0, Mismatch(mass_scale=mass_scale))
+        assert np.all(res.closed_passes_m <= res.tolerances_m), (mass_scale, res.closed_passes_m)
+    assert np.sum(res.open_passes_m <= res.tolerances_m) < len(spec.waypoints)
