@@ -102,3 +102,18 @@ def test_the_law_is_one_casadi_function_in_the_convention():
     assert isinstance(law, ca.Function) and law.name_in() == ["x", "x_ref", "u_ref"]
     u = np.array(law(m.x_hover(), m.x_hover(), m.u_hover)).ravel()
     assert np.allclose(u, m.u_hover, rtol=1e-12)  # at the reference, the law returns the trim
+
+
+def test_the_hover_law_plugs_into_the_c_export_unchanged(tmp_path):
+    """The one convention: the law simulation runs is the export's control_law (per-rotor thrust out)."""
+    from quadopt.export import export_model
+
+    m = build_model(V, "euler123", "thrust")
+    law = hover_law(m, hover_lqr(V, 250.0)[0].K)
+    pkg = export_model(V, tmp_path / "p", target="host", control_law=law, control_input="thrust")
+    exported = pkg.symbol("fpv250_control_law").function
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        x = m.x_hover() + rng.uniform(-0.5, 0.5, 12)
+        args = (x, m.x_hover(), m.u_hover)
+        assert np.allclose(np.array(exported(*args)), np.array(law(*args)), rtol=1e-12, atol=1e-12)
