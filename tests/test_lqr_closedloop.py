@@ -73,7 +73,9 @@ def _tilted_start(m, roll_deg=45.0, offset=(1.0, 0.0, 0.0)):
 def test_recovers_from_45_deg_roll_and_1_m_offset_at_250_hz(attitude, mass_scale):
     m = build_model(V, attitude, "thrust")
     res, *_ = hover_lqr(V, 250.0, attitude=attitude)
-    traj = closed_loop(m, hover_law(m, res.K), _tilted_start(m), 5.0, 250.0, mismatch=Mismatch(mass_scale=mass_scale))
+    # compiled C once; the casadi VM (identical results, test_simulation) spares the other compiles
+    traj = closed_loop(m, hover_law(m, res.K), _tilted_start(m), 5.0, 250.0, mismatch=Mismatch(mass_scale=mass_scale),
+                       compiled=mass_scale == 1.0)
     assert np.all(traj.u >= V.thrust_min_N) and np.all(traj.u <= TMAX)
     assert traj.u.max() == pytest.approx(TMAX)  # the start really saturates the rotors
     assert np.linalg.norm(traj.x[-1, :3]) < 0.01
@@ -87,7 +89,7 @@ def test_steady_hover_in_a_constant_wind_tilts_by_the_force_balance():
     res, *_ = hover_lqr(V, 250.0, attitude="quaternion")
     F = 0.5
     traj = closed_loop(m, hover_law(m, res.K), m.x_hover(), 10.0, 250.0,
-                       mismatch=Mismatch(wind_N=(0.0, F, 0.0), motor_tau_s=0.02))
+                       mismatch=Mismatch(wind_N=(0.0, F, 0.0), motor_tau_s=0.02), compiled=False)
     assert np.abs(traj.x[-1, 3:6]).max() < 1e-4 and np.abs(traj.x[-1, 10:13]).max() < 1e-4
     body_z_ned = np.array(m.attitude_dcm(traj.x[-1])).T @ [0, 0, 1]
     tilt = math.acos(body_z_ned[2])

@@ -74,7 +74,7 @@ def test_hop_with_a_15_percent_reserve_flown_10_percent_heavier_stays_within_5_c
     assert np.all(res.closed.u >= V.thrust_min_N) and np.all(res.closed.u <= V.thrust_max_N)
     # the same plan read back from its result folder tracks identically
     hop_reserved.save(tmp_path / "hop")
-    again = track(load_plan(tmp_path / "hop"), 250.0, Mismatch(mass_scale=1.1))
+    again = track(load_plan(tmp_path / "hop"), 250.0, Mismatch(mass_scale=1.1), compiled=False)
     assert np.allclose(again.closed.x, res.closed.x, atol=1e-9)
 
 

@@ -105,15 +105,16 @@ def _polyline_distance(P: np.ndarray, w: np.ndarray) -> float:
 
 
 def track(plan: Plan, rate_hz: float = 250.0, mismatch: Mismatch = Mismatch(), Q=None, R=None,
-          substeps: int = 4) -> TrackResult:
+          substeps: int = 4, compiled: bool = True) -> TrackResult:
     """Fly `plan` with TVLQR at `rate_hz` on the vehicle as `mismatch` says, and replay its inputs
-    open loop on the same vehicle for comparison; both from the plan's initial state."""
+    open loop on the same vehicle for comparison; both from the plan's initial state. `compiled`:
+    run the loops as compiled C (False: the casadi VM, same results)."""
     schedule = gain_schedule(plan, rate_hz, Q, R)
     law = scheduled_law(plan.model)
     x0 = plan.x[0]
     duration = len(schedule.t) / rate_hz
-    closed = closed_loop(plan.model, law, x0, duration, rate_hz, schedule.reference, mismatch, substeps)
-    open_ = open_loop(plan, mismatch)
+    closed = closed_loop(plan.model, law, x0, duration, rate_hz, schedule.reference, mismatch, substeps, compiled)
+    open_ = open_loop(plan, mismatch, compiled)
     open_dev = np.linalg.norm(open_.x[::OPEN_LOOP_SUBSTEPS, :3] - plan.x[:, :3], axis=1)
     return TrackResult(plan, schedule, mismatch, closed, open_, _deviation(closed, schedule, plan),
                        open_dev, _passes(closed, plan), _passes(open_, plan))
@@ -122,12 +123,12 @@ def track(plan: Plan, rate_hz: float = 250.0, mismatch: Mismatch = Mismatch(), Q
 OPEN_LOOP_SUBSTEPS = 16  # RK4 steps per plan interval in the open-loop replay
 
 
-def open_loop(plan: Plan, mismatch: Mismatch = Mismatch()) -> Trajectory:
+def open_loop(plan: Plan, mismatch: Mismatch = Mismatch(), compiled: bool = True) -> Trajectory:
     """The plan's inputs replayed on its own grid (each held over its interval) on the vehicle as
     `mismatch` says, from the plan's initial state; x[::OPEN_LOOP_SUBSTEPS] are the plan's nodes."""
     plant = plant_model(plan.model, mismatch)
     steps = np.repeat(np.diff(plan.t) / OPEN_LOOP_SUBSTEPS, OPEN_LOOP_SUBSTEPS)
     traj = simulate(plant, plant_state(plan.model, plant, plan.x[0]), None, steps,
-                    inputs=np.repeat(plan.u, OPEN_LOOP_SUBSTEPS, axis=0), switching=False)
+                    inputs=np.repeat(plan.u, OPEN_LOOP_SUBSTEPS, axis=0), switching=False, compiled=compiled)
     traj.x = traj.x[:, :plan.model.nx]
     return traj
