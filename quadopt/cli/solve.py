@@ -33,7 +33,10 @@ def register(sub) -> None:
                    help="number of shooting intervals N (default: the problem file's grid.intervals)")
     p.add_argument("--model", default=None, help="vehicle file (or name) replacing the problem's")
     p.add_argument("--solver", default="ipopt", choices=["ipopt", "fatrop"], help="NLP solver (default ipopt; fatrop for problems without waypoints)")
-    p.add_argument("--out", default=None, help="output folder (default: results/solve/NAME)")
+    p.add_argument("--out", default=None, help="output folder (default: results/solve/STEM, STEM the problem "
+                                               "file's name without .toml)")
+    p.add_argument("--force", action="store_true",
+                   help="replace a result in the output folder that another problem file wrote")
     p.add_argument("--plot", action="store_true", help="write PNG plots into the output folder")
     p.add_argument("--show", action="store_true", help="open the plots in a window")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
@@ -59,26 +62,47 @@ def _list(args) -> int:
     return 0
 
 
+# What a solve folder may hold without a `.quadopt-result.json` (written by an older quadopt).
+SOLVE_FILES = ("solution.npz", "states.csv", "inputs.csv", "summary.json", "*.png", "interrupted")
+INTERRUPTED_DIR = "interrupted"
+
+
 def _solve(args) -> int:
-    from ..fileio import output_dir
+    from ..fileio import check_result_dir, result_set
+    from ..interrupt import SolveInterrupted
     from ..ocp.solution import RESIM_WARN_M
     from ..ocp.solve import build_problem
     from ..ocp.spec import load_problem
 
     spec = load_problem(args.problem)
+    source = str(Path(spec.path).resolve())
     progress = not args.json
     prob = build_problem(spec, intervals=args.intervals, vehicle=args.model, solver=args.solver,
                          progress=True)
-    out = output_dir(args.out or Path("results") / "solve" / spec.name)  # all input checked: now the folder
+    # all input checked: now the folder, named after the problem file (see the README)
+    out = Path(args.out or Path("results") / "solve" / Path(spec.path).stem)
+    check_result_dir(out, source=source, force=args.force, known=SOLVE_FILES)
     if progress:
         print(f"solving {prob.spec.name}: N = {prob.spec.intervals}, {prob.spec.model} model, "
-              f"{prob.tr.layout.n_w} variables", file=sys.stderr)
-    sol = prob.solve()
-    sol.save(out)
+              f"{prob.tr.layout.n_w} variables", file=sys.stderr, flush=True)
+    try:
+        sol = prob.solve()
+    except SolveInterrupted as e:
+        if e.solution is not None:
+            _save_interrupted(e.solution, out, source)
+        raise
     pngs = []
-    if args.plot or args.show:
-        from ..plotting.ocp import plot_solution
-        pngs = plot_solution(sol, out, show=args.show)
+    try:
+        with result_set(out, source=source, command="solve") as tmp:
+            sol.save(tmp, as_dir=out)
+            if args.plot or args.show:
+                from ..plotting.ocp import plot_solution
+                if progress:
+                    print(f"plotting {sol.problem}", file=sys.stderr, flush=True)
+                pngs = plot_solution(sol, tmp, show=args.show)
+    except KeyboardInterrupt:  # while writing or plotting: the set is discarded, the data kept aside
+        _save_interrupted(sol, out, source)
+        raise
     summary = sol.summary()
     if args.json:
         print(json.dumps(summary, indent=2))
@@ -102,3 +126,19 @@ def _solve(args) -> int:
         print(f"error: {sol.problem} not solved: {why}; the last iterate is saved in {out}", file=sys.stderr)
         return 1
     return 0
+
+
+def _save_interrupted(sol, out: Path, source: str) -> None:
+    """The solve Ctrl-C stopped, saved as its own set in OUT/interrupted/; OUT's own set is kept."""
+    from ..fileio import MARKER, atomic_write, read_marker, result_set
+
+    where = out / INTERRUPTED_DIR
+    out.mkdir(parents=True, exist_ok=True)
+    if read_marker(out) is None and not any(p.name != INTERRUPTED_DIR for p in out.iterdir()):
+        # a new folder: record whose it is, as an incomplete set (a complete one replaces it whole)
+        atomic_write(out / MARKER,
+                     (json.dumps({"command": "solve", "source": source, "complete": False}) + "\n").encode())
+    with result_set(where, source=source, command="solve", complete=False) as tmp:
+        sol.save(tmp, as_dir=where)
+    print(f"interrupted: the last iterate ({sol.iterations} iterations, {sol.return_status}) is saved in "
+          f"{where}/; any earlier result in {out}/ is unchanged", file=sys.stderr, flush=True)

@@ -57,6 +57,7 @@ import warnings
 import casadi as ca
 import numpy as np
 
+from .. import interrupt
 from ..errors import ProblemError
 from . import objectives
 from .transcription import _Scatter, step_functions
@@ -453,12 +454,16 @@ class FatropProblem:
         st = self.stage
         z0 = st.from_transcription(self.tr.w0 if w0 is None else w0)
         t0 = time.perf_counter()
-        r = self.solver(x0=z0, lbx=st.lbw, ubx=st.ubw, lbg=st.lbg, ubg=st.ubg)
+        # fatrop has no iteration callback: a Ctrl-C is noted and honoured when it returns (quadopt.interrupt)
+        with interrupt.deferred("interrupt: fatrop cannot stop mid-solve; stopping when it returns "
+                                "(Ctrl-C again to exit at once)", second="exit"):
+            r = self.solver(x0=z0, lbx=st.lbw, ubx=st.ubw, lbg=st.lbg, ubg=st.ubg)
         solve_time = time.perf_counter() - t0
         raw = self.solver.stats()
         flag = raw.get("fatrop", {}).get("return_flag", "?")
         stats = {"return_status": SOLVED_STATUS if raw.get("success") else
                  f"fatrop_{raw.get('unified_return_status', 'failed')}_flag_{flag}",
                  "iter_count": raw.get("iter_count", 0), "iterations": {}, "fatrop": raw.get("fatrop", {})}
+        stats = interrupt.mark(stats)
         w = st.to_transcription(np.asarray(r["x"]).ravel())
         return w, float(r["f"]), stats, solve_time

@@ -91,10 +91,12 @@ class Solution:
         return d
 
     # ---- saving ---------------------------------------------------------------------------------
-    def save(self, out_dir) -> Path:
+    def save(self, out_dir, as_dir=None) -> Path:
+        """Write the files into `out_dir`; `as_dir` (default `out_dir`) is the folder recorded as
+        `output_dir`: the final place when `out_dir` is a staging folder (`quadopt.fileio.result_set`)."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        self.output_dir = str(out)
+        self.output_dir = str(as_dir if as_dir is not None else out)
         buf = io.BytesIO()
         np.savez(buf, t=self.t, X=self.X, U=self.U, rotor_thrust_N=self.rotor_thrust_N, u_lb=self.u_lb,
                  u_ub=self.u_ub, state_names=np.array(self.state_names), input_names=np.array(self.input_names),

@@ -54,6 +54,7 @@ import casadi as ca
 import numpy as np
 
 from ..dynamics import build_model
+from .. import interrupt
 from ..errors import ProblemError
 from ..vehicle import load_vehicle
 from . import constraints, guess, objectives
@@ -122,7 +123,7 @@ class _Progress(ca.Callback):
                   file=self.stream, flush=True)
             self.last_print = now
         self.iter += 1
-        return [0]
+        return [1 if interrupt.requested() else 0]  # nonzero: IPOPT stops (User_Requested_Stop)
 
 
 class Problem:
@@ -137,10 +138,10 @@ class Problem:
         opts = {"grad_f": parts["grad_f"], "jac_g": parts["jac_g"], "hess_lag": parts["hess_lag"],
                 "print_time": False, "error_on_fail": False}
         opts.update({f"ipopt.{k}": v for k, v in {**IPOPT_OPTIONS, **(ipopt_options or {})}.items()})
-        self.progress = None
-        if progress:
-            self.progress = _Progress(tr.layout.n_w, len(self.lbg), self.lbg, self.ubg)
-            opts["iteration_callback"] = self.progress
+        # always there: it is how Ctrl-C stops IPOPT (quadopt.interrupt); it prints only if `progress`
+        self.progress = _Progress(tr.layout.n_w, len(self.lbg), self.lbg, self.ubg,
+                                  after_s=PROGRESS_AFTER_S if progress else math.inf)
+        opts["iteration_callback"] = self.progress
         t0 = time.perf_counter()
         self.solver = ca.nlpsol(f"ocp_{spec.name}".replace("-", "_"), solver, parts["nlp"], opts)
         self.build_time = build_time + time.perf_counter() - t0
@@ -151,9 +152,10 @@ class Problem:
         if self.progress is not None:
             self.progress.reset()
         t0 = time.perf_counter()
-        r = self.solver(x0=tr.w0 if w0 is None else w0, lbx=tr.lbw, ubx=tr.ubw, lbg=self.lbg, ubg=self.ubg)
+        with interrupt.deferred():  # Ctrl-C: stop at the next iteration, keep the iterate
+            r = self.solver(x0=tr.w0 if w0 is None else w0, lbx=tr.lbw, ubx=tr.ubw, lbg=self.lbg, ubg=self.ubg)
         solve_time = time.perf_counter() - t0
-        stats = self.solver.stats()
+        stats = interrupt.mark(self.solver.stats())
         w = np.asarray(r["x"]).ravel()
         return make_solution(self, w, float(r["f"]), stats, solve_time)
 
@@ -172,7 +174,7 @@ def make_solution(prob: "Problem", w, f, stats, solve_time) -> Solution:
     it = stats.get("iterations", {})
     history = {k: list(it.get(k, [])) for k in ("obj", "inf_pr", "inf_du", "mu")}
     status = stats.get("return_status", "unknown")
-    return Solution(
+    return interrupt.raise_if_interrupted(Solution(
         problem=spec.name, model_file=str(model.vehicle.path), attitude=model.attitude,
         state_names=tuple(model.state_names), input_names=tuple(model.input_names),
         t=np.linspace(0.0, T, N + 1), X=X.T.copy(), U=U.T.copy(), rotor_thrust_N=thrust,
@@ -183,7 +185,7 @@ def make_solution(prob: "Problem", w, f, stats, solve_time) -> Solution:
         iterations=int(stats.get("iter_count", 0)), solve_time_s=solve_time, build_time_s=prob.build_time,
         history=history, solver=prob.solver_name, resim_t=t_fine, resim_X=X_fine,
         max_resimulation_error_m=max_position_error(X.T, X_fine, RESIM_SUBSTEPS),
-        waypoints=spec.waypoints, obstacles=spec.obstacles)
+        waypoints=spec.waypoints, obstacles=spec.obstacles))
 
 
 _PROBLEM_CACHE: dict = {}

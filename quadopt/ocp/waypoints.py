@@ -49,12 +49,13 @@ distances. The NLP asks the node to be within tol_j - PASS_MARGIN so that the re
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 
 import casadi as ca
 import numpy as np
 
-from .. import rotations
+from .. import interrupt, rotations
 from ..dynamics import build_model
 from ..errors import ProblemError
 from ..vehicle import load_vehicle
@@ -278,7 +279,7 @@ class WaypointProblem:
     def __init__(self, spec: ProblemSpec, model, seg_nodes, dt_ref: float, compiled: bool = True,
                  ipopt_options: dict | None = None, progress: bool = False, solver: str = "ipopt",
                  fatrop_options: dict | None = None):
-        from .solve import IPOPT_OPTIONS, _Progress
+        from .solve import IPOPT_OPTIONS, PROGRESS_AFTER_S, _Progress
         t0 = time.perf_counter()
         self.spec, self.model, self.dt_ref = spec, model, float(dt_ref)
         self.seg_nodes = np.asarray(seg_nodes, int)
@@ -309,9 +310,10 @@ class WaypointProblem:
                 "print_time": False, "error_on_fail": False}
         opts.update({f"ipopt.{k}": v for k, v in {**IPOPT_OPTIONS, **IPOPT_OVERRIDES,
                                                    **(ipopt_options or {})}.items()})
-        if progress:
-            self.progress = _Progress(tr.layout.n_w, len(self.lbg), self.lbg, self.ubg)
-            opts["iteration_callback"] = self.progress
+        # always there: it is how Ctrl-C stops IPOPT (quadopt.interrupt); it prints only if `progress`
+        self.progress = _Progress(tr.layout.n_w, len(self.lbg), self.lbg, self.ubg,
+                                  after_s=PROGRESS_AFTER_S if progress else math.inf)
+        opts["iteration_callback"] = self.progress
         self.solver = ca.nlpsol(f"ocp_wp_{spec.name}".replace("-", "_"), "ipopt", parts["nlp"], opts)
         self.build_time = time.perf_counter() - t0
 
@@ -336,8 +338,9 @@ class WaypointProblem:
         if self.progress is not None:
             self.progress.reset()
         t0 = time.perf_counter()
-        r = self.solver(x0=w0, lbx=self.tr.lbw, ubx=self.tr.ubw, lbg=self.lbg, ubg=self.ubg)
-        return np.asarray(r["x"]).ravel(), self.solver.stats(), time.perf_counter() - t0
+        with interrupt.deferred():  # Ctrl-C: stop at the next iteration, keep the iterate
+            r = self.solver(x0=w0, lbx=self.tr.lbw, ubx=self.tr.ubw, lbg=self.lbg, ubg=self.ubg)
+        return np.asarray(r["x"]).ravel(), interrupt.mark(self.solver.stats()), time.perf_counter() - t0
 
 
 # ------------------------------------------------------------------------------------------------
@@ -487,7 +490,10 @@ class WaypointFlight:
         self.model = model = build_model(load_vehicle(spec.vehicle), spec.model, spec.inputs)
         self.stages = []
         t1 = time.perf_counter()
-        self.point_mass = pm = point_mass_for(spec, model, N)
+        with interrupt.deferred("interrupt: stopping after the point-mass solve (well under a second)"):
+            self.point_mass = pm = point_mass_for(spec, model, N)
+            if interrupt.requested():  # its iterate is only a guess: nothing worth saving
+                raise KeyboardInterrupt
         self.point_mass_time = time.perf_counter() - t1
         self.stages.append({"kind": "point_mass", "seconds": self.point_mass_time, "iterations": pm.iterations,
                             "status": pm.status, "final_time_s": pm.total_time})
@@ -521,7 +527,7 @@ class WaypointFlight:
             ok, status = False, MISSED_STATUS
         pass_t = t_nodes[prob.pass_nodes]
         it = stats.get("iterations", {})
-        return WaypointFlightSolution(
+        return interrupt.raise_if_interrupted(WaypointFlightSolution(
             problem=spec.name, model_file=str(model.vehicle.path), attitude=model.attitude,
             state_names=tuple(model.state_names), input_names=tuple(model.input_names),
             t=t_nodes, X=X, U=U, rotor_thrust_N=np.array(model.rotor_thrust.map(len(U))(U.T)).T,
@@ -535,7 +541,7 @@ class WaypointFlight:
             resim_t=t_fine, resim_X=X_fine, max_resimulation_error_m=max_position_error(X, X_fine, RESIM_SUBSTEPS),
             waypoints=spec.waypoints, obstacles=spec.obstacles,
             passes=passes, pass_times_s=pass_t, lap_times_s=lap_times(spec, pass_t),
-            segment_nodes=self.segment_nodes.copy())
+            segment_nodes=self.segment_nodes.copy()))
 
 
 def build_waypoint_problem(spec: ProblemSpec, *, solver: str = "ipopt", progress: bool = False,
