@@ -36,11 +36,20 @@ def _vm_size_bytes() -> int:
 
 
 def memory_limit_bytes() -> tuple[int, str]:
-    """(bytes a job may still allocate, where that limit comes from)."""
+    """(bytes a job may still allocate, where that limit comes from): `$QUADOPT_MEMORY_LIMIT_MB` if
+    set, else half the available memory (the estimates are rough and the machine is shared), and
+    never more than the process's own limits leave."""
     limits = []
-    avail = _meminfo_bytes("MemAvailable")
-    if avail is not None:
-        limits.append((avail, "available memory"))
+    env = os.environ.get("QUADOPT_MEMORY_LIMIT_MB", "").strip()
+    if env:
+        try:
+            limits.append((int(float(env) * 1e6), "$QUADOPT_MEMORY_LIMIT_MB"))
+        except ValueError:
+            raise QuadoptError(f"$QUADOPT_MEMORY_LIMIT_MB: expected a number of MB, got '{env}'") from None
+    else:
+        avail = _meminfo_bytes("MemAvailable")
+        if avail is not None:
+            limits.append((avail // 2, "half the available memory; set $QUADOPT_MEMORY_LIMIT_MB to change"))
     used = _vm_size_bytes()
     for name, which in (("ulimit -v", resource.RLIMIT_AS), ("ulimit -d", resource.RLIMIT_DATA)):
         soft, _ = resource.getrlimit(which)

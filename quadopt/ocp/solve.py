@@ -54,7 +54,7 @@ import casadi as ca
 import numpy as np
 
 from ..dynamics import build_model
-from .. import interrupt
+from .. import interrupt, limits
 from ..errors import ProblemError
 from ..vehicle import load_vehicle
 from . import constraints, guess, objectives
@@ -76,6 +76,13 @@ IPOPT_OPTIONS = {
 SOLVED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 SOLVERS = ("ipopt", "fatrop")
 PROGRESS_AFTER_S = 2.0
+# Peak memory per shooting interval, checked before building (quadopt.limits), rounded up from the
+# hop: at N = 90 000 it had passed 2.66 GB (30 kB per interval) before its NLP functions were built;
+# at N = 10^6 it peaked at 17.5 GB (issue 8). Larger models and fatrop's stage-wise copy need more.
+BYTES_PER_INTERVAL = 50_000
+# A fixed cap as well: N = 10^6 ran 4 minutes without a line of output (issue 8), N = 90 000 took
+# 136 s to build; the circuit at N = 1200 already takes 32 s of IPOPT.
+MAX_INTERVALS = 20_000
 
 
 class _Progress(ca.Callback):
@@ -213,6 +220,12 @@ def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehi
         changes["vehicle"] = str(vehicle)
     if changes:
         spec = spec.with_changes(**changes)
+    what = (f"--intervals {spec.intervals}" if intervals is not None else
+            f"{spec.path}: key 'grid.intervals' = {spec.intervals}")
+    if spec.intervals > MAX_INTERVALS:
+        raise ProblemError(f"{what}: more than the limit of {MAX_INTERVALS} intervals (it would need about "
+                           f"{limits.fmt_bytes(spec.intervals * BYTES_PER_INTERVAL)} of memory)")
+    limits.check_memory(what, spec.intervals * BYTES_PER_INTERVAL)
     if spec.waypoints:  # fixed node per waypoint, free segment times: quadopt.ocp.waypoints
         from .waypoints import build_waypoint_problem
         return build_waypoint_problem(spec, solver=solver, progress=progress, ipopt_options=ipopt_options,
