@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import datafiles, rotations
+from . import datafiles, limits, rotations
 from .dynamics import Model, build_model
 from .errors import ProblemError, QuadoptError
 from .integrators import TABLEAUS
@@ -37,6 +37,13 @@ _SINGULAR = {
                  '"quaternion"; switching applies to euler123 only'),
     "euler123": ("theta", "±90 deg", "cos theta", 'set switching = true or use attitude = "quaternion"'),
 }
+
+
+# Memory per simulated step, checked before anything is allocated (quadopt.limits): measured with the
+# hover-step scenario stretched to 500,000 steps, 0.92 GB peak (inputs, trajectory, CSV text, plot).
+BYTES_PER_STEP = 2_000
+# A fixed cap as well: those 500,000 steps took 4.4 minutes with the CSV and the plot.
+MAX_STEPS = 1_000_000
 
 
 @dataclass(frozen=True)
@@ -133,6 +140,10 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     if n_steps < 1 or not math.isclose(n_steps * step, duration, rel_tol=1e-9, abs_tol=1e-12):
         raise fail("step_s", f"a whole number of steps in duration_s = {duration} s "
                              f"(e.g. {duration / max(n_steps, 1):.6g} s)", f"{step} s")
+    if n_steps > MAX_STEPS:
+        raise fail("step_s", f"at most {MAX_STEPS} steps in duration_s = {duration} s (these {n_steps:.3g} steps "
+                             f"would need about {limits.fmt_bytes(n_steps * BYTES_PER_STEP)} of memory)", f"{step} s")
+    limits.check_memory(f"{p}: {n_steps} steps of step_s = {step} s", n_steps * BYTES_PER_STEP)
     if values["method"] not in TABLEAUS:
         raise fail("method", f"an integration method, one of {', '.join(TABLEAUS)}", repr(values["method"]))
     if values.get("substeps", 1) < 1:

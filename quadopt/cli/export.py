@@ -6,8 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..errors import QuadoptError
+from ..dynamics import build_model
 from ..export import DEFAULT_PRECISION, export_model
 from ..fileio import output_dir
+from ..integrators import discretise
+from ..limits import fmt_bytes
 from ..vehicle import load_vehicle
 
 
@@ -26,10 +29,23 @@ def register(sub) -> None:
     p.set_defaults(handler=_run)
 
 
+# The RK4 step is unrolled over its substeps (about 650 casadi instructions each for the fpv250).
+# Measured: the export with --substeps 10 (about 6,700 instructions in all) is 45 kB of Cortex-M4F code
+# (arm-none-eabi-size), 6.7 bytes per instruction, so 150,000 instructions fill the 1 MB flash of an
+# STM32F405/407; gcc's time also grows faster than linearly with a function's size.
+MAX_STEP_INSTRUCTIONS = 150_000
+
+
 def _run(args) -> int:
     if args.substeps < 1:
         raise QuadoptError(f"--substeps must be >= 1, got {args.substeps}")
-    load_vehicle(args.model)  # a bad vehicle is reported before any folder is created
+    vehicle = load_vehicle(args.model)  # a bad vehicle is reported before any folder is created
+    one = discretise(build_model(vehicle, "euler123", "thrust").f, "rk4", 1).n_instructions()
+    if one * args.substeps > MAX_STEP_INSTRUCTIONS:
+        raise QuadoptError(f"--substeps {args.substeps}: the unrolled step would be about {one * args.substeps:.3g} "
+                           f"instructions (~{fmt_bytes(6.7 * one * args.substeps)} of Cortex-M4F code), more than "
+                           f"the limit of {MAX_STEP_INSTRUCTIONS} (1 MB of STM32F4 flash): at most "
+                           f"{MAX_STEP_INSTRUCTIONS // one} substeps; call the step more often instead")
     out = output_dir(args.out)
     pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps)
     built = (".o", ".a", ".su", ".elf")  # left by an earlier build in the same folder
