@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from ..fileio import output_dir
+from ..fileio import check_result_dir, result_set
 from ..scenario import list_scenarios, load_scenario
 from ..simulation import simulate
 
@@ -15,7 +15,10 @@ def register(sub) -> None:
     p.add_argument("scenario", nargs="?", default="loop",
                    help="scenario name or .toml path (default: loop); `--list` shows the names")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")
-    p.add_argument("--out", default=None, help="output folder (default: results/simulate/NAME)")
+    p.add_argument("--out", default=None, help="output folder (default: results/simulate/STEM, STEM the scenario "
+                                               "file's name without .toml)")
+    p.add_argument("--force", action="store_true",
+                   help="replace a result in the output folder that another scenario file wrote")
     p.add_argument("--vm", action="store_true", help="run the loop in the casadi VM instead of compiled C")
     p.add_argument("--show", action="store_true", help="open the plot in a window")
     p.add_argument("--json", action="store_true", help="print a JSON summary")
@@ -30,20 +33,25 @@ def _run(args) -> int:
     scenario = load_scenario(args.scenario)
     model = scenario.model()
     x0, inputs = scenario.x0(model), scenario.input_schedule(model)
-    out = output_dir(args.out or Path("results") / "simulate" / scenario.name)  # input checked: now the folder
+    # input checked: now the folder, named after the scenario file, written as one set (see the README)
+    out = Path(args.out or Path("results") / "simulate" / Path(scenario.path).stem)
+    source = str(Path(scenario.path).resolve())
+    check_result_dir(out, source=source, force=args.force, known=("trajectory.npz", "trajectory.csv", "trajectory.png"))
     traj = simulate(model, x0, scenario.duration_s, scenario.step_s, inputs=inputs, method=scenario.method,
                     substeps=scenario.substeps, switching=scenario.switching, compiled=not args.vm)
     from ..plotting.simulation import plot_trajectory, save_figure
 
-    traj.save(out / "trajectory.npz")
-    traj.save(out / "trajectory.csv")
-    fig = plot_trajectory(traj, f"{scenario.name}: {scenario.description}",
-                          input_limits=(model.u_lb, model.u_ub), input_unit=model.input_units[0])
-    if args.show:
-        import matplotlib.pyplot as plt
+    with result_set(out, source=source, command="simulate") as tmp:
+        traj.save(tmp / "trajectory.npz")
+        traj.save(tmp / "trajectory.csv")
+        fig = plot_trajectory(traj, f"{scenario.name}: {scenario.description}",
+                              input_limits=(model.u_lb, model.u_ub), input_unit=model.input_units[0])
+        if args.show:
+            import matplotlib.pyplot as plt
 
-        plt.show()
-    png = save_figure(fig, out / "trajectory.png")
+            plt.show()
+        save_figure(fig, tmp / "trajectory.png")
+    png = out / "trajectory.png"
     summary = {"scenario": scenario.name, "model": model.vehicle.name, "steps": len(traj.t) - 1,
                "final_position_m": traj.x[-1, :3].tolist(), "switch_times_s": traj.switch_times.tolist(),
                "output_dir": str(out)}
