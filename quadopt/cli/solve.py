@@ -96,10 +96,9 @@ def _solve(args) -> int:
         with result_set(out, source=source, command="solve") as tmp:
             sol.save(tmp, as_dir=out)
             if args.plot or args.show:
-                from ..plotting.ocp import plot_solution
                 if progress:
                     print(f"plotting {sol.problem}", file=sys.stderr, flush=True)
-                pngs = plot_solution(sol, tmp, show=args.show)
+                pngs = _plot(sol, tmp, args.show)
     except KeyboardInterrupt:  # while writing or plotting: the set is discarded, the data kept aside
         _save_interrupted(sol, out, source)
         raise
@@ -126,6 +125,17 @@ def _solve(args) -> int:
         print(f"error: {sol.problem} not solved: {why}; the last iterate is saved in {out}", file=sys.stderr)
         return 1
     return 0
+
+
+def _plot(sol, folder, show):
+    try:
+        from ..plotting.ocp import plot_solution
+    except ImportError as e:  # Ctrl-C while a C extension (matplotlib's Agg) initialises
+        cause = e.__cause__ or e.__context__
+        if isinstance(cause, KeyboardInterrupt):
+            raise KeyboardInterrupt from None
+        raise
+    return plot_solution(sol, folder, show=show)
 
 
 def _save_interrupted(sol, out: Path, source: str) -> None:
