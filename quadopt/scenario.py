@@ -17,25 +17,36 @@ from pathlib import Path
 
 import numpy as np
 
-from . import datafiles, limits, rotations
+from . import datafiles, limits, naming
+from .attitude import SINGULARITY_MARGIN_DEG
 from .dynamics import Model, build_model
 from .errors import ProblemError, QuadoptError
 from .integrators import TABLEAUS
+from .schema import Checker, Field, is_number
 from .vehicle import load_vehicle
 
-_REQUIRED = {"schema_version": int, "name": str, "description": str, "vehicle": str, "attitude": str,
-             "inputs": str, "duration_s": float, "step_s": float, "method": str}
-_OPTIONAL = {"substeps": int, "switching": bool, "initial": dict, "schedule": list}
+SCHEMA_VERSION = 1
+_FIELDS = (
+    Field("schema_version", "integer", what=f"the integer {SCHEMA_VERSION}"),
+    Field("name", "string"), Field("description", "string"),
+    Field("vehicle", "string", what="a vehicle name (see `quadopt models`) or file path"),
+    Field("attitude", "string"), Field("inputs", "string"),
+    Field("duration_s", "number", unit="s", lo=0, lo_open=True),
+    Field("step_s", "number", unit="s", lo=0, lo_open=True),
+    Field("method", "string", choices=tuple(TABLEAUS), what=f"an integration method, one of {', '.join(TABLEAUS)}"),
+    Field("substeps", "integer", default=1, lo=1),
+    Field("switching", "bool", default=True),
+    Field("initial", "table", default={}, what="a table of states by name (SI units)"),
+    Field("schedule", "array", default=[], what="an array of tables [[schedule]] with from_s and u"),
+)
 
-# An initial attitude closer than this (deg) to its Euler singularity is rejected when the model cannot
-# leave the sequence: there the angle rates divide by ~0 (at the singularity the first step is NaN).
-SINGULARITY_MARGIN_DEG = 1.0
-# attitude kind -> (angle state, where it is singular, the divisor, how to avoid it)
-_SINGULAR = {
-    "euler121": ("theta1", "0 or ±180 deg, e.g. level", "sin theta1",
-                 'use attitude = "euler123" (with switching = true it flies through theta = ±90 deg) or '
-                 '"quaternion"; switching applies to euler123 only'),
-    "euler123": ("theta", "±90 deg", "cos theta", 'set switching = true or use attitude = "quaternion"'),
+# An initial attitude within SINGULARITY_MARGIN_DEG (deg) of its Euler singularity is rejected when the
+# model cannot leave the sequence: there the angle rates divide by ~0 (at the singularity the first step
+# is NaN). attitude kind -> how to avoid it, in this file's keys:
+_AVOID = {
+    "euler121": 'use attitude = "euler123" (with switching = true it flies through theta = ±90 deg) or '
+                '"quaternion"; switching applies to euler123 only',
+    "euler123": 'set switching = true or use attitude = "quaternion"',
 }
 
 
@@ -75,8 +86,9 @@ class Scenario:
         return self.vehicle
 
     def x0(self, model: Model) -> np.ndarray:
-        """Initial state: hover, with the [initial] states (SI units) set by name."""
-        x = model.x_hover()
+        """Initial state: at rest, level, heading north, with the [initial] states (SI units) set by name
+        (unchecked here: the loader refuses a start at a singularity with a message naming the key)."""
+        x = model.layout.pack()
         for name, value in self.initial.items():
             if name not in model.state_names:
                 raise ProblemError(f"{self.path}: key 'initial.{name}': expected a state name, one of "
@@ -103,39 +115,18 @@ def list_scenarios() -> dict[str, Path]:
     return datafiles.list_named(scenario_dirs())
 
 
-def _is_number(v) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
 def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
     """Load a scenario by name (see `list_scenarios`) or path; ProblemError names file and key."""
     p = datafiles.resolve(name_or_path, scenario_dirs(), "scenario", ProblemError)
     data = datafiles.read_toml(p, ProblemError)
 
-    def fail(key, expected, got=None):
-        return ProblemError(f"{p}: key '{key}': expected {expected}" + ("" if got is None else f", got {got}"))
-
-    for key in data:
-        if key not in _REQUIRED and key not in _OPTIONAL:
-            raise fail(key, f"one of {sorted({**_REQUIRED, **_OPTIONAL})} (unknown key)")
-    values = {}
-    for key, typ in {**_REQUIRED, **_OPTIONAL}.items():
-        if key not in data:
-            if key in _REQUIRED:
-                raise fail(key, f"a {typ.__name__} (missing key)")
-            continue
-        v = data[key]
-        ok = _is_number(v) if typ is float else (
-            isinstance(v, typ) and not (typ is int and isinstance(v, bool)))
-        if not ok:
-            raise fail(key, f"a {'finite number' if typ is float else typ.__name__}", repr(v))
-        values[key] = float(v) if typ is float else v
-    if values["schema_version"] != 1:
-        raise fail("schema_version", "1", values["schema_version"])
+    c = Checker(str(p), ProblemError)
+    fail = c.fail
+    values = c.table(data, _FIELDS)
+    c.check(naming.name_error(values["name"]) is None, "name", naming.name_error(values["name"]), repr(values["name"]))
+    c.check(values["schema_version"] == SCHEMA_VERSION, "schema_version", f"the integer {SCHEMA_VERSION}",
+            values["schema_version"])
     duration, step = values["duration_s"], values["step_s"]
-    for key in ("duration_s", "step_s"):
-        if values[key] <= 0:
-            raise fail(key, "a positive number of seconds", values[key])
     n_steps = round(duration / step)
     if n_steps < 1 or not math.isclose(n_steps * step, duration, rel_tol=1e-9, abs_tol=1e-12):
         raise fail("step_s", f"a whole number of steps in duration_s = {duration} s "
@@ -144,32 +135,28 @@ def load_scenario(name_or_path: str | os.PathLike) -> Scenario:
         raise fail("step_s", f"at most {MAX_STEPS} steps in duration_s = {duration} s (these {n_steps:.3g} steps "
                              f"would need about {limits.fmt_bytes(n_steps * BYTES_PER_STEP)} of memory)", f"{step} s")
     limits.check_memory(f"{p}: {n_steps} steps of step_s = {step} s", n_steps * BYTES_PER_STEP)
-    if values["method"] not in TABLEAUS:
-        raise fail("method", f"an integration method, one of {', '.join(TABLEAUS)}", repr(values["method"]))
-    if values.get("substeps", 1) < 1:
-        raise fail("substeps", "an integer >= 1", values["substeps"])
-    initial = values.get("initial", {})
+    initial = values["initial"]
     for k, v in initial.items():
-        if not _is_number(v):
+        if not is_number(v):
             raise fail(f"initial.{k}", "a finite number", repr(v))
     schedule = []
-    for i, entry in enumerate(values.get("schedule", [])):
+    for i, entry in enumerate(values["schedule"]):
         if not isinstance(entry, dict) or set(entry) != {"from_s", "u"}:
             raise fail(f"schedule[{i}]", "a table with exactly 'from_s' (s) and 'u' (list of inputs)",
                        sorted(entry) if isinstance(entry, dict) else repr(entry))
         from_s, u = entry["from_s"], entry["u"]
         previous = schedule[-1][0] if schedule else -math.inf
-        if not (_is_number(from_s) and max(0.0, previous) <= from_s < duration and from_s != previous):
+        if not (is_number(from_s) and max(0.0, previous) <= from_s < duration and from_s != previous):
             after = f", after schedule[{i - 1}].from_s = {previous} s" if schedule else ""
             raise fail(f"schedule[{i}].from_s", f"a time in [0, duration_s = {duration}) s{after} "
                                                 f"(entries in increasing time)", repr(from_s))
-        if not isinstance(u, list) or not all(_is_number(c) for c in u):
+        if not isinstance(u, list) or not all(is_number(c) for c in u):
             raise fail(f"schedule[{i}].u", "a list of finite numbers", repr(u))
         schedule.append((float(from_s), tuple(float(c) for c in u)))
     scenario = Scenario(
         name=values["name"], description=values["description"], path=str(p), vehicle=values["vehicle"],
         attitude=values["attitude"], inputs=values["inputs"], duration_s=duration, step_s=step,
-        method=values["method"], substeps=values.get("substeps", 1), switching=values.get("switching", True),
+        method=values["method"], substeps=values["substeps"], switching=values["switching"],
         initial=dict(initial), schedule=tuple(schedule))
     try:  # surface unknown vehicle / attitude / input kinds as errors naming this file
         model = scenario.model()
@@ -206,13 +193,14 @@ def _check_inputs(fail, scenario: Scenario, model: Model) -> None:
 def _check_initial_attitude(fail, scenario: Scenario, model: Model, x0: np.ndarray) -> None:
     """Reject an initial attitude within SINGULARITY_MARGIN_DEG of the Euler singularity of a model
     that cannot leave it: Euler-121 (never switches), or Euler-123 with switching = false."""
-    if model.attitude not in _SINGULAR or (model.attitude == "euler123" and scenario.switching):
+    kind = model.attitude_kind
+    att = x0[model.layout.attitude]
+    if (kind.singularity is None or (kind.alternate and scenario.switching)
+            or not kind.near_singularity(att, SINGULARITY_MARGIN_DEG)):
         return
-    angle, where, divisor, fix = _SINGULAR[model.attitude]
-    margin = float(rotations.singularity_margin(model.attitude_dcm(x0), model.attitude[-3:]))
-    if margin < math.sin(math.radians(SINGULARITY_MARGIN_DEG)):
-        value = math.degrees(x0[model.state_names.index(angle)])
-        raise fail(f"initial.{angle}" if angle in scenario.initial else "attitude",
-                   f"an initial attitude at least {SINGULARITY_MARGIN_DEG:g} deg from the {model.attitude} "
-                   f"singularity ({angle} = {where}: the angle rates divide by {divisor})",
-                   f"{angle} = {value:.3g} deg with switching = {str(scenario.switching).lower()}; {fix}")
+    angle, where, divisor = kind.singularity.angle, kind.singularity.where, kind.singularity.divisor
+    value = math.degrees(att[kind.state_names.index(angle)])
+    raise fail(f"initial.{angle}" if angle in scenario.initial else "attitude",
+               f"an initial attitude at least {SINGULARITY_MARGIN_DEG:g} deg from the {kind.name} "
+               f"singularity ({angle} = {where}: the angle rates divide by {divisor})",
+               f"{angle} = {value:.3g} deg with switching = {str(scenario.switching).lower()}; {_AVOID[kind.name]}")

@@ -108,7 +108,7 @@ def _export_and_build(tmp_path_factory, target, precision):
     _need(tools)
     d = tmp_path_factory.mktemp(f"export_{target}_{precision or 'default'}")
     pkg = export_model(load_vehicle("fpv250"), d / "fpv250_c", target=target, precision=precision,
-                       substeps=SUBSTEPS)
+                       substeps=SUBSTEPS, measure_cost=False)  # the cost: test_export_flight.py
     cmds = readme_build_commands((pkg.out_dir / "README.md").read_text())
     log = []
     for cmd in cmds:
@@ -250,7 +250,8 @@ def test_qemu_step_and_mixer_agree_with_python(qemu_run, stm32, vehicle):
     for s, name in zip(suites, FUNCTIONS):
         got = res.suites[f"fpv250_{name}"]
         assert got.real_bytes == 4, "the STM32 export must be single precision"
-        assert got.outputs.shape == (N, s["expected"].shape[1]) and not got.rcs.any()
+        assert got.outputs.shape == (N, s["expected"].shape[1])
+        assert set(got.rcs) <= ({0, 1} if name == "mixer" else {0}), (name, set(got.rcs))  # OK or SATURATED
         errs = per_output_normwise(stm32["pkg"], name, got.outputs, s["expected"])
         assert max(errs.values()) < 1e-5, (name, errs)
         assert 0 <= got.stack_bytes < 1024, (name, got.stack_bytes)  # painted stack, libm included
@@ -261,6 +262,8 @@ def test_qemu_step_and_mixer_agree_with_python(qemu_run, stm32, vehicle):
     at_limit = np.isclose(thrust, vehicle.thrust_min_N, atol=1e-6) | np.isclose(thrust, vehicle.thrust_max_N, rtol=1e-6)
     saturated = at_limit.any(axis=1)
     assert 10 < saturated.sum() < N - 10
+    # the status says so, case by case: 1 (SATURATED) exactly where a rotor is at a limit
+    np.testing.assert_array_equal(res.suites["fpv250_mixer"].rcs, saturated.astype(int))
     assert np.all(thrust >= vehicle.thrust_min_N) and np.all(thrust <= vehicle.thrust_max_N * (1 + 1e-6))
     M = propulsion.mixer_matrix(vehicle)
     free = ~saturated
@@ -343,12 +346,18 @@ def test_substeps_are_fixed_at_export(tmp_path, vehicle):
 
 def test_cli_export_c_writes_the_package(tmp_path, capsys):
     out = tmp_path / "fpv250_c"
-    assert cli_main(["export-c", "--model", "fpv250", "--target", "stm32f4", "--out", str(out), "--substeps", "2"]) == 0
+    assert cli_main(["export-c", "--model", "fpv250", "--target", "stm32f4", "--out", str(out), "--substeps", "2",
+                     "--no-cost"]) == 0
     text = capsys.readouterr().out
     assert "make -C" in text and "src/fpv250_casadi.c" in text and "include/fpv250_mixer.h" in text
     umbrella = (out / "include" / "fpv250.h").read_text()
     assert "FPV250_PRECISION_FLOAT" in umbrella and "sinf" in (out / "src" / "fpv250_math.h").read_text()
     assert "2 equal RK4 substep" in (out / "include" / "fpv250_rk4_step.h").read_text()
+    assert "Not measured at export" in (out / "README.md").read_text()
+    assert cli_main(["export-c", "--model", "fpv250", "--out", str(tmp_path / "q"), "--attitude", "quaternion",
+                     "--parameters", "runtime", "--no-cost"]) == 0
+    q_step = (tmp_path / "q" / "include" / "fpv250_rk4_step.h").read_text()
+    assert "renormalised" in q_step and "const fpv250_params_t *params" in q_step and "[ 6] qw" in q_step
     assert cli_main(["export-c", "--model", "fpv250", "--target", "host", "--out", str(tmp_path / "h")]) == 0
     assert "FPV250_PRECISION_DOUBLE" in (tmp_path / "h" / "include" / "fpv250.h").read_text()
 
@@ -376,7 +385,7 @@ def test_documented_work_struct_sizes_are_what_the_compiler_lays_out(tmp_path, t
     from quadopt.codegen.embedded import compile_flags
     cc = "gcc" if target == "host" else fwm.ARM_GCC
     _need([cc])
-    pkg = export_model("fpv250", tmp_path / "pkg", target=target, precision=precision)
+    pkg = export_model("fpv250", tmp_path / "pkg", target=target, precision=precision, measure_cost=False)
     pointer = ctypes.sizeof(ctypes.c_void_p) if target == "host" else 4
     real = 4 if precision == "float" else 8
     lines = [f'#include "{pkg.package_name}.h"']

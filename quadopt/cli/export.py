@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..errors import QuadoptError
 from ..dynamics import build_model
-from ..export import DEFAULT_PRECISION, export_model
+from ..export import ATTITUDES, DEFAULT_PRECISION, PARAMETERS, export_model
 from ..fileio import output_dir
 from ..integrators import discretise
 from ..limits import fmt_bytes
@@ -26,6 +26,15 @@ def register(sub) -> None:
     p.add_argument("--precision", choices=("float", "double"), default=None,
                    help="default: float for stm32f4, double for host")
     p.add_argument("--substeps", type=int, default=1, help="RK4 substeps per step call (default 1)")
+    p.add_argument("--attitude", choices=ATTITUDES, default="euler123",
+                   help="euler123 (default; status SINGULAR near theta = +-90 deg) or quaternion "
+                        "(renormalised inside the step)")
+    p.add_argument("--parameters", choices=PARAMETERS, default="baked",
+                   help="baked (default: the vehicle's numbers as constants) or runtime (mass, inertia, torque "
+                        "and thrust coefficients from a const struct passed to each call)")
+    p.add_argument("--no-cost", action="store_true",
+                   help="skip measuring the instruction counts on the emulated STM32F405 (about 5 s; the "
+                        "package README then says how to measure them)")
     p.set_defaults(handler=_run)
 
 
@@ -40,18 +49,20 @@ def _run(args) -> int:
     if args.substeps < 1:
         raise QuadoptError(f"--substeps must be >= 1, got {args.substeps}")
     vehicle = load_vehicle(args.model)  # a bad vehicle is reported before any folder is created
-    one = discretise(build_model(vehicle, "euler123", "thrust").f, "rk4", 1).n_instructions()
+    one = discretise(build_model(vehicle, args.attitude, "thrust").f, "rk4", 1).n_instructions()
     if one * args.substeps > MAX_STEP_INSTRUCTIONS:
         raise QuadoptError(f"--substeps {args.substeps}: the unrolled step would be about {one * args.substeps:.3g} "
                            f"instructions (~{fmt_bytes(6.7 * one * args.substeps)} of Cortex-M4F code), more than "
                            f"the limit of {MAX_STEP_INSTRUCTIONS} (1 MB of STM32F4 flash): at most "
                            f"{MAX_STEP_INSTRUCTIONS // one} substeps; call the step more often instead")
     out = output_dir(args.out)
-    pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps)
+    pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps,
+                       attitude=args.attitude, parameters=args.parameters,
+                       measure_cost=False if args.no_cost else None)
     built = (".o", ".a", ".su", ".elf")  # left by an earlier build in the same folder
     files = sorted(p.relative_to(out) for p in out.rglob("*")
                    if p.is_file() and p.suffix not in built and p != out / "example" / "main")
-    print(f"wrote {pkg.package_name} ({pkg.precision} precision, target {pkg.target}) to {out}/:")
+    print(f"wrote {pkg.package_name} ({args.attitude}, {pkg.precision} precision, target {pkg.target}) to {out}/:")
     for f in files:
         print(f"  {f}")
     print("functions: " + ", ".join(s.c_name for s in pkg.symbols) + f"  (docs: {out}/README.md, include/*.h)")

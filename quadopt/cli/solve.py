@@ -39,31 +39,47 @@ def register(sub) -> None:
                    help="replace a result in the output folder that another problem file wrote")
     p.add_argument("--plot", action="store_true", help="write PNG plots into the output folder")
     p.add_argument("--show", action="store_true", help="open the plots in a window")
+    p.add_argument("--animate", action="store_true", help="write animation.gif: the vehicle's attitude along the path")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
     p.set_defaults(handler=_solve)
 
     p = sub.add_parser("list", help="list the optimal-control problems")
-    p.add_argument("--json", action="store_true", help="print a JSON object name -> {description, file, model (the attitude model)}")
+    p.add_argument("--json", action="store_true",
+                   help="print a JSON object name -> {description, file, attitude, model (the same, its version-1 name), shadows "
+                        "(files of the same name later in the search path)}; a broken file gives "
+                        "{file, error, broken: true}")
     p.set_defaults(handler=_list)
 
 
 def _list(args) -> int:
-    from ..ocp.spec import list_problems, load_problem
+    """Every problem in the search path; a broken file is reported on its own line (stderr) and
+    skipped, a name found in several folders is marked with the files it shadows."""
+    from ..errors import QuadoptError
+    from ..ocp.spec import list_problem_files, load_problem
 
-    found = {}
-    for name, path in list_problems().items():
-        spec = load_problem(path)
-        found[name] = {"description": spec.description, "file": str(path), "model": spec.model}
+    found, broken = {}, {}
+    for name, (path, *shadowed) in list_problem_files().items():
+        try:
+            spec = load_problem(path)
+        except QuadoptError as e:
+            broken[name] = {"file": str(path), "error": str(e)}
+            continue
+        found[name] = {"description": spec.description, "file": str(path), "attitude": spec.attitude,
+                       "model": spec.attitude,
+                       "shadows": [str(p) for p in shadowed]}
     if args.json:
-        print(json.dumps(found, indent=2))
-        return 0
-    for name, info in found.items():
-        print(f"{name:12s} {info['description']}")
+        print(json.dumps({**found, **{n: {**b, "broken": True} for n, b in broken.items()}}, indent=2))
+    else:
+        for name, info in found.items():
+            mark = f"  [{info['file']} shadows {', '.join(info['shadows'])}]" if info["shadows"] else ""
+            print(f"{name:12s} {info['description']}{mark}")
+    for name, info in broken.items():
+        print(f"warning: problem '{name}' skipped: {info['error']}", file=sys.stderr)
     return 0
 
 
 # What a solve folder may hold without a `.quadopt-result.json` (written by an older quadopt).
-SOLVE_FILES = ("solution.npz", "states.csv", "inputs.csv", "summary.json", "*.png", "interrupted")
+SOLVE_FILES = ("solution.npz", "states.csv", "inputs.csv", "summary.json", "*.png", "animation.gif", "interrupted")
 INTERRUPTED_DIR = "interrupted"
 
 
@@ -95,10 +111,10 @@ def _solve(args) -> int:
     try:
         with result_set(out, source=source, command="solve") as tmp:
             sol.save(tmp, as_dir=out)
-            if args.plot or args.show:
+            if args.plot or args.show or args.animate:
                 if progress:
                     print(f"plotting {sol.problem}", file=sys.stderr, flush=True)
-                pngs = _plot(sol, tmp, args.show)
+                pngs = _plot(sol, tmp, args)
     except KeyboardInterrupt:  # while writing or plotting: the set is discarded, the data kept aside
         _save_interrupted(sol, out, source)
         raise
@@ -127,15 +143,24 @@ def _solve(args) -> int:
     return 0
 
 
-def _plot(sol, folder, show):
+def _plot(sol, folder, args) -> list:
+    """The plots (and the animation) of `sol` written into `folder`."""
     try:
+        import matplotlib
+
+        if not args.show:
+            matplotlib.use("Agg")  # files only: the CLI, not the library, picks the backend
         from ..plotting.ocp import plot_solution
+        from ..plotting.animation import animate_solution
     except ImportError as e:  # Ctrl-C while a C extension (matplotlib's Agg) initialises
         cause = e.__cause__ or e.__context__
         if isinstance(cause, KeyboardInterrupt):
             raise KeyboardInterrupt from None
         raise
-    return plot_solution(sol, folder, show=show)
+    pngs = plot_solution(sol, folder, show=args.show) if (args.plot or args.show) else []
+    if args.animate:
+        pngs.append(animate_solution(sol, Path(folder) / "animation.gif"))
+    return pngs
 
 
 def _save_interrupted(sol, out: Path, source: str) -> None:

@@ -52,13 +52,13 @@ per-iteration history.
 from __future__ import annotations
 
 import time
-import warnings
 
 import casadi as ca
 import numpy as np
 
 from .. import interrupt
 from ..errors import ProblemError
+from ..naming import c_identifier
 from . import objectives
 from .transcription import _Scatter, step_functions
 
@@ -419,7 +419,7 @@ class FatropProblem:
         if nlp is None:
             nlp, opts["expand"] = self.stage.sx_nlp(), True
         try:
-            self.solver = ca.nlpsol(f"ocp_fatrop_{spec.name}".replace("-", "_"), "fatrop", nlp, opts)
+            self.solver = ca.nlpsol(c_identifier(f"ocp_fatrop_{spec.name}"), "fatrop", nlp, opts)
         except RuntimeError as e:
             raise ProblemError(f"{spec.path}: --solver fatrop: the NLP does not fit fatrop's stage structure "
                                f"({str(e).strip().splitlines()[-1][:300]}); use ipopt") from None
@@ -432,7 +432,7 @@ class FatropProblem:
         """All NLP functions generated into one C library (cached on disk by its source): casadi's
         External oracle then hands fatrop these functions instead of differentiating anything."""
         try:
-            from ..codegen.cache import CompilerError, build_library
+            from ..codegen.cache import CompilerError, build_library, warn_unavailable
             from ..codegen.host import generate_source
         except ImportError:
             return None
@@ -441,7 +441,7 @@ class FatropProblem:
             lib = build_library(source, ["-O1"], label=f"the fatrop NLP of {self.spec.name}")
             return ca.external("nlp", str(lib))
         except (CompilerError, RuntimeError) as e:
-            warnings.warn(f"fatrop: no compiled NLP ({e}); using the slower SX virtual machine", RuntimeWarning)
+            warn_unavailable(str(e))  # once per process, with the other compiled functions' fallback
             return None
 
     def solve(self, w0=None):

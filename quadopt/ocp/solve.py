@@ -57,6 +57,7 @@ from ..dynamics import build_model
 from .. import interrupt, limits
 from ..errors import ProblemError
 from ..vehicle import load_vehicle
+from ..naming import c_identifier
 from . import constraints, guess, objectives
 from .solution import Solution, max_position_error, resimulate, RESIM_SUBSTEPS
 from .spec import ProblemSpec, load_problem
@@ -150,7 +151,7 @@ class Problem:
                                   after_s=PROGRESS_AFTER_S if progress else math.inf)
         opts["iteration_callback"] = self.progress
         t0 = time.perf_counter()
-        self.solver = ca.nlpsol(f"ocp_{spec.name}".replace("-", "_"), solver, parts["nlp"], opts)
+        self.solver = ca.nlpsol(c_identifier(f"ocp_{spec.name}"), solver, parts["nlp"], opts)
         self.build_time = build_time + time.perf_counter() - t0
         self.terms = tr.objective_terms_function()
 

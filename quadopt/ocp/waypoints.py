@@ -59,6 +59,7 @@ from .. import interrupt, rotations
 from ..dynamics import build_model
 from ..errors import ProblemError
 from ..vehicle import load_vehicle
+from ..naming import c_identifier
 from . import constraints, objectives
 from .pointmass import PointMassResult, allocate_nodes, solve_point_mass
 from .solution import Solution, max_position_error, resimulate
@@ -314,7 +315,7 @@ class WaypointProblem:
         self.progress = _Progress(tr.layout.n_w, len(self.lbg), self.lbg, self.ubg,
                                   after_s=PROGRESS_AFTER_S if progress else math.inf)
         opts["iteration_callback"] = self.progress
-        self.solver = ca.nlpsol(f"ocp_wp_{spec.name}".replace("-", "_"), "ipopt", parts["nlp"], opts)
+        self.solver = ca.nlpsol(c_identifier(f"ocp_wp_{spec.name}"), "ipopt", parts["nlp"], opts)
         self.build_time = time.perf_counter() - t0
 
     def pack(self, X: np.ndarray, U: np.ndarray, dt: np.ndarray) -> np.ndarray:
