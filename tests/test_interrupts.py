@@ -113,8 +113,6 @@ def test_ctrl_c_while_plotting_discards_the_set_and_keeps_the_data_aside(previou
     assert not any(k.endswith(".png") for k in after)
 
 
-@pytest.mark.slow  # until the compile cache stops starting queued gcc jobs after Ctrl-C (branch i8-cache):
-# on this branch the run still exits 130 with nothing written, but only after every build (~200 s)
 def test_ctrl_c_while_compiling_the_circuit_exits_130_and_writes_nothing(previous, tmp_path):
     """A cold cache: the circuit's step functions are being compiled (about 40 s) when Ctrl-C comes."""
     out, before = _prepared(previous, tmp_path)
