@@ -28,10 +28,19 @@ CPC_RECORDED = ((200, 69.0, 466, "lap 20.0 s"), (400, 4.2 * 60, 887, "lap 17.88 
 
 
 def _solve(spec, intervals=None):
-    from .ocp.waypoints import solve_waypoints
+    """End to end, as `quadopt solve` does it: point mass, build, solve, check -> (Solution with the
+    problem as `.prob`, wall time s)."""
+    from .ocp.solve import build_problem
     t0 = time.perf_counter()
-    r = solve_waypoints(spec, intervals=intervals)
+    prob = build_problem(spec, intervals=intervals, cache=False)
+    r = prob.solve()
+    r.prob = prob
     return r, time.perf_counter() - t0
+
+
+def _nlp_seconds(r) -> float:
+    """The solver's own time (the point-mass guess excluded)."""
+    return r.solve_time_s - r.prob.plan.point_mass_time_s
 
 
 def _passed(r) -> int:
@@ -46,10 +55,10 @@ def bench_circuit() -> list:
     first, t_first = _solve(spec)
     runs = [_solve(spec) for _ in range(REPEAT)]
     walls = [t for _, t in runs]
-    ipopt = [sum(s["seconds"] for s in r.stages if s["kind"] == "full") for r, _ in runs]
+    ipopt = [_nlp_seconds(r) for r, _ in runs]
     r = runs[-1][0]
     fine, t_fine = _solve(spec, 4 * N)
-    fine_ipopt = sum(s["seconds"] for s in fine.stages if s["kind"] == "full")
+    fine_ipopt = _nlp_seconds(fine)
     cmd = "quadopt bench circuit"
     lap, lap_f = r.lap_times_s[-1], fine.lap_times_s[-1]
     figures = [
@@ -58,21 +67,21 @@ def bench_circuit() -> list:
          "note": f"goal <= 60 s; runs {', '.join(f'{t:.2f}' for t in walls)}"},
         {"name": f"IPOPT time, N={N} (median of {REPEAT})", "value": statistics.median(ipopt), "unit": "s",
          "note": "the full-model solve"},
-        {"name": f"IPOPT iterations, N={N}", "value": r.iterations, "unit": "", "note": r.solution.return_status},
+        {"name": f"IPOPT iterations, N={N}", "value": r.iterations, "unit": "", "note": r.return_status},
         {"name": f"final time, N={N}", "value": r.final_time_s, "unit": "s", "note": "2 laps, standing start"},
         {"name": f"flying lap, N={N}", "value": lap, "unit": "s", "note": "between the last two passes of the start gate"},
         {"name": f"end-to-end solve, N={4 * N}", "value": t_fine, "unit": "s",
-         "note": f"IPOPT {fine_ipopt:.1f} s, {fine.iterations} iterations, {fine.solution.return_status}"},
+         "note": f"IPOPT {fine_ipopt:.1f} s, {fine.iterations} iterations, {fine.return_status}"},
         {"name": f"final time, N={4 * N}", "value": fine.final_time_s, "unit": "s", "note": ""},
         {"name": f"flying lap, N={4 * N}", "value": lap_f, "unit": "s", "note": ""},
         {"name": f"final time ratio N={N} / N={4 * N}", "value": r.final_time_s / fine.final_time_s, "unit": "",
          "note": f"{100.0 * (r.final_time_s / fine.final_time_s - 1.0):+.3f} %; goal <= +1 %"},
         {"name": f"flying lap ratio N={N} / N={4 * N}", "value": lap / lap_f, "unit": "",
          "note": f"{100.0 * (lap / lap_f - 1.0):+.3f} %; goal <= +1 %"},
-        {"name": "point-mass lower bound", "value": r.point_mass.total_time, "unit": "s",
+        {"name": "point-mass lower bound", "value": r.prob.point_mass.total_time, "unit": "s",
          "note": "same max thrust/mass, tolerance - margin"},
-        {"name": "max re-simulation error", "value": r.solution.max_resimulation_error_m, "unit": "m",
-         "note": f"N={N}; {fine.solution.max_resimulation_error_m:.2e} m at N={4 * N}"},
+        {"name": "max re-simulation error", "value": r.max_resimulation_error_m, "unit": "m",
+         "note": f"N={N}; {fine.max_resimulation_error_m:.2e} m at N={4 * N}"},
         {"name": "waypoints passed in order (re-simulated)", "value": _passed(r), "unit": f"of {len(r.passes)}",
          "note": f"N={4 * N}: {_passed(fine)} of {len(fine.passes)}"},
     ]
@@ -92,7 +101,7 @@ def bench_circuit_fatrop() -> list:
         secs = []
         for _ in range(REPEAT):
             sol = flight.solve()
-            secs.append(flight.stages[-1]["seconds"])
+            secs.append(sol.solve_time_s - flight.plan.point_mass_time_s)
         figures += [
             {"name": f"{solver}: NLP solve, N=300 (median of {REPEAT})", "value": statistics.median(secs),
              "unit": "s", "note": f"point-mass guess excluded; runs {', '.join(f'{v:.2f}' for v in secs)}"},

@@ -5,7 +5,7 @@ import json
 from quadopt.cli import main
 
 KEYS = {"problem", "model", "status", "objective", "final_time_s", "energy_J", "iterations", "solve_time_s",
-        "max_resimulation_error_m", "output_dir"}
+        "max_resimulation_error_m", "open_loop_drift_m", "output_dir"}
 
 
 def test_list_json(capsys):
@@ -22,7 +22,7 @@ def test_solve_json_and_plots(tmp_path, capsys):
     assert set(summary) == KEYS
     assert summary["status"] == "solved" and summary["output_dir"] == str(out) and summary["problem"] == "climb"
     for f in ("solution.npz", "states.csv", "inputs.csv", "summary.json", "path.png", "states.png",
-              "rotors.png", "convergence.png"):
+              "rotors.png", "convergence.png", "resimulation.png"):
         assert (out / f).stat().st_size > 0
     assert json.loads((out / "summary.json").read_text())["solver"] == "ipopt"
 

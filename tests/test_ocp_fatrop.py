@@ -114,9 +114,10 @@ def gates():
 
 
 def test_fatrop_waypoints_reach_the_ipopt_optimum_and_pass_every_gate(gates):
-    from quadopt.ocp.waypoints import WaypointFlightSolution, check_passes, waypoint_arrays
+    from quadopt.ocp.acceptance import check_passes
+    from quadopt.ocp.constraints import waypoint_arrays
     spec, _, ipopt, fatrop = gates
-    assert isinstance(fatrop, WaypointFlightSolution) and fatrop.solver == "fatrop"
+    assert fatrop.solver == "fatrop" and fatrop.passes
     assert ipopt.success and fatrop.success, fatrop.return_status
     assert fatrop.final_time_s == pytest.approx(ipopt.final_time_s, rel=1e-4)
     assert fatrop.objective == pytest.approx(fatrop.final_time_s)
@@ -133,19 +134,19 @@ def test_fatrop_waypoints_reach_the_ipopt_optimum_and_pass_every_gate(gates):
 
 
 def test_fatrop_waypoint_stages_carry_the_segment_clock(gates):
-    """Without the SegmentClock the waypoint transcription does not fit fatrop (the time ties couple
-    adjacent stages); with it, z_k gains (s_k, a_k) and the guess maps to a point where the elapsed
-    time a_N is the transcription's total time."""
+    """The segmented grid's stage-wise form: z_k gains (s_k, a_k), u_k the segment duration d_k;
+    the guess maps to a point where the elapsed time a_N is the transcription's total time, and
+    back unchanged; the total-time row (which couples every segment) is replaced by a_N's bounds."""
     _, prob, _, _ = gates
-    tr, st = prob.tr, prob.problem.fatrop.stage
+    tr, st = prob.tr, prob.backend.stage
     assert st.structure["nx"] == [tr.model.nx + 2] * (tr.N + 1)
-    assert st.structure["nu"] == [tr.model.nu] * tr.N + [0]
+    assert st.structure["nu"] == [tr.model.nu + 1] * tr.N + [0]
     z = st.from_transcription(tr.w0)
-    sigma = tr.w0[tr.layout.U[-1]]
-    assert z[st.Z[st.e_rows][1, -1]] == pytest.approx(prob.problem.dt_ref * sigma.sum())
+    assert z[st.Z[st.e_rows][1, -1]] == pytest.approx(tr.h_values(tr.w0).sum())
+    assert z[st.Z[st.e_rows][1, -1]] == pytest.approx(tr.w0[tr.layout.time].sum())
     assert np.allclose(st.to_transcription(z), tr.w0)
-    with pytest.raises(ProblemError, match="couples the nodes"):
-        Stagewise(tr, prob.spec)
+    assert "time_range" in tr.grid_rows
+    assert st.lbw[st.Z[st.e_rows][1, -1]] == prob.spec.time_min_s
 
 
 @pytest.mark.slow
@@ -165,5 +166,5 @@ def test_fatrop_circuit_from_the_cli_is_an_optimum_of_the_ipopt_nlp(tmp_path, ca
     with np.load(tmp_path / "solution.npz") as z:
         X, U, t = z["X"], z["U"], z["t"]
     assert np.max(np.abs(np.linalg.norm(X[:, 6:10], axis=1) - 1.0)) < 1e-6
-    again = flight.solve(flight.problem.pack(X, U, np.diff(t)))
+    again = flight.solve(flight.tr.pack(X, U, np.diff(t)))
     assert again.success and again.final_time_s == pytest.approx(summary["final_time_s"], rel=1e-5)

@@ -134,7 +134,7 @@ def test_solution_saves_atomically_and_round_trips(solutions, tmp_path):
     out = sol.save(tmp_path / "hop")
     summary = json.loads((out / "summary.json").read_text())
     for key in ("problem", "model", "status", "objective", "final_time_s", "energy_J", "iterations",
-                "solve_time_s", "max_resimulation_error_m", "output_dir"):
+                "solve_time_s", "max_resimulation_error_m", "open_loop_drift_m", "output_dir"):
         assert key in summary
     data = np.load(out / "solution.npz")
     assert np.array_equal(data["X"], sol.X) and np.array_equal(data["U"], sol.U)

@@ -7,7 +7,7 @@ import pytest
 
 from quadopt.ocp import transcription as trn
 from quadopt.ocp.solve import build_transcription
-from quadopt.ocp.spec import load_problem
+from quadopt.ocp.spec import load_problem, parse_problem
 
 
 def _point(tr, n_g, seed=3):
@@ -16,12 +16,27 @@ def _point(tr, n_g, seed=3):
     return w, rng.standard_normal(n_g), 0.7
 
 
-@pytest.mark.parametrize("name", ["hop", "flip"])
+def _gates():
+    """The 4-gate waypoint flight of test_ocp_waypoints on a segmented grid (4 free segment
+    durations), one RK4 substep, with an energy term next to the time (h_k in the objective)."""
+    from test_ocp_waypoints import SHORT
+    raw = {**SHORT, "grid": {"intervals": 16, "integrator": "rk4", "substeps": 1},
+           "objective": {"time": 1.0, "energy": 0.01}}
+    return parse_problem(raw, "<test gates>")
+
+
+@pytest.mark.parametrize("name", ["hop", "flip", "hop-energy", "gates"])
 def test_jacobian_and_hessian_equal_casadi_ad_of_the_oracle(name, monkeypatch):
     """jac_g and hess_lag (per-interval nonzeros scattered into the NLP) against the Jacobian and the
-    Lagrangian Hessian casadi derives itself from the oracle (f, g); the Hessian split into parts
-    (as for large steps) must give the same."""
-    spec = load_problem(name).with_changes(intervals=12)
+    Lagrangian Hessian casadi derives itself from the oracle (f, g), on a uniform grid with free T
+    (hop, flip), with fixed T (hop-energy) and on a segmented grid (gates); the Hessian split into
+    parts (as for large steps) must give the same."""
+    if name == "gates":
+        spec = _gates()
+    elif name == "hop-energy":
+        spec = load_problem(name).with_changes(intervals=12, time_fixed_s=2.5, time_fixed_from=None)
+    else:
+        spec = load_problem(name).with_changes(intervals=12)
     _, tr_vm = build_transcription(spec, compiled=False)  # the reference: AD through the plain SX step
     nlp = tr_vm.nlp_functions()["nlp"]
     n_g = nlp["g"].numel()
@@ -52,3 +67,19 @@ def test_split_parts_stack_to_the_whole_function():
     assert len(parts) >= 4 and all(p.n_instructions() < f.n_instructions() for p in parts)
     v = np.array([0.3, -0.2, 0.7, 0.1])
     np.testing.assert_array_equal(np.vstack([p(v).full() for p in parts]), f(v).full())
+
+
+def test_segmented_grid_interval_lengths():
+    """h_k = D_j / n_j within segment j; the total time is the sum of the durations; the values
+    round-trip through interval lengths."""
+    from quadopt.ocp.grid import SegmentedGrid
+    g = SegmentedGrid([2, 3, 1], 0.5, 10.0)
+    D = np.array([1.0, 0.6, 0.25])
+    h = g.h_values(D)
+    np.testing.assert_allclose(h, [0.5, 0.5, 0.2, 0.2, 0.2, 0.25])
+    np.testing.assert_allclose(g.values_from_h(h), D)
+    assert list(g.segment_ends) == [2, 5, 6]
+    v = ca.SX.sym("v", 3)
+    hr = ca.Function("h", [v], [g.h_row(v), g.total_time(v)])(D)
+    np.testing.assert_allclose(np.asarray(hr[0]).ravel(), h)
+    assert float(hr[1]) == pytest.approx(D.sum())

@@ -1,5 +1,5 @@
 """Waypoint flights: point-mass analytic optimum, the pass check, and full-model waypoint solves
-checked on the re-simulated path (quadopt.ocp.pointmass, quadopt.ocp.waypoints)."""
+checked on the re-simulated path (quadopt.ocp.pointmass, quadopt.ocp.waypoints, quadopt.ocp.acceptance)."""
 
 from __future__ import annotations
 
@@ -12,8 +12,10 @@ from quadopt.errors import ProblemError
 from quadopt.ocp.pointmass import allocate_nodes, bang_bang_time, solve_point_mass
 from quadopt.vehicle import load_vehicle
 from quadopt.ocp.spec import load_problem, parse_problem
-from quadopt.ocp.waypoints import (PASS_MARGIN_M, check_passes, max_thrust_acceleration, solve_waypoints,
-                                   waypoint_arrays)
+from quadopt.ocp.acceptance import check_passes
+from quadopt.ocp.constraints import PASS_MARGIN_M, waypoint_arrays
+from quadopt.ocp.solve import build_problem
+from quadopt.ocp.waypoints import max_thrust_acceleration
 
 G = load_vehicle("fpv250").gravity_m_s2  # m/s^2, from the vehicle file
 
@@ -88,7 +90,7 @@ def test_waypoint_section_errors_name_file_and_key():
     # a tolerance inside the re-simulation margin cannot be met honestly
     tight = parse_problem({**SHORT, "waypoints": [{"position_m": [1, 2, -3], "tolerance_m": PASS_MARGIN_M}]}, "p.toml")
     with pytest.raises(ProblemError, match=r"p\.toml: key 'waypoints\.tolerance_m': expected > "):
-        solve_waypoints(tight, compiled=False)
+        build_problem(tight, compiled=False)
 
 
 # ---- full model -----------------------------------------------------------------------------------
@@ -111,12 +113,11 @@ SHORT = {
 def short_solution():
     spec = parse_problem(SHORT, "<test gates>")
     # in the VM: no compile in the default test run
-    return spec, solve_waypoints(spec, compiled=False)
+    return spec, build_problem(spec, compiled=False).solve()
 
 
 def test_short_problem_passes_every_waypoint_on_the_resimulated_path(short_solution):
-    spec, r = short_solution
-    sol = r.solution
+    spec, sol = short_solution
     assert sol.success, sol.return_status
     assert sol.max_resimulation_error_m < 0.01
     W, tol = waypoint_arrays(spec)
@@ -126,18 +127,17 @@ def test_short_problem_passes_every_waypoint_on_the_resimulated_path(short_solut
     assert np.all(np.diff(times) > 0)
     # the nodes assigned to the waypoints are inside the (margin-reduced) tolerance, and the passes
     # happen close to those node times
-    node_d = np.linalg.norm(sol.X[np.cumsum(r.segment_nodes), 0:3] - W, axis=1)
+    node_d = np.linalg.norm(sol.X[np.cumsum(sol.segment_nodes), 0:3] - W, axis=1)
     assert np.all(node_d <= tol - PASS_MARGIN_M + 1e-6)
-    assert np.all(np.abs(np.array(times) - r.pass_times_s) < 0.1)
+    assert np.all(np.abs(np.array(times) - sol.pass_times_s) < 0.1)
 
 
 def test_short_problem_miss_is_detected(short_solution):
     """The check can fail: move one waypoint 0.5 m off the flown path and it is reported missed."""
-    spec, r = short_solution
-    sol = r.solution
+    spec, sol = short_solution
     W, tol = waypoint_arrays(spec)
-    k = np.cumsum(r.segment_nodes)[1]
-    v = sol.resim_X[k * 32, 0:3] - sol.resim_X[k * 32 - 1, 0:3]
+    k = np.cumsum(sol.segment_nodes)[1]
+    v = sol.X[k, 0:3] - sol.X[k - 1, 0:3]
     off = np.cross(v, [0, 0, 1.0])
     W2 = W.copy()
     W2[1] = W[1] + 0.5 * off / np.linalg.norm(off)
@@ -146,8 +146,7 @@ def test_short_problem_miss_is_detected(short_solution):
 
 
 def test_short_problem_quaternion_norm_and_point_mass_bound(short_solution):
-    spec, r = short_solution
-    sol = r.solution
+    spec, sol = short_solution
     q = sol.X[:, 6:10]
     assert np.max(np.abs(np.linalg.norm(q, axis=1) - 1.0)) < 1e-6
     # a point mass with the same maximum acceleration and the full tolerance, on a fine grid, is a
@@ -167,27 +166,27 @@ def test_build_problem_dispatches_waypoints_and_the_solution_reports_passes():
     """`build_problem` (what `quadopt solve` calls) gives the waypoint solver for a spec with
     waypoints; its Solution has the usual summary keys, and summary.json the passes."""
     import json
-    from quadopt.ocp.solve import build_problem
-    from quadopt.ocp.waypoints import WaypointFlight
     spec = parse_problem({**SHORT, "grid": {**SHORT["grid"], "intervals": 40}}, "<test gates>")
     prob = build_problem(spec, compiled=False)
-    assert isinstance(prob, WaypointFlight) and prob.tr.layout.n_w > 0
+    assert prob.plan is not None and prob.tr.grid.segmented and prob.tr.layout.time.size == len(spec.waypoints)
     sol = prob.solve()
     assert sol.success and sol.status == "solved", sol.return_status
     assert sol.all_passed and [p["index"] for p in sol.passes] == list(range(len(spec.waypoints)))
     assert set(sol.summary()) == {"problem", "model", "status", "objective", "final_time_s", "energy_J",
-                                  "iterations", "solve_time_s", "max_resimulation_error_m", "output_dir"}
+                                  "iterations", "solve_time_s", "max_resimulation_error_m", "open_loop_drift_m",
+                                  "output_dir"}
     assert np.isfinite(sol.energy_J) and sol.energy_J > 0
     assert np.max(np.abs(np.linalg.norm(sol.X[:, 6:10], axis=1) - 1.0)) < 1e-6
 
 
-def test_waypoint_builder_refuses_a_uniform_transcription():
-    """The registered builder adds waypoint rows only on the segment transcription."""
+def test_waypoint_builder_refuses_a_uniform_grid():
+    """The registered builder puts waypoint j at the end of grid segment j: a uniform grid has none."""
     from quadopt.ocp import constraints
-    from quadopt.ocp.solve import build_transcription
+    from quadopt.ocp.grid import UniformGrid
+    from quadopt.ocp.solve import transcribe
     spec = parse_problem(SHORT, "<test gates>")
-    with pytest.raises(ProblemError, match="segment transcription"):
-        build_transcription(spec, compiled=False)
+    with pytest.raises(ProblemError, match="segmented time grid"):
+        transcribe(spec, compiled=False, grid=UniformGrid(spec.intervals, None, 0.2, 30.0, 3.0))
     assert constraints.waypoints in constraints.BUILDERS
 
 
@@ -213,17 +212,11 @@ def test_guess_starts_from_the_initial_quaternion_at_yaw_180():
     assert np.dot(q0, X_old[1, 6:10]) < 0
 
 
-def test_waypoint_problem_rejects_unsupported_objective():
-    spec = parse_problem({**SHORT, "objective": {"time": 1.0, "energy": 0.1}}, "<test>")
-    with pytest.raises(ProblemError, match="objective.energy"):
-        solve_waypoints(spec, compiled=False)
-
-
 # ---- the shipped circuit (slow: on a cold cache ~40 s compiling the step Functions; N and 4N) -----
 @pytest.fixture(scope="module")
 def circuit():
     spec = load_problem("circuit")
-    return spec, solve_waypoints(spec)
+    return spec, build_problem(spec).solve()
 
 
 @pytest.mark.slow
@@ -231,10 +224,10 @@ def test_circuit_passes_every_waypoint_in_order(circuit):
     spec, r = circuit
     assert len(spec.waypoints) >= 15
     assert len(r.lap_times_s) >= len(spec.waypoints) // 2  # at least two laps of repeated gates
-    assert r.solution.success
-    assert r.solution.max_resimulation_error_m < 0.01
+    assert r.success
+    assert r.max_resimulation_error_m < 0.01
     assert r.all_passed, r.passes
-    assert np.max(np.abs(np.linalg.norm(r.solution.X[:, 6:10], axis=1) - 1.0)) < 1e-6
+    assert np.max(np.abs(np.linalg.norm(r.X[:, 6:10], axis=1) - 1.0)) < 1e-6
 
 
 @pytest.mark.slow
@@ -266,8 +259,8 @@ def test_quadopt_solve_circuit_cli(tmp_path, capsys):
 @pytest.mark.slow
 def test_circuit_finer_grid_is_within_one_percent(circuit):
     spec, r = circuit
-    fine = solve_waypoints(spec, intervals=4 * spec.intervals)
-    assert fine.solution.success and fine.all_passed
+    fine = build_problem(spec, intervals=4 * spec.intervals).solve()
+    assert fine.success and fine.all_passed
     assert r.final_time_s <= 1.01 * fine.final_time_s
     assert r.lap_times_s[-1] <= 1.01 * fine.lap_times_s[-1]
 
@@ -291,8 +284,8 @@ def test_waypoints_with_a_final_position_end_there_and_cost_a_detour():
     each other and every such problem was infeasible."""
     from quadopt.ocp import solve
     T_hop = solve("hop").final_time_s
-    on_path = solve_waypoints(_hop_via([5.0, 0.0, 0.0], 1.0), compiled=False).solution
-    detour = solve_waypoints(_hop_via([5.0, 3.0, 0.0], 0.3), compiled=False).solution
+    on_path = build_problem(_hop_via([5.0, 0.0, 0.0], 1.0), compiled=False).solve()
+    detour = build_problem(_hop_via([5.0, 3.0, 0.0], 0.3), compiled=False).solve()
     for sol in (on_path, detour):
         assert sol.success, sol.return_status
         assert list(sol.segment_nodes) and len(sol.segment_nodes) == 2  # to the waypoint, then to [final]
@@ -307,4 +300,4 @@ def test_waypoints_with_a_final_position_end_there_and_cost_a_detour():
 def test_a_partial_final_position_with_waypoints_is_refused():
     spec = _hop_via([5.0, 0.0, 0.0], 0.5, final=[10.0, "free", 0.0])
     with pytest.raises(ProblemError, match=re.escape("<hop via>: key 'final.position_m'")):
-        solve_waypoints(spec, compiled=False)
+        build_problem(spec, compiled=False)

@@ -15,9 +15,11 @@ _STATUS_HELP = {
     "Search_Direction_Becomes_Too_Small": "IPOPT stopped making progress",
     "Invalid_Number_Detected": "a function returned NaN or Inf",
     "User_Requested_Stop": "the solve was interrupted",
-    "Waypoint_Missed_On_Resimulation": "IPOPT solved, but the re-simulated path misses a waypoint "
-                                       "(passes in summary.json); the grid is probably too coarse for the "
-                                       "re-simulation to follow the NLP: raise --intervals",
+    "Waypoint_Missed_On_Resimulation": "the solver solved, but the path re-simulated from every node misses "
+                                       "a waypoint (passes in summary.json): raise --intervals",
+    "Resimulation_Error_Above_Tolerance": "the solver solved, but re-simulated from its node some interval "
+                                          "ends farther from the next node than the tolerance: the grid does "
+                                          "not resolve the flight; raise --intervals or the substeps",
 }
 
 
@@ -61,7 +63,7 @@ def _list(args) -> int:
 
 def _solve(args) -> int:
     from ..fileio import output_dir
-    from ..ocp.solution import RESIM_WARN_M
+    from ..ocp.acceptance import RESIM_TOL_M
     from ..ocp.solve import build_problem
     from ..ocp.spec import load_problem
 
@@ -86,14 +88,13 @@ def _solve(args) -> int:
         print(f"{sol.problem}: {sol.status} ({sol.return_status}) after {sol.iterations} iterations "
               f"in {sol.solve_time_s:.3f} s")
         print(f"  final time {sol.final_time_s:.4f} s, energy {sol.energy_J:.2f} J, objective {sol.objective:.6g}")
-        print(f"  re-simulation: max position error {sol.max_resimulation_error_m:.2e} m")
-        if sol.success and sol.max_resimulation_error_m > RESIM_WARN_M:
-            print(f"warning: the re-simulated flight departs from the NLP path by more than "
-                  f"{RESIM_WARN_M} m: refine the grid (--intervals) or the substeps", file=sys.stderr)
-        if getattr(sol, "passes", None):  # waypoint flights (quadopt.ocp.waypoints)
+        print(f"  re-simulation from every node: max error {sol.max_resimulation_error_m:.2e} m per interval "
+              f"(tolerance {RESIM_TOL_M} m); open-loop drift from x0 {sol.open_loop_drift_m:.2e} m "
+              f"(information, not a verdict)")
+        if sol.passes:  # waypoint flights (quadopt.ocp.waypoints)
             n_ok = sum(p["passed"] for p in sol.passes)
             laps = ", ".join(f"{v:.4f}" for v in sol.lap_times_s[-1:])
-            print(f"  waypoints passed in order on the re-simulated path: {n_ok} of {len(sol.passes)}"
+            print(f"  waypoints passed in order on the node-restarted path: {n_ok} of {len(sol.passes)}"
                   + (f"; last lap {laps} s" if laps else ""))
         print(f"  wrote {out}/solution.npz, states.csv, inputs.csv, summary.json"
               + (f", {len(pngs)} plots" if pngs else ""))

@@ -117,7 +117,7 @@ def total_rotation(tr, spec) -> None:
     """Integral of a body rate over the flight (trapezoid on the nodes) equals a given angle."""
     for rate, total in spec.rotation_rad:
         r = tr.state(rate)
-        integral = tr.h * (ca.sum2(r) - 0.5 * (r[0] + r[-1]))
+        integral = ca.sum2(tr.h_row * (r[0, :tr.N] + r[0, 1:])) / 2
         tr.add_constraint(f"rotation_{rate}", integral, total, total)
 
 
@@ -132,18 +132,31 @@ def obstacles(tr, spec) -> None:
         tr.add_constraint(f"obstacle_{i}", ca.sum1(d**2), r * r, np.inf)
 
 
+PASS_MARGIN_M = 0.02  # NLP tolerance = tol - margin: absorbs a re-simulation error up to 2 cm
+
+
+def waypoint_arrays(spec) -> tuple[np.ndarray, np.ndarray]:
+    """Waypoint positions (M, 3) (m, NED) and tolerances (M,) (m) of a spec."""
+    W = np.array([w.position_m for w in spec.waypoints], float).reshape(-1, 3)
+    tol = np.array([w.tolerance_m for w in spec.waypoints], float)
+    return W, tol
+
+
 def waypoints(tr, spec) -> None:
-    """Ordered waypoints with free passing times: fixed node per waypoint, free segment times
-    (`quadopt.ocp.waypoints`). They need that module's segment transcription (a time-scaled model,
-    `tr.segment_nodes`), which `build_problem` builds for every spec with waypoints; a uniform-grid
-    transcription built some other way cannot hold them and is refused."""
+    """Ordered waypoints with free passing times: waypoint j at the end node of grid segment j
+    (`tr.grid.segment_ends`; a segmented grid gives every segment its own free duration, see
+    `quadopt.ocp.waypoints`), inside the margin-reduced ball ||p - w_j|| <= tol_j - PASS_MARGIN_M.
+    A grid with fewer segments than waypoints cannot hold them and is refused."""
     if not spec.waypoints:
         return
-    if getattr(tr, "segment_nodes", None) is None:
-        raise ProblemError(f"{spec.path}: key 'waypoints': waypoint problems need the segment transcription "
-                           "of quadopt.ocp.waypoints (build them with quadopt.ocp.solve.build_problem)")
-    from .waypoints import add_waypoint_constraints
-    add_waypoint_constraints(tr, spec)
+    W, tol = waypoint_arrays(spec)
+    ends = np.asarray(tr.grid.segment_ends, int)
+    if not getattr(tr.grid, "segmented", False) or ends.size < len(W):
+        raise ProblemError(f"{spec.path}: key 'waypoints': waypoint problems need a segmented time grid with a "
+                           "segment per waypoint (build them with quadopt.ocp.solve.build_problem)")
+    for j, k in enumerate(ends[:len(W)]):  # a final segment, if any, ends at [final]
+        d = tr.X[0:3, int(k)] - ca.DM(W[j])
+        tr.add_constraint(f"waypoint_{j}", ca.sumsqr(d) / (tol[j] - PASS_MARGIN_M) ** 2, -np.inf, 1.0)
 
 
 BUILDERS = [rotor_limits, boundary_conditions, state_bounds, speed_limit, total_rotation, obstacles,

@@ -29,7 +29,7 @@ def _euler_ends(b, default=(0.0, 0.0, 0.0)):
 
 def initial_guess(tr, spec) -> None:
     m, N, lay = tr.model, tr.N, tr.layout
-    T = spec.time_guess_s if spec.free_time else tr.T
+    T = spec.time_guess_s if tr.grid.free else tr.grid.T_fixed
     s = np.linspace(0.0, 1.0, N + 1)
     p0 = np.array([v if v is not None else 0.0 for v in (spec.initial.position_m or (0, 0, 0))])
     pf = np.array([v if v is not None else p0[i] for i, v in enumerate(spec.final.position_m or (None,) * 3)])
@@ -55,7 +55,6 @@ def initial_guess(tr, spec) -> None:
     X[6 + n_att:9 + n_att] = rates[:, None]
     tr.w0[lay.X] = X
     tr.w0[lay.U] = m.u_hover[:, None]
-    if lay.T is not None:
-        tr.w0[lay.T] = T
+    tr.w0[lay.time] = tr.grid.values_from_h(np.full(N, T / N))
     # start inside the bounds
     tr.w0[:] = np.clip(tr.w0, tr.lbw, tr.ubw)

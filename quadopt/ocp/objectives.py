@@ -1,5 +1,7 @@
-"""Objective terms on a Transcription. Each returns an SX expression; the problem's [objective]
-table weights them into one sum.
+"""Objective terms. Each takes a transcription (or fatrop's stage-wise form of one: anything with
+`model`, `U`, `N`, `h_row` (1 x N interval lengths) and `T` (the total time)) and returns an SX
+expression; the problem's [objective] table weights them into one sum. Written once, for every grid
+and both backends.
 
 - `time`: the final time T (s).
 - `energy`: rotor shaft energy divided by the electrical efficiency of the vehicle file (J):
@@ -40,22 +42,26 @@ def time_term(tr):
 
 def energy_term(tr):
     P = rotor_power(tr.model, tr.U, ENERGY_SMOOTHING_N)  # (1, N) via broadcasting of the Function
-    return tr.h * ca.sum2(P)
+    return ca.sum2(tr.h_row * P)
 
 
 def effort_term(tr):
     m = tr.model
     scale = ca.DM(1.0 / np.maximum(m.u_ub - m.u_lb, 1e-12))
-    return tr.h * ca.sum2(ca.sum1((tr.U * ca.repmat(scale, 1, tr.N)) ** 2))
+    return ca.sum2(tr.h_row * ca.sum1((tr.U * ca.repmat(scale, 1, tr.N)) ** 2))
 
 
 TERMS = {"time": time_term, "energy": energy_term, "effort": effort_term}
 
 
+def spec_terms(tr, spec) -> list:
+    """[(name, expr, weight)] of the spec's objective (weights > 0)."""
+    return [(name, TERMS[name](tr), weight) for name, weight in spec.objective if weight > 0]
+
+
 def add_objectives(tr, spec) -> None:
-    for name, weight in spec.objective:
-        if weight > 0:
-            tr.add_objective(name, TERMS[name](tr), weight)
+    for name, expr, weight in spec_terms(tr, spec):
+        tr.add_objective(name, expr, weight)
 
 
 def energy_J(model, U: np.ndarray, h) -> float:

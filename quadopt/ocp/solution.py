@@ -4,7 +4,9 @@ Files written by `Solution.save(out_dir)` (each atomically: a temporary file in 
 `os.replace`, by `quadopt.fileio.atomic_write`):
 
 - `solution.npz`: t (N+1,), X (N+1, nx), U (N, nu), rotor_thrust_N (N, n_rotors), u_lb, u_ub,
-  resim_t, resim_X (the fine re-simulation), state_names, input_names, and the IPOPT history;
+  resim_t, resim_X (the fine re-simulation restarted at every node, `quadopt.ocp.acceptance`),
+  interval_error_m (N,), open_loop_t, open_loop_X (the open-loop replay from x_0), state_names,
+  input_names, and the IPOPT history;
 - `states.csv` (t and every state per node), `inputs.csv` (interval start time and every input);
 - `summary.json`: the keys of `Solution.summary()`.
 """
@@ -17,18 +19,19 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 from ..fileio import atomic_write
-from ..simulation import simulate
-
-RESIM_SUBSTEPS = 16  # RK4 substeps per shooting interval in the re-simulation
-RESIM_WARN_M = 0.01  # a larger re-simulation error means the grid does not resolve the flight
 
 
 @dataclass
 class Solution:
+    """A solved (or failed) flight. Times in s, states and inputs in the model's units (NED, body
+    FRD); `max_resimulation_error_m` is the largest per-interval error of the node-restarted
+    re-simulation (`resim_t`, `resim_X`, judged), `open_loop_drift_m` the largest distance of the
+    open-loop replay from the nodes (`open_loop_t`, `open_loop_X`, information only). Waypoint
+    flights also carry `passes`, `pass_times_s`, `lap_times_s`, `segment_nodes`."""
+
     problem: str
     model_file: str
     attitude: str
@@ -57,6 +60,18 @@ class Solution:
     waypoints: tuple = ()
     obstacles: tuple = ()
     output_dir: str | None = None
+    interval_error_m: np.ndarray | None = None
+    open_loop_t: np.ndarray | None = None
+    open_loop_X: np.ndarray | None = None
+    open_loop_drift_m: float = float("nan")
+    passes: list = field(default_factory=list)
+    pass_times_s: np.ndarray | None = None  # at the nodes assigned to the waypoints
+    lap_times_s: list = field(default_factory=list)
+    segment_nodes: np.ndarray | None = None
+
+    @property
+    def all_passed(self) -> bool:
+        return bool(self.passes) and all(p["passed"] for p in self.passes)
 
     @property
     def final_time_s(self) -> float:
@@ -80,6 +95,7 @@ class Solution:
             "iterations": int(self.iterations),
             "solve_time_s": float(self.solve_time_s),
             "max_resimulation_error_m": float(self.max_resimulation_error_m),
+            "open_loop_drift_m": float(self.open_loop_drift_m),
             "output_dir": self.output_dir,
         }
 
@@ -88,6 +104,10 @@ class Solution:
         d.update(solver=self.solver, return_status=self.return_status, attitude=self.attitude, intervals=len(self.U),
                  objective_terms={k: float(v) for k, v in self.objective_terms.items()},
                  build_time_s=self.build_time_s)
+        if self.passes:
+            d.update(waypoints_passed=sum(p["passed"] for p in self.passes), waypoints_total=len(self.passes),
+                     lap_times_s=[float(v) for v in self.lap_times_s], passes=self.passes,
+                     segment_intervals=[int(n) for n in self.segment_nodes])
         return d
 
     # ---- saving ---------------------------------------------------------------------------------
@@ -100,6 +120,8 @@ class Solution:
                  u_ub=self.u_ub, state_names=np.array(self.state_names), input_names=np.array(self.input_names),
                  resim_t=self.resim_t if self.resim_t is not None else np.zeros(0),
                  resim_X=self.resim_X if self.resim_X is not None else np.zeros((0, len(self.state_names))),
+                 interval_error_m=self._array(self.interval_error_m), open_loop_t=self._array(self.open_loop_t),
+                 open_loop_X=self._array(self.open_loop_X, (0, len(self.state_names))),
                  **{f"history_{k}": np.asarray(v, float) for k, v in self.history.items()})
         atomic_write(out / "solution.npz", buf.getvalue())
         atomic_write(out / "states.csv", _csv(["t"] + list(self.state_names), np.column_stack([self.t, self.X])))
@@ -109,6 +131,11 @@ class Solution:
         return out
 
 
+    @staticmethod
+    def _array(a, empty=(0,)):
+        return np.zeros(empty) if a is None else a
+
+
 def _csv(header, rows) -> bytes:
     s = io.StringIO()
     w = csv.writer(s)
@@ -116,21 +143,3 @@ def _csv(header, rows) -> bytes:
     for r in rows:
         w.writerow([repr(float(v)) for v in r])
     return s.getvalue().encode()
-
-
-# ---- re-simulation ------------------------------------------------------------------------------
-def resimulate(model, x0: np.ndarray, U: np.ndarray, h, substeps: int = RESIM_SUBSTEPS):
-    """Integrate the continuous model (no quaternion renormalisation) from x0 under the
-    piecewise-constant inputs U (N, nu), with RK4 and `substeps` steps per interval of length h (s;
-    a scalar or one per interval), through `quadopt.simulation.simulate` (compiled loop).
-
-    Returns (t_fine, X_fine) with N*substeps + 1 samples; X_fine[::substeps] are the nodes.
-    """
-    N = U.shape[0]
-    steps = np.repeat(np.broadcast_to(np.asarray(h, float), (N,)) / substeps, substeps)
-    traj = simulate(model, x0, None, steps, inputs=np.repeat(U, substeps, axis=0), switching=False)
-    return traj.t, traj.x
-
-
-def max_position_error(X_nodes: np.ndarray, X_fine: np.ndarray, substeps: int) -> float:
-    return float(np.max(np.linalg.norm(X_fine[::substeps, 0:3] - X_nodes[:, 0:3], axis=1)))

@@ -2,9 +2,10 @@
 
 Decision vector (stage-wise, the order fatrop-like solvers want)::
 
-    w = [x_0, u_0, x_1, u_1, ..., x_{N-1}, u_{N-1}, x_N, (T if the final time is free), extras...]
+    w = [x_0, u_0, x_1, u_1, ..., x_{N-1}, u_{N-1}, x_N, time variables of the grid, extras...]
 
-Dynamics: x_{k+1} = F(x_k, u_k, h) with h = T/N, F = RK (`quadopt.integrators.discretise`) with M
+Dynamics: x_{k+1} = F(x_k, u_k, h_k) with h_k from the time grid (`quadopt.ocp.grid`: h_k = T/N
+with T fixed or free, or h_k = D_j / n_j on a segmented grid), F = RK (`quadopt.integrators.discretise`) with M
 substeps; for the quaternion model F renormalises q after the step, so every node has |q| = 1 to
 the dynamics tolerance without any extra constraint (a norm *equality* next to the dynamics would be
 redundant and breaks LICQ, a drifting norm lets the solver scale the thrust direction).
@@ -27,12 +28,18 @@ as the `grad_f`, `jac_g` and `hess_lag` options, so nlpsol does no AD of its own
 Extension point. Constraint/objective builders (see `constraints.py`, `objectives.py`) receive this
 object and use only:
 
-* `X`, `U` (SX nx x (N+1), nu x N), `T` (SX scalar or float), `h`, `state(name)`, `model`, `N`;
+* `X`, `U` (SX nx x (N+1), nu x N), `T` (the total time, SX), `h_row` (SX 1 x N, interval lengths),
+  `grid` (its `segment_ends`: the end node of each segment), `state(name)`, `model`, `N`;
 * `add_variables(name, n, lb, ub, guess)` -> SX (n,) extra decision variables (e.g. waypoint
   progress), with their bounds and guess, index array in `layout.extras[name]`;
 * `add_constraint(name, expr, lb, ub)` (any SX expression of the above) and `add_objective(name,
   expr, weight)`;
-* `lbw`, `ubw`, `w0` with `layout.X`, `layout.U`, `layout.T` index arrays for variable bounds.
+* `lbw`, `ubw`, `w0` with `layout.X`, `layout.U`, `layout.time` index arrays for variable bounds.
+
+The Jacobian and Hessian of the per-interval step are scattered into an NLP by `scatter_step_jacobian`
+and `scatter_step_hessian`, written once for both backends (IPOPT's upper triangle here, fatrop's
+full stage-wise Hessian in `quadopt.ocp.fatrop`): the h column of interval k lands on the grid
+variable h_k is proportional to, scaled by that constant (`grid.col`, `grid.scale`).
 """
 
 from __future__ import annotations
@@ -83,13 +90,14 @@ class Layout:
     N: int
     X: np.ndarray  # (nx, N+1)
     U: np.ndarray  # (nu, N)
-    T: int | None  # index of the final time, None when fixed
+    time: np.ndarray  # indices of the grid's time variables (none, T, or one duration per segment)
     n_w: int
     extras: dict = field(default_factory=dict)
 
     def unpack(self, w) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(X (nx, N+1), U (nu, N), grid variables) of a decision vector w."""
         w = np.asarray(w, float).ravel()
-        return w[self.X], w[self.U], (w[self.T] if self.T is not None else None)
+        return w[self.X], w[self.U], w[self.time]
 
 
 def quaternion_step(F: ca.Function, model) -> ca.Function:
@@ -208,15 +216,51 @@ class _Scatter:
         return ca.sparsity_cast(nz, sp)
 
 
-class Transcription:
-    """Multiple-shooting NLP for `model` on N intervals (see the module docstring)."""
+def scatter_step_jacobian(J: _Scatter, jnz, jac_sp: ca.Sparsity, rows: np.ndarray, zmap: np.ndarray,
+                          hscale: np.ndarray, sign: float) -> None:
+    """Add the N per-interval step Jacobians (nonzeros `jnz`, pattern `jac_sp` in z = (x, u, h)) to
+    J: entry (i, c) of interval k at row `rows[i, k]`, column `zmap[c, k]`, times `sign`, and the h
+    column times `hscale[k]` (dh_k / d(its variable)); a column -1 (fixed h) is dropped."""
+    jr, jc = (np.asarray(v, int) for v in jac_sp.get_triplet())
+    iz = zmap.shape[0] - 1
+    cols = zmap[jc, :]
+    scale = sign * np.where((jc == iz)[:, None], hscale[None, :], 1.0) * (cols >= 0)
+    J.add(rows[jr, :].ravel(order="F"), np.maximum(cols, 0).ravel(order="F"), jnz, scale.ravel(order="F"))
 
-    def __init__(self, model, N: int, integrator: str = "rk4", substeps: int = 1,
-                 free_time: bool = True, T_fixed: float | None = None, compiled: bool = True):
-        if not free_time and (T_fixed is None or T_fixed <= 0):
-            raise ValueError("a fixed final time needs T_fixed > 0")
-        self.model, self.N, self.integrator, self.substeps = model, N, integrator, substeps
-        self.free_time, self.compiled = free_time, compiled
+
+def scatter_step_hessian(H: _Scatter, hnz, hess_sp: ca.Sparsity, zmap: np.ndarray, hscale: np.ndarray,
+                         sign: float, symmetric: bool) -> None:
+    """Add the N per-interval upper-triangle Hessians (nonzeros `hnz`, pattern `hess_sp` in z) to H,
+    an entry with n of its two indices on h scaled by `hscale[k]**n`; the upper triangle of the
+    global matrix (`symmetric=False`) or both triangles (`symmetric=True`)."""
+    hr, hc = (np.asarray(v, int) for v in hess_sp.get_triplet())
+    iz = zmap.shape[0] - 1
+    n_h = (hr == iz).astype(int) + (hc == iz).astype(int)
+    gr, gc = zmap[hr, :], zmap[hc, :]
+    s = sign * hscale[None, :] ** n_h[:, None] * ((gr >= 0) & (gc >= 0))
+    gr, gc = np.maximum(gr, 0), np.maximum(gc, 0)
+    if symmetric:
+        H.add(gr.ravel(order="F"), gc.ravel(order="F"), hnz, s.ravel(order="F"))
+        H.add(gc.ravel(order="F"), gr.ravel(order="F"), hnz, (s * (gr != gc)).ravel(order="F"))
+    else:
+        lo, hi = np.minimum(gr, gc), np.maximum(gr, gc)
+        H.add(lo.ravel(order="F"), hi.ravel(order="F"), hnz, s.ravel(order="F"))
+
+
+class Transcription:
+    """Multiple-shooting NLP for `model` on a time grid (`quadopt.ocp.grid`; see the module docstring).
+
+    `compile_rest=False` keeps the non-dynamics terms in the VM: on segmented grids (waypoint
+    flights) they are sparse and cheap, but their compiled size grows with N and so does gcc's time
+    (measured: nlp_grad_f alone took 8 s to compile at N = 300, the N = 1200 terms minutes, for no
+    gain in IPOPT time); the per-interval step Functions (independent of N) are compiled anyway."""
+
+    def __init__(self, model, grid, integrator: str = "rk4", substeps: int = 1, compiled: bool = True,
+                 compile_rest: bool = True):
+        N = grid.N
+        self.model, self.grid, self.N, self.integrator, self.substeps = model, grid, N, integrator, substeps
+        self.compiled, self.compile_rest = compiled, compile_rest
+        self.free_time = grid.free
         nx, nu = model.nx, model.nu
         xs = [ca.SX.sym(f"x{k}", nx) for k in range(N + 1)]
         us = [ca.SX.sym(f"u{k}", nu) for k in range(N)]
@@ -229,23 +273,26 @@ class Transcription:
                 parts.append(us[k])
                 U_idx[:, k] = np.arange(pos, pos + nu)
                 pos += nu
-        T_idx = None
-        if free_time:
-            self._T_sym = ca.SX.sym("T")
-            parts.append(self._T_sym)
-            T_idx, pos = pos, pos + 1
-            self.T = self._T_sym
-        else:
-            self.T = float(T_fixed)
+        self.time_vars = ca.SX.sym("time", grid.n_vars)
+        parts.append(self.time_vars)
+        time_idx = np.arange(pos, pos + grid.n_vars)
+        pos += grid.n_vars
         self._parts = parts
-        self.layout = Layout(nx, nu, N, X_idx, U_idx, T_idx, pos)
+        self.layout = Layout(nx, nu, N, X_idx, U_idx, time_idx, pos)
         self.X, self.U = ca.horzcat(*xs), ca.horzcat(*us)
-        self.h = self.T / N
+        self.h_row = grid.h_row(self.time_vars)
+        self.T = grid.total_time(self.time_vars)
         self.lbw, self.ubw = np.full(pos, -np.inf), np.full(pos, np.inf)
+        self.lbw[time_idx], self.ubw[time_idx] = grid.lb, grid.ub
         self.w0 = np.zeros(pos)
+        self.w0[time_idx] = grid.guess
         self.constraints: list[tuple[str, ca.SX, np.ndarray, np.ndarray]] = []
         self.objectives: list[tuple[str, ca.SX, float]] = []
         self._solver_parts = None
+        self.grid_rows = []
+        for name, expr, lb, ub in grid.rows(self.time_vars):
+            self.add_constraint(name, expr, lb, ub)
+            self.grid_rows.append(name)
 
     # ---- extension API --------------------------------------------------------------------------
     def state(self, name: str):
@@ -287,6 +334,20 @@ class Transcription:
         i = self.layout.X[self.model.index(name), node]
         self.lbw[i] = self.ubw[i] = value
 
+    # ---- values -----------------------------------------------------------------------------------
+    def h_values(self, w) -> np.ndarray:
+        """Interval lengths h_k (s, (N,)) at a decision vector w."""
+        return self.grid.h_values(np.asarray(w, float).ravel()[self.layout.time])
+
+    def pack(self, X: np.ndarray, U: np.ndarray, h) -> np.ndarray:
+        """w from states (N+1, nx), inputs (N, nu) and interval lengths h (N,), clipped to the bounds
+        (extra variables keep their guess)."""
+        w = self.w0.copy()
+        w[self.layout.X] = np.asarray(X, float).T
+        w[self.layout.U] = np.asarray(U, float).T
+        w[self.layout.time] = self.grid.values_from_h(h)
+        return np.clip(w, self.lbw, self.ubw)
+
     # ---- NLP ------------------------------------------------------------------------------------
     @property
     def w(self) -> ca.SX:
@@ -319,9 +380,25 @@ class Transcription:
         return ca.Function("objective_terms", [self.w], [o[1] for o in self.objectives], ["w"], names)
 
     def _maybe_compile(self, f: ca.Function) -> ca.Function:
-        if self.compiled and COMPILE_MIN_INSTRUCTIONS <= f.n_instructions() <= COMPILE_MAX_INSTRUCTIONS:
+        if (self.compiled and self.compile_rest
+                and COMPILE_MIN_INSTRUCTIONS <= f.n_instructions() <= COMPILE_MAX_INSTRUCTIONS):
             return compile_function(f)
         return f
+
+    def h_mx(self, W: ca.MX) -> ca.MX:
+        """(1, N) interval lengths as an MX expression of the decision vector W."""
+        g = self.grid
+        if not g.free and g.n_vars == 0:
+            return ca.MX(ca.DM(g.const).T)
+        sel = W[ca.DM(self.layout.time[np.maximum(g.col, 0)].tolist())]
+        return ca.reshape(sel * ca.DM(g.scale) + ca.DM(g.const), 1, self.N)
+
+    def step_zmap(self) -> tuple[np.ndarray, np.ndarray]:
+        """(zmap (nx+nu+1, N), hscale (N,)): the global index of z = (x_k, u_k, h_k) per interval (h:
+        the grid variable h_k is proportional to, -1 when h_k is fixed) and dh_k / d(that variable)."""
+        lay, g = self.layout, self.grid
+        hcol = np.where(g.col >= 0, lay.time[np.maximum(g.col, 0)] if lay.time.size else -1, -1)
+        return np.vstack([lay.X[:, :self.N], lay.U, hcol[None, :]]).astype(int), np.asarray(g.scale, float)
 
     def nlp_functions(self) -> dict:
         """The oracle and the IPOPT derivative Functions (built once)."""
@@ -350,7 +427,7 @@ class Transcription:
         P = ca.MX.sym("p", 0)
         Xm = ca.reshape(W[ca.DM(lay.X.ravel(order="F").tolist())], nx, N + 1)
         Um = ca.reshape(W[ca.DM(lay.U.ravel(order="F").tolist())], nu, N)
-        hm = W[lay.T] / N if self.free_time else ca.MX(self.T / N)
+        hm = self.h_mx(W)
         # compiled here, not in __init__: fatrop builds its own library from the plain Functions
         fns = step_functions(model, self.integrator, self.substeps, self.compiled)
         step_map = fns["step"].map(N)
@@ -361,21 +438,14 @@ class Transcription:
         g_dyn = ca.vec(step_map(Xm[:, :N], Um, hm) - Xm[:, 1:])
         g_mx = ca.vertcat(g_dyn, g_rest_mx)
 
-        # Jacobian
-        zmap = self._zmap()
-        jr, jc = fns["jac_sp"].get_triplet()
-        jr, jc = np.asarray(jr), np.asarray(jc)
+        # Jacobian: g_dyn_k = F(z_k) - x_{k+1}
+        zmap, hscale = self.step_zmap()
         n_g = nx * N + n_rest
         J = _Scatter(n_g, n_w)
         xn, jnz = jac_map(Xm[:, :N], Um, hm)
-        k = np.arange(N)[None, :]
-        rows = jr[:, None] + nx * k
-        cols = zmap[jc, :]
-        scale = np.where(jc == nx + nu, 1.0 / N if self.free_time else 0.0, 1.0)[:, None] * np.ones((1, N))
-        J.add(rows.ravel(order="F"), np.where(cols < 0, 0, cols).ravel(order="F"), jnz,
-              scale.ravel(order="F"))
-        eye_rows = (np.arange(nx)[:, None] + nx * k).ravel(order="F")
-        J.add_constant(eye_rows, lay.X[:, 1:].ravel(order="F"), -np.ones(nx * N))
+        dyn_rows = np.arange(nx)[:, None] + nx * np.arange(N)[None, :]
+        scatter_step_jacobian(J, jnz, fns["jac_sp"], dyn_rows, zmap, hscale, 1.0)
+        J.add_constant(dyn_rows.ravel(order="F"), lay.X[:, 1:].ravel(order="F"), -np.ones(nx * N))
         jrr, jrc = J_rest.sparsity().get_triplet()
         if len(jrr):
             J.add(np.asarray(jrr) + nx * N, jrc, rest_jac(W))
@@ -384,21 +454,10 @@ class Transcription:
 
         # Hessian of the Lagrangian (upper triangle)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_g)
-        hr, hc = fns["hess_sp"].get_triplet()
-        hr, hc = np.asarray(hr), np.asarray(hc)
         Hs = _Scatter(n_w, n_w)
         lam_dyn = ca.reshape(lam_g[:nx * N], nx, N)
         hnz = ca.vertcat(*[part.map(N)(Xm[:, :N], Um, hm, lam_dyn) for part in fns["hess_parts"]])
-        iz = nx + nu
-        n_h = (hr == iz).astype(int) + (hc == iz).astype(int)
-        if self.free_time:
-            hscale = (1.0 / N) ** n_h
-        else:
-            hscale = np.where(n_h > 0, 0.0, 1.0)
-        gr, gc = zmap[hr, :], zmap[hc, :]
-        gr, gc = np.where(gr < 0, 0, gr), np.where(gc < 0, 0, gc)
-        lo, hi = np.minimum(gr, gc), np.maximum(gr, gc)
-        Hs.add(lo.ravel(order="F"), hi.ravel(order="F"), hnz, np.repeat(hscale[:, None], N, 1).ravel(order="F"))
+        scatter_step_hessian(Hs, hnz, fns["hess_sp"], zmap, hscale, 1.0, symmetric=False)
         hrr, hrc = H_rest.sparsity().get_triplet()
         if len(hrr):
             Hs.add(hrr, hrc, rest_hess(W, lam_f, lam_g[nx * N:]))
@@ -407,9 +466,3 @@ class Transcription:
         self._solver_parts = {"nlp": {"x": W, "p": P, "f": f_mx, "g": g_mx},
                               "grad_f": grad_f, "jac_g": jac_g, "hess_lag": hess_lag}
         return self._solver_parts
-
-    def _zmap(self) -> np.ndarray:
-        """(nx+nu+1, N): global index of z = (x_k, u_k, h) per interval; -1 for h at fixed time."""
-        lay = self.layout
-        t = np.full((1, self.N), lay.T if lay.T is not None else -1)
-        return np.vstack([lay.X[:, :self.N], lay.U, t]).astype(int)

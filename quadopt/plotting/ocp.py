@@ -48,7 +48,7 @@ def plot_path(sol):
     views = ((top, 0, 1, 1, "y east (m)"), (side, 0, 2, -1, "altitude -z (m)"))
     ax.plot(X[:, 0], X[:, 1], -X[:, 2], "o", ms=2, label="NLP nodes")
     if R is not None:
-        ax.plot(R[:, 0], R[:, 1], -R[:, 2], "-", lw=1, label="re-simulated")
+        ax.plot(R[:, 0], R[:, 1], -R[:, 2], "-", lw=1, label="re-simulated from every node")
     for view, i, j, sign, ylabel in views:
         view.plot(X[:, i], sign * X[:, j], "o", ms=2)
         if R is not None:
@@ -142,7 +142,33 @@ def plot_convergence(sol):
     return fig
 
 
-PLOTS = {"path": plot_path, "states": plot_states, "rotors": plot_rotors, "convergence": plot_convergence}
+def plot_resimulation(sol):
+    """The acceptance check (`quadopt.ocp.acceptance`): per-interval error of the re-simulation
+    restarted at every node (the verdict, against its tolerance) and the open-loop replay's distance
+    from the nodes (information: an open-loop unstable vehicle drifts however fine the grid)."""
+    from ..ocp.acceptance import RESIM_TOL_M
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
+    if sol.interval_error_m is not None and len(sol.interval_error_m):
+        a1.semilogy(sol.t[1:], np.maximum(sol.interval_error_m, 1e-16), ".", ms=3, label="per interval")
+    a1.axhline(RESIM_TOL_M, color="r", lw=1, label=f"tolerance {RESIM_TOL_M} m")
+    a1.set_ylabel("error at the next node (m)")
+    a1.set_title(f"{sol.problem}: re-simulated from every node, max {sol.max_resimulation_error_m:.2e} m")
+    a1.legend(fontsize=8)
+    if sol.open_loop_X is not None and len(sol.open_loop_X):
+        M = (len(sol.open_loop_X) - 1) // (len(sol.t) - 1)
+        d = np.linalg.norm(sol.open_loop_X[::M, 0:3] - sol.X[:, 0:3], axis=1)
+        a2.semilogy(sol.t, np.maximum(d, 1e-16), "-")
+    a2.set_ylabel("open-loop drift (m)")
+    a2.set_xlabel("t (s)")
+    a2.set_title(f"open loop from x0: {sol.open_loop_drift_m:.2e} m (information, not a verdict)", fontsize=9)
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    return fig
+
+
+PLOTS = {"path": plot_path, "states": plot_states, "rotors": plot_rotors, "convergence": plot_convergence,
+         "resimulation": plot_resimulation}
 
 
 def plot_solution(sol, out_dir, show: bool = False, fmt: str = "png") -> list[Path]:

@@ -1,0 +1,25 @@
+"""What every solver backend returns: `RawResult`, the solver's point and statistics before any
+check (`quadopt.ocp.result.make_solution` turns it into the `Solution`).
+
+A backend (`quadopt.ocp.ipopt.IpoptBackend`, `quadopt.ocp.fatrop.FatropBackend`) is built from a
+`Transcription` and has `run(w0) -> RawResult`, `name`, `lbg`, `ubg`; `w` is always the
+transcription's decision vector, whatever order the solver works in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class RawResult:
+    w: np.ndarray  # the transcription's decision vector at the solver's last iterate
+    f: float  # objective
+    status: str  # the solver's own return status
+    success: bool  # the solver reports success (solved or acceptable)
+    iterations: int
+    solve_time_s: float  # wall time of the solver call
+    solver: str
+    history: dict = field(default_factory=dict)  # per-iteration obj, inf_pr, inf_du, mu (IPOPT)
