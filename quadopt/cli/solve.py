@@ -39,6 +39,11 @@ def register(sub) -> None:
     p.add_argument("--plot", action="store_true", help="write PNG plots into the output folder")
     p.add_argument("--show", action="store_true", help="open the plots in a window")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
+    p.add_argument("--refine", action="store_true",
+                   help="when the re-simulation check fails, re-solve on a grid twice as fine (warm-started "
+                        "from the interpolated solution) until it passes or --refine-rounds is reached")
+    p.add_argument("--refine-rounds", type=int, default=3, metavar="R",
+                   help="the most refinement rounds with --refine (default 3)")
     p.set_defaults(handler=_solve)
 
     p = sub.add_parser("list", help="list the optimal-control problems")
@@ -61,12 +66,21 @@ def _list(args) -> int:
     return 0
 
 
+def _report_round(r, prob, sol) -> None:
+    print(f"refine round {r}: N = {prob.tr.N}, {sol.status} ({sol.return_status}), max interval error "
+          f"{sol.max_resimulation_error_m:.2e} m, objective {sol.objective:.6g}, {sol.iterations} iterations",
+          file=sys.stderr, flush=True)
+
+
 def _solve(args) -> int:
+    from ..errors import ProblemError
     from ..fileio import output_dir
     from ..ocp.acceptance import RESIM_TOL_M
-    from ..ocp.solve import build_problem
+    from ..ocp.solve import build_problem, solve_refined
     from ..ocp.spec import load_problem
 
+    if args.refine_rounds < 0:
+        raise ProblemError(f"--refine-rounds: expected an integer >= 0, got {args.refine_rounds}")
     spec = load_problem(args.problem)
     progress = not args.json
     prob = build_problem(spec, intervals=args.intervals, vehicle=args.model, solver=args.solver,
@@ -75,7 +89,10 @@ def _solve(args) -> int:
     if progress:
         print(f"solving {prob.spec.name}: N = {prob.spec.intervals}, {prob.spec.model} model, "
               f"{prob.tr.layout.n_w} variables", file=sys.stderr)
-    sol = prob.solve()
+    if args.refine:
+        sol = solve_refined(prob, args.refine_rounds, _report_round)
+    else:
+        sol = prob.solve()
     sol.save(out)
     pngs = []
     if args.plot or args.show:

@@ -27,7 +27,7 @@ def make_solution(prob, raw: RawResult) -> Solution:
     out = prob.terms(raw.w)
     out = out if isinstance(out, (list, tuple)) else [out]
     terms = {o[0]: float(val) for o, val in zip(tr.objectives, out)}
-    pass_nodes = plan.pass_nodes if plan is not None else None
+    pass_nodes = tr.grid.segment_ends[:len(spec.waypoints)] if spec.waypoints else None
     acc = acceptance.check(spec, model, X, U, h, pass_nodes=pass_nodes)
     status, success = raw.status, raw.success
     if success and acc.failure is not None:
@@ -47,4 +47,4 @@ def make_solution(prob, raw: RawResult) -> Solution:
         obstacles=spec.obstacles, interval_error_m=acc.interval_error_m, open_loop_t=acc.open_loop_t,
         open_loop_X=acc.open_loop_X, open_loop_drift_m=acc.open_loop_drift_m, passes=acc.passes,
         pass_times_s=acc.pass_times_s, lap_times_s=acc.lap_times_s,
-        segment_nodes=tr.grid.segment_nodes.copy() if plan is not None else None)
+        segment_nodes=tr.grid.segment_nodes.copy() if tr.grid.segmented else None)

@@ -12,10 +12,13 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from ..dynamics import build_model
 from ..errors import ProblemError
 from ..vehicle import load_vehicle
 from . import constraints, guess, objectives, waypoints
+from .acceptance import MISSED_STATUS, RESIM_FAILED_STATUS, RESIM_SUBSTEPS
 from .fatrop import FatropBackend
 from .grid import UniformGrid
 from .ipopt import IPOPT_OPTIONS, WAYPOINT_OVERRIDES, IpoptBackend
@@ -25,14 +28,19 @@ from .spec import ProblemSpec, load_problem
 from .transcription import Transcription
 
 SOLVERS = ("ipopt", "fatrop")
+REFINE_FACTOR = 2  # each refinement round splits every interval in two
+REFINE_ROUNDS = 3  # default limit of `solve_refined`
+REFINABLE = (RESIM_FAILED_STATUS, MISSED_STATUS)  # failures a finer grid can mend
 
 
 class Problem:
     """A built problem: model, transcription and backend, reusable for repeated solves. `plan` is
     the waypoint plan (point-mass flight, segmented grid, guess) of a waypoint flight, else None."""
 
-    def __init__(self, spec: ProblemSpec, model, tr: Transcription, backend, build_time: float, plan=None):
+    def __init__(self, spec: ProblemSpec, model, tr: Transcription, backend, build_time: float, plan=None,
+                 options: dict | None = None):
         self.spec, self.model, self.tr, self.backend, self.plan = spec, model, tr, backend, plan
+        self.options = options or {}  # how the backend was built (solver, progress, its options)
         self.solver_name = backend.name
         self.build_time = build_time
         self.terms = tr.objective_terms_function()
@@ -82,40 +90,48 @@ def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehi
            tuple(sorted((fatrop_options or {}).items())), compiled)
     if cache and key in _PROBLEM_CACHE:
         return _PROBLEM_CACHE[key]
-    t0 = time.perf_counter()
-    model, tr, plan = transcribe(spec, compiled)
-    if solver == "fatrop":
-        backend = FatropBackend(tr, spec, fatrop_options)
-    else:
-        options = {**(WAYPOINT_OVERRIDES if plan is not None else {}), **(ipopt_options or {})}
-        backend = IpoptBackend(tr, spec.name, options, progress)
-    build_time = time.perf_counter() - t0 - (plan.point_mass_time_s if plan is not None else 0.0)
-    prob = Problem(spec, model, tr, backend, build_time, plan)
+    options = {"solver": solver, "progress": progress, "ipopt_options": ipopt_options,
+               "fatrop_options": fatrop_options}
+    prob = _assemble(spec, compiled, None, options)
     if cache:
         _PROBLEM_CACHE[key] = prob
     return prob
 
 
+def _assemble(spec: ProblemSpec, compiled: bool, grid, options: dict) -> Problem:
+    t0 = time.perf_counter()
+    model, tr, plan = transcribe(spec, compiled, grid)
+    if options["solver"] == "fatrop":
+        backend = FatropBackend(tr, spec, options["fatrop_options"])
+    else:
+        ipopt = {**(WAYPOINT_OVERRIDES if tr.grid.segmented else {}), **(options["ipopt_options"] or {})}
+        backend = IpoptBackend(tr, spec.name, ipopt, options["progress"])
+    build_time = time.perf_counter() - t0 - (plan.point_mass_time_s if plan is not None else 0.0)
+    return Problem(spec, model, tr, backend, build_time, plan, options)
+
+
 def transcribe(spec: ProblemSpec, compiled: bool = True, grid=None):
     """(model, Transcription, waypoint plan or None) of a spec: the grid (uniform, or the waypoint
-    plan's segmented one; `grid` replaces it), bounds, every builder, the objectives and the guess."""
+    plan's segmented one), bounds, every builder, the objectives and the guess. A given `grid`
+    replaces that choice (and with it the plan: the guess is then the straight-line one)."""
     veh = load_vehicle(spec.vehicle)
     constraints.check_rest_to_rest(veh, spec)  # before anything is compiled
     model = build_model(veh, spec.model, spec.inputs)
-    T_fixed = None
-    if not spec.free_time:
-        T_fixed = spec.time_fixed_s if spec.time_fixed_s is not None else _fixed_from(spec, compiled)
     plan = None
-    if spec.waypoints:  # a segmented grid, one free duration per waypoint segment
-        plan = waypoints.plan_flight(spec, model, T_fixed)
-        grid = grid or plan.grid
-    elif grid is None:
-        grid = UniformGrid(spec.intervals, T_fixed, spec.time_min_s, spec.time_max_s, spec.time_guess_s)
+    if grid is None:
+        T_fixed = None
+        if not spec.free_time:
+            T_fixed = spec.time_fixed_s if spec.time_fixed_s is not None else _fixed_from(spec, compiled)
+        if spec.waypoints:  # a segmented grid, one free duration per waypoint segment
+            plan = waypoints.plan_flight(spec, model, T_fixed)
+            grid = plan.grid
+        else:
+            grid = UniformGrid(spec.intervals, T_fixed, spec.time_min_s, spec.time_max_s, spec.time_guess_s)
     tr = Transcription(model, grid, spec.integrator, spec.substeps, compiled, compile_rest=not grid.segmented)
     for builder in constraints.BUILDERS:
         builder(tr, spec)
     objectives.add_objectives(tr, spec)
-    if plan is not None and grid is plan.grid:
+    if plan is not None:
         tr.w0 = tr.pack(*plan.guess)
     else:
         guess.initial_guess(tr, spec)
@@ -146,3 +162,40 @@ def _fixed_from(spec: ProblemSpec, compiled: bool) -> float:
 def solve(spec: ProblemSpec | str, **kwargs) -> Solution:
     """Build (or reuse) the problem and solve it from its default initial guess."""
     return build_problem(spec, **kwargs).solve()
+
+
+# ---- refinement ---------------------------------------------------------------------------------
+def refined_problem(prob: Problem, sol: Solution, factor: int = REFINE_FACTOR) -> tuple:
+    """(the problem on a grid `factor` times finer, its warm start from `sol`). Every interval is
+    split in `factor` (segment j keeps its segment, so its waypoint its node); the states at the new
+    nodes are taken from `sol`'s re-simulation restarted at every node (states the dynamics reach
+    under the same inputs), the inputs repeated, the lengths divided."""
+    if RESIM_SUBSTEPS % factor:
+        raise ValueError(f"the refinement factor must divide {RESIM_SUBSTEPS}")
+    grid = prob.tr.grid.refined(factor)
+    spec = prob.spec.with_changes(intervals=grid.N)
+    new = _assemble(spec, prob.tr.compiled, grid, prob.options)
+    N, M = len(sol.U), RESIM_SUBSTEPS
+    path = np.asarray(sol.resim_X)[:N * (M + 1)].reshape(N, M + 1, -1)
+    X = np.vstack([path[:, 0:M:M // factor].reshape(N * factor, -1), sol.X[-1:]])
+    U = np.repeat(sol.U, factor, axis=0)
+    h = np.repeat(np.diff(sol.t) / factor, factor)
+    return new, new.tr.pack(X, U, h)
+
+
+def solve_refined(prob: Problem, rounds: int = REFINE_ROUNDS, report=None) -> Solution:
+    """Solve; while the acceptance check fails (`REFINABLE`), re-solve on a grid `REFINE_FACTOR`
+    times finer warm-started from the interpolated solution, at most `rounds` times. `report(round,
+    problem, solution)` is called after every solve (round 0 is the first). The last solution is
+    returned, solved or not."""
+    sol = prob.solve()
+    if report is not None:
+        report(0, prob, sol)
+    for r in range(1, rounds + 1):
+        if sol.success or sol.return_status not in REFINABLE:
+            break
+        prob, w0 = refined_problem(prob, sol)
+        sol = prob.solve(w0)
+        if report is not None:
+            report(r, prob, sol)
+    return sol

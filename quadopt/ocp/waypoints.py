@@ -235,10 +235,6 @@ class WaypointPlan:
     def segment_nodes(self) -> np.ndarray:
         return self.grid.segment_nodes
 
-    @property
-    def pass_nodes(self) -> np.ndarray:
-        return self.grid.segment_ends[:len(self.point_mass.pass_nodes)]
-
 
 def plan_flight(spec: ProblemSpec, model, T_fixed: float | None = None) -> WaypointPlan:
     """The point-mass solve, the node allocation (a segmented grid) and the guess of a waypoint spec.
