@@ -117,7 +117,10 @@ def total_rotation(tr, spec) -> None:
     """Integral of a body rate over the flight (trapezoid on the nodes) equals a given angle."""
     for rate, total in spec.rotation_rad:
         r = tr.state(rate)
-        integral = ca.sum2(tr.h_row * (r[0, :tr.N] + r[0, 1:])) / 2
+        if tr.grid.segmented:
+            integral = ca.sum2(tr.h_row * (r[0, :tr.N] + r[0, 1:])) / 2
+        else:  # one h: written as before the grids, so IPOPT takes the same steps (same optimum)
+            integral = tr.h_row[0, 0] * (ca.sum2(r) - 0.5 * (r[0] + r[-1]))
         tr.add_constraint(f"rotation_{rate}", integral, total, total)
 
 
