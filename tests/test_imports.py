@@ -4,12 +4,7 @@ function-local imports alike), resolved to the package's own modules, searched f
 import ast
 from pathlib import Path
 
-import pytest
-
 ROOT = Path(__file__).resolve().parents[1] / "quadopt"
-# a circle another branch is removing (vehicle <-> propulsion, issue 9); listed so that every other
-# circle fails now, and this entry is deleted when that fix lands
-KNOWN = {frozenset({"quadopt.propulsion", "quadopt.vehicle"})}
 
 
 def _modules() -> dict:
@@ -98,7 +93,7 @@ def test_the_graph_sees_relative_and_function_local_imports():
 
 
 def test_no_import_circles_in_the_package():
-    found = [c for c in cycles(import_graph()) if frozenset(c) not in KNOWN]
+    found = cycles(import_graph())
     assert not found, f"import circles: {found}"
 
 
@@ -107,8 +102,3 @@ def test_nothing_imports_the_ocp_entry_point_inside_ocp():
     users = sorted(m for m, deps in g.items() if "quadopt.ocp.solve" in deps and m.startswith("quadopt.ocp."))
     assert users == [], users
 
-
-@pytest.mark.parametrize("pair", sorted(KNOWN, key=sorted))
-def test_known_circles_are_still_there(pair):
-    """When the vehicle <-> propulsion circle is gone, delete it from KNOWN (this fails then)."""
-    assert any(frozenset(c) == pair for c in cycles(import_graph()))

@@ -101,13 +101,15 @@ class Layout:
 
 
 def quaternion_step(F: ca.Function, model) -> ca.Function:
-    """F followed by renormalising q (quaternion models); identity otherwise."""
-    if model.attitude != "quaternion":
+    """F followed by renormalising the attitude when it lives on the unit sphere (the quaternion,
+    `AttitudeKind.unit_norm`); F itself otherwise."""
+    kind, lay = model.attitude_kind, model.layout
+    if not kind.unit_norm:
         return F
     x, u, h = (ca.SX.sym(n, F.sparsity_in(i).shape) for i, n in enumerate(("x", "u", "h")))
     xn = F(x, u, h)
-    q = xn[6:10]
-    xn = ca.vertcat(xn[:6], q / ca.norm_2(q), xn[10:])
+    a = lay.attitude
+    xn = ca.vertcat(xn[:a.start], kind.normalised(xn[a]), xn[a.stop:])
     return ca.Function(F.name() + "_qn", [x, u, h], [xn], ["x", "u", "h"], ["x_next"])
 
 
