@@ -1,7 +1,8 @@
 """`--solver fatrop`: the stage-wise re-ordering of the same NLP reaches IPOPT's optimum, meets the
 analytic climb time, re-simulates, keeps the flip's rotation integral (accumulator states), refuses
-problems that do not fit the stage structure, and solves waypoint flights (segment time scale and
-elapsed time as states) to the IPOPT optimum."""
+problems that do not fit the stage structure, and solves waypoint flights (the segmented grid's
+stage-wise form: segment duration as a control, its copy and the elapsed time as states) to the
+IPOPT optimum."""
 
 import json
 import math
@@ -101,7 +102,7 @@ def test_cli_solver_fatrop(tmp_path, capsys):
     assert summary["status"] == "solved" and summary["max_resimulation_error_m"] < 0.01
 
 
-# ---- waypoint flights: segment time scale and elapsed time as states (quadopt.ocp.fatrop_waypoints) --
+# ---- waypoint flights: the segmented grid stage-wise (segment duration a control, a clock of two states) --
 @pytest.fixture(scope="module")
 def gates():
     """The 4-gate problem of test_ocp_waypoints, both solvers, in the VM (no compile)."""
