@@ -16,7 +16,7 @@ import numpy as np
 
 from . import datafiles
 from .errors import VehicleError
-from .propulsion import mixer_matrix, rpm_max, thrust_coeff_N_per_rpm2
+from .propulsion import mixer_matrix, rpm_max, rpm_pwm_slope, thrust_coeff_N_per_rpm2
 
 SCHEMA_VERSION = 1
 SPINS = ("ccw", "cw")  # seen from above; ccw rotors push the body's yaw along +z (down)
@@ -43,9 +43,14 @@ _QUANTITIES = {
         "pwm_max_us": ("scalar", *_POSITIVE),
         "rpm_at_pwm_min": ("scalar", *_NONNEG),
         "electrical_efficiency": ("scalar", *_FRACTION),
+        "thrust_coeff_N_per_rpm2": ("scalar", *_POSITIVE),
+        "rpm_pwm_curvature_rpm_per_us2": ("scalar", lambda v: True, "a number"),
     },
 }
-_OPTIONAL = {("motor", "electrical_efficiency")}
+# Optional: energy objectives; a measured thrust coefficient (else eq. 2.38) and a curved rpm-pwm map
+# (else linear), both written by `quadopt calibrate`.
+_OPTIONAL = {("motor", "electrical_efficiency"), ("motor", "thrust_coeff_N_per_rpm2"),
+             ("motor", "rpm_pwm_curvature_rpm_per_us2")}
 _TOP_KEYS = {"schema_version", "name", "description", "rotors", *_QUANTITIES}
 _ROTOR_KEYS = {"position_m", "spin", "source"}
 
@@ -84,6 +89,8 @@ class Vehicle:
     electrical_efficiency: float
     rotors: tuple[Rotor, ...]
     provenance: dict = field(default_factory=dict, compare=False)  # "section.key" -> source text
+    thrust_coeff_N_per_rpm2: float | None = None  # measured static T/rpm^2 (N/rpm^2); None: eq. 2.38
+    rpm_pwm_curvature_rpm_per_us2: float = 0.0  # quadratic term of the rpm-pwm map (rpm/us^2)
 
     @property
     def n_rotors(self) -> int:
@@ -207,6 +214,8 @@ def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
         pwm_max_us=values["pwm_max_us"], rpm_at_pwm_min=values["rpm_at_pwm_min"],
         electrical_efficiency=values.get("electrical_efficiency", 1.0),
         rotors=tuple(rotors), provenance=provenance,
+        thrust_coeff_N_per_rpm2=values.get("thrust_coeff_N_per_rpm2"),
+        rpm_pwm_curvature_rpm_per_us2=values.get("rpm_pwm_curvature_rpm_per_us2", 0.0),
     )
     _check_pwm_map(vehicle, fail)
     _check_controllable(vehicle, fail)
@@ -247,6 +256,11 @@ def _check_pwm_map(vehicle: Vehicle, fail) -> None:
         raise fail("motor.rpm_at_pwm_min",
                    f"less than {top:.6g} rpm, the rpm at motor.thrust_max_N = {vehicle.thrust_max_N:g} N "
                    f"through eq. 2.38 (the rpm at motor.pwm_max_us), got {vehicle.rpm_at_pwm_min:g}")
+    slope, span = rpm_pwm_slope(vehicle), vehicle.pwm_max_us - vehicle.pwm_min_us
+    k2 = vehicle.rpm_pwm_curvature_rpm_per_us2
+    if min(slope, slope + 2 * k2 * span) <= 0:  # the derivative is affine in pwm: check both ends
+        raise fail("motor.rpm_pwm_curvature_rpm_per_us2",
+                   f"a curvature that keeps the rpm-pwm map rising on [pwm_min_us, pwm_max_us], got {k2:g}")
     idle_thrust = thrust_coeff_N_per_rpm2(vehicle) * vehicle.rpm_at_pwm_min**2
     if vehicle.thrust_min_N < idle_thrust * (1 - 1e-6):  # 1e-6: the 6 digits printed below pass
         raise fail("motor.thrust_min_N",

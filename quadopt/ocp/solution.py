@@ -7,7 +7,8 @@ Files written by `Solution.save(out_dir)` (each atomically: a temporary file in 
   resim_t, resim_X (the fine re-simulation restarted at every node, `quadopt.ocp.acceptance`),
   interval_error_m (N,), open_loop_t, open_loop_X (the open-loop replay from x_0), state_names,
   input_names, and the IPOPT history;
-- `states.csv` (t and every state per node), `inputs.csv` (interval start time and every input);
+- `states.csv` (t and every state per node), `inputs.csv` (interval start time and every input), with
+  the unit in each column name (`t_s`, `x_m`, `u_m_s`, `phi_rad`, `thrust1_N`: `quadopt.csvnames`);
 - `summary.json`: the keys of `Solution.summary()`.
 """
 
@@ -21,6 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..csvnames import header
 from ..fileio import atomic_write
 
 
@@ -124,8 +126,8 @@ class Solution:
                  open_loop_X=self._array(self.open_loop_X, (0, len(self.state_names))),
                  **{f"history_{k}": np.asarray(v, float) for k, v in self.history.items()})
         atomic_write(out / "solution.npz", buf.getvalue())
-        atomic_write(out / "states.csv", _csv(["t"] + list(self.state_names), np.column_stack([self.t, self.X])))
-        atomic_write(out / "inputs.csv", _csv(["t"] + list(self.input_names), np.column_stack([self.t[:-1], self.U])))
+        atomic_write(out / "states.csv", _csv(header(["t", *self.state_names]), np.column_stack([self.t, self.X])))
+        atomic_write(out / "inputs.csv", _csv(header(["t", *self.input_names]), np.column_stack([self.t[:-1], self.U])))
         details = self.details()
         atomic_write(out / "summary.json", (json.dumps(details, indent=2) + "\n").encode())
         return out
