@@ -53,6 +53,7 @@ import time
 import casadi as ca
 import numpy as np
 
+from ..naming import c_identifier
 from .backend import RawResult
 
 IPOPT_OPTIONS = {
@@ -135,7 +136,7 @@ class IpoptBackend:
         if progress:
             self.progress = _Progress(tr.layout.n_w, len(self.lbg), self.lbg, self.ubg)
             opts["iteration_callback"] = self.progress
-        self.solver = ca.nlpsol(f"ocp_{label}".replace("-", "_"), "ipopt", parts["nlp"], opts)
+        self.solver = ca.nlpsol(c_identifier(f"ocp_{label}"), "ipopt", parts["nlp"], opts)
 
     def run(self, w0) -> RawResult:
         """One IPOPT solve from the transcription vector w0."""

@@ -116,7 +116,7 @@ def transcribe(spec: ProblemSpec, compiled: bool = True, grid=None):
     replaces that choice (and with it the plan: the guess is then the straight-line one)."""
     veh = load_vehicle(spec.vehicle)
     constraints.check_rest_to_rest(veh, spec)  # before anything is compiled
-    model = build_model(veh, spec.model, spec.inputs)
+    model = build_model(veh, spec.attitude, spec.inputs)
     plan = None
     if grid is None:
         T_fixed = None
