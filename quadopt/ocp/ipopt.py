@@ -38,7 +38,7 @@ velocities and rates 35-48 iterations; `mu_oracle quality-function` 34 iteration
 SPRAL tuned (no scaling, nemin, one OpenMP thread, orderings) 3-9x slower than MUMPS; OpenBLAS /
 OpenMP thread counts no change; a threaded map of the per-interval derivatives slower. casadi's own
 sparse LDL factorizes the same KKT matrix in 0.43 ms, but IPOPT can only use MUMPS, SPRAL or HSL,
-and the wheel has no HSL (DESIGN §5).
+and the wheel has no HSL (measured here; README, Benchmarks).
 
 Waypoint flights (`WAYPOINT_OVERRIDES`, the adaptive barrier). Measured on the circuit (iterations,
 IPOPT s): adaptive N=300 68, 2.5 s; N=600 117, 8.8 s; N=1200 170, 32 s, all solved. monotone:

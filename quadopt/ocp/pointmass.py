@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-# IPOPT for a small smooth NLP: exact Hessian (SX), MUMPS; adaptive barrier (DESIGN §5: it beats
+# IPOPT for a small smooth NLP: exact Hessian (SX), MUMPS; adaptive barrier (measured: it beats
 # the monotone default on waypoint problems); quiet.
 IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.mu_strategy": "adaptive",
                  "ipopt.tol": 1e-8, "ipopt.max_iter": 1000, "ipopt.sb": "yes"}

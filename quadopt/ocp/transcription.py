@@ -11,7 +11,7 @@ the dynamics tolerance without any extra constraint (a norm *equality* next to t
 redundant and breaks LICQ, a drifting norm lets the solver scale the thrust direction).
 
 Why the derivatives are built by hand. CasADi's generic route (an MX graph through `F.map(N)`, AD
-by nlpsol) spends most of an IPOPT solve evaluating the MX-derived Hessian and Jacobian (DESIGN §5:
+by nlpsol) spends most of an IPOPT solve evaluating the MX-derived Hessian and Jacobian (measured on the hop:
 1.8 s of 2.2 s). Here one interval gets three small SX Functions,
 
     step(x, u, h)          -> x_next
@@ -55,7 +55,7 @@ from ..naming import c_identifier
 
 COMPILE_MIN_INSTRUCTIONS = 2000  # SX functions smaller than this run in the VM (compiling costs more)
 # ... and larger than this too: gcc time grows faster than linearly with source size (a whole-NLP
-# gradient at N = 1200 took minutes, DESIGN §5); the VM evaluates these sparse, cheap terms fast enough.
+# gradient at N = 1200 took minutes, measured); the VM evaluates these sparse, cheap terms fast enough.
 COMPILE_MAX_INSTRUCTIONS = 50_000
 
 

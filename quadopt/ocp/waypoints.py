@@ -2,8 +2,8 @@
 segment times, warm-started from a point-mass solve.
 
 Formulation, and why not CPC. Foehn et al.'s complementary progress constraints (CPC) give every
-node a progress variable per waypoint plus complementarity constraints; DESIGN §5 measured a plain
-CasADi version needing 69 s at N = 200, minutes at N = 400, poor local optima, and gates missed
+node a progress variable per waypoint plus complementarity constraints; a plain
+CasADi version, measured on this machine (README, `quadopt bench circuit`), needed 69 s at N = 200, minutes at N = 400, poor local optima, and gates missed
 through the relaxation. Here instead:
 
 * the flight is cut into one *segment* per waypoint; segment j owns N_j shooting intervals and
