@@ -2,9 +2,9 @@
 segment times, warm-started from a point-mass solve.
 
 Formulation, and why not CPC. Foehn et al.'s complementary progress constraints (CPC) give every
-node a progress variable per waypoint plus complementarity constraints; a plain
-CasADi version, measured on this machine (README, `quadopt bench circuit`), needed 69 s at N = 200, minutes at N = 400, poor local optima, and gates missed
-through the relaxation. Here instead:
+node a progress variable per waypoint plus complementarity constraints; a plain CasADi version,
+measured on this machine (`quadopt bench circuit` lists the figures), needed 69 s at N = 200,
+minutes at N = 400, with poor local optima and gates missed through the relaxation. Here instead:
 
 * the flight is cut into one *segment* per waypoint; segment j owns N_j shooting intervals and
   waypoint j is the last node k_j of it, with the smooth inequality ||p(k_j) - w_j|| <= tol_j
