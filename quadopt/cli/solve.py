@@ -15,9 +15,11 @@ _STATUS_HELP = {
     "Search_Direction_Becomes_Too_Small": "IPOPT stopped making progress",
     "Invalid_Number_Detected": "a function returned NaN or Inf",
     "User_Requested_Stop": "the solve was interrupted",
-    "Waypoint_Missed_On_Resimulation": "IPOPT solved, but the re-simulated path misses a waypoint "
-                                       "(passes in summary.json); the grid is probably too coarse for the "
-                                       "re-simulation to follow the NLP: raise --intervals",
+    "Waypoint_Missed_On_Resimulation": "the solver solved, but the path re-simulated from every node misses "
+                                       "a waypoint (passes in summary.json): raise --intervals",
+    "Resimulation_Error_Above_Tolerance": "the solver solved, but re-simulated from its node some interval "
+                                          "ends farther from the next node than the tolerance: the grid does "
+                                          "not resolve the flight; raise --intervals or the substeps",
 }
 
 
@@ -41,6 +43,11 @@ def register(sub) -> None:
     p.add_argument("--show", action="store_true", help="open the plots in a window")
     p.add_argument("--animate", action="store_true", help="write animation.gif: the vehicle's attitude along the path")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
+    p.add_argument("--refine", action="store_true",
+                   help="when the re-simulation check fails, re-solve on a grid twice as fine (warm-started "
+                        "from the interpolated solution) until it passes or --refine-rounds is reached")
+    p.add_argument("--refine-rounds", type=int, default=3, metavar="R",
+                   help="the most refinement rounds with --refine (default 3)")
     p.set_defaults(handler=_solve)
 
     p = sub.add_parser("list", help="list the optimal-control problems")
@@ -83,13 +90,22 @@ SOLVE_FILES = ("solution.npz", "states.csv", "inputs.csv", "summary.json", "*.pn
 INTERRUPTED_DIR = "interrupted"
 
 
+def _report_round(r, prob, sol) -> None:
+    print(f"refine round {r}: N = {prob.tr.N}, {sol.status} ({sol.return_status}), max interval error "
+          f"{sol.max_resimulation_error_m:.2e} m, objective {sol.objective:.6g}, {sol.iterations} iterations",
+          file=sys.stderr, flush=True)
+
+
 def _solve(args) -> int:
+    from ..errors import ProblemError
     from ..fileio import check_result_dir, result_set
     from ..interrupt import SolveInterrupted
-    from ..ocp.solution import RESIM_WARN_M
-    from ..ocp.solve import build_problem
+    from ..ocp.acceptance import RESIM_TOL_M
+    from ..ocp.solve import build_problem, solve_refined
     from ..ocp.spec import load_problem
 
+    if args.refine_rounds < 0:
+        raise ProblemError(f"--refine-rounds: expected an integer >= 0, got {args.refine_rounds}")
     spec = load_problem(args.problem)
     source = str(Path(spec.path).resolve())
     progress = not args.json
@@ -102,7 +118,7 @@ def _solve(args) -> int:
         print(f"solving {prob.spec.name}: N = {prob.spec.intervals}, {prob.spec.model} model, "
               f"{prob.tr.layout.n_w} variables", file=sys.stderr, flush=True)
     try:
-        sol = prob.solve()
+        sol = solve_refined(prob, args.refine_rounds, _report_round) if args.refine else prob.solve()
     except SolveInterrupted as e:
         if e.solution is not None:
             _save_interrupted(e.solution, out, source)
@@ -125,14 +141,13 @@ def _solve(args) -> int:
         print(f"{sol.problem}: {sol.status} ({sol.return_status}) after {sol.iterations} iterations "
               f"in {sol.solve_time_s:.3f} s")
         print(f"  final time {sol.final_time_s:.4f} s, energy {sol.energy_J:.2f} J, objective {sol.objective:.6g}")
-        print(f"  re-simulation: max position error {sol.max_resimulation_error_m:.2e} m")
-        if sol.success and sol.max_resimulation_error_m > RESIM_WARN_M:
-            print(f"warning: the re-simulated flight departs from the NLP path by more than "
-                  f"{RESIM_WARN_M} m: refine the grid (--intervals) or the substeps", file=sys.stderr)
-        if getattr(sol, "passes", None):  # waypoint flights (quadopt.ocp.waypoints)
+        print(f"  re-simulation from every node: max error {sol.max_resimulation_error_m:.2e} m per interval "
+              f"(tolerance {RESIM_TOL_M} m); open-loop drift from x0 {sol.open_loop_drift_m:.2e} m "
+              f"(information, not a verdict)")
+        if sol.passes:  # waypoint flights (quadopt.ocp.waypoints)
             n_ok = sum(p["passed"] for p in sol.passes)
             laps = ", ".join(f"{v:.4f}" for v in sol.lap_times_s[-1:])
-            print(f"  waypoints passed in order on the re-simulated path: {n_ok} of {len(sol.passes)}"
+            print(f"  waypoints passed in order on the node-restarted path: {n_ok} of {len(sol.passes)}"
                   + (f"; last lap {laps} s" if laps else ""))
         print(f"  wrote {out}/solution.npz, states.csv, inputs.csv, summary.json"
               + (f", {len(pngs)} plots" if pngs else ""))
