@@ -1,6 +1,16 @@
-"""Shared pytest fixtures."""
+"""Shared pytest fixtures, and the hypothesis profile of mutation runs."""
+
+import os
 
 import pytest
+from hypothesis import settings
+
+# tools/mutation.sh sets QUADOPT_HYPOTHESIS_PROFILE=mutation: derandomised examples (every mutant
+# meets the same ones), no example database, no deadline (the CPU is shared), fewer examples where a
+# test does not set its own number.
+settings.register_profile("mutation", max_examples=20, derandomize=True, database=None, deadline=None)
+if os.environ.get("QUADOPT_HYPOTHESIS_PROFILE"):
+    settings.load_profile(os.environ["QUADOPT_HYPOTHESIS_PROFILE"])
 
 
 @pytest.fixture(scope="session", autouse=True)

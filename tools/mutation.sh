@@ -1,0 +1,53 @@
+#!/usr/bin/env bash
+# Mutation testing of one quadopt module against its own test file(s), opt-in (never in pytest).
+#
+#   tools/mutation.sh MODULE [TEST_FILE ...]     e.g. tools/mutation.sh rotations
+#
+# MODULE is a file quadopt/MODULE.py; the tests default to tests/test_MODULE.py. The package, the
+# data folders, pyproject.toml and only those tests are copied to a scratch folder
+# ($QUADOPT_MUTATION_DIR/MODULE, default /tmp/quadopt-mutation/MODULE), where mutmut (pip install
+# -e '.[mutation]') runs under `nice -n 19` with $QUADOPT_MUTATION_JOBS workers (default 1) and the
+# hypothesis profile "mutation" (fewer, derandomised examples). The score printed at the end does
+# not count the equivalent mutants listed in tests/mutation/equivalent.txt.
+set -euo pipefail
+here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
+python="${PYTHON:-$here/.venv/bin/python}"
+[ -x "$python" ] || python="$(command -v python3)"
+if [ $# -lt 1 ]; then
+    echo "usage: tools/mutation.sh MODULE [TEST_FILE ...]  (MODULE: a file quadopt/MODULE.py)" >&2
+    exit 2
+fi
+module="$1"; shift
+if [ ! -f "$here/quadopt/$module.py" ]; then
+    echo "error: quadopt/$module.py: no such module; valid: $(cd "$here/quadopt" && ls *.py | sed 's/\.py$//' | tr '\n' ' ')" >&2
+    exit 2
+fi
+tests=("$@")
+[ ${#tests[@]} -gt 0 ] || tests=("tests/test_$module.py")
+for t in "${tests[@]}"; do
+    [ -f "$here/$t" ] || { echo "error: $t: no such test file" >&2; exit 2; }
+done
+"$python" -c "import mutmut" 2>/dev/null || {
+    echo "error: mutmut is not installed: pip install -e '.[mutation]'" >&2; exit 2; }
+
+scratch="${QUADOPT_MUTATION_DIR:-/tmp/quadopt-mutation}/$module"
+rm -rf "$scratch"
+mkdir -p "$scratch/tests"
+cp -r "$here/quadopt" "$here/models" "$here/problems" "$here/pyproject.toml" "$scratch/"
+find "$scratch/quadopt" -name __pycache__ -prune -exec rm -rf {} +
+cp "$here/tests/conftest.py" "$scratch/tests/"
+# Mutate only MODULE (mutmut would otherwise generate mutants of the whole package, minutes of work).
+"$python" - "$scratch/pyproject.toml" "$module" <<'PY'
+import sys, tomllib
+path, module = sys.argv[1:]
+text = open(path).read()
+assert "[tool.mutmut]\n" in text and "only_mutate" not in tomllib.loads(text)["tool"]["mutmut"]
+open(path, "w").write(text.replace("[tool.mutmut]\n", f'[tool.mutmut]\nonly_mutate = ["quadopt/{module}.py"]\n', 1))
+PY
+for t in "${tests[@]}"; do cp "$here/$t" "$scratch/tests/"; done
+
+cd "$scratch"
+export QUADOPT_HYPOTHESIS_PROFILE=mutation
+nice -n 19 "$python" -m mutmut run --max-children "${QUADOPT_MUTATION_JOBS:-1}" "quadopt.$module.*" \
+    > "$scratch/mutmut-run.log" 2>&1 || { tail -30 "$scratch/mutmut-run.log" >&2; exit 1; }
+"$python" "$here/tools/mutation_score.py" "$scratch/mutants" "$module" "$here/tests/mutation/equivalent.txt"
