@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from quadopt.integrators import TABLEAUS, ButcherTableau, discretise, get_tableau
+from quadopt import integrators
+from quadopt.integrators import TABLEAUS, ButcherTableau, discretise, get_tableau, order_conditions
 
 # ---------------------------------------------------------------------------------------------
 # a smooth nonlinear test ODE with a known solution (u scales the rotation speed):
@@ -184,3 +185,106 @@ def test_rk4_agrees_with_dop853_on_van_der_pol():
     # and the comparison can fail: a coarse RK4 run is far off
     x_coarse = integrate(F, x0, mu, T / 20, 20)
     assert np.max(np.abs(x_coarse - ref) / np.abs(ref)) > 1e-7
+
+
+# ---------------------------------------------------------------------------------------------
+# the rooted-tree generator behind the order conditions
+# ---------------------------------------------------------------------------------------------
+@pytest.fixture
+def fresh_trees():
+    """The tree generator caches its results (the registry builds them at import): clear the
+    cache so the test exercises the generator, not a stored answer."""
+    integrators._trees.cache_clear()
+    yield
+    integrators._trees.cache_clear()
+
+
+def test_order_condition_counts_are_partial_sums_of_rooted_tree_counts(fresh_trees):
+    # rooted trees with n nodes: 1, 1, 2, 4, 9, 20 (OEIS A000081); conditions up to order p: partial sums
+    assert [len(order_conditions(p)) for p in range(1, 7)] == [1, 2, 4, 8, 17, 37]
+    conds = order_conditions(5)
+    assert [p for p, _, _ in conds] == sorted(p for p, _, _ in conds)
+    trees = [t for _, _, t in conds]
+    assert len(set(trees)) == len(trees)                      # no tree twice
+
+
+def test_order_conditions_up_to_3_read_as_the_textbook_ones(fresh_trees):
+    # Butcher's conditions: b.1 = 1; b.c = 1/2; b.c^2 = 1/3, b.(A c) = 1/6
+    texts = sorted(text for _, text, _ in order_conditions(3))
+    assert texts == sorted(["sum b = 1/1", "sum b*c = 1/2", "sum b*c^2 = 1/3", "sum b*(A c) = 1/6"])
+    order4 = {text for p, text, _ in order_conditions(4) if p == 4}
+    assert order4 == {"sum b*c^3 = 1/4", "sum b*c*(A c) = 1/8", "sum b*(A c^2) = 1/12",
+                      "sum b*(A (A c)) = 1/24"}
+
+
+def test_tree_densities_of_the_bushy_and_the_tall_trees(fresh_trees):
+    # gamma(bushy tree with n nodes) = n; gamma(chain of n nodes) = n!
+    gammas = {p: sorted(int(text.rsplit("/", 1)[1]) for q, text, _ in order_conditions(5) if q == p)
+              for p in range(1, 6)}
+    assert gammas == {1: [1], 2: [2], 3: [3, 6], 4: [4, 8, 12, 24], 5: [5, 10, 15, 20, 20, 30, 40, 60, 120]}
+
+
+DOPRI5 = dict(  # Dormand & Prince (1980), the 5th-order weights
+    a=[[0] * 7, ["1/5", 0, 0, 0, 0, 0, 0], ["3/40", "9/40", 0, 0, 0, 0, 0],
+       ["44/45", "-56/15", "32/9", 0, 0, 0, 0],
+       ["19372/6561", "-25360/2187", "64448/6561", "-212/729", 0, 0, 0],
+       ["9017/3168", "-355/33", "46732/5247", "49/176", "-5103/18656", 0, 0],
+       ["35/384", 0, "500/1113", "125/192", "-2187/6784", "11/84", 0]],
+    b=["35/384", 0, "500/1113", "125/192", "-2187/6784", "11/84", 0],
+    c=[0, "1/5", "3/10", "4/5", "8/9", 1, 1])
+
+
+def test_a_fifth_order_method_passes_order_5_and_fails_order_6(fresh_trees):
+    tab = ButcherTableau("dopri5", order=5, **DOPRI5)
+    assert tab.stages == 7
+    with pytest.raises(ValueError, match="order 6 condition"):
+        ButcherTableau("dopri5", order=6, **DOPRI5)
+    with pytest.raises(ValueError, match="order 5 condition"):
+        ButcherTableau("rk4 as 5", RK4.a, RK4.b, RK4.c, 5)
+
+
+# ---------------------------------------------------------------------------------------------
+# validation
+# ---------------------------------------------------------------------------------------------
+def test_tableau_shape_and_order_errors():
+    with pytest.raises(ValueError, match=r"Butcher tableau 'empty': no stages"):
+        ButcherTableau("empty", [], [], [], 1)
+    with pytest.raises(ValueError, match=r"'short c': a must be 2x2 and c of length 2 \(len\(b\) = 2\)"):
+        ButcherTableau("short c", [[0, 0], [1, 0]], ["1/2", "1/2"], [0], 2)
+    with pytest.raises(ValueError, match=r"a must be 2x2"):
+        ButcherTableau("ragged", [[0, 0], [1]], ["1/2", "1/2"], [0, 1], 2)
+    for bad in (0, -1, 2.0, "2"):
+        with pytest.raises(ValueError, match=rf"order must be an integer >= 1, got {bad!r}"):
+            ButcherTableau("heun", [[0, 0], [1, 0]], ["1/2", "1/2"], [0, 1], bad)
+
+
+def test_tableau_entries_are_parsed_as_exact_fractions():
+    tab = ButcherTableau("ralston", [[0, 0], ["2/3", 0]], ["1/4", "3/4"], [0, "2/3"], 2)
+    assert tab.a == ((0.0, 0.0), (2 / 3, 0.0)) and tab.b == (0.25, 0.75) and tab.c == (0.0, 2 / 3)
+    assert all(isinstance(x, float) for x in tab.b + tab.c + tab.a[1])
+    assert get_tableau(tab) is tab
+
+
+def test_unknown_or_unhashable_method_names_list_the_valid_ones():
+    for bad in (None, ["rk4"], 4):
+        with pytest.raises(ValueError, match=r"unknown integration method .*; valid: euler, heun, midpoint"):
+            get_tableau(bad)
+
+
+def test_discretise_rejects_what_is_not_a_dynamics_function():
+    with pytest.raises(TypeError, match="f must be a casadi.Function, got function"):
+        discretise(lambda x, u: x, "rk4")
+    x = ca.SX.sym("x", 2)
+    one = ca.Function("one", [x], [x])
+    with pytest.raises(ValueError, match=r"f must have inputs \(x, u\) or \(x, u, p\), it has 1: \['i0'\]"):
+        discretise(one, "rk4")
+    y = [ca.SX.sym(f"y{i}") for i in range(4)]
+    four = ca.Function("four", y, [y[0]])
+    with pytest.raises(ValueError, match="it has 4"):
+        discretise(four, "rk4")
+
+
+def test_discretised_function_is_named_after_f_and_the_method():
+    F = discretise(F_TEST, "ralston3")
+    assert F.name() == "test_ode_ralston3"
+    assert F.size_in(1) == (1, 1) and F.size_in(2) == (1, 1)
