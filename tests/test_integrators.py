@@ -215,6 +215,11 @@ def test_order_conditions_up_to_3_read_as_the_textbook_ones(fresh_trees):
     order4 = {text for p, text, _ in order_conditions(4) if p == 4}
     assert order4 == {"sum b*c^3 = 1/4", "sum b*c*(A c) = 1/8", "sum b*(A c^2) = 1/12",
                       "sum b*(A (A c)) = 1/24"}
+    # order 5 (Hairer, Norsett & Wanner, Table II.2.2), with a product inside A written in brackets
+    order5 = {text for p, text, _ in order_conditions(5) if p == 5}
+    assert order5 == {"sum b*c^4 = 1/5", "sum b*c^2*(A c) = 1/10", "sum b*c*(A c^2) = 1/15",
+                      "sum b*c*(A (A c)) = 1/30", "sum b*(A c)^2 = 1/20", "sum b*(A c^3) = 1/20",
+                      "sum b*(A (c*(A c))) = 1/40", "sum b*(A (A c^2)) = 1/60", "sum b*(A (A (A c))) = 1/120"}
 
 
 def test_tree_densities_of_the_bushy_and_the_tall_trees(fresh_trees):
@@ -288,3 +293,21 @@ def test_discretised_function_is_named_after_f_and_the_method():
     F = discretise(F_TEST, "ralston3")
     assert F.name() == "test_ode_ralston3"
     assert F.size_in(1) == (1, 1) and F.size_in(2) == (1, 1)
+
+
+def test_defaults_are_one_rk4_step():
+    x0, h = X0, 0.2
+    got = np.array(discretise(F_TEST)(x0, OMEGA, h)).ravel()
+    k1 = np.array(F_TEST(x0, OMEGA)).ravel()
+    k2 = np.array(F_TEST(x0 + h / 2 * k1, OMEGA)).ravel()
+    k3 = np.array(F_TEST(x0 + h / 2 * k2, OMEGA)).ravel()
+    k4 = np.array(F_TEST(x0 + h * k3, OMEGA)).ravel()
+    np.testing.assert_allclose(got, x0 + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), rtol=1e-15, atol=1e-16)
+
+
+def test_vector_inputs_keep_their_shape():
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 2)
+    f = ca.Function("lin2", [x, u], [ca.vertcat(u[0] * x[0], u[1] * x[1])])
+    F = discretise(f, "euler")
+    assert F.size_in(1) == (2, 1)
+    np.testing.assert_allclose(np.array(F([1.0, 2.0], [-1.0, 3.0], 0.1)).ravel(), [0.9, 2.6], rtol=1e-15)

@@ -359,3 +359,144 @@ def test_tuple_of_symbols_is_accepted():
     R = rot.euler123_to_dcm((ph, th, ps))
     F = ca.Function("F", [ph, th, ps], [R])
     np.testing.assert_array_equal(np.array(F(0.1, 0.2, 0.3)), rot.euler123_to_dcm((0.1, 0.2, 0.3)))
+
+
+# ---------------------------------------------------------------------------------------------
+# Shepperd's branches: every one of them, numeric and symbolic
+# ---------------------------------------------------------------------------------------------
+def _same_rotation(q1, q2):
+    return min(np.linalg.norm(q1 - q2), np.linalg.norm(q1 + q2))
+
+
+_R_SYM = ca.SX.sym("R", 3, 3)
+_DCM_TO_QUAT_SX = ca.Function("dcm_to_quat", [_R_SYM], [rot.dcm_to_quat(_R_SYM)])
+
+
+def test_the_quaternion_of_the_issue_round_trips():
+    # (0.5, 0.5, 0, sqrt 0.5): |qz| is the largest component, so R22 is the largest diagonal entry
+    q = np.array([0.5, 0.5, 0.0, np.sqrt(0.5)])
+    q /= np.linalg.norm(q)
+    R = rot.quat_to_dcm(q)
+    assert _same_rotation(rot.dcm_to_quat(R), q) < 1e-12
+    assert _same_rotation(np.array(_DCM_TO_QUAT_SX(R)).ravel(), q) < 1e-12
+
+
+def _largest_at(k, q):
+    """q with its largest-magnitude component swapped into place k (then Shepperd picks branch k)."""
+    q = np.array(q)
+    j = int(np.argmax(np.abs(q)))
+    q[[j, k]] = q[[k, j]]
+    return k, q
+
+
+dominant = st.tuples(st.integers(0, 3), quats).map(lambda a: _largest_at(*a))
+
+
+@given(dominant)
+def test_dcm_to_quat_is_exact_on_every_branch(kq):
+    k, q = kq
+    q = q / np.linalg.norm(q)
+    assert abs(q[k]) == np.abs(q).max()
+    R = rot.quat_to_dcm(q)
+    for got in (rot.dcm_to_quat(R), np.array(_DCM_TO_QUAT_SX(R)).ravel()):
+        assert got[0] >= 0 and np.linalg.norm(got) == pytest.approx(1.0, abs=1e-14)
+        assert _same_rotation(got, q) < 1e-12
+
+
+@pytest.mark.parametrize("k", range(4))
+def test_dcm_to_quat_each_branch_at_a_quarter_turn(k):
+    # rotations by 90 deg about x, y, z (and identity): qw = cos 45 deg ties with one vector part;
+    # plus half turns about the diagonal axes where a vector part dominates
+    axis = np.eye(3)[k - 1] if k else np.zeros(3)
+    q = np.concatenate([[np.cos(PI / 4) if k else 1.0], np.sin(PI / 4) * axis])
+    R = rot.quat_to_dcm(q)
+    assert _same_rotation(rot.dcm_to_quat(R), q) < 1e-14
+    n = np.array([1.0, 2.0, 3.0])
+    n = np.roll(n, k)                                 # the largest vector part is n's last entry, rolled
+    qh = np.concatenate([[0.2], n / np.linalg.norm(n) * np.sqrt(1 - 0.04)])
+    assert _same_rotation(rot.dcm_to_quat(rot.quat_to_dcm(qh)), qh) < 1e-14
+
+
+# ---------------------------------------------------------------------------------------------
+# the singularity margin is clamped to [0, 1]
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("seq", ["123", "121"])
+def test_singularity_margin_is_clamped_to_one_for_a_slightly_unnormalised_dcm(seq):
+    # rounding can give |cos theta| = sqrt(R00^2 + R01^2) > 1; the margin never exceeds 1
+    R = 1.01 * rot.euler123_to_dcm([0.2, 0.0, 0.4]) if seq == "123" else 1.01 * rot.euler121_to_dcm([0.2, PI / 2, 0.4])
+    assert rot.singularity_margin(R, seq) == 1.0
+    R_sym = ca.SX.sym("R", 3, 3)
+    F = ca.Function("m", [R_sym], [rot.singularity_margin(R_sym, seq)])
+    assert float(F(R)) == 1.0
+    half = rot.euler123_to_dcm([0.0, PI / 3, 0.0]) if seq == "123" else rot.euler121_to_dcm([0.0, PI / 6, 0.0])
+    assert rot.singularity_margin(half, seq) == pytest.approx(0.5, abs=1e-15)
+
+
+def test_unknown_or_unhashable_sequence_raises_value_error():
+    for bad in ("313", None, ["123"]):
+        with pytest.raises(ValueError, match=r"unknown Euler sequence .*; valid: '123', '121'"):
+            rot.singularity_margin(np.eye(3), bad)
+
+
+# ---------------------------------------------------------------------------------------------
+# input validation: shapes, row vectors, mixed symbols and floats
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("bad", [ca.DM.zeros(2, 1), ca.SX.sym("a", 4), ca.SX.sym("a", 3, 3), ca.DM.ones(3, 2),
+                                 np.zeros(4), [ca.SX.sym("a"), 0.0]])
+def test_three_vectors_of_the_wrong_size_raise(bad):
+    with pytest.raises(ValueError, match=r"Euler 123 angles must have 3 elements, got"):
+        rot.euler123_to_dcm(bad)
+
+
+def test_wrong_size_messages_name_the_argument():
+    with pytest.raises(ValueError, match=r"body rates pqr must have 3 elements, got 2"):
+        rot.euler123_rates(np.zeros(3), [1.0, 2.0])
+    with pytest.raises(ValueError, match=r"quaternion must have 4 elements, got 3"):
+        rot.quat_to_dcm([1.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match=r"quaternion b must have 4 elements, got shape \(3, 1\)"):
+        rot.quat_multiply([1.0, 0, 0, 0], ca.SX.sym("b", 3))
+    with pytest.raises(ValueError, match=r"a DCM must be 3x3, got shape \(3, 1\)"):
+        rot.dcm_to_quat(ca.SX.sym("R", 3))
+    with pytest.raises(ValueError, match=r"a DCM must be 3x3, got shape \(9,\)"):
+        rot.dcm_to_euler121(np.zeros(9))
+
+
+@pytest.mark.parametrize("kind", [ca.DM, ca.SX])
+def test_row_vectors_are_read_as_columns(kind):
+    a = np.array([0.3, -0.4, 1.2])
+    w = np.array([0.5, -1.0, 2.0])
+    if kind is ca.DM:
+        got = rot.euler123_rates(ca.DM(a).T, ca.DM(w).T)
+    else:
+        s = ca.SX.sym("a", 1, 3)
+        v = ca.SX.sym("w", 1, 3)
+        out = rot.euler123_rates(s, v)
+        assert out.shape == (3, 1)
+        got = np.array(ca.Function("f", [s, v], [out])(a[None, :], w[None, :])).ravel()
+    np.testing.assert_allclose(np.asarray(got).ravel(), rot.euler123_rates(a, w), rtol=1e-15, atol=1e-16)
+
+
+def test_mixed_symbols_and_floats():
+    th = ca.SX.sym("theta")
+    R = rot.euler123_to_dcm([0.1, th, 0.3])
+    assert isinstance(R, ca.SX) and R.shape == (3, 3)
+    np.testing.assert_allclose(np.array(ca.Function("f", [th], [R])(0.2)), rot.euler123_to_dcm([0.1, 0.2, 0.3]),
+                               atol=1e-16)
+    # a DCM given as nested lists of symbols and numbers
+    c, s = ca.SX.sym("c"), ca.SX.sym("s")
+    Rz = [[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]
+    e = rot.dcm_to_euler123(Rz)
+    assert isinstance(e, ca.SX)
+    got = np.array(ca.Function("f", [c, s], [e])(np.cos(0.7), np.sin(0.7))).ravel()
+    np.testing.assert_allclose(got, [0.0, 0.0, 0.7], atol=1e-15)
+    # a symbolic angle and numeric rates
+    q = rot.quat_rate(ca.SX.sym("q", 4), [0.1, 0.2, 0.3])
+    assert isinstance(q, ca.SX) and q.shape == (4, 1)
+
+
+def test_numeric_results_are_numpy_arrays_and_floats():
+    assert isinstance(rot.singularity_margin(np.eye(3), "123"), float)
+    assert rot.euler123_to_dcm([0.1, 0.2, 0.3]).shape == (3, 3)
+    assert rot.dcm_to_quat(np.eye(3)).shape == (4,)
+    assert rot.euler123_rates([0.1, 0.2, 0.3], [1, 2, 3]).shape == (3,)
+    np.testing.assert_array_equal(rot.rot_x(0.0), np.eye(3))

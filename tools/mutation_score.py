@@ -2,9 +2,11 @@
 
     python tools/mutation_score.py MUTANTS_DIR MODULE EQUIVALENTS_FILE
 
-Killed = killed, timeout or crash. The score is killed / (mutants - equivalent), where the
-equivalent mutants are the lines `NAME  reason` of EQUIVALENTS_FILE. Listed mutants that no longer
-exist, or that the tests kill, are reported (the list is out of date). The diff of every survivor is
+Killed = killed, timeout or crash. The score is killed / (mutants - listed), where the listed
+mutants are the lines `NAME  CATEGORY: reason` of EQUIVALENTS_FILE, CATEGORY being `equivalent`
+(computes the same) or `import-time` (code that runs once at import, before mutmut activates a mutant,
+so no test can see it). Listed mutants that no longer exist, or that the tests kill, are reported (the
+list is out of date) and not taken out. The diff of every survivor is
 written to MUTANTS_DIR/../survivors-MODULE.txt.
 """
 
@@ -25,7 +27,10 @@ def load_equivalents(path: Path, module: str) -> dict[str, str]:
         line = line.strip()
         if line and not line.startswith("#") and line.startswith(f"quadopt.{module}."):
             name, _, reason = line.partition(" ")
-            out[name] = reason.strip()
+            reason = reason.strip()
+            if reason.split(":", 1)[0] not in ("equivalent", "import-time"):
+                raise SystemExit(f"error: {path}: {name}: expected 'equivalent: reason' or 'import-time: reason'")
+            out[name] = reason
     return out
 
 
@@ -38,15 +43,18 @@ def main(mutants_dir: str, module: str, equivalents_file: str) -> int:
     counts = Counter(status.values())
     stale = [k for k in equivalent if k not in codes]
     killed_equivalent = [k for k in equivalent if status.get(k) in ("killed", "timeout", "crash")]
-    n_eq = sum(1 for k in equivalent if k in codes and k not in killed_equivalent)
+    listed = [k for k in equivalent if k in codes and k not in killed_equivalent]
+    n_eq = len(listed)
+    by_category = Counter(equivalent[k].split(":", 1)[0] for k in listed)
     n_killed = sum(1 for s in status.values() if s in ("killed", "timeout", "crash"))
     survivors = sorted(k for k, s in status.items() if s not in ("killed", "timeout", "crash")
                        and k not in equivalent)
     denom = len(codes) - n_eq
-    print(f"quadopt/{module}.py: {len(codes)} mutants, {n_killed} killed, {n_eq} equivalent, "
+    listed_text = ", ".join(f"{v} {k}" for k, v in sorted(by_category.items())) or "none"
+    print(f"quadopt/{module}.py: {len(codes)} mutants, {n_killed} killed, {n_eq} listed ({listed_text}), "
           f"{len(survivors)} not killed ({', '.join(f'{v} {k}' for k, v in sorted(counts.items()))})")
     print(f"score {100 * n_killed / len(codes):.1f} % of all mutants; "
-          f"{100 * n_killed / max(denom, 1):.1f} % without the equivalent ones")
+          f"{100 * n_killed / max(denom, 1):.1f} % without the listed ones ({n_killed}/{denom})")
     for k in stale:
         print(f"equivalent list: {k} is not a mutant of this run (renumbered? update the list)")
     for k in killed_equivalent:
