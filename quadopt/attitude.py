@@ -49,7 +49,8 @@ class Singularity:
 
 
 class AttitudeKind:
-    """Interface of an attitude parametrisation (see the module docstring). Subclasses set `name`,
+    """Interface of an attitude parametrisation: the orientation of the body FRD frame relative to the
+    vehicle NED frame (see the module docstring). Subclasses set `name`,
     `state_names`, `sequence` (the Euler sequence, "" for none), `unit`, `singularity` (or None),
     `alternate` (the kind a simulation may switch to near the singularity, or None) and `unit_norm`
     (True when the states live on the unit sphere: a discrete step should be renormalised)."""
@@ -85,12 +86,13 @@ class AttitudeKind:
         raise NotImplementedError
 
     def singularity_margin(self, att):
-        """Distance from the singularity in [0, 1] (0: singular): |cos theta| for euler123,
-        |sin theta1| for euler121 (`rotations.singularity_margin` of the DCM), 1 for the quaternion."""
+        """Distance from the singularity in [0, 1] (dimensionless; 0: singular): |cos theta| for euler123,
+        |sin theta1| for euler121 (`rotations.singularity_margin` of the DCM R_v^b), 1 for the quaternion."""
         raise NotImplementedError
 
     def normalised(self, att):
-        """The same rotation in canonical form: the unit quaternion; Euler angles unchanged."""
+        """The same rotation in canonical form: the unit quaternion (dimensionless); Euler angles (rad)
+        unchanged."""
         return att
 
     def continuous(self, A: np.ndarray) -> np.ndarray:

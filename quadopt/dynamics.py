@@ -50,6 +50,9 @@ def _choose(registry: dict, name: str, what: str):
 class Model:
     """A quadrotor model: `f(x, u[, p]) -> xdot` with named inputs, bounds and trim.
 
+    States are in `state_names` order (m NED, m/s body FRD, attitude, rad/s body FRD), inputs in
+    `input_units` (N, N·m, (rad/s)^2 or us by kind); `f` returns their time derivatives (per s).
+
     `u_lb`/`u_ub` are the rotor limits expressed in the input kind (for `wrench`, the bounding box of
     the attainable wrenches). `p0` holds the vehicle's parameter values when `p` is symbolic.
     """
@@ -71,14 +74,17 @@ class Model:
 
     @property
     def nx(self) -> int:
+        """Number of states."""
         return len(self.state_names)
 
     @property
     def nu(self) -> int:
+        """Number of inputs."""
         return len(self.input_names)
 
     @property
     def has_parameters(self) -> bool:
+        """True when `f`, `wrench` and `rotor_thrust` take the parameter vector `p` (PARAMETER_NAMES)."""
         return len(self.parameter_names) > 0
 
     def index(self, name: str) -> int:

@@ -142,6 +142,7 @@ class ButcherTableau:
 
     @property
     def stages(self) -> int:
+        """Number of stages s."""
         return len(self.b)
 
 

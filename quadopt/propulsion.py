@@ -136,7 +136,7 @@ def shaft_power_W(vehicle: PropulsionParameters, thrust_N, torque_to_thrust_m=No
 
 
 def saturate(vehicle: PropulsionParameters, thrust_N):
-    """Clip each rotor's thrust to [thrust_min_N, thrust_max_N]."""
+    """Clip each rotor's thrust (N) to [thrust_min_N, thrust_max_N]."""
     return ca.fmin(ca.fmax(thrust_N, vehicle.thrust_min_N), vehicle.thrust_max_N)
 
 

@@ -417,7 +417,10 @@ def euler121_to_euler123(angles):
 
 @_dual
 def quat_multiply(a, b):
-    """Hamilton product a ⊗ b of quaternions (w, x, y, z), scalar first."""
+    """Hamilton product a ⊗ b of quaternions (w, x, y, z), scalar first (dimensionless).
+
+    For body -> inertial quaternions the rotations compose as R_b^v(a ⊗ b) = R_b^v(a) R_b^v(b).
+    """
     return _quat_multiply(a, b)
 
 

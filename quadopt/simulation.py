@@ -54,6 +54,7 @@ class Trajectory:
         return self.t[1:][self.sequence[1:] != self.sequence[:-1]]
 
     def position(self) -> np.ndarray:
+        """Positions x, y, z of every sample (m, NED), (K+1, 3)."""
         return self.x[:, :3]
 
     def quaternions(self) -> np.ndarray:
@@ -80,7 +81,8 @@ class Trajectory:
         return np.array(_attitude_map("quat_to_euler123", len(self.t))(self.quaternions().T)).T
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write as `.npz` or `.csv` (by suffix), atomically (`quadopt.fileio.atomic_write`)."""
+        """Write as `.npz` or `.csv` (by suffix), atomically (`quadopt.fileio.atomic_write`); times in
+        seconds, states and inputs in the model's SI units."""
         path = Path(path)
         if path.suffix not in (".npz", ".csv"):
             raise QuadoptError(f"{path}: trajectory files must end in .npz or .csv")

@@ -26,33 +26,40 @@ GROUPS = ("position", "velocity", "attitude", "rates")
 
 @dataclass(frozen=True)
 class StateLayout:
-    """Where each group of states sits in a state vector of attitude kind `kind`."""
+    """Where each group of states sits in a state vector of attitude kind `kind`: position (m, NED),
+    body velocity (m/s, body FRD), attitude (the kind's states), body rates (rad/s, body FRD)."""
 
     kind: AttitudeKind
 
     @property
     def position(self) -> slice:
+        """Slice of the position x, y, z (m, NED)."""
         return slice(0, 3)
 
     @property
     def velocity(self) -> slice:
+        """Slice of the body velocity u, v, w (m/s, body FRD)."""
         return slice(3, 6)
 
     @property
     def attitude(self) -> slice:
+        """Slice of the attitude states (rad for Euler angles, dimensionless quaternion; body FRD
+        relative to NED)."""
         return slice(6, 6 + self.kind.size)
 
     @property
     def rates(self) -> slice:
+        """Slice of the body rates p, q, r (rad/s, body FRD)."""
         return slice(6 + self.kind.size, 9 + self.kind.size)
 
     @property
     def nx(self) -> int:
+        """Number of states: 9 plus the attitude kind's size."""
         return 9 + self.kind.size
 
     @property
     def names(self) -> tuple[str, ...]:
-        """State names in order, e.g. `x y z u v w phi theta psi p q r`."""
+        """State names in order, e.g. `x y z u v w phi theta psi p q r` (m NED, m/s body, rad, rad/s body)."""
         return POSITION + VELOCITY + self.kind.state_names + RATES
 
     def groups(self) -> dict[str, slice]:
@@ -66,8 +73,8 @@ class StateLayout:
         return self.names.index(name)
 
     def split(self, x) -> tuple:
-        """(position, velocity, attitude, rates) of a state: a casadi column, a numpy vector, or
-        numpy samples (K, nx) split along the last axis."""
+        """(position (m, NED), velocity (m/s, body), attitude, rates (rad/s, body)) of a state: a casadi
+        column, a numpy vector, or numpy samples (K, nx) split along the last axis."""
         if isinstance(x, (ca.SX, ca.MX, ca.DM)):
             return tuple(x[s] for s in self.groups().values())
         x = np.asarray(x)

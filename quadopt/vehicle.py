@@ -59,7 +59,8 @@ class Rotor:
 
     @property
     def spin_sign(self) -> int:
-        """+1 for counter-clockwise seen from above (angular velocity along -z_body), -1 for clockwise."""
+        """+1 for counter-clockwise seen from above (angular velocity along -z of the body frame), -1 for
+        clockwise."""
         return 1 if self.spin == "ccw" else -1
 
 
@@ -87,10 +88,12 @@ class Vehicle:
 
     @property
     def n_rotors(self) -> int:
+        """Number of rotors."""
         return len(self.rotors)
 
     @property
     def weight_N(self) -> float:
+        """Weight m g (N)."""
         return self.mass_kg * self.gravity_m_s2
 
     def __reduce__(self):  # picklable for process pools: reload from the file

@@ -14,7 +14,7 @@ def hover_thrust_N(vehicle: Vehicle) -> np.ndarray:
 
 
 def hover_warnings(vehicle: Vehicle) -> list[str]:
-    """One-line warnings when some rotor's hover thrust leaves [thrust_min_N, thrust_max_N] (empty if
+    """One-line warnings when some rotor's hover thrust (N) leaves [thrust_min_N, thrust_max_N] (empty if
     the vehicle can hover). Such a file is legal (a what-if), but its hover figures are then outside
     the motor range."""
     thrust = hover_thrust_N(vehicle)
