@@ -500,3 +500,22 @@ def test_numeric_results_are_numpy_arrays_and_floats():
     assert rot.dcm_to_quat(np.eye(3)).shape == (4,)
     assert rot.euler123_rates([0.1, 0.2, 0.3], [1, 2, 3]).shape == (3,)
     np.testing.assert_array_equal(rot.rot_x(0.0), np.eye(3))
+
+
+@pytest.mark.parametrize("fn,args,message", [
+    (rot.euler121_to_dcm, ([1.0, 2.0],), "Euler 121 angles must have 3 elements"),
+    (rot.euler123_to_quat, ([1.0],), "Euler 123 angles must have 3 elements"),
+    (rot.body_rates_matrix_121, (np.zeros(4),), "Euler 121 angles must have 3 elements"),
+    (rot.euler_rates_matrix_123, (np.zeros(2),), "Euler 123 angles must have 3 elements"),
+    (rot.euler121_rates, (np.zeros(3), np.zeros(4)), "body rates pqr must have 3 elements"),
+    (rot.quat_rate, (np.array([1.0, 0, 0, 0]), np.zeros(2)), "body rates pqr must have 3 elements"),
+    (rot.quat_rate, (np.zeros(3), np.zeros(3)), "quaternion a must have 4 elements"),
+    (rot.quat_multiply, (np.zeros(4), np.zeros(5)), "quaternion b must have 4 elements"),
+    (rot.quat_to_euler123, (np.zeros(3),), "quaternion must have 4 elements"),
+    (rot.euler121_to_euler123, (np.zeros(2),), "Euler 121 angles must have 3 elements"),
+    (rot.euler123_to_euler121, (np.zeros(2),), "Euler 123 angles must have 3 elements"),
+    (rot.singularity_margin, (np.zeros((2, 3)), "123"), r"a DCM must be 3x3, got shape \(2, 3\)"),
+])
+def test_each_function_names_the_argument_of_the_wrong_size(fn, args, message):
+    with pytest.raises(ValueError, match=message):
+        fn(*args)

@@ -48,6 +48,7 @@ for t in "${tests[@]}"; do cp "$here/$t" "$scratch/tests/"; done
 
 cd "$scratch"
 export QUADOPT_HYPOTHESIS_PROFILE=mutation
+export QUADOPT_HYPOTHESIS_EXAMPLES="${QUADOPT_HYPOTHESIS_EXAMPLES:-10}"  # test_rotations's own number of examples
 nice -n 19 "$python" -m mutmut run --max-children "${QUADOPT_MUTATION_JOBS:-1}" "quadopt.$module.*" \
     > "$scratch/mutmut-run.log" 2>&1 || { tail -30 "$scratch/mutmut-run.log" >&2; exit 1; }
 "$python" "$here/tools/mutation_score.py" "$scratch/mutants" "$module" "$here/tests/mutation/equivalent.txt"
