@@ -210,3 +210,34 @@ def test_attitude_propulsion_and_vehicle_depend_one_way():
     assert _quadopt_imports(pkg / "propulsion.py") == set()  # the vehicle loader uses propulsion, not back
     assert "propulsion" in _quadopt_imports(pkg / "vehicle.py")
     assert set(EULER) == set(rotations.SEQUENCES)
+
+
+@pytest.mark.parametrize("sym", [ca.SX, ca.MX], ids=["SX", "MX"])
+def test_symbolic_quaternion_stabilisation_has_the_analytic_norm_rate(sym):
+    # the models use the symbolic branch: d|q|^2/dt = 2 k (1 - |q|^2) |q|^2 there too
+    q, w, k = sym.sym("q", 4), sym.sym("w", 3), sym.sym("k")
+    F = ca.Function("qdot", [q, w, k], [QUATERNION.rates(q, w, k)])
+    rng = np.random.default_rng(5)
+    for scale, gain in ((0.8, 0.5), (1.3, 2.0), (1.0, 3.0)):
+        qv = rng.normal(size=4)
+        qv *= scale / np.linalg.norm(qv)
+        pqr = rng.uniform(-2, 2, 3)
+        qdot = np.array(F(qv, pqr, gain)).ravel()
+        n2 = qv @ qv
+        assert 2 * qv @ qdot == pytest.approx(2 * gain * (1 - n2) * n2, abs=1e-12)
+        np.testing.assert_allclose(qdot - gain * (1 - n2) * qv, rotations.quat_rate(qv, pqr), atol=1e-14)
+
+
+def test_layout_slices_and_names_of_every_kind():
+    for kind in ALL:
+        lay = state_layout(kind.name)
+        n = kind.size
+        assert (lay.position, lay.velocity, lay.attitude, lay.rates) == (
+            slice(0, 3), slice(3, 6), slice(6, 6 + n), slice(6 + n, 9 + n))
+        assert lay.nx == 9 + n and len(lay.names) == lay.nx
+        assert lay.index("p") == 6 + n and lay.index("x") == 0
+        assert layout_of_names(lay.names) is lay
+        with pytest.raises(QuadoptError, match=r"unknown state 'nope'; valid: x, y, z, u, v, w"):
+            lay.index("nope")
+    with pytest.raises(QuadoptError, match="no attitude kind has the states x y z"):
+        layout_of_names(("x", "y", "z"))

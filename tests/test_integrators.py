@@ -311,3 +311,14 @@ def test_vector_inputs_keep_their_shape():
     F = discretise(f, "euler")
     assert F.size_in(1) == (2, 1)
     np.testing.assert_allclose(np.array(F([1.0, 2.0], [-1.0, 3.0], 0.1)).ravel(), [0.9, 2.6], rtol=1e-15)
+
+
+def test_first_order_tableaus_are_accepted_and_failures_give_the_wanted_value():
+    euler = ButcherTableau("euler, again", [[0]], [1], [0], 1)
+    assert euler.order == 1 and euler.stages == 1
+    k3 = TABLEAUS["kutta3"]
+    # by hand for kutta3: A c = (0, 0, 2 * 1/2), c*(A c) = (0, 0, 1), b.c*(A c) = 1/6; order 4 wants 1/8
+    with pytest.raises(ValueError, match=r"\(got 0\.1666666666666666\d*, want 0\.125\); declared order 4"):
+        ButcherTableau("kutta3?", k3.a, k3.b, k3.c, 4)
+    with pytest.raises(ValueError, match=r"\(a must be strictly lower triangular\)"):
+        ButcherTableau("implicit euler", [[1]], [1], [1], 1)
