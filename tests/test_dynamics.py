@@ -301,8 +301,13 @@ def test_model_interface():
     m = build_model(V, "quaternion", "pwm")
     assert (m.nx, m.nu) == (13, 4) and m.attitude == "quaternion" and m.inputs == "pwm"
     assert m.input_names == ("pwm1", "pwm2", "pwm3", "pwm4")
-    assert m.f.name_in() == ["x", "u"] and m.f.name_out() == ["xdot"]
-    assert m.wrench.name_out() == ["wrench"] and m.rotor_thrust.name_out() == ["thrust_N"]
+    assert m.f.name() == "f" and m.f.name_in() == ["x", "u"] and m.f.name_out() == ["xdot"]
+    assert m.wrench.name() == "wrench" and m.wrench.name_in() == ["u"] and m.wrench.name_out() == ["wrench"]
+    assert m.rotor_thrust.name() == "rotor_thrust" and m.rotor_thrust.name_out() == ["thrust_N"]
+    assert build_model(V, "euler123", "thrust").input_names == ("thrust1", "thrust2", "thrust3", "thrust4")
+    assert build_model(V, "euler123", "omega_sq").input_names == ("omega1_sq", "omega2_sq", "omega3_sq", "omega4_sq")
+    param = build_model(V, "euler123", "thrust", symbolic_params=True)
+    assert param.wrench.name_in() == ["u", "p"] and param.rotor_thrust.name_in() == ["u", "p"]
     assert m.index("qw") == 6 and m.index("r") == 12
     with pytest.raises(QuadoptError, match=r"unknown state 'phi'; valid: x, y, z, u, v, w, qw"):
         m.index("phi")

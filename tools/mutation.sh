@@ -1,20 +1,24 @@
 #!/usr/bin/env bash
 # Mutation testing of one quadopt module against its own test file(s), opt-in (never in pytest).
 #
-#   tools/mutation.sh MODULE [TEST_FILE ...]     e.g. tools/mutation.sh rotations
+#   tools/mutation.sh [--resume] MODULE [TEST_FILE ...]     e.g. tools/mutation.sh rotations
 #
 # MODULE is a file quadopt/MODULE.py; the tests default to tests/test_MODULE.py. The package, the
 # data folders, pyproject.toml and only those tests are copied to a scratch folder
 # ($QUADOPT_MUTATION_DIR/MODULE, default /tmp/quadopt-mutation/MODULE), where mutmut (pip install
 # -e '.[mutation]') runs under `nice -n 19` with $QUADOPT_MUTATION_JOBS workers (default 1) and the
 # hypothesis profile "mutation" (fewer, derandomised examples). The score printed at the end does
-# not count the equivalent mutants listed in tests/mutation/equivalent.txt.
+# not count the mutants listed in tests/mutation/equivalent.txt. --resume keeps the scratch folder of
+# an interrupted run (with fresh copies of the package and tests) and checks only the mutants without
+# a result yet.
 set -euo pipefail
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 python="${PYTHON:-$here/.venv/bin/python}"
 [ -x "$python" ] || python="$(command -v python3)"
+resume=0
+if [ "${1:-}" = "--resume" ]; then resume=1; shift; fi
 if [ $# -lt 1 ]; then
-    echo "usage: tools/mutation.sh MODULE [TEST_FILE ...]  (MODULE: a file quadopt/MODULE.py)" >&2
+    echo "usage: tools/mutation.sh [--resume] MODULE [TEST_FILE ...]  (MODULE: a file quadopt/MODULE.py)" >&2
     exit 2
 fi
 module="$1"; shift
@@ -31,7 +35,8 @@ done
     echo "error: mutmut is not installed: pip install -e '.[mutation]'" >&2; exit 2; }
 
 scratch="${QUADOPT_MUTATION_DIR:-/tmp/quadopt-mutation}/$module"
-rm -rf "$scratch"
+[ $resume = 1 ] || rm -rf "$scratch"
+rm -rf "$scratch/quadopt" "$scratch/tests" "$scratch/models" "$scratch/problems"
 mkdir -p "$scratch/tests"
 cp -r "$here/quadopt" "$here/models" "$here/problems" "$here/pyproject.toml" "$scratch/"
 find "$scratch/quadopt" -name __pycache__ -prune -exec rm -rf {} +
@@ -49,6 +54,7 @@ for t in "${tests[@]}"; do cp "$here/$t" "$scratch/tests/"; done
 cd "$scratch"
 export QUADOPT_HYPOTHESIS_PROFILE=mutation
 export QUADOPT_HYPOTHESIS_EXAMPLES="${QUADOPT_HYPOTHESIS_EXAMPLES:-10}"  # test_rotations's own number of examples
-nice -n 19 "$python" -m mutmut run --max-children "${QUADOPT_MUTATION_JOBS:-1}" "quadopt.$module.*" \
-    > "$scratch/mutmut-run.log" 2>&1 || { tail -30 "$scratch/mutmut-run.log" >&2; exit 1; }
+# No mutant names: mutmut then runs every mutant of only_mutate that has no result yet (--resume).
+nice -n 19 "$python" -m mutmut run --max-children "${QUADOPT_MUTATION_JOBS:-1}" \
+    >> "$scratch/mutmut-run.log" 2>&1 || { tail -30 "$scratch/mutmut-run.log" >&2; exit 1; }
 "$python" "$here/tools/mutation_score.py" "$scratch/mutants" "$module" "$here/tests/mutation/equivalent.txt"
