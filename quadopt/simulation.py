@@ -21,6 +21,7 @@ import numpy as np
 
 from . import rotations
 from .attitude import EULER, SINGULARITY_MARGIN_DEG, attitude_kind
+from .csvnames import header as unit_header
 from .dynamics import Model, build_model
 from .errors import QuadoptError
 from .fileio import atomic_write
@@ -28,7 +29,7 @@ from .integrators import discretise
 from .state_layout import layout_of_names
 
 # Switch 123 -> 121 when |theta| exceeds 75°, back below 60°: the 121 sequence is far from its own
-# singularity in between (|sin theta1| >= |cos psi sin theta| ... >= 0.87 there, DESIGN §2).
+# singularity in between (|sin theta1| >= |cos psi sin theta| ... >= 0.87 there, README, Conventions).
 SWITCH_TO_121_MARGIN = math.cos(math.radians(75.0))
 SWITCH_TO_123_MARGIN = math.cos(math.radians(60.0))
 
@@ -93,7 +94,7 @@ class Trajectory:
                          input_names=np.array(self.input_names), sequence=self.sequence)
         else:
             u_padded = np.vstack([self.u, np.full((1, self.u.shape[1]), np.nan)])
-            header = ",".join(["t", *self.state_names, *self.input_names, "euler_sequence"])
+            header = ",".join([*unit_header(["t", *self.state_names, *self.input_names]), "euler_sequence"])
             seq = self.sequence if self.sequence.size else np.full(len(self.t), "")
             lines = [header] + [",".join(f"{v:.17g}" for v in (self.t[k], *self.x[k], *u_padded[k])) + f",{seq[k]}"
                                 for k in range(len(self.t))]
