@@ -184,3 +184,26 @@ def test_mixer_symbolic_in_the_torque_ratio_matters_away_from_the_nominal_value(
         # yaw row: the reaction torque of each rotor, +kappa for ccw, -kappa for cw (eq. 2.36)
         assert m[3] == pytest.approx([k * r.spin_sign for r in PLUS.rotors], abs=1e-15)
         assert np.array_equal(m[:3], propulsion.mixer_matrix(PLUS)[:3])
+
+
+def test_a_measured_thrust_coefficient_replaces_eq_2_38():
+    measured = replace(PLUS, thrust_coeff_N_per_rpm2=1.1e-8)
+    assert propulsion.thrust_coeff_N_per_rpm2(measured) == 1.1e-8
+    assert propulsion.eq238_thrust_coeff_N_per_rpm2(measured) == pytest.approx(seed_eq_2_38(1.0, 5.0, 3.0), rel=1e-13)
+    assert propulsion.rpm_max(measured) == pytest.approx(math.sqrt(PLUS.thrust_max_N / 1.1e-8), rel=1e-13)
+    assert propulsion.thrust_coeff_N_per_rad2(measured) == pytest.approx(1.1e-8 * (60 / (2 * math.pi)) ** 2, rel=1e-13)
+
+
+@pytest.mark.parametrize("k2", [0.004, -0.002, 1e-12])
+def test_a_curved_rpm_map_passes_through_both_ends(k2):
+    curved = replace(PLUS, rpm_at_pwm_min=2000.0, rpm_pwm_curvature_rpm_per_us2=k2)
+    top = math.sqrt(PLUS.thrust_max_N / seed_eq_2_38(1.0, 5.0, 3.0))
+    span = PLUS.pwm_max_us - PLUS.pwm_min_us
+    assert propulsion.pwm_to_rpm(curved, PLUS.pwm_min_us) == pytest.approx(2000.0, rel=1e-12)
+    assert propulsion.pwm_to_rpm(curved, PLUS.pwm_max_us) == pytest.approx(top, rel=1e-12)
+    # a parabola through both ends sits k2 span^2 / 4 below the chord at the middle
+    mid = propulsion.pwm_to_rpm(curved, PLUS.pwm_min_us + span / 2)
+    assert mid == pytest.approx(2000.0 + (top - 2000.0) / 2 - k2 * span**2 / 4, rel=1e-12)
+    assert propulsion.rpm_pwm_slope(curved) == pytest.approx((top - 2000.0) / span - k2 * span, rel=1e-12)
+    pwm = np.linspace(PLUS.pwm_min_us, PLUS.pwm_max_us, 9)
+    assert propulsion.rpm_to_pwm(curved, propulsion.pwm_to_rpm(curved, pwm)) == pytest.approx(pwm, rel=1e-12)
