@@ -2,14 +2,15 @@
 
 from dataclasses import replace
 
+import casadi as ca
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
 
 from quadopt import rotations
-from quadopt.dynamics import build_model
+from quadopt.dynamics import build_model, rigid_body_rhs
 from quadopt.errors import QuadoptError
 from quadopt.simulation import simulate
 from quadopt.vehicle import load_vehicle
@@ -325,3 +326,23 @@ def test_euler121_hover_at_north_is_refused_with_the_reason():
         m.x_hover()
     yaw = np.radians(1.5)  # level with this heading is R_z(yaw) = R_x(-90 deg) R_y(yaw) R_x(90 deg)
     np.testing.assert_allclose(rotations.euler121_to_dcm(m.x_hover(yaw=yaw)[6:9]), rotations.rot_z(yaw), atol=1e-15)
+
+
+def test_hover_state_is_at_the_given_position_and_refused_within_1_deg_of_the_singularity():
+    m = build_model(V, "euler121", "thrust")
+    x = m.x_hover((1.0, -2.0, -3.0), yaw=0.4)
+    assert x[:3] == pytest.approx([1.0, -2.0, -3.0]) and np.all(x[3:6] == 0) and np.all(x[9:] == 0)
+    with pytest.raises(QuadoptError, match="within 1 deg"):
+        m.x_hover(yaw=np.radians(0.5))       # theta1 = 0.5 deg: inside the 1 deg margin
+    m.x_hover(yaw=np.radians(1.2))
+
+
+def test_rigid_body_rhs_has_no_norm_stabilisation_by_default():
+    x = ca.SX.sym("x", 13)
+    inertia = V.inertia_kg_m2
+    xdot = ca.Function("f", [x], [rigid_body_rhs("quaternion", x, ca.DM([3.0, 0, 0, 0]), V.mass_kg, inertia,
+                                                  V.gravity_m_s2)])
+    xv = np.zeros(13)
+    xv[6:10] = [1.2, 0.3, -0.2, 0.1]             # not unit
+    xv[10:] = [0.5, -0.3, 0.8]
+    np.testing.assert_allclose(np.array(xdot(xv)).ravel()[6:10], rotations.quat_rate(xv[6:10], xv[10:]), atol=1e-15)
