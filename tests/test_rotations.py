@@ -1,5 +1,6 @@
 """Rotations: properties (hypothesis), finite-difference checks of the rate maps, round trips,
 singularities, symbolic == numeric, and the seed's printed equations (with its errata)."""
+import itertools
 import os
 
 import casadi as ca
@@ -519,3 +520,19 @@ def test_numeric_results_are_numpy_arrays_and_floats():
 def test_each_function_names_the_argument_of_the_wrong_size(fn, args, message):
     with pytest.raises(ValueError, match=message):
         fn(*args)
+
+
+# Components (0.6, 0, sqrt 0.28, 0.6) in every order and sign: one component is 0, so the branch
+# of that component has radicand 0, while an off-diagonal DCM entry (0.72) exceeds the trace and
+# every diagonal entry. Reading an off-diagonal entry in place of a diagonal one picks that branch.
+_ADVERSARIAL = sorted({tuple(s * v for s, v in zip(signs, perm))
+                       for perm in itertools.permutations((0.6, 0.0, np.sqrt(0.28), 0.6))
+                       for signs in ((1, 1, 1, 1), (1, -1, 1, 1), (1, 1, -1, 1), (1, 1, 1, -1))})
+
+
+@pytest.mark.parametrize("q", _ADVERSARIAL)
+def test_dcm_to_quat_with_a_zero_component_and_large_off_diagonal_entries(q):
+    q = np.array(q)
+    R = rot.quat_to_dcm(q)
+    assert _same_rotation(rot.dcm_to_quat(R), q) < 1e-12
+    assert _same_rotation(np.array(_DCM_TO_QUAT_SX(R)).ravel(), q) < 1e-12
