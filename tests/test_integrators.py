@@ -320,5 +320,5 @@ def test_first_order_tableaus_are_accepted_and_failures_give_the_wanted_value():
     # by hand for kutta3: A c = (0, 0, 2 * 1/2), c*(A c) = (0, 0, 1), b.c*(A c) = 1/6; order 4 wants 1/8
     with pytest.raises(ValueError, match=r"\(got 0\.1666666666666666\d*, want 0\.125\); declared order 4"):
         ButcherTableau("kutta3?", k3.a, k3.b, k3.c, 4)
-    with pytest.raises(ValueError, match=r"\(a must be strictly lower triangular\)"):
+    with pytest.raises(ValueError, match=r"not explicit: a\[0\]\[0\] = 1.0 must be 0 \(a must be strictly lower triangular\)$"):
         ButcherTableau("implicit euler", [[1]], [1], [1], 1)
