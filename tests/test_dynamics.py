@@ -346,3 +346,14 @@ def test_rigid_body_rhs_has_no_norm_stabilisation_by_default():
     xv[6:10] = [1.2, 0.3, -0.2, 0.1]             # not unit
     xv[10:] = [0.5, -0.3, 0.8]
     np.testing.assert_allclose(np.array(xdot(xv)).ravel()[6:10], rotations.quat_rate(xv[6:10], xv[10:]), atol=1e-15)
+
+
+def test_build_model_defaults_are_euler123_thrust_without_stabilisation():
+    m = build_model(V)
+    assert (m.attitude, m.inputs, m.has_parameters) == ("euler123", "thrust", False)
+    q = build_model(V, "quaternion")
+    x = q.x_hover()
+    x[6:10] = [1.1, 0.2, -0.3, 0.1]             # not unit: a stabilisation term would show
+    x[10:] = [0.4, -0.6, 0.9]
+    np.testing.assert_allclose(np.array(q.f(x, q.u_hover)).ravel()[6:10], rotations.quat_rate(x[6:10], x[10:]),
+                               atol=1e-15)
