@@ -536,3 +536,9 @@ def test_dcm_to_quat_with_a_zero_component_and_large_off_diagonal_entries(q):
     R = rot.quat_to_dcm(q)
     assert _same_rotation(rot.dcm_to_quat(R), q) < 1e-12
     assert _same_rotation(np.array(_DCM_TO_QUAT_SX(R)).ravel(), q) < 1e-12
+
+
+def test_a_numeric_nested_list_of_the_wrong_shape_is_refused():
+    with pytest.raises(ValueError, match=r"a DCM must be 3x3, got shape \(2, 2\)"):
+        rot.dcm_to_euler123([[1.0, 0.0], [0.0, 1.0]])
+    np.testing.assert_allclose(rot.dcm_to_euler123([[1, 0, 0], [0, 1, 0], [0, 0, 1]]), np.zeros(3), atol=0)
