@@ -138,7 +138,8 @@ def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
     """Validate a parsed vehicle table (see module docstring for the format)."""
     c = Checker(path, VehicleError)
     fail = c.fail
-    top = c.table(data, _TOP, extra=("rotors", *_QUANTITIES))
+    # "control": Bryson's-rule limits for LQR, validated by quadopt.lqr.weights
+    top = c.table(data, _TOP, extra=("rotors", "control", *_QUANTITIES))
     c.check(top["schema_version"] == SCHEMA_VERSION, "schema_version", f"the integer {SCHEMA_VERSION}",
             top["schema_version"])
     c.check(naming.name_error(top["name"]) is None, "name", naming.name_error(top["name"]), repr(top["name"]))

@@ -45,6 +45,9 @@ The file format (units in key names, SI unless the key ends in `_deg`)::
 
     [[waypoints]], [[obstacles]]   # reserved for the waypoint / obstacle builders (see constraints.py)
 
+    thrust_reserve = 0.15       # optional (top level), in [0, 0.5): share of the rotor thrust range kept
+                                # free for a tracking controller at each end, and of each body-rate bound
+
 Every key, its type, unit, bounds and default is declared once below (`quadopt.schema.Field`).
 A mistake raises `ProblemError` naming the file, the key and what was expected.
 """
@@ -80,6 +83,8 @@ _TOP = (
     Field("bounds", "table", default={}), Field("rotation", "table", default={}), Field("guess", "table", default={}),
     Field("waypoints", "array", default=[], what="an array of tables [[waypoints]]"),
     Field("obstacles", "array", default=[], what="an array of tables [[obstacles]]"),
+    Field("thrust_reserve", "number", default=0.0, lo=0, hi=0.5, hi_open=True,
+          what="a number in [0, 0.5): the share of the thrust range kept for the tracker"),
 )
 _GRID = (
     Field("intervals", "integer", default=100, lo=2),
@@ -188,6 +193,7 @@ class ProblemSpec:
     guess_pitch_turns: float = _D["guess.pitch_turns"]
     waypoints: tuple = ()
     obstacles: tuple = ()
+    thrust_reserve: float = _D["thrust_reserve"]  # share of the thrust range (each end) and rate bounds left to a tracker
 
     @property
     def model(self) -> str:
@@ -398,7 +404,8 @@ def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
         inputs=top["inputs"], intervals=grid["intervals"], integrator=grid["integrator"],
         substeps=grid["substeps"], **time, objective=weights, initial=initial, final=final,
         bounds=bounds, speed_max_m_s=speed, rotation_rad=rotation, guess_roll_turns=guess["roll_turns"],
-        guess_pitch_turns=guess["pitch_turns"], waypoints=tuple(waypoints), obstacles=tuple(obstacles))
+        guess_pitch_turns=guess["pitch_turns"], waypoints=tuple(waypoints), obstacles=tuple(obstacles),
+        thrust_reserve=top["thrust_reserve"])
     _check_states(c, spec)
     if data.get("schema_version") == 1:
         _notify_version_1(path)
