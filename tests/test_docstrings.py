@@ -16,12 +16,12 @@ WALKED = ["quadopt.rotations", "quadopt.attitude", "quadopt.state_layout", "quad
           "quadopt.propulsion", "quadopt.integrators", "quadopt.simulation", "quadopt.vehicle",
           "quadopt.vehicle_report", "quadopt.errors", "quadopt"]  # the package's re-exports last: each
 # object is walked once, under the module that defines it
-# Modules not walked yet: they are being written or rewritten on other branches (issues 8-12: OCP core,
-# export, codegen, CLI, plotting, the file loaders and schema, calibration); each moves to WALKED when
-# its work lands and its docstrings name their units.
+# Modules not walked yet: they are being written or rewritten on other branches (issues 8-13: OCP core,
+# export, codegen, CLI, plotting, the file loaders and schema, calibration, LQR, sweeps); each moves to
+# WALKED when its work lands and its docstrings name their units.
 PENDING = ("quadopt.ocp", "quadopt.export", "quadopt.codegen", "quadopt.cli", "quadopt.plotting",
            "quadopt.scenario", "quadopt.datafiles", "quadopt.fileio", "quadopt.bench_", "quadopt.calibration",
-           "quadopt.schema", "quadopt.naming", "quadopt.csvnames")
+           "quadopt.schema", "quadopt.naming", "quadopt.csvnames", "quadopt.lqr", "quadopt.sweep")
 
 # A docstring names a unit or a frame when it contains one of these.
 _UNIT = r"(?:rad|rad/s|m|m/s|m/s\^?2|N|N·m|N\*m|kg|kg·m²|s|us|µs|rpm|W|J|deg|1/s|\(rad/s\)\^2)"
