@@ -101,7 +101,14 @@ def check_result_dir(path: str | os.PathLike, *, source: str, force: bool = Fals
     (`force`) any earlier quadopt set. Without a record, a folder whose entries all match the glob
     patterns `known` is taken as a set written by an older quadopt. Creates the parent folder, removes
     staging folders of dead processes, and raises QuadoptError (one line) otherwise."""
-    path = Path(path).resolve()  # the real folder (through symlinks), never "." itself
+    try:
+        return _check_result_dir(Path(path), source, force, option, known)
+    except OSError as e:  # a name too long, a folder we may not list, ...
+        raise QuadoptError(f"{option} {path}: cannot use the folder ({e.strerror or e})") from None
+
+
+def _check_result_dir(path: Path, source: str, force: bool, option: str, known: Iterable[str]) -> Path:
+    path = path.resolve()  # the real folder (through symlinks), never "." itself
     if path.exists() and not path.is_dir():
         raise QuadoptError(f"{option} {path}: expected a folder, but it is an existing file")
     output_dir(path.parent, option)

@@ -21,7 +21,8 @@ WALKED = ["quadopt.rotations", "quadopt.attitude", "quadopt.state_layout", "quad
 # WALKED when its work lands and its docstrings name their units.
 PENDING = ("quadopt.ocp", "quadopt.export", "quadopt.codegen", "quadopt.cli", "quadopt.plotting",
            "quadopt.scenario", "quadopt.datafiles", "quadopt.fileio", "quadopt.bench_", "quadopt.calibration",
-           "quadopt.schema", "quadopt.naming", "quadopt.csvnames", "quadopt.lqr", "quadopt.sweep")
+           "quadopt.schema", "quadopt.naming", "quadopt.csvnames", "quadopt.lqr", "quadopt.sweep",
+           "quadopt.interrupt", "quadopt.limits")
 
 # A docstring names a unit or a frame when it contains one of these.
 _UNIT = r"(?:rad|rad/s|m|m/s|m/s\^?2|N|N·m|N\*m|kg|kg·m²|s|us|µs|rpm|W|J|deg|1/s|\(rad/s\)\^2)"

@@ -17,7 +17,7 @@ pytest.importorskip("dask.distributed")
 DASK = shutil.which("dask", path=os.path.dirname(sys.executable)) or shutil.which("dask")
 pytestmark = pytest.mark.skipif(DASK is None, reason="the dask command is not installed")
 
-GRID = ('problem = "hop"\nintervals = 20\noutputs = ["final_time_s"]\n'
+GRID = ('problem = "hop"\nintervals = 50\noutputs = ["final_time_s"]\n'
         '[grid]\nvehicle.mass_kg = [{masses}]\nvehicle.thrust_to_weight = [{ratios}]\n')
 
 
@@ -80,7 +80,7 @@ def test_sweep_on_an_external_cluster(tmp_path, cluster):
     for task in sweep.tasks():  # the same solve in this process gives the same minimum time
         spec, _ = overlay.materialise(sweep.vehicle_data, sweep.vehicle_path, sweep.problem_data,
                                       sweep.problem_path, task["params"], folder=tmp_path)
-        sol = build_problem(spec, intervals=20, compiled=sweep.compiled).solve()
+        sol = build_problem(spec, intervals=50, compiled=sweep.compiled).solve()
         assert rows[task["params"]["vehicle.thrust_to_weight"]]["final_time_s"] == sol.final_time_s
     assert rows[2.8]["final_time_s"] < rows[2.2]["final_time_s"]  # more thrust, faster hop
     assert (out / "results.parquet").is_file()

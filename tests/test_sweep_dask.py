@@ -17,7 +17,7 @@ from quadopt.ocp import build_problem  # noqa: E402
 from quadopt.sweep import load_sweep, overlay, run  # noqa: E402
 from quadopt.sweep.runner import local_cluster  # noqa: E402
 
-GRID = ('problem = "hop"\nintervals = 20\noutputs = ["objective", "final_time_s", "energy_J"]\n{extra}'
+GRID = ('problem = "hop"\nintervals = 50\noutputs = ["objective", "final_time_s", "energy_J"]\n{extra}'
         '[grid]\nvehicle.mass_kg = [{masses}]\nvehicle.thrust_to_weight = [2.0, 2.5, 3.0]\n')
 
 
@@ -46,7 +46,7 @@ def test_grid_on_two_workers_equals_six_direct_solves(tmp_path, client):
     for task in sweep.tasks():  # the same six solves, one by one, in this process
         spec, _ = overlay.materialise(sweep.vehicle_data, sweep.vehicle_path, sweep.problem_data,
                                       sweep.problem_path, task["params"], folder=tmp_path / "direct")
-        sol = build_problem(spec, intervals=20, compiled=sweep.compiled).solve()
+        sol = build_problem(spec, intervals=50, compiled=sweep.compiled).solve()
         row = df[df["key"] == task["key"]].iloc[0]
         assert row["objective"] == sol.objective and row["final_time_s"] == sol.final_time_s
         assert row["energy_J"] == sol.energy_J

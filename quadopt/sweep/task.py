@@ -50,12 +50,6 @@ def run_task(task: dict) -> dict:
 
 def _solution_vector(prob, sol):
     """The decision vector of a solution, in the layout `Problem.solve(w0)` takes back (states,
-    inputs, final time; any other variables keep the default guess)."""
+    inputs, the grid's time variables; any other variables keep the default guess)."""
     import numpy as np
-    lay = prob.tr.layout
-    w = np.array(prob.tr.w0, float).ravel().copy()
-    w[lay.X] = sol.X.T
-    w[lay.U] = sol.U.T
-    if lay.T is not None:
-        w[lay.T] = sol.final_time_s
-    return w
+    return prob.tr.pack(sol.X, sol.U, np.diff(sol.t))
