@@ -36,7 +36,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from . import export_cost, export_firmware, propulsion
+from . import export_cost, export_firmware, export_lqr, propulsion
 from .codegen.embedded import ArgDoc, EmbeddedPackage, ExportedFunction, Guard, export_package
 from .attitude import attitude_kind
 from .dynamics import Model, build_model
@@ -120,6 +120,10 @@ def _input_docs(model: Model, what: str = "") -> list:
         return [(n, u, f"thrust of {_rotor_text(v, i)}, along -z_body{what}")
                 for i, (n, u) in enumerate(zip(model.input_names, model.input_units))]
     raise ValueError(f"no element docs for input kind {model.inputs!r}")
+
+
+def _wrench_docs() -> list:
+    return [(n, u, m) for n, u, m in zip(("T", "l", "m", "n"), ("N", "N*m", "N*m", "N*m"), _WRENCH_MEANING)]
 
 
 def _rotor_docs(vehicle: Vehicle, pattern: str, unit: str, meaning: str) -> list:
@@ -287,8 +291,7 @@ def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4",
         f"speed (T = c omega^2, eq. 2.36) -> pwm pulse width (eq. 2.38 and the vehicle's linear rpm-pwm map, "
         f"[{vehicle.pwm_min_us:g}, {vehicle.pwm_max_us:g}] us). {frames}. Status SATURATED when a rotor is at a "
         "thrust limit.",
-        [ArgDoc("wrench", 4, [(n, u, m) for n, u, m in zip(("T", "l", "m", "n"), ("N", "N*m", "N*m", "N*m"),
-                                                             _WRENCH_MEANING)]), *par],
+        [ArgDoc("wrench", 4, _wrench_docs()), *par],
         [ArgDoc("thrust_N", n_rot, _rotor_docs(vehicle, "thrust{i}", "N", "saturated thrust")),
          ArgDoc("omega_sq", n_rot, _rotor_docs(vehicle, "omega{i}_sq", "(rad/s)^2", "squared speed")),
          ArgDoc("pwm_us", n_rot, _rotor_docs(vehicle, "pwm{i}", "us", "pwm pulse width"))],
@@ -425,7 +428,8 @@ rate loop; check the status (`< 0`: the outputs are the safe output).
 def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | None = None,
                  substeps: int = 1, control_law=None, control_input: str = "wrench", method: str = "rk4",
                  attitude: str = "euler123", package_name: str | None = None, h_max: float = H_MAX_S,
-                 parameters: str = "baked", measure_cost: bool | None = None) -> EmbeddedPackage:
+                 parameters: str = "baked", measure_cost: bool | None = None, controller: str | None = None,
+                 controller_rate_hz: float = export_lqr.DEFAULT_RATE_HZ) -> EmbeddedPackage:
     """Write the C99 export of `vehicle` (a Vehicle, or a name/path for load_vehicle) into out_dir.
 
     target: "stm32f4" (Cortex-M4F) or "host"; precision: "float" or "double" (default float for
@@ -438,6 +442,8 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
     measure_cost: count the instructions of every function on the emulated STM32F405 (hover,
     typical, adversarial sweep) and write them into the README; default: for a float stm32f4
     export where qemu-system-arm and the cross compiler are installed.
+    controller: None, or "lqr" to add `<pkg>_lqr_hover` (quadopt.export_lqr: the hover LQR designed at
+    controller_rate_hz, through prioritised desaturation to pwm).
     Returns the EmbeddedPackage (its symbols hold the exact functions that were generated).
     """
     if not isinstance(vehicle, Vehicle):
@@ -455,6 +461,15 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
     functions = model_functions(vehicle, substeps=int(substeps), method=method, attitude=attitude,
                                 control_law=control_law, control_input=control_input, h_max=float(h_max),
                                 parameters=parameters, package_name=pkg)
+    lqr = None
+    if controller is not None:
+        if controller not in export_lqr.CONTROLLERS:
+            raise QuadoptError(f"unknown controller {controller!r}; valid: {', '.join(export_lqr.CONTROLLERS)}")
+        smodel = build_model(vehicle, attitude, "thrust")
+        law, lqr = export_lqr.hover_controller(
+            vehicle, attitude, lambda what: _state_docs(smodel, what), _wrench_docs(),
+            lambda pattern, unit, meaning: _rotor_docs(vehicle, pattern, unit, meaning), controller_rate_hz)
+        functions.append(law)
     model = build_model(vehicle, attitude, "thrust")
     control_model = model if control_input == "thrust" else build_model(vehicle, attitude, "wrench")
     real = "float" if precision == "float" else "double"
@@ -475,4 +490,11 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
                 costs = export_cost.measure(package, vehicle, attitude, tmp)
         readme = package.out_dir / "README.md"
         readme.write_text(readme.read_text() + "\n" + export_cost.readme_section(costs, pkg))
+    if lqr is not None:
+        cost = None
+        if target == "stm32f4" and precision == "float" and measure_cost is not False:
+            with tempfile.TemporaryDirectory(prefix="quadopt-cost-") as tmp:
+                cost = export_lqr.lqr_cost(package, vehicle, attitude, tmp)
+        readme = package.out_dir / "README.md"
+        readme.write_text(readme.read_text() + "\n" + export_lqr.readme_section(pkg, lqr, cost))
     return package

@@ -7,6 +7,7 @@ from pathlib import Path
 
 from ..errors import QuadoptError
 from ..export import ATTITUDES, DEFAULT_PRECISION, PARAMETERS, export_model
+from ..export_lqr import CONTROLLERS, DEFAULT_RATE_HZ
 from ..fileio import output_dir
 from ..vehicle import load_vehicle
 
@@ -29,6 +30,11 @@ def register(sub) -> None:
     p.add_argument("--parameters", choices=PARAMETERS, default="baked",
                    help="baked (default: the vehicle's numbers as constants) or runtime (mass, inertia, torque "
                         "and thrust coefficients from a const struct passed to each call)")
+    p.add_argument("--controller", choices=CONTROLLERS, default=None,
+                   help="lqr: add <pkg>_lqr_hover, the hover LQR (state error -> wrench -> prioritised "
+                        "desaturation -> rotor thrust -> pwm, K baked in)")
+    p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ,
+                   help=f"control rate (Hz) the LQR is designed for (default {DEFAULT_RATE_HZ:g})")
     p.add_argument("--no-cost", action="store_true",
                    help="skip measuring the instruction counts on the emulated STM32F405 (about 5 s; the "
                         "package README then says how to measure them)")
@@ -38,11 +44,14 @@ def register(sub) -> None:
 def _run(args) -> int:
     if args.substeps < 1:
         raise QuadoptError(f"--substeps must be >= 1, got {args.substeps}")
+    if not (args.rate > 0 and args.rate < float("inf")):
+        raise QuadoptError(f"--rate must be a positive number of Hz, got {args.rate:g}")
     load_vehicle(args.model)  # a bad vehicle is reported before any folder is created
     out = output_dir(args.out)
     pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps,
                        attitude=args.attitude, parameters=args.parameters,
-                       measure_cost=False if args.no_cost else None)
+                       measure_cost=False if args.no_cost else None, controller=args.controller,
+                       controller_rate_hz=args.rate)
     built = (".o", ".a", ".su", ".elf")  # left by an earlier build in the same folder
     files = sorted(p.relative_to(out) for p in out.rglob("*")
                    if p.is_file() and p.suffix not in built and p != out / "example" / "main")

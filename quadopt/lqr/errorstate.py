@@ -2,7 +2,7 @@
 
 delta = [dx dy dz  du dv dw  a1 a2 a3  dp dq dr] (m, m/s body, rad, rad/s body).
 
-- Euler models: delta = x - x_ref, with each angle difference wrapped to (-pi, pi].
+- Euler models: delta = x - x_ref, with each angle difference wrapped to [-pi, pi).
 - Quaternion model: the attitude part is the rotation vector of the body-frame attitude error
   q_e = conj(q_ref) (x) q (Hamilton, scalar first), to first order a = 2 sign(q_e,w) vec(q_e) (rad,
   body axes of the reference; the sign picks the shorter of the two rotations q and -q describe).
@@ -25,7 +25,9 @@ ERROR_NAMES = ("x", "y", "z", "u", "v", "w", "att_x", "att_y", "att_z", "p", "q"
 
 
 def _wrap(a):
-    return ca.atan2(ca.sin(a), ca.cos(a))
+    # a - 2 pi round(a / 2 pi): one floor instead of sin, cos and atan2 (a third of the exported
+    # hover law's instructions on the STM32 otherwise); exact for the angle differences of a flight
+    return a - 2 * ca.pi * ca.floor((a + ca.pi) / (2 * ca.pi))
 
 
 def _local(attitude: str, x, x_ref):
