@@ -152,7 +152,28 @@ def stm32() -> list:
                                    f"{'met' if sizes['flash'] < 16 * 1024 else 'NOT met'}"))
             figures.append(_figure(f"{tag}: static RAM of the export", sizes["ram"], "bytes",
                                    f".data+.bss; heap: {'none' if not heap else heap}"))
+        for att in ("euler123", "quaternion"):
+            figures += _hover_law(vehicle, att, tmp)
     return figures
+
+
+def _hover_law(vehicle, att: str, tmp: Path) -> list:
+    """The exported hover LQR (state error -> pwm): instructions with no rotor saturated, and saturated."""
+    from .export import export_model
+    from .export_lqr import lqr_cost
+
+    pkg = export_model(vehicle, tmp / f"lqr-{att}", target="stm32f4", precision="float", attitude=att,
+                       controller="lqr", measure_cost=False)
+    c = lqr_cost(pkg, vehicle, att, tmp / f"lqr_cost_{att}")
+    return [
+        _figure(f"{att} lqr_hover: one update, no rotor saturated", c["unsaturated_max"], "insn",
+                f"max of {c['n_unsaturated']} random states near hover (status OK), mean "
+                f"{c['unsaturated_mean']:.0f}, at the trim {c['hover']}; goal <= 600: "
+                f"{'met' if c['unsaturated_max'] <= 600 else 'NOT met'}"),
+        _figure(f"{att} lqr_hover: one update, rotors saturated", c["saturated_max"], "insn",
+                f"max of {c['n_saturated']} random states (status SATURATED); worst incl. "
+                f"{c['n_adversarial']} adversarial inputs {c['worst']}"),
+    ]
 
 
 BENCHMARKS = {"host-sim": host_sim, "stm32": stm32}
