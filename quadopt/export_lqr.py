@@ -1,14 +1,16 @@
 """The hover LQR as an exported function of the STM32 package (`export_model(..., controller="lqr")`).
 
-``<pkg>_lqr_hover(x, x_ref, u_ref) -> (pwm_us, thrust_N, unallocated)`` is one full update::
+``<pkg>_lqr_hover(x, x_ref, u_ref) -> (pwm_us, thrust_N)`` is one full update::
 
     delta = local(x, x_ref)              12 errors (quadopt.lqr.errorstate)
     wrench = u_ref - K delta             K: the hover LQR of the vehicle file, baked in as float constants
-    thrust, unallocated = desaturate(wrench)   prioritised: roll/pitch, then thrust, then yaw
+    thrust = desaturate(wrench)          prioritised: roll/pitch, then thrust, then yaw
     pwm = thrust_to_pwm(thrust)          eq. 2.38 and the vehicle's rpm-pwm map
 
 Every piece is the casadi Function quadopt.lqr uses in simulation (`error_functions`,
 `desaturation_function`, `thrust_to_input`) and K comes from `hover_lqr`; nothing is typed here.
+The desaturation's `unallocated` wrench is not exported: it would cost 46 of the about 600
+instructions of an update, and status SATURATED says that the wrench was not met.
 `lqr_cost` counts its instructions on the emulated STM32F405, with and without rotor saturation.
 """
 from __future__ import annotations
@@ -50,10 +52,9 @@ def hover_controller(vehicle: Vehicle, attitude: str, state_docs, wrench_docs, r
     local, _ = error_functions(wm)
     desat = desaturation_function(vehicle)
     x, xr, ur = ca.SX.sym("x", wm.nx), ca.SX.sym("x_ref", wm.nx), ca.SX.sym("u_ref", 4)
-    thrust, unallocated = desat(ur - ca.mtimes(_sparse_gain(res.K), local(x, xr)))
+    thrust, _ = desat(ur - ca.mtimes(_sparse_gain(res.K), local(x, xr)))
     pwm = thrust_to_input(pwm_model, thrust)
-    fn = ca.Function(NAME, [x, xr, ur], ca.cse([pwm, thrust, unallocated]), ["x", "x_ref", "u_ref"],
-                     ["pwm_us", "thrust_N", "unallocated"])
+    fn = ca.Function(NAME, [x, xr, ur], ca.cse([pwm, thrust]), ["x", "x_ref", "u_ref"], ["pwm_us", "thrust_N"])
     lo, hi = vehicle.thrust_min_N, vehicle.thrust_max_N
     idle = float(propulsion.pwm_to_thrust(vehicle, vehicle.pwm_min_us))
     n = vehicle.n_rotors
@@ -64,20 +65,17 @@ def hover_controller(vehicle: Vehicle, attitude: str, state_docs, wrench_docs, r
            f"from the vehicle file's [control] table, baked in) -> prioritised desaturation (roll and pitch first, "
            f"then thrust, then yaw; rotor limits [{lo:g}, {hi:g}] N) -> rotor thrust -> pwm. Hover: x_ref = the "
            f"hover state (any position and yaw), u_ref = the hover wrench ({hover}). Status SATURATED when a "
-           f"rotor is at a thrust limit (unallocated then says what was not produced).")
+           f"rotor is at a thrust limit (the wrench was then not met exactly).")
     return ExportedFunction(
         fn, doc,
         [ArgDoc("x", wm.nx, state_docs(" (current state)")),
          ArgDoc("x_ref", wm.nx, state_docs(" (reference state)")),
          ArgDoc("u_ref", 4, [(nm, u, m + " (feed-forward)") for nm, u, m in wrench_docs])],
         [ArgDoc("pwm_us", n, rotor_docs("pwm{i}", "us", "pwm pulse width")),
-         ArgDoc("thrust_N", n, rotor_docs("thrust{i}", "N", "desaturated thrust")),
-         ArgDoc("unallocated", 4, [(nm, u, f"{m}: asked (u_ref - K delta) minus produced")
-                                   for nm, u, m in wrench_docs])],
-        Guard(safe={"pwm_us": [float(vehicle.pwm_min_us)] * n, "thrust_N": [idle] * n, "unallocated": [0.0] * 4},
+         ArgDoc("thrust_N", n, rotor_docs("thrust{i}", "N", "desaturated thrust"))],
+        Guard(safe={"pwm_us": [float(vehicle.pwm_min_us)] * n, "thrust_N": [idle] * n},
               saturation=("thrust_N", lo, hi),
-              doc=f"every motor at pwm_min: pwm_us = {vehicle.pwm_min_us:g} us, thrust_N = {idle:.6g} N, "
-                  "unallocated = 0.")), res
+              doc=f"every motor at pwm_min: pwm_us = {vehicle.pwm_min_us:g} us, thrust_N = {idle:.6g} N.")), res
 
 
 def law_inputs(model, n: int, seed: int, spread: float) -> list:
@@ -143,13 +141,13 @@ def readme_section(pkg_name: str, lqr, cost: dict | None) -> str:
     """Markdown: the exported hover law, its gain and its cost."""
     P = pkg_name
     L = ["## Hover controller (LQR)", "",
-         f"`{P}_lqr_hover(x, x_ref, u_ref, pwm_us, thrust_N, unallocated, &work)` is one full update of the hover "
+         f"`{P}_lqr_hover(x, x_ref, u_ref, pwm_us, thrust_N, &work)` is one full update of the hover "
          f"LQR: state error -> wrench -> prioritised desaturation -> rotor thrust -> pwm. K (4 x 12, wrench per "
          f"error) is the discrete LQR at {lqr.rate_hz:g} Hz of `quadopt lqr` (Bryson weights from the vehicle "
          "file), baked in as float constants; the chain is the same casadi Functions quadopt.lqr simulates. "
          "Call it at that rate with the state estimate, the hover setpoint in x_ref and the hover wrench in "
-         "u_ref; write pwm_us to the ESC timers. Status: OK, SATURATED (a rotor at a limit; `unallocated` is the "
-         "wrench not produced), ERR_NONFINITE / ERR_OVERFLOW (every motor at pwm_min).", ""]
+         "u_ref; write pwm_us to the ESC timers. Status: OK, SATURATED (a rotor at a limit: the wrench is not "
+         "met exactly), ERR_NONFINITE / ERR_OVERFLOW (every motor at pwm_min).", ""]
     if cost:
         L += [f"Instructions per update on the emulated STM32F405: hover {cost['hover']}; no rotor saturated "
               f"(max of {cost['n_unsaturated']} random states near hover) {cost['unsaturated_max']}; rotors "

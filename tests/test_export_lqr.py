@@ -49,7 +49,7 @@ def _run(exported, inputs, label):
     pkg = exported["pkg"]
     sym = pkg.symbol(f"{pkg.package_name}_lqr_hover")
     inputs = [np.asarray(a, np.float32).astype(float) for a in inputs]  # what the MCU sees
-    st = {"symbol": sym, "inputs": inputs, "expected": np.zeros((len(inputs[0]), 12)), "label": label}
+    st = {"symbol": sym, "inputs": inputs, "expected": np.zeros((len(inputs[0]), 8)), "label": label}
     res = fwm.run_harness(fwm.build_harness(pkg, [st], exported["dir"] / label, rtol=1e30, atol=1e30), timeout=120)
     got = res.suites[label]
     return got.outputs[:, :8], got.rcs, inputs

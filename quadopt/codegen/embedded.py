@@ -11,12 +11,13 @@
       src/<pkg>_<fn>.c           thin wrappers
       example/main.c
 
-Post-processing of the CasADi output is limited to four textual, verifiable steps:
+Post-processing of the CasADi output is limited to five textual, verifiable steps:
 ``#include <math.h>`` -> ``#include "<pkg>_math.h"`` plus the entry points' own header; (float only)
 an ``f`` suffix on every floating literal outside strings/comments; ``(void)param;`` for parameters
-a function body never names; ``static`` on CasADi's internal helpers.
+a function body never names; ``static`` on CasADi's internal helpers; no NULL checks of arguments and
+results (the wrappers pass every one; `_drop_null_checks`).
 Each wrapper checks its inputs and outputs (`Guard`) and returns a status (`STATUS`); for float,
-sin/cos/tan/fmin/fmax are the package's own bounded-cost versions (`BOUNDED_FUNCTIONS`).
+sin/cos/tan/fmin/fmax/floor are the package's own bounded-cost versions (`BOUNDED_FUNCTIONS`).
 Compile flags are in `compile_flags`; the package must build under ``-Wall -Wextra -Wpedantic
 -Wdouble-promotion -Wmissing-prototypes -Wconversion -Wshadow -Werror`` (no ``-Wno-*``).
 """
@@ -86,7 +87,7 @@ STATUS = {
 # float precision: these run in the package's own bounded-cost code instead of newlib's libm
 # (whose sinf/cosf take longer the larger the argument): sin, cos, tan by Cody-Waite reduction to
 # [-pi/4, pi/4] and fixed-degree polynomials; fmin/fmax as a compare (inputs are checked finite).
-BOUNDED_FUNCTIONS = ("sin", "cos", "tan", "fmin", "fmax")
+BOUNDED_FUNCTIONS = ("sin", "cos", "tan", "fmin", "fmax", "floor")
 TRIG_ACCURATE_RAD = 8192.0  # |angle| up to this: the reduction is exact enough for float results
 
 
@@ -259,6 +260,24 @@ _FUNC_DEF = re.compile(
 )
 
 
+_NULL_ARG = re.compile(r"arg\[(\d+)\]\? arg\[\1\]\[(\d+)\] : 0")
+_NULL_RES = re.compile(r"if \(res\[(\d+)\]!=0\) res\[\1\]")
+_CALL = re.compile(r"\bcasadi_f\d+\(")
+
+
+def _drop_null_checks(code: str) -> str:
+    """`arg[i]? arg[i][j] : 0` -> `arg[i][j]` and `if (res[i]!=0) res[i]` -> `res[i]`: CasADi lets a
+    caller pass NULL for an unused argument or result, but the only callers are the wrappers, which pass
+    every one (about 3 instructions saved per element on the M4). Done only when no generated function
+    calls another (each casadi_fN is called once, by its entry point), else the code is left as it is."""
+    calls = len(_CALL.findall(code))
+    defs = len(re.findall(r"static int casadi_f\d+\(|^int casadi_f\d+\(", code, flags=re.M))
+    entry_returns = len(re.findall(r"return casadi_f\d+\(arg, res, iw, w, mem\);", code))
+    if calls != defs + entry_returns or defs != entry_returns:
+        return code
+    return _NULL_RES.sub(r"res[\1]", _NULL_ARG.sub(r"arg[\1][\2]", code))
+
+
 def _suffix_float_literals(code: str) -> str:
     """Append `f` to every floating literal in code (not in strings, comments, preprocessor lines)."""
     out, pos = [], 0
@@ -390,6 +409,13 @@ static inline float PKG_tanf(float x) { float s, c; PKG_sincosf(x, &s, &c); retu
 /* inputs are checked finite before any generated code runs, so a compare is fmin/fmax */
 static inline float PKG_fminf(float a, float b) { return a < b ? a : b; }
 static inline float PKG_fmaxf(float a, float b) { return a > b ? a : b; }
+/* floor without a libm call (the angle wrap of the LQR error): beyond 2^23 every float is an integer */
+static inline float PKG_floorf(float x) {
+  float t;
+  if (!(fabsf(x) < 8388608.0f)) return x;
+  t = (float)(long)x; /* exact: truncation toward zero */
+  return t > x ? t - 1.0f : t;
+}
 """
 
 
@@ -530,6 +556,8 @@ def _guard_source(pkg: str, real: str) -> str:
         f"  {real} acc = {_real_literal(0.0, real)};",
         "  /* v - v is 0 for a finite v and NaN for NaN or +-inf (IEEE 754; no -ffast-math), so acc is",
         "     0 exactly when every element is finite. No branch on the data: the cost is fixed. */",
+        "  /* the sizes are constants at every call: unrolled, 2 instructions per element instead of 5 */",
+        "#pragma GCC unroll 16",
         "  for (i = 0; i < n; i++) acc += v[i] - v[i];",
         f"  return acc == {_real_literal(0.0, real)};", "}", "#endif", ""])
 
@@ -775,7 +803,7 @@ def export_package(functions, out_dir, *, precision: str = "float", target: str 
     code = code.replace("#include <math.h>", f'#include "{pkg}_math.h"\n#include "{pkg}_casadi.h"', 1)
     if precision == "float":
         code = _suffix_float_literals(code)
-    code = _void_unused_parameters(_static_helpers(code))
+    code = _void_unused_parameters(_static_helpers(_drop_null_checks(code)))
     csrc.write_text(code)
     (out / "src" / f"{pkg}_math.h").write_text(_math_header(pkg, precision))
     (out / "src" / f"{pkg}_guard.h").write_text(_guard_source(pkg, real))

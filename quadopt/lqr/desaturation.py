@@ -7,7 +7,8 @@ wrench [T, l, m, n] (N, N·m, body FRD) -> per-rotor thrust (N) within [thrust_m
    spread exceeds the rotor range, (l, m) are scaled down together (the moment keeps its direction);
 2. thrust: the collective T is moved into the interval that keeps every rotor within its limits
    around the roll/pitch part (thrust gives way to attitude);
-3. yaw: n is scaled by the largest factor in [0, 1] that keeps every rotor within limits.
+3. yaw: n is scaled by the largest factor in [0, 1] that keeps every rotor within limits (written
+   as a clamp of n to the interval the rotors leave, the same number without a division by n).
 
 Allocation is the mixer's pseudo-inverse, so each step changes only its own wrench component: a
 roll demand beyond the limits never leaks into yaw. `unallocated = wrench - M thrust` is reported.
@@ -22,6 +23,7 @@ from .. import propulsion
 from ..vehicle import Vehicle
 
 _TINY = 1e-12
+_ROUND_OFF = 1e-9  # allocation entries below this times the largest are round-off (zero by symmetry)
 
 
 def desaturation_function(vehicle: Vehicle) -> ca.Function:
@@ -31,24 +33,33 @@ def desaturation_function(vehicle: Vehicle) -> ca.Function:
     if np.any(A[:, 0] <= 0):
         raise ValueError(f"vehicle {vehicle.name!r}: prioritised desaturation needs every rotor to share "
                          "the collective thrust (positive allocation of T)")
+    if np.any(np.abs(A[:, 3]) <= _ROUND_OFF * np.abs(A[:, 3]).max()):
+        raise ValueError(f"vehicle {vehicle.name!r}: prioritised desaturation needs every rotor to take part "
+                         "in the yaw moment")
+    # round-off entries of the pseudo-inverse as structural zeros: the generated C skips them
+    A = np.where(np.abs(A) < _ROUND_OFF * np.abs(A).max(), 0.0, A)
     lo, hi = vehicle.thrust_min_N, vehicle.thrust_max_N
     w = ca.SX.sym("wrench", 4)
-    a_T, a_n = ca.DM(A[:, 0]), ca.DM(A[:, 3])
+    a_T = ca.DM(A[:, 0])
     # 1. roll and pitch first
-    t_rp = ca.mtimes(ca.DM(A[:, 1:3]), w[1:3])
+    t_rp = ca.mtimes(ca.sparsify(ca.DM(A[:, 1:3])), w[1:3])
     spread = ca.mmax(t_rp) - ca.mmin(t_rp)
     s_rp = ca.fmin(1, (hi - lo) / ca.fmax(spread, _TINY))
     t_rp = s_rp * t_rp
     # 2. then thrust, into the interval that fits around the roll/pitch part
-    T_lo = ca.mmax((lo - t_rp) / a_T)
-    T_hi = ca.mmin((hi - t_rp) / a_T)
+    T_lo = ca.mmax((lo - t_rp) * (1 / a_T))
+    T_hi = ca.mmin((hi - t_rp) * (1 / a_T))
     T = ca.fmin(ca.fmax(w[0], T_lo), T_hi)
     t1 = t_rp + a_T * T
-    # 3. then yaw, scaled to what is left
-    y = a_n * w[3]
-    room = ca.if_else(y > _TINY, (hi - t1) / ca.fmax(y, _TINY),
-                      ca.if_else(y < -_TINY, (lo - t1) / ca.fmin(y, -_TINY), 1))
-    s_yaw = ca.fmin(1, ca.fmax(0, ca.mmin(room)))
-    thrust = ca.fmin(ca.fmax(t1 + s_yaw * y, lo), hi)  # the clip only removes round-off
-    unallocated = w - ca.mtimes(ca.DM(M), thrust)
+    # 3. then yaw, within what is left: rotor i allows n in [(lo - t1_i) / a_n_i, (hi - t1_i) / a_n_i]
+    # (bounds swapped where a_n_i < 0); t1 is within the limits, so the interval holds 0 and clamping n
+    # to it equals scaling n by the largest factor in [0, 1] that fits
+    a_n = A[:, 3]
+    inv = ca.DM(1 / a_n)
+    b_lo, b_hi = (lo - t1) * inv, (hi - t1) * inv
+    n_lo = ca.mmax(ca.vertcat(*[b_lo[i] if a_n[i] > 0 else b_hi[i] for i in range(len(a_n))]))
+    n_hi = ca.mmin(ca.vertcat(*[b_hi[i] if a_n[i] > 0 else b_lo[i] for i in range(len(a_n))]))
+    n = ca.fmin(ca.fmax(w[3], ca.fmin(n_lo, 0)), ca.fmax(n_hi, 0))
+    thrust = ca.fmin(ca.fmax(t1 + ca.DM(a_n) * n, lo), hi)  # the clip only removes round-off
+    unallocated = w - ca.mtimes(ca.sparsify(ca.DM(M)), thrust)
     return ca.Function("desaturate", [w], [thrust, unallocated], ["wrench"], ["thrust_N", "unallocated"])
