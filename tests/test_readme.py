@@ -10,10 +10,11 @@ import pytest
 
 from quadopt.ocp.spec import load_problem
 from quadopt.scenario import load_scenario
+from quadopt.sweep import load_sweep
 from quadopt.vehicle import load_vehicle
 
 README = Path(__file__).resolve().parents[1] / "README.md"
-LOADERS = {"Optimal-control problems": load_problem, "Vehicle files": load_vehicle,
+LOADERS = {"Optimal-control problems": load_problem, "Vehicle files": load_vehicle, "Design sweeps": load_sweep,
            "Simulation scenarios": load_scenario}
 
 
