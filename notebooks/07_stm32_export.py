@@ -1,0 +1,133 @@
+# ---
+# jupyter:
+#   jupytext:
+#     formats: py:percent
+#   kernelspec:
+#     display_name: Python 3
+#     language: python
+#     name: python3
+# ---
+
+# %% [markdown]
+# # 7. STM32 export: export, build, run on the emulated STM32F405, compare
+#
+# `quadopt.export.export_model` writes the vehicle's model as a C99 package for the Cortex-M4F in
+# single precision (the same CasADi functions the Python side simulates, through CasADi's code
+# generator). Here the package is compiled with `arm-none-eabi-gcc`, run on QEMU's `netduinoplus2`
+# machine (an STM32F405) over semihosting, fed its own output for 1000 steps of an aggressive
+# manoeuvre, and compared with the double-precision model in Python. QEMU's instruction-counting
+# plugin then gives the exact guest instructions per call (instructions, not cycles).
+#
+# This needs `arm-none-eabi-gcc` (with newlib), `qemu-system-arm` and a host `gcc`; the first cell
+# says plainly which are missing.
+
+# %%
+import tempfile
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+
+from quadopt import build_model, load_vehicle
+from quadopt.codegen import firmware as fwm
+from quadopt.export import export_model
+from quadopt.export_cost import ACCURACY, manoeuvre, measure, trajectory_errors
+
+missing = [tool for tool, path in fwm.toolchain().items() if path is None]
+print("toolchain:", {tool: path or "MISSING" for tool, path in fwm.toolchain().items()})
+assert not missing, (f"this notebook needs the ARM toolchain and QEMU; missing: {', '.join(missing)} "
+                     "(install gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm)")
+
+# %%
+vehicle = load_vehicle("fpv250")
+work = Path(tempfile.mkdtemp(prefix="quadopt_nb07_"))
+pkg = export_model(vehicle, work / "fpv250", attitude="euler123", measure_cost=False)
+print(f"exported {pkg.package_name} ({pkg.precision}) to {pkg.out_dir}:")
+print("  functions:", ", ".join(s.c_name for s in pkg.symbols))
+sizes = fwm.export_sizes(pkg, work / "sizes")
+print(f"  flash {sizes['flash']} B, static RAM {sizes['ram']} B (linked alone against newlib's libm)")
+guard = fwm.forbidden_symbols(pkg, work / "guard")
+print(f"  forbidden symbols (heap, printf, soft double): {guard['forbidden'] or 'none'}; "
+      f"mutable global state: {guard['writable_bytes']} B")
+assert guard["forbidden"] == [] and fwm.elf_forbidden_symbols(sizes["elf"]) == []
+
+# %% [markdown]
+# ## 1000 steps on the emulated M4F against the double model
+#
+# The reference is the model's RK4 step in double precision (CasADi, in Python); the target runs the
+# exported float step, each call fed the target's own previous output.
+
+# %%
+model = build_model(vehicle, "euler123", "thrust")
+x0, U, X = manoeuvre(model)  # 1000 steps of 1 ms; X[k + 1] = step(X[k], U[k]) in double
+n, h = len(U), 1e-3
+step = pkg.symbol(f"{pkg.package_name}_rk4_step")
+suite = fwm.trajectory_cases(step, [np.tile(x0, (n, 1)), U, np.full((n, 1), h)], X[1:], np.float32)
+elf = fwm.build_harness(pkg, [suite], work / "traj", rtol=1e30, atol=1e30)
+run = fwm.run_harness(elf, timeout=120)
+got = run.suites[step.c_name]
+assert run.exit_code == 0 and not got.rcs.any()
+errors = trajectory_errors(got.outputs, X[1:], model.nx)
+for k, e in errors.items():
+    print(f"  largest error, {k:13s}: {e:.2e}  (documented bound {ACCURACY[k]:g})")
+
+t = np.arange(1, n + 1) * h
+fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 7), sharex=True, constrained_layout=True)
+for i, name in enumerate(("x", "y", "z")):
+    a1.plot(t, X[1:, i], lw=2, alpha=0.5, label=f"{name}, Python (double)")
+    a1.plot(t, got.outputs[:, i], "k:", lw=1)
+a1.plot([], [], "k:", label="STM32F405 (float, QEMU)")
+a1.set_ylabel("position (m, NED)")
+a1.legend(fontsize=8, ncol=2)
+err = np.abs(got.outputs - X[1:])
+a2.semilogy(t, np.maximum(err[:, :3].max(axis=1), 1e-12), label="position (m)")
+a2.semilogy(t, np.maximum(err[:, 6:9].max(axis=1), 1e-12), label="Euler angles (rad)")
+a2.semilogy(t, np.maximum(err[:, 9:].max(axis=1), 1e-12), label="body rates (rad/s)")
+a2.set_xlabel("t (s)")
+a2.set_ylabel("|target - Python|")
+a2.legend(fontsize=8)
+for a in (a1, a2):
+    a.grid(alpha=0.3, which="both")
+assert np.abs(X[:, 9:]).max() > 5  # an aggressive flight: several rad/s
+for k, bound in ACCURACY.items():
+    assert errors[k] <= bound, (k, errors[k], bound)  # the export agrees with Python
+
+# %% [markdown]
+# ## Instructions per call
+#
+# Counted by quadopt's QEMU plugin between probe markers around each call: at the hover trim, along
+# the manoeuvre ("typical"), and over an adversarial sweep that takes every data-dependent path
+# (wound-up angles, overflow, subnormals, out-of-range inputs). A real Cortex-M4 needs roughly 1.5-2
+# cycles per instruction; at 168 MHz one 1 kHz control period is 168 000 cycles.
+
+# %%
+costs = measure(pkg, vehicle, "euler123", work / "cost", n_adversarial=1000)
+names = list(costs)
+fig, ax = plt.subplots(figsize=(8, 3.5), constrained_layout=True)
+w = 0.27
+for j, (key, label) in enumerate((("hover", "hover"), ("typical_max", "typical (max)"), ("worst", "adversarial (max)"))):
+    ax.bar(np.arange(len(names)) + (j - 1) * w, [costs[f][key] for f in names], w, label=label)
+ax.set_xticks(np.arange(len(names)), names)
+ax.set_ylabel("instructions per call")
+ax.legend()
+ax.grid(axis="y", alpha=0.3)
+for f in names:
+    c = costs[f]
+    print(f"  {f:14s} hover {c['hover']:6d}  typical mean {c['typical_mean']:8.0f}  max {c['typical_max']:6d}  "
+          f"worst of {c['n_adversarial']} {c['worst']:6d}")
+    assert 0 < c["hover"] and c["typical_mean"] <= c["typical_max"]
+most = {f: max(c["hover"], c["typical_max"], c["worst"]) for f, c in costs.items()}  # of every call counted
+tick = most["control_law"] + most["mixer"] + most["rk4_step"]
+print(f"control law + mixer + one RK4 step, the most counted: {tick} instructions "
+      f"(<= {2 * tick} cycles at 2 cycles/instruction, {2 * tick / 168e3:.1%} of a 1 ms period at 168 MHz)")
+assert 2 * tick < 168_000  # the fixed-rate loop fits a 1 kHz period with margin
+
+# %% [markdown]
+# The package above lived in a temporary folder; `quadopt export-c fpv250 --out DIR` writes the
+# same package where you want it, with its README (accuracy and these counts), Makefile and
+# `make qemu` fixed-rate loop.
+
+# %%
+import shutil
+
+shutil.rmtree(work)
