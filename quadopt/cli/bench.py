@@ -4,6 +4,8 @@ name -> function returning a list of figures {name, value, unit, note}); this is
 
 from __future__ import annotations
 
+import argparse
+
 import importlib
 import json
 import sys
@@ -21,7 +23,12 @@ def registry() -> dict:
 
 
 def register(sub) -> None:
-    p = sub.add_parser("bench", help="measure speed (medians, ratios against an in-process baseline)")
+    p = sub.add_parser("bench", help="measure speed (medians, ratios against an in-process baseline)",
+                       epilog="examples:\n"
+                              "  quadopt bench --list             the benchmarks and what each measures\n"
+                              "  quadopt bench hop                minimum-time hop against the plain-Opti baseline\n"
+                              "  quadopt bench host-sim --json    one JSON object with every figure",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("names", nargs="*", help="benchmarks to run (default: all); --list shows them")
     p.add_argument("--list", action="store_true", help="list the benchmarks and exit")
     p.add_argument("--json", action="store_true", help="print one JSON object with every figure")

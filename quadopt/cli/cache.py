@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 import json
 import time
 
@@ -11,7 +13,12 @@ from ..errors import QuadoptError
 
 
 def register(sub) -> None:
-    p = sub.add_parser("cache", help="show, prune or clear the compiled-C cache")
+    p = sub.add_parser("cache", help="show, prune or clear the compiled-C cache",
+                       epilog="examples:\n"
+                              "  quadopt cache                      location, entries and size (same as `info`)\n"
+                              "  quadopt cache prune --max-mb 200   drop least recently used entries down to 200 MB\n"
+                              "  quadopt cache clear                remove every entry",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("action", nargs="?", choices=("info", "prune", "clear"), default="info",
                    help="info (default): location, entries, size; prune: drop least recently used "
                         "entries down to --max-mb; clear: remove every entry")

@@ -3,6 +3,8 @@ write the C99 export of a vehicle's model (quadopt.export.export_model) and say 
 
 from __future__ import annotations
 
+import argparse
+
 from pathlib import Path
 
 from ..errors import QuadoptError
@@ -18,7 +20,12 @@ def register(sub) -> None:
     p = sub.add_parser("export-c", help="write the C99 export of a model (STM32F4 float, or host double)",
                        description="Write the C99 export of a vehicle's model (allocation, mixer, pwm map, "
                                    "dynamics and an RK4 step; float for the STM32F4, double for the host) "
-                                   "with a Makefile, headers and a README, and say how to build it.")
+                                   "with a Makefile, headers and a README, and say how to build it.",
+                       epilog="examples:\n"
+                              "  quadopt export-c --model fpv250 --out build/fpv250_c\n"
+                              "      STM32F4 float package; then `make -C build/fpv250_c qemu` runs its loop on QEMU\n"
+                              "  quadopt export-c --model fpv250 --target host --attitude quaternion --out build/fpv250_host",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", required=True, help="vehicle name (see `quadopt models`) or path to a .toml file")
     p.add_argument("--target", choices=tuple(DEFAULT_PRECISION), default="stm32f4",
                    help="stm32f4 (Cortex-M4F, arm-none-eabi-gcc) or host (gcc); default stm32f4")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 import json
 
 import numpy as np
@@ -10,7 +12,12 @@ import numpy as np
 def register(sub) -> None:
     p = sub.add_parser("lqr", help="hover LQR of a vehicle (Bryson weights from its [control] table)",
                        description="Hover LQR on wrench inputs [T, l, m, n] with the 12 error states "
-                                   "x y z u v w att_x att_y att_z p q r; u = u_hover - K delta.")
+                                   "x y z u v w att_x att_y att_z p q r; u = u_hover - K delta.",
+                       epilog="examples:\n"
+                              "  quadopt lqr                              fpv250 at 250 Hz, Bryson weights\n"
+                              "  quadopt lqr --model fpv250 --attitude quaternion --rate 500 --json\n"
+                              "  quadopt lqr --continuous                 continuous-time design (CARE)",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", default="fpv250", help="vehicle name or file (default fpv250)")
     p.add_argument("--attitude", default="euler123", choices=["euler123", "quaternion"],
                    help="attitude model (default euler123)")

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 import json
 import sys
 
@@ -10,13 +12,23 @@ from ..vehicle_report import vehicle_report
 
 
 def register(sub) -> None:
-    p = sub.add_parser("models", help="list the vehicle files")
+    p = sub.add_parser("models", help="list the vehicle files",
+                       epilog="examples:\n"
+                              "  quadopt models                   name and file of every vehicle\n"
+                              "  quadopt models --json            the same as a JSON object",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--json", action="store_true", help="print a JSON object name -> file")
     p.set_defaults(handler=_list)
 
-    p = sub.add_parser("model", help="inspect a vehicle")
+    p = sub.add_parser("model", help="inspect a vehicle",
+                       epilog="example:\n  quadopt model show fpv250        parameters with provenance, hover thrust/rpm/pwm",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     actions = p.add_subparsers(dest="action", required=True, metavar="ACTION")
-    show = actions.add_parser("show", help="print parameters and derived figures")
+    show = actions.add_parser("show", help="print parameters and derived figures",
+                              epilog="examples:\n"
+                                     "  quadopt model show fpv250\n"
+                                     "  quadopt model show models/fpv250.toml --json",
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
     show.add_argument("vehicle", help="vehicle name (see `quadopt models`) or path to a .toml file")
     show.add_argument("--json", action="store_true", help="machine-readable output")
     show.set_defaults(handler=_show)

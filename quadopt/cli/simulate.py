@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 import json
 from pathlib import Path
 
@@ -11,7 +13,14 @@ from ..simulation import simulate
 
 
 def register(sub) -> None:
-    p = sub.add_parser("simulate", help="simulate a named scenario or a scenario file")
+    p = sub.add_parser("simulate", help="simulate a named scenario or a scenario file",
+                       epilog="examples:\n"
+                              "  quadopt simulate --list                        the scenarios\n"
+                              "  quadopt simulate loop                          a pitch loop (results/simulate/loop)\n"
+                              "  quadopt simulate hover-step --json\n"
+                              "  quadopt simulate --controller lqr --tilt-deg 45 --offset-m 1,0,0 --mass-scale 1.15\n"
+                              "      hover LQR recovering from a 45 deg roll, 1 m off, 15 % heavier",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", nargs="?", default="loop",
                    help="scenario name or .toml path (default: loop); `--list` shows the names")
     p.add_argument("--list", action="store_true", help="list the scenarios and exit")

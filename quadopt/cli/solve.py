@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import argparse
+
 import json
 import sys
 from pathlib import Path
@@ -28,8 +30,13 @@ def register(sub) -> None:
                        description="Solve a named optimal-control problem (see `quadopt list`) or a problem "
                                    "file, re-simulate the optimal inputs with a fine integrator, and write "
                                    "solution.npz, states.csv, inputs.csv and summary.json (and plots).",
-                       epilog="exit codes: 0 solved; 1 the solver failed (the reason is printed and the last "
-                              "iterate saved); 2 bad input")
+                       epilog="examples:\n"
+                              "  quadopt solve hop --plot                minimum-time hop, plots in results/solve/hop\n"
+                              "  quadopt solve circuit --solver ipopt --refine --json\n"
+                              "  quadopt solve problems/flip.toml --intervals 80 --plot --animate\n\n"
+                              "exit codes: 0 solved; 1 the solver failed (the reason is printed and the last "
+                              "iterate saved); 2 bad input",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("problem", help="problem name (see `quadopt list`) or path to a .toml file")
     p.add_argument("--intervals", type=int, default=None,
                    help="number of shooting intervals N (default: the problem file's grid.intervals)")
@@ -50,7 +57,11 @@ def register(sub) -> None:
                    help="the most refinement rounds with --refine (default 3)")
     p.set_defaults(handler=_solve)
 
-    p = sub.add_parser("list", help="list the optimal-control problems")
+    p = sub.add_parser("list", help="list the optimal-control problems",
+                       epilog="examples:\n"
+                              "  quadopt list                     name and description of every problem\n"
+                              "  quadopt list --json              with files, models and shadowed files",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--json", action="store_true",
                    help="print a JSON object name -> {description, file, attitude, model (the same, its version-1 name), shadows "
                         "(files of the same name later in the search path)}; a broken file gives "

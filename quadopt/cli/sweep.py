@@ -3,13 +3,19 @@ Monte-Carlo study on Dask (quadopt.sweep); thin: parse, load, call, report."""
 
 from __future__ import annotations
 
+import argparse
+
 import sys
 
 from ..errors import QuadoptError
 
 
 def register(sub) -> None:
-    p = sub.add_parser("sweep", help="run a parameter sweep on Dask (local cluster by default)")
+    p = sub.add_parser("sweep", help="run a parameter sweep on Dask (local cluster by default)",
+                       epilog="examples:\n"
+                              "  quadopt sweep hop-mass-tw --workers 2       problems/sweeps/hop-mass-tw.toml, local cluster\n"
+                              "  quadopt sweep problems/sweeps/hop-monte-carlo.toml --scheduler tcp://10.0.0.5:8786",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("sweep", help="sweep file, or the name of one in problems/sweeps/")
     p.add_argument("--scheduler", default=None,
                    help="an existing Dask scheduler, tcp://host:8786 or tls://... (Dask's own configuration "

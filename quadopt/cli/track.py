@@ -3,6 +3,8 @@ simulation with model mismatch, against the open-loop replay of its inputs."""
 
 from __future__ import annotations
 
+import argparse
+
 import json
 import sys
 from pathlib import Path
@@ -14,8 +16,14 @@ def register(sub) -> None:
                                    "fly it with time-varying LQR at a discrete control rate on the nonlinear "
                                    "model with mismatch; the open-loop replay of the planned inputs is reported "
                                    "beside it. Writes summary.json, closed_loop.npz (and plots) to --out.",
-                       epilog="exit codes: 0 tracked (every waypoint passed in closed loop); 1 the solve failed or "
-                              "the closed loop missed a waypoint; 2 bad input")
+                       epilog="examples:\n"
+                              "  quadopt track hop --reserve 0.15 --mass-scale 1.1 --plot\n"
+                              "      solve the hop with a 15 % thrust reserve, fly it 10 % heavier\n"
+                              "  quadopt track results/solve/hop --wind-N 0,0.5,0 --motor-tau-s 0.02 --json\n"
+                              "      a saved `quadopt solve` result, in a 0.5 N wind with a motor lag\n\n"
+                              "exit codes: 0 tracked (every waypoint passed in closed loop); 1 the solve failed or "
+                              "the closed loop missed a waypoint; 2 bad input",
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("flight", help="problem name, problem file (.toml) or result folder (with solution.npz)")
     p.add_argument("--rate", type=float, default=250.0, help="control rate in Hz (default 250)")
     p.add_argument("--mass-scale", type=float, default=1.0, help="flown mass / file mass (default 1)")
