@@ -25,6 +25,8 @@ def register(sub) -> None:
                        epilog="examples:\n"
                               "  quadopt export-c --model fpv250 --out build/fpv250_c\n"
                               "      STM32F4 float package; then `make -C build/fpv250_c qemu` runs its loop on QEMU\n"
+                              "  quadopt export-c --model fpv250 --controller lqr --rate 500 --out build/fpv250_lqr\n"
+                              "      the hover LQR at 500 Hz in the loop (state -> wrench -> desaturation -> pwm)\n"
                               "  quadopt export-c --model fpv250 --target host --attitude quaternion --out build/fpv250_host",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", required=True, help="vehicle name (see `quadopt models`) or path to a .toml file")
