@@ -123,6 +123,47 @@ print(f"control law + mixer + one RK4 step, the most counted: {tick} instruction
 assert 2 * tick < 168_000  # the fixed-rate loop fits a 1 kHz period with margin
 
 # %% [markdown]
+# ## The hover LQR on the target
+#
+# `export_model(..., controller="lqr")` (`quadopt export-c --controller lqr`) adds
+# `fpv250_lqr_hover(x, x_ref, u_ref) -> (pwm, thrust)`: the error state, the baked-in hover LQR gain,
+# the prioritised desaturation and the pwm map in one call. Its rotor thrusts on the emulated MCU
+# against the Python law (`quadopt.lqr.hover_law` on the pwm-input model, in double), over random
+# states near hover and far enough off to saturate the rotors:
+
+# %%
+from quadopt import propulsion
+from quadopt.export_lqr import law_inputs, lqr_cost
+from quadopt.lqr import hover_law, hover_lqr
+
+lqr_pkg = export_model(vehicle, work / "fpv250_lqr", controller="lqr", measure_cost=False)
+lqr = lqr_pkg.symbol(f"{lqr_pkg.package_name}_lqr_hover")
+x, xr, w = (np.vstack(p) for p in zip(law_inputs(model, 60, 1, 0.05), law_inputs(model, 60, 2, 3.0)))
+x, xr, w = (np.asarray(a, np.float32).astype(float) for a in (x, xr, w))  # what the MCU sees
+cases = {"symbol": lqr, "inputs": [x, xr, w], "expected": np.zeros((len(x), 8)), "label": "lqr"}
+res_c = fwm.run_harness(fwm.build_harness(lqr_pkg, [cases], work / "lqr", rtol=1e30, atol=1e30), timeout=120)
+thrust_c = res_c.suites["lqr"].outputs[:, 4:8]
+law = hover_law(build_model(vehicle, "euler123", "pwm"), hover_lqr(vehicle, 250.0)[0].K)
+hover_pwm = np.asarray(propulsion.thrust_to_pwm(vehicle, model.u_hover), float)
+pwm_py = np.array([np.asarray(law(x[k], xr[k], hover_pwm), float).ravel() for k in range(len(x))])
+thrust_py = np.asarray(propulsion.pwm_to_thrust(vehicle, pwm_py), float)
+gap = np.abs(thrust_c - thrust_py).max()
+saturated = ((thrust_py <= vehicle.thrust_min_N + 1e-4) | (thrust_py >= vehicle.thrust_max_N - 1e-4)).any(axis=1)
+print(f"{len(x)} states ({saturated.sum()} saturating a rotor): largest thrust difference {gap:.1e} N")
+cost = lqr_cost(lqr_pkg, vehicle, "euler123", work / "lqr_cost", n=100)
+print("instructions per LQR update:", {k: v for k, v in cost.items() if isinstance(v, (int, float))})
+
+fig, ax = plt.subplots(figsize=(5, 4.5), constrained_layout=True)
+ax.plot(thrust_py.ravel(), thrust_c.ravel(), ".", ms=3)
+ax.plot([vehicle.thrust_min_N, vehicle.thrust_max_N], [vehicle.thrust_min_N, vehicle.thrust_max_N], "k:", lw=0.8)
+ax.set_xlabel("rotor thrust, Python law in double (N)")
+ax.set_ylabel("rotor thrust, lqr_hover on the STM32F405 (N)")
+ax.grid(alpha=0.3)
+assert res_c.exit_code == 0
+assert gap <= 2e-5  # float on the MCU against double in Python: the same law
+assert 0 < saturated.sum() < len(x)  # both paths of the desaturation were taken
+
+# %% [markdown]
 # The package above lived in a temporary folder; `quadopt export-c fpv250 --out DIR` writes the
 # same package where you want it, with its README (accuracy and these counts), Makefile and
 # `make qemu` fixed-rate loop.
