@@ -52,6 +52,10 @@ def run_controller(args) -> int:
                        compiled=not args.vm)
     traj.save(out / "trajectory.npz")
     traj.save(out / "trajectory.csv")
+    import matplotlib
+
+    if not args.show:
+        matplotlib.use("Agg")  # files only: the CLI, not the library, picks the backend
     from ..plotting.simulation import plot_trajectory, save_figure
 
     fig = plot_trajectory(traj, f"{scenario.name}: hover LQR at {args.rate:g} Hz from {args.tilt_deg:g} deg roll, "

@@ -32,6 +32,9 @@ def _sweep(args) -> int:
     except ImportError:
         from ..sweep import EXTRA_HINT
         raise QuadoptError(EXTRA_HINT) from None
+    import matplotlib
+
+    matplotlib.use("Agg")  # files only: the CLI, not the library, picks the backend
     from ..fileio import output_dir
     from ..sweep import load_sweep, run
     if args.workers is not None and args.workers < 1:

@@ -101,6 +101,9 @@ def _run(args) -> int:
     res.closed.save(out / "closed_loop.npz")
     pngs = []
     if args.plot:
+        import matplotlib
+
+        matplotlib.use("Agg")  # files only: the CLI, not the library, picks the backend
         from ..plotting.tracking import plot_tracking
         pngs = plot_tracking(res, out, f"{plan.name}, TVLQR at {args.rate:g} Hz, mass x{args.mass_scale:g}")
     c, o = summary["closed_loop"], summary["open_loop"]

@@ -3,17 +3,12 @@ the rotor commands against their limits."""
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt  # the backend is the caller's choice (the CLI picks Agg)
+import numpy as np
 
-if not os.environ.get("DISPLAY"):
-    matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-from ..fileio import save_figure  # noqa: E402
+from ..fileio import save_figure
 
 
 def _equal_3d(ax, P: np.ndarray) -> None:

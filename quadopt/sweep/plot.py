@@ -11,9 +11,7 @@ from ..fileio import save_figure
 
 
 def plot_sweep(df, parameters: tuple, output: str, path: str | Path, grid: bool = True, title: str = "") -> Path:
-    import matplotlib
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # the backend is the caller's choice (`quadopt sweep` picks Agg)
 
     ok = df[df["status"] == "solved"] if "status" in df else df
     if len(parameters) == 2 and grid:
