@@ -34,7 +34,17 @@ def _sweep(args) -> int:
         raise QuadoptError("--workers sizes the local cluster; an external --scheduler has its own workers")
     sweep = load_sweep(args.sweep)  # every sample validated before any task starts
     out = output_dir(args.out or f"results/sweep/{sweep.name}")
-    table = run(sweep, out=out, scheduler=args.scheduler, workers=args.workers, progress_stream=sys.stderr)
-    bad = int((table["status"] != "solved").sum()) if len(table) else 0
-    print(f"{len(table)} rows, {bad} not solved; {out}")
+    from ..sweep.store import OK
+    from ..sweep.tracking import PlanFailed
+    try:
+        table = run(sweep, out=out, scheduler=args.scheduler, workers=args.workers, progress_stream=sys.stderr)
+    except PlanFailed as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    bad = int((~table["status"].isin(OK)).sum()) if len(table) else 0
+    line = f"{len(table)} rows, {bad} not {'tracked' if sweep.tracking else 'solved'}"
+    if sweep.tracking and "within_tolerance" in table and len(table):
+        line += (f"; max deviation within {sweep.tracking['within_m']:g} m in "
+                 f"{int(table['within_tolerance'].sum())} of {len(table)} samples")
+    print(f"{line}; {out}")
     return 1 if bad else 0

@@ -15,7 +15,8 @@ def plot_sweep(df, parameters: tuple, output: str, path: str | Path, grid: bool 
     matplotlib.use("Agg", force=False)
     import matplotlib.pyplot as plt
 
-    ok = df[df["status"] == "solved"] if "status" in df else df
+    from .store import OK
+    ok = df[df["status"].isin(OK)] if "status" in df else df
     if len(parameters) == 2 and grid:
         fig, ax = plt.subplots(figsize=(6, 4))
         a, b = parameters

@@ -30,7 +30,7 @@ class Progress:
 
     def update(self, row: dict) -> None:
         self.done += 1
-        self.failed += row.get("status") != "solved"
+        self.failed += row.get("status") not in ("solved", "tracked")
         now = time.perf_counter() - self.t0
         if self.stream is not None and (now - self.last >= self.every_s or self.remaining == 0):
             print(self.line(), file=self.stream, flush=True)

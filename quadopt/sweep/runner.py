@@ -79,6 +79,10 @@ def run(sweep: Sweep | str | os.PathLike, client=None, *, out: str | os.PathLike
     tasks = sweep.tasks()
     rows = store.finished(t["key"] for t in tasks)
     pending = [t for t in tasks if t["key"] not in rows]
+    if pending and sweep.tracking is not None:  # one plan for every task, solved (or read back) here
+        from .tracking import plan_for
+        plan = plan_for(sweep, store.out)
+        pending = [{**t, "plan": plan} for t in pending]
     prog = Progress(len(tasks), skipped=len(rows), stream=progress_stream, name=sweep.name)
     run_id = uuid.uuid4().hex[:12]
     if pending:

@@ -19,6 +19,10 @@
     samples = 50
     vehicle.mass_kg = { uniform = [0.289, 0.391] }     # or { normal = [mean, std] }
 
+A tracking study (quadopt.sweep.tracking) has a `[tracking]` table (thrust_reserve, rate_hz,
+within_m): the problem is planned once and each sample flies it with TVLQR; its parameters are
+`mismatch.*` and its outputs the tracking ones (max_deviation_m first by default).
+
 Every sample is checked through the vehicle and problem loaders before any task starts, so a bad
 value (a negative mass among random samples) is one error naming the samples and their values.
 """
@@ -37,12 +41,12 @@ from .. import datafiles
 from ..errors import QuadoptError
 from ..ocp.spec import problems_dirs, resolve_problem_path
 from ..vehicle import resolve_vehicle_path
-from . import overlay
+from . import overlay, tracking
 
 SCHEMA_VERSION = 1
 OUTPUTS = ("objective", "final_time_s", "energy_J", "solve_time_s", "iterations", "max_resimulation_error_m")
 _TOP = {"schema_version", "name", "description", "problem", "intervals", "solver", "compiled", "outputs",
-        "warm_start", "grid", "random"}
+        "warm_start", "grid", "random", "tracking"}
 _DISTRIBUTIONS = ("uniform", "normal")
 MAX_BAD_SHOWN = 5
 
@@ -70,6 +74,7 @@ class Sweep:
     kind: str  # "grid" | "random"
     parameters: tuple  # dotted names, in file order
     samples: tuple  # one {parameter: value} per task
+    tracking: dict | None = None  # a tracking study's settings (quadopt.sweep.tracking), else None
 
     @property
     def main_output(self) -> str:
@@ -81,14 +86,19 @@ class Sweep:
                 "problem_data": self.problem_data, "vehicle_data": self.vehicle_data,
                 "intervals": self.intervals, "solver": self.solver, "compiled": self.compiled,
                 "outputs": list(self.outputs)}
+        if self.tracking is not None:  # the plan's arrays are added by the runner, once for all tasks
+            base.update(tracking=dict(self.tracking), plan=None)
         return [{**base, "params": dict(s), "key": task_key(self, s)} for s in self.samples]
 
 
 def task_key(sweep: Sweep, params: dict) -> str:
     """sha256 (first 20 hex digits) of what determines a task's result: the problem and vehicle data,
     the grid, the solver and the sample's values. A rerun finds a finished task by this key."""
-    blob = json.dumps({"problem": sweep.problem_data, "vehicle": sweep.vehicle_data, "intervals": sweep.intervals,
-                       "solver": sweep.solver, "params": params}, sort_keys=True, default=str)
+    what = {"problem": sweep.problem_data, "vehicle": sweep.vehicle_data, "intervals": sweep.intervals,
+            "solver": sweep.solver, "params": params}
+    if sweep.tracking is not None:
+        what["tracking"] = sweep.tracking
+    blob = json.dumps(what, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
@@ -96,7 +106,7 @@ def _flatten(table: dict, prefix: str = "") -> dict:
     out = {}
     for k, v in table.items():
         name = f"{prefix}{k}"
-        if isinstance(v, dict) and name not in overlay.PARAMETERS:  # a known name ends the path
+        if isinstance(v, dict) and name not in overlay.PARAMETERS + tracking.PARAMETERS:  # a known name ends the path
             out.update(_flatten(v, f"{name}."))
         else:
             out[name] = v
@@ -152,44 +162,55 @@ def parse_sweep(data: dict, path: Path) -> Sweep:
     compiled = data.get("compiled", "auto")
     if compiled not in (True, False, "auto"):
         raise fail("compiled", "true, false or \"auto\"")
-    outputs = data.get("outputs", ["objective"])
-    if not isinstance(outputs, list) or not outputs or any(o not in OUTPUTS for o in outputs):
-        raise fail("outputs", f"a non-empty list of {', '.join(OUTPUTS)}")
+    track = tracking.parse_tracking(data["tracking"], fail) if "tracking" in data else None
+    known = tracking.OUTPUTS if track else OUTPUTS
+    outputs = data.get("outputs", [known[0]])
+    if not isinstance(outputs, list) or not outputs or any(o not in known for o in outputs):
+        raise fail("outputs", f"a non-empty list of {', '.join(known)}")
     warm = data.get("warm_start", False)
     if not isinstance(warm, bool):
         raise fail("warm_start", "true or false")
+    if track and warm:
+        raise fail("warm_start", "false in a tracking study (the plan is solved once)")
+    names = tracking.PARAMETERS if track else overlay.PARAMETERS
 
     if ("grid" in data) == ("random" in data):
         raise fail("grid", "exactly one of a [grid] or a [random] table")
     kind = "grid" if "grid" in data else "random"
-    parameters, samples = (_grid if kind == "grid" else _random)(data[kind], fail)
-    if compiled == "auto":
+    parameters, samples = (_grid if kind == "grid" else _random)(data[kind], fail, names)
+    if compiled == "auto" and track:
+        # every sample flies a differently scaled plant: one C compile per task would cost more
+        # than the VM's slower closed loop
+        compiled = False
+    elif compiled == "auto":
         # vehicle numbers are compiled into the C code: one compile per distinct vehicle costs more
         # than the VM's slower solves on a small problem (measured: 11 s compile vs 0.55 s saved)
         compiled = not any(p.startswith("vehicle.") for p in parameters)
     sweep = Sweep(name=str(data.get("name", path.stem)), description=str(data.get("description", "")), path=str(path),
                   problem_path=str(problem_path), vehicle_path=str(vehicle_path), problem_data=problem_data,
                   vehicle_data=vehicle_data, intervals=intervals, solver=solver, compiled=bool(compiled),
-                  outputs=tuple(outputs), warm_start=warm, kind=kind, parameters=parameters, samples=samples)
+                  outputs=tuple(outputs), warm_start=warm, kind=kind, parameters=parameters, samples=samples,
+                  tracking=track)
     _check_samples(sweep)
     return sweep
 
 
-def _check_names(names, fail, kind):
+def _check_names(names, fail, kind, known):
     for name in names:
-        if name not in overlay.PARAMETERS:
-            raise fail(f"{kind}.{name}", f"a parameter among {', '.join(overlay.PARAMETERS)}")
+        if name not in known:
+            hint = " (a tracking study varies the mismatch only)" if known is tracking.PARAMETERS else ""
+            raise fail(f"{kind}.{name}", f"a parameter among {', '.join(known)}{hint}")
 
 
 def _number(v) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def _grid(table: dict, fail) -> tuple:
+def _grid(table: dict, fail, known) -> tuple:
     flat = _flatten(table)
     if not flat:
         raise fail("grid", "at least one parameter with a list of values")
-    _check_names(flat, fail, "grid")
+    _check_names(flat, fail, "grid", known)
     for name, values in flat.items():
         if not isinstance(values, list) or not values or not all(_number(v) for v in values):
             raise fail(f"grid.{name}", "a non-empty list of numbers")
@@ -198,7 +219,7 @@ def _grid(table: dict, fail) -> tuple:
     return names, samples
 
 
-def _random(table: dict, fail) -> tuple:
+def _random(table: dict, fail, known) -> tuple:
     table = dict(table)
     seed, n = table.pop("seed", None), table.pop("samples", None)
     if not isinstance(seed, int) or isinstance(seed, bool):
@@ -208,7 +229,7 @@ def _random(table: dict, fail) -> tuple:
     flat = _flatten(table)
     if not flat:
         raise fail("random", "at least one parameter with a distribution")
-    _check_names(flat, fail, "random")
+    _check_names(flat, fail, "random", known)
     rng = np.random.default_rng(seed)
     columns = {}
     for name, dist in flat.items():
@@ -229,7 +250,10 @@ def _check_samples(sweep: Sweep) -> None:
     bad = []
     for i, s in enumerate(sweep.samples):
         try:
-            overlay.check(sweep.vehicle_data, sweep.vehicle_path, sweep.problem_data, sweep.problem_path, s)
+            if sweep.tracking is not None:
+                tracking.mismatch(s)
+            else:
+                overlay.check(sweep.vehicle_data, sweep.vehicle_path, sweep.problem_data, sweep.problem_path, s)
         except QuadoptError as e:
             bad.append((i, s, str(e)))
     if bad:

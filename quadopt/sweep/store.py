@@ -15,7 +15,8 @@ from pathlib import Path
 
 from ..fileio import atomic_write
 
-FINISHED = ("solved", "failed", "error")  # a rerun skips these; "lost" (worker died) is run again
+OK = ("solved", "tracked")  # a solve converged; a tracking task's closed loop stayed finite
+FINISHED = (*OK, "failed", "error")  # a rerun skips these; "lost" (worker died) is run again
 
 
 class ResultStore:

@@ -18,7 +18,11 @@ from . import overlay
 
 
 def run_task(task: dict) -> dict:
-    """Solve one sample. Never raises for a solver failure or a bad sample: those are rows."""
+    """Solve one sample (or, in a tracking study, fly it: quadopt.sweep.tracking). Never raises for
+    a solver failure or a bad sample: those are rows."""
+    if task.get("tracking") is not None:
+        from .tracking import run_tracking_task
+        return run_tracking_task(task)
     t0 = time.perf_counter()
     row = {"key": task["key"], **task["params"], "status": "error", "return_status": "", "error": "",
            "warm_from": task.get("warm_from", ""), "worker": f"{socket.gethostname()}:{os.getpid()}"}
