@@ -129,7 +129,7 @@ def test_without_the_extra_the_command_names_it(tmp_path, monkeypatch, capsys):
 def test_shipped_sweeps_load():
     from quadopt.ocp.spec import problems_dirs
     files = sorted(p for d in problems_dirs() for p in (d / "sweeps").glob("*.toml"))
-    assert {f.stem for f in files} >= {"hop-mass-tw", "hop-monte-carlo"}
+    assert {f.stem for f in files} >= {"hop-mass-tw", "hop-monte-carlo", "hop-tracking-monte-carlo"}
     for f in files:
         s = load_sweep(f)
         assert len(s.tasks()) == len(s.samples) >= 20

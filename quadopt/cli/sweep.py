@@ -43,8 +43,9 @@ def _sweep(args) -> int:
         return 1
     bad = int((~table["status"].isin(OK)).sum()) if len(table) else 0
     line = f"{len(table)} rows, {bad} not {'tracked' if sweep.tracking else 'solved'}"
-    if sweep.tracking and "within_tolerance" in table and len(table):
-        line += (f"; max deviation within {sweep.tracking['within_m']:g} m in "
-                 f"{int(table['within_tolerance'].sum())} of {len(table)} samples")
+    if sweep.tracking and len(table) and ({"max_deviation_m", "within_tolerance"} & set(table)):
+        within = table["within_tolerance"] == 1 if "within_tolerance" in table else \
+            table["max_deviation_m"] <= sweep.tracking["within_m"]
+        line += f"; max deviation within {sweep.tracking['within_m']:g} m in {int(within.sum())} of {len(table)} samples"
     print(f"{line}; {out}")
     return 1 if bad else 0
