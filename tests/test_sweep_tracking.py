@@ -125,4 +125,7 @@ def test_a_plan_that_is_not_solved_exits_1_with_the_reason(tmp_path, capsys):
     p = _write(tmp_path, HEAD.format(n=12) + '[grid]\nmismatch.mass_scale = [1.0]\n')
     r = _cli(capsys, "sweep", p, "--workers", "1", "--out", tmp_path / "out")
     assert r.returncode == 1 and "was not solved" in r.stderr and "Traceback" not in r.stderr
+    assert r.stderr.count("\n") == 1 and "Resimulation_Error_Above_Tolerance" in r.stderr
+    failed = json.loads((tmp_path / "out" / "plan_failed.json").read_text())  # the last iterate, kept
+    assert len(failed["t"]) == 13 and not (tmp_path / "out" / "plan.json").exists()
     assert not (tmp_path / "out" / "tasks").exists() or not any((tmp_path / "out" / "tasks").iterdir())

@@ -3,6 +3,7 @@ of the model mismatch. The only place a sweep calls the tracking API.
 
 The plan is solved once, before any task, with the sweep's `thrust_reserve`, and kept in the result
 folder as `plan.json` (plain arrays, no pickle) under a key of what determines it; a rerun reuses it.
+A plan that is not solved stops the study (PlanFailed), its last iterate in `plan_failed.json`.
 Each task carries the plan's arrays, so a worker needs no access to the result folder.
 
 Parameters (`mismatch.*`, a sweep file's [grid] / [random] names):
@@ -32,7 +33,7 @@ PARAMETERS = tuple(f"mismatch.{k}" for k in ("mass_scale", "inertia_scale", "win
 OUTPUTS = ("max_deviation_m", "final_deviation_m", "within_tolerance", "waypoints_passed",
            "worst_waypoint_pass_m", "open_loop_max_deviation_m")
 KEYS = {"thrust_reserve", "rate_hz", "within_m"}
-DEFAULTS = {"thrust_reserve": 0.0, "rate_hz": 250.0, "within_m": 0.10}
+DEFAULTS = {"thrust_reserve": None, "rate_hz": 250.0, "within_m": 0.10}  # None: the problem's own reserve
 
 
 class PlanFailed(Exception):
@@ -51,7 +52,7 @@ def parse_tracking(table, fail) -> dict:
         if not isinstance(value, (int, float)) or isinstance(value, bool):
             raise fail(f"tracking.{key}", "a number")
         out[key] = float(value)
-    if not 0 <= out["thrust_reserve"] < 0.5:
+    if out["thrust_reserve"] is not None and not 0 <= out["thrust_reserve"] < 0.5:
         raise fail("tracking.thrust_reserve", "a share of the thrust range in [0, 0.5)")
     if not out["rate_hz"] > 0:
         raise fail("tracking.rate_hz", "a control rate > 0 Hz")
@@ -89,12 +90,10 @@ def plan_for(sweep, out_dir) -> dict:
     from ..ocp import build_problem
     from ..ocp.spec import parse_problem
     spec = parse_problem(sweep.problem_data, sweep.problem_path)
-    spec = spec.with_changes(thrust_reserve=sweep.tracking["thrust_reserve"])
+    if sweep.tracking["thrust_reserve"] is not None:
+        spec = spec.with_changes(thrust_reserve=sweep.tracking["thrust_reserve"])
     sol = build_problem(spec, intervals=sweep.intervals, solver=sweep.solver, compiled=sweep.compiled,
                         cache=False).solve()
-    if not sol.success:
-        raise PlanFailed(f"{sweep.path}: the plan ({Path(sweep.problem_path).name}, thrust_reserve "
-                         f"{sweep.tracking['thrust_reserve']:g}) was not solved: {sol.return_status}")
     passes = getattr(sol, "passes", None) or []
     plan = {"key": key, "name": str(getattr(sol, "problem", spec.name)), "t": _list(sol.t), "x": _list(sol.X),
             "u": _list(sol.U), "model_file": str(sol.model_file), "attitude": str(sol.attitude),
@@ -102,7 +101,12 @@ def plan_for(sweep, out_dir) -> dict:
             "waypoints": [[list(map(float, w.position_m)), float(w.tolerance_m)]
                           for w in (getattr(sol, "waypoints", ()) or ())],
             "pass_times_s": [p.get("time_s") for p in passes],
-            "final_time_s": float(sol.final_time_s), "thrust_reserve": sweep.tracking["thrust_reserve"]}
+            "final_time_s": float(sol.final_time_s), "thrust_reserve": float(spec.thrust_reserve)}
+    if not sol.success:  # the last iterate is kept for a look, never read back as a plan
+        plan["return_status"] = str(sol.return_status)
+        failed = atomic_write(Path(out_dir) / "plan_failed.json", (json.dumps(plan) + "\n").encode())
+        raise PlanFailed(f"{sweep.path}: the plan ({Path(sweep.problem_path).name}, thrust_reserve "
+                         f"{spec.thrust_reserve:g}) was not solved: {sol.return_status}; last iterate in {failed}")
     atomic_write(path, (json.dumps(plan) + "\n").encode())
     return plan
 
