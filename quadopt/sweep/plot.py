@@ -13,7 +13,8 @@ from ..fileio import save_figure
 def plot_sweep(df, parameters: tuple, output: str, path: str | Path, grid: bool = True, title: str = "") -> Path:
     import matplotlib.pyplot as plt  # the backend is the caller's choice (`quadopt sweep` picks Agg)
 
-    ok = df[df["status"] == "solved"] if "status" in df else df
+    from .store import OK
+    ok = df[df["status"].isin(OK)] if "status" in df else df
     if len(parameters) == 2 and grid:
         fig, ax = plt.subplots(figsize=(6, 4))
         a, b = parameters
