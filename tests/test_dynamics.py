@@ -52,7 +52,7 @@ def test_free_fall_is_g_in_every_attitude(att, uvw, pqr):
 
 
 def seed_xdot(x, wrench, mass, Ixx, Iyy, Izz, g):
-    """xdot of the Euler 123 state from eqs. 2.17 and 2.33-2.35 as printed (DESIGN-independent oracle)."""
+    """xdot of the Euler 123 state from eqs. 2.17 and 2.33-2.35 as printed (an oracle independent of the code)."""
     T, l, mm, n = wrench
     _, _, _, u, v, w, ph, th, ps, p, q, r = x
     s, c, t = np.sin, np.cos, np.tan
