@@ -7,6 +7,7 @@ import tomllib
 import numpy as np
 import pytest
 
+from cli_inprocess import run_cli
 from quadopt.sweep import SweepError, load_sweep
 from quadopt.sweep import overlay, toml_writer
 from quadopt.sweep.task import run_task
@@ -19,13 +20,6 @@ def _write(tmp_path, text, name="s.toml"):
     return p
 
 
-def _cli(capsys, *args):
-    """The command in-process (a subprocess costs seconds of imports on a loaded machine)."""
-    from types import SimpleNamespace
-    from quadopt.cli import main
-    rc = main([str(a) for a in args])
-    out = capsys.readouterr()
-    return SimpleNamespace(returncode=rc, stdout=out.out, stderr=out.err)
 
 
 @pytest.mark.parametrize("body, key", [
@@ -40,7 +34,7 @@ def test_bad_sweep_files_name_the_key_and_exit_2(tmp_path, capsys, body, key):
     p = _write(tmp_path, 'problem = "hop"\n' + body)
     with pytest.raises(SweepError, match=f"key '{key}'"):
         load_sweep(p)
-    r = _cli(capsys, "sweep", p)
+    r = run_cli(capsys, "sweep", p)
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.count("\n") == 1 and str(p) in r.stderr and "Traceback" not in r.stderr
 
@@ -51,7 +45,7 @@ def test_negative_masses_among_samples_are_named_before_any_task(tmp_path, capsy
     draws = np.random.default_rng(3).normal(0.1, 0.06, 40)  # the documented generator
     negative = [(i, v) for i, v in enumerate(draws) if v <= 0]
     assert negative  # the seed gives some, else the test proves nothing
-    r = _cli(capsys, "sweep", p, "--out", tmp_path / "out")
+    r = run_cli(capsys, "sweep", p, "--out", tmp_path / "out")
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     for i, v in negative:
         assert f"sample {i} vehicle.mass_kg={v:.6g}" in r.stderr

@@ -8,6 +8,7 @@ import pytest
 
 pytest.importorskip("dask.distributed")
 
+from cli_inprocess import run_cli
 from quadopt.lqr import Mismatch  # noqa: E402
 from quadopt.lqr.tracking import track  # noqa: E402
 from quadopt.lqr.tvlqr import plan_from_solution  # noqa: E402
@@ -28,12 +29,6 @@ def _write(tmp_path, text, name="track.toml"):
     return p
 
 
-def _cli(capsys, *args):
-    from types import SimpleNamespace
-    from quadopt.cli import main
-    rc = main([str(a) for a in args])
-    out = capsys.readouterr()
-    return SimpleNamespace(returncode=rc, stdout=out.out, stderr=out.err)
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +64,7 @@ def test_rows_equal_direct_tracking_calls_with_the_same_mismatch(tmp_path, clien
 def test_cli_writes_table_and_plot_and_a_rerun_reuses_plan_and_rows(tmp_path, capsys):
     p = _write(tmp_path, HEAD.format(n=30) + '[grid]\nmismatch.mass_scale = [1.0, 1.1]\n')
     out = tmp_path / "out"
-    r = _cli(capsys, "sweep", p, "--workers", "1", "--out", out)
+    r = run_cli(capsys, "sweep", p, "--workers", "1", "--out", out)
     assert r.returncode == 0, r.stderr
     assert "2 rows, 0 not tracked" in r.stdout and "within 0.1 m in" in r.stdout
     assert (out / "results.parquet").is_file() and (out / "max_deviation_m.png").is_file()
@@ -79,7 +74,7 @@ def test_cli_writes_table_and_plot_and_a_rerun_reuses_plan_and_rows(tmp_path, ca
     # the controller's own model (no mismatch) tracks better than a 10 % heavier vehicle
     assert df["max_deviation_m"].iloc[0] < df["max_deviation_m"].iloc[1]
     before = {f.name: f.read_bytes() for f in [out / "plan.json", *(out / "tasks").iterdir()]}
-    r = _cli(capsys, "sweep", p, "--workers", "1", "--out", out)
+    r = run_cli(capsys, "sweep", p, "--workers", "1", "--out", out)
     assert r.returncode == 0
     assert {f.name: f.read_bytes() for f in [out / "plan.json", *(out / "tasks").iterdir()]} == before
 
@@ -101,7 +96,7 @@ def test_bad_tracking_sweep_files_are_one_line_exit_2(tmp_path, capsys, body, ke
     p = _write(tmp_path, 'problem = "hop"\n' + body)
     with pytest.raises(SweepError, match=f"key '{key}'"):
         load_sweep(p)
-    r = _cli(capsys, "sweep", p, "--out", tmp_path / "out")
+    r = run_cli(capsys, "sweep", p, "--out", tmp_path / "out")
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.count("\n") == 1 and str(p) in r.stderr and "Traceback" not in r.stderr
 
@@ -112,7 +107,7 @@ def test_bad_mismatch_samples_are_named_before_the_plan_is_solved(tmp_path, caps
     draws = np.random.default_rng(3).normal(0.3, 0.25, 30)
     bad = [(i, v) for i, v in enumerate(draws) if v <= 0]
     assert bad  # the seed gives some, else the test proves nothing
-    r = _cli(capsys, "sweep", p, "--out", tmp_path / "out")
+    r = run_cli(capsys, "sweep", p, "--out", tmp_path / "out")
     assert r.returncode == 2 and r.stderr.count("\n") == 1
     for i, v in bad[:5]:
         assert f"sample {i} mismatch.mass_scale={v:.6g}" in r.stderr
@@ -123,7 +118,7 @@ def test_bad_mismatch_samples_are_named_before_the_plan_is_solved(tmp_path, caps
 def test_a_plan_that_is_not_solved_exits_1_with_the_reason(tmp_path, capsys):
     # 12 intervals: the solver converges but the re-simulation check refuses the plan
     p = _write(tmp_path, HEAD.format(n=12) + '[grid]\nmismatch.mass_scale = [1.0]\n')
-    r = _cli(capsys, "sweep", p, "--workers", "1", "--out", tmp_path / "out")
+    r = run_cli(capsys, "sweep", p, "--workers", "1", "--out", tmp_path / "out")
     assert r.returncode == 1 and "was not solved" in r.stderr and "Traceback" not in r.stderr
     assert r.stderr.count("\n") == 1 and "Resimulation_Error_Above_Tolerance" in r.stderr
     failed = json.loads((tmp_path / "out" / "plan_failed.json").read_text())  # the last iterate, kept
