@@ -257,6 +257,18 @@ def _cc_pids(tmp_path):
     return [int(x) for x in f.read_text().split()] if f.is_file() else []
 
 
+def _interrupt_when(proc, ready):
+    """SIGINT to `proc` once `ready()` holds: (stdout, stderr, seconds from the signal to its exit)."""
+    try:
+        _wait_for(ready)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+        return out, err, time.monotonic() - t0
+    finally:
+        proc.kill()
+
+
 @pytest.mark.parametrize("parallel", [False, True])
 def test_sigint_during_a_cold_build_stops_at_once_and_leaves_nothing(tmp_path, parallel):
     """One build (compile_function) and several side by side (compile_functions, what a solve uses):
@@ -272,14 +284,8 @@ def test_sigint_during_a_cold_build_stops_at_once_and_leaves_nothing(tmp_path, p
         + "print('finished')\n")
     proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             text=True, env=_env(cache, CC=str(cc_script)))
-    try:
-        _wait_for(lambda: len(_cc_pids(tmp_path)) >= (min(2, os.cpu_count() or 1) if parallel else 1))
-        t0 = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
-        elapsed = time.monotonic() - t0
-    finally:
-        proc.kill()
+    out, err, elapsed = _interrupt_when(
+        proc, lambda: len(_cc_pids(tmp_path)) >= (min(2, os.cpu_count() or 1) if parallel else 1))
     assert proc.returncode == -signal.SIGINT and "KeyboardInterrupt" in err, err  # not swallowed
     assert elapsed < 2.0  # the compilers sleep 60 s: nobody waited for them
     assert "finished" not in out and "compiled" not in err and "unavailable" not in err
@@ -299,14 +305,7 @@ def test_ctrl_c_while_a_solve_compiles_exits_130_at_once(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "quadopt", "solve", "hop", "--out", str(tmp_path / "out")],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             env=_env(cache, CC=str(cc_script)))
-    try:
-        _wait_for(lambda: _cc_pids(tmp_path))
-        t0 = time.monotonic()
-        proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=30)
-        elapsed = time.monotonic() - t0
-    finally:
-        proc.kill()
+    out, err, elapsed = _interrupt_when(proc, lambda: _cc_pids(tmp_path))
     assert proc.returncode == 130 and "Traceback" not in err, err
     assert elapsed < 2.0
     assert "compiled" not in err and "unavailable" not in err
