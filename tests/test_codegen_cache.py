@@ -432,13 +432,17 @@ def _as_unprivileged():
     setpriv = shutil.which("setpriv")
     if setpriv is None:
         return None
-    return [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups"]
+    who = [setpriv, "--reuid=65534", "--regid=65534", "--clear-groups"]
+    # a checkout inside a private folder (mktemp -d is 0700) is out of that user's reach altogether
+    probe = subprocess.run([*who, sys.executable, "-c", "import quadopt"], capture_output=True, cwd="/")
+    return who if probe.returncode == 0 else None
 
 
 def test_a_read_only_cache_loads_its_entries_and_falls_back_for_new_ones(small_entry, tmp_path):
     who = _as_unprivileged()
     if who is None:
-        pytest.skip("no unprivileged user to run as")
+        pytest.skip("no unprivileged user who can run this interpreter and import quadopt "
+                    f"({sys.executable})")
     base = Path(tempfile.mkdtemp(prefix="quadopt-ro-test-"))  # pytest's tmp_path: not traversable by nobody
     base.chmod(0o755)
     cache = base / "ro"
