@@ -210,12 +210,14 @@ def _cache_lock(directory: Path):
 
 
 def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | None = None,
-                  label: str = "library", cancel: threading.Event | None = None) -> Path:
+                  label: str = "library", cancel: threading.Event | None = None,
+                  link: list[str] = ()) -> Path:
     """Return the path of a verified shared library compiled from ``source``, building it if it is
     not cached (or rebuilding it, with a notice, if the cached entry is corrupt).
 
     ``flags`` are the optimisation and code-generation flags (e.g. ``["-O2"]``); ``-fPIC -shared``
-    and ``-lm`` are always added. ``label`` names the library in the notices. ``cancel``: when set,
+    and ``-lm`` are always added. ``link``: shared libraries (absolute paths) the source calls into,
+    put on the command line after the source and part of the cache key. ``label`` names the library in the notices. ``cancel``: when set,
     a running build is killed and :class:`BuildCancelled` raised. Raises :class:`CompilerError` if
     the compiler is missing or fails or the cache directory cannot be used (and counts a failure).
     """
@@ -226,7 +228,8 @@ def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | 
         raise
     # absolute: the compiler runs in the build directory, and casadi.external resolves relative paths itself
     directory = Path(os.path.abspath(cache_dir if cache_dir is not None else default_cache_dir()))
-    key = cache_key(source, identity, flags)
+    link = [str(p) for p in link]
+    key = cache_key(source, identity, [*flags, *link])
     target = directory / f"{key}{LIB_SUFFIX}"
     try:
         found = directory.is_dir()
@@ -251,7 +254,7 @@ def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | 
                     with contextlib.suppress(OSError):
                         _remove_entry(directory, key)
     try:
-        return _build(source, cmd, flags, directory, key, label, cancel)
+        return _build(source, cmd, flags, directory, key, label, cancel, link)
     except CompilerError:
         _count("failures")
         raise
@@ -281,12 +284,12 @@ def _prepare_dir(directory: Path) -> Path:
 
 
 def _build(source: str, cmd: list[str], flags: list[str], directory: Path, key: str, label: str,
-           cancel: threading.Event | None) -> Path:
+           cancel: threading.Event | None, link: list[str] = ()) -> Path:
     if cancel is not None and cancel.is_set():
         raise BuildCancelled(label)
     work = _prepare_dir(directory)
     try:
-        return _compile_and_publish(source, cmd, flags, directory, work, key, label, cancel)
+        return _compile_and_publish(source, cmd, flags, directory, work, key, label, cancel, link)
     except OSError as exc:  # a full disk, a file another user owns: no compiled code, no traceback
         raise CompilerError(f"cannot write in the cache directory {describe_dir(directory)}: "
                             f"{exc.strerror or exc}") from None
@@ -295,10 +298,11 @@ def _build(source: str, cmd: list[str], flags: list[str], directory: Path, key: 
 
 
 def _compile_and_publish(source: str, cmd: list[str], flags: list[str], directory: Path, work: Path,
-                         key: str, label: str, cancel: threading.Event | None) -> Path:
+                         key: str, label: str, cancel: threading.Event | None, link: list[str] = ()) -> Path:
     src, lib, log = work / f"{key}.c", work / f"{key}{LIB_SUFFIX}", work / "compiler.log"
     src.write_text(source)
-    argv = [*cmd, *flags, "-fPIC", "-shared", str(src), "-o", str(lib), "-lm"]
+    # libraries after the source: a linker with --as-needed drops one that no earlier object uses
+    argv = [*cmd, *flags, "-fPIC", "-shared", str(src), "-o", str(lib), *link, "-lm"]
     notice = len(source) > NOTICE_SOURCE_BYTES
     if notice:
         print(f"quadopt: compiling {label} ({len(source) / 1e6:.1f} MB of C), once per machine; "

@@ -123,12 +123,14 @@ def compile_function(
     opt_level: str = "-O2",
     cache_dir=None,
     cancel: threading.Event | None = None,
-) -> casadi.Function:
+    with_path: bool = False,
+):
     """Compiled equivalent of ``f`` (same name and signature), with derivatives per ``derivatives``.
 
     ``opt_level``: one of ``OPT_LEVELS``. ``cache_dir``: overrides the default cache location.
     ``cancel``: when set, a build in progress is killed (:class:`~quadopt.codegen.cache.BuildCancelled`).
     Falls back to ``f`` itself, with a one-time notice on stderr, if compiled code is unavailable.
+    ``with_path``: return ``(function, library path or None)`` (another library can link against it).
     """
     if opt_level not in OPT_LEVELS:
         raise ValueError(f"unknown opt_level={opt_level!r}; valid: {', '.join(OPT_LEVELS)}")
@@ -141,9 +143,9 @@ def compile_function(
         compiled = casadi.external(f.name(), str(path))  # verified by build_library first
     except (CompilerError, RuntimeError) as exc:
         warn_unavailable(str(exc))
-        return f
+        return (f, None) if with_path else f
     _check_signature(f, compiled)
-    return compiled
+    return (compiled, path) if with_path else compiled
 
 
 def compile_functions(
@@ -151,9 +153,11 @@ def compile_functions(
     *,
     opt_level: str = "-O2",
     cache_dir=None,
-) -> dict[Hashable, casadi.Function]:
+    with_path: bool = False,
+) -> dict:
     """``{key: (f, derivatives)}`` -> ``{key: compile_function(f, derivatives=...)}``, built side by
     side (one thread per core, each waiting on its compiler subprocess; jobs start in the given order).
+    ``with_path``: each value is ``(function, library path or None)`` as in ``compile_function``.
 
     A KeyboardInterrupt (or any exception) kills the running compilers, cancels the queued jobs and
     propagates within a fraction of a second; the builds' temporary files are removed first.
@@ -163,7 +167,7 @@ def compile_functions(
     cancel = threading.Event()
     pool = concurrent.futures.ThreadPoolExecutor(max_workers=max(1, min(len(jobs), os.cpu_count() or 1)))
     futures = {k: pool.submit(compile_function, f, derivatives=d, opt_level=opt_level, cache_dir=cache_dir,
-                              cancel=cancel) for k, (f, d) in jobs.items()}
+                              cancel=cancel, with_path=with_path) for k, (f, d) in jobs.items()}
     try:
         out = {k: fut.result() for k, fut in futures.items()}
     except BaseException:

@@ -70,6 +70,8 @@ IPOPT_OPTIONS = {
     "min_refinement_steps": 0,
 }
 WAYPOINT_OVERRIDES = {"mu_strategy": "adaptive"}
+NO_ORACLE_DERIVATIVES = {"no_nlp_grad": True, "calc_f": False, "calc_g": False, "calc_lam_x": False,
+                         "calc_lam_p": False}
 SOLVED_STATUSES = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 PROGRESS_AFTER_S = 2.0
 
@@ -131,8 +133,10 @@ class IpoptBackend:
         self.tr = tr
         parts = tr.nlp_functions()
         self.lbg, self.ubg = tr.bounds_g()
+        # no `nlp_grad`: nlpsol would build it by differentiating the oracle, which needs derivatives
+        # of the compiled step that are never generated; f, g and the multipliers come from IPOPT
         opts = {"grad_f": parts["grad_f"], "jac_g": parts["jac_g"], "hess_lag": parts["hess_lag"],
-                "print_time": False, "error_on_fail": False}
+                "print_time": False, "error_on_fail": False, **NO_ORACLE_DERIVATIVES}
         opts.update({f"ipopt.{k}": v for k, v in {**IPOPT_OPTIONS, **(options or {})}.items()})
         # always there: it is how Ctrl-C stops IPOPT (quadopt.interrupt); it prints only if `progress`
         self.progress = _Progress(tr.layout.n_w, len(self.lbg), self.lbg, self.ubg,

@@ -12,13 +12,13 @@ redundant and breaks LICQ, a drifting norm lets the solver scale the thrust dire
 
 Why the derivatives are built by hand. CasADi's generic route (an MX graph through `F.map(N)`, AD
 by nlpsol) spends most of an IPOPT solve evaluating the MX-derived Hessian and Jacobian (measured on the hop:
-1.8 s of 2.2 s). Here one interval gets three small SX Functions,
+1.8 s of 2.2 s). Here one interval gets three small Functions (`quadopt.ocp.interval`),
 
     step(x, u, h)          -> x_next
     step_jac(x, u, h)      -> (x_next, nonzeros of d x_next / d(x, u, h))
-    step_hess(x, u, h, l)  -> nonzeros of triu d2 (l . x_next) / d(x, u, h)^2
+    step_hess(x, u, h, l)  -> (gradient of l . x_next, nonzeros of triu d2 (l . x_next) / d(x, u, h)^2)
 
-compiled to C (cached; `quadopt.codegen.compile_function`) and mapped over the N intervals. The NLP's
+compiled to C (cached; `quadopt.codegen`) and mapped over the N intervals. The NLP's
 `jac_g` and `hess_lag` are then an affine scatter of those nonzeros (one constant sparse matrix times
 the stacked nonzeros), plus the contribution of everything else (objective, boundary, path and
 waypoint constraints), which is written in SX on the whole w and differentiated symbolically: it is
@@ -44,14 +44,12 @@ variable h_k is proportional to, scaled by that constant (`grid.col`, `grid.scal
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import casadi as ca
 import numpy as np
 
-from ..integrators import discretise
-from ..naming import c_identifier
+from .interval import compile_functions, step_functions
 
 COMPILE_MIN_INSTRUCTIONS = 2000  # SX functions smaller than this run in the VM (compiling costs more)
 # ... and larger than this too: gcc time grows faster than linearly with source size (a whole-NLP
@@ -61,17 +59,7 @@ COMPILE_MAX_INSTRUCTIONS = 50_000
 
 def compile_function(f: ca.Function, derivatives: str = "none") -> ca.Function:
     """The cached C compile of `f` (`quadopt.codegen`), -O1, with derivatives up to `derivatives`."""
-    return compile_functions({"f": (f, derivatives)})["f"]
-
-
-def compile_functions(jobs: dict) -> dict:
-    """{key: (Function, derivatives)} -> {key: compiled Function}, built side by side (gcc runs in
-    subprocesses; a cold circuit build is gcc-bound, about a minute for its step Hessian alone)."""
-    try:
-        from ..codegen import compile_functions as _cfs
-    except ImportError:  # codegen not available: the VM gives identical results, slower
-        return {k: f for k, (f, _) in jobs.items()}
-    return _cfs(jobs, opt_level="-O1")  # Ctrl-C kills the running compilers at once
+    return compile_functions({"f": (f, derivatives)})["f"][0]
 
 
 @dataclass
@@ -91,81 +79,6 @@ class Layout:
         """(X (nx, N+1), U (nu, N), grid variables) of a decision vector w."""
         w = np.asarray(w, float).ravel()
         return w[self.X], w[self.U], w[self.time]
-
-
-def quaternion_step(F: ca.Function, model) -> ca.Function:
-    """F followed by renormalising the attitude when it lives on the unit sphere (the quaternion,
-    `AttitudeKind.unit_norm`); F itself otherwise."""
-    kind, lay = model.attitude_kind, model.layout
-    if not kind.unit_norm:
-        return F
-    x, u, h = (ca.SX.sym(n, F.sparsity_in(i).shape) for i, n in enumerate(("x", "u", "h")))
-    xn = F(x, u, h)
-    a = lay.attitude
-    xn = ca.vertcat(xn[:a.start], kind.normalised(xn[a]), xn[a.stop:])
-    return ca.Function(F.name() + "_qn", [x, u, h], [xn], ["x", "u", "h"], ["x_next"])
-
-
-def step_functions(model, integrator: str, substeps: int, compiled: bool = True) -> dict:
-    """The three per-interval Functions (plain and, if `compiled`, their C versions); cached."""
-    key = (id(model.f), model.attitude, integrator, substeps, compiled)
-    hit = _STEP_CACHE.get(key)
-    if hit is not None and hit[0] is model.f:
-        return hit[1]
-    F = quaternion_step(discretise(model.f, integrator, substeps), model)
-    x, u, h = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("h")
-    lam = ca.SX.sym("lam", model.nx)
-    z = ca.vertcat(x, u, h)
-    xn = F(x, u, h)
-    J = ca.jacobian(xn, z)
-    H = ca.triu(ca.hessian(ca.dot(lam, xn), z)[0])
-    tag = c_identifier(f"{model.vehicle.name}_{model.attitude}_{model.inputs}_{integrator}{substeps}")
-    fns = {
-        "step": ca.Function(f"ocp_step_{tag}", [x, u, h], [xn], ["x", "u", "h"], ["x_next"]),
-        "jac": ca.Function(f"ocp_step_jac_{tag}", [x, u, h], [xn, ca.vertcat(*J.nonzeros())],
-                           ["x", "u", "h"], ["x_next", "jac_nz"]),
-        "hess": ca.Function(f"ocp_step_hess_{tag}", [x, u, h, lam], [ca.vertcat(*H.nonzeros())],
-                            ["x", "u", "h", "lam"], ["hess_nz"]),
-        "jac_sp": J.sparsity(),
-        "hess_sp": H.sparsity(),
-        "plain_step": F,
-    }
-    fns["hess_parts"] = _split_outputs(fns["hess"], HESS_PART_INSTRUCTIONS) if compiled else [fns["hess"]]
-    if compiled:
-        # the oracle's step: nlpsol differentiates the oracle once (final multipliers) -> first order;
-        # the largest jobs first, so the two cores finish together
-        jobs = {("hess_parts", i): (f, "none") for i, f in enumerate(fns["hess_parts"])}
-        jobs.update({("jac",): (fns["jac"], "none"), ("step",): (fns["step"], "first")})
-        done = compile_functions(jobs)
-        fns["hess_parts"] = [done[("hess_parts", i)] for i in range(len(fns["hess_parts"]))]
-        fns["jac"], fns["step"] = done[("jac",)], done[("step",)]
-    _STEP_CACHE[key] = (model.f, fns)
-    return fns
-
-
-# gcc's register allocation grows faster than linearly with a function's size: the circuit's step
-# Hessian (RK4 x 3 substeps, quaternion renormalised; 103k instructions) took 54 s at -O1 in one
-# piece, its two halves (64k + 50k) 21 s and 24 s side by side; the cold circuit build went from
-# about 80 s to 40 s. Each part recomputes the shared subexpressions: two parts cost +11 %
-# instructions, three +20-25 % evaluation time for no faster build (jac and step fill the 2 cores).
-HESS_PART_INSTRUCTIONS = 60_000
-
-
-def _split_outputs(f: ca.Function, max_instructions: int) -> list:
-    """`f` (one column output) as consecutive row blocks, each a Function of the same inputs, so that
-    each has about `max_instructions` or fewer; `[f]` when it is small already. The blocks' outputs
-    stacked are f's output."""
-    n_parts = math.ceil(f.n_instructions() / max_instructions)
-    if n_parts <= 1:
-        return [f]
-    args = f.sx_in()
-    out = f.call(args)[0]
-    cuts = np.linspace(0, out.numel(), n_parts + 1).round().astype(int)
-    return [ca.Function(f"{f.name()}_part{i + 1}of{n_parts}", args, [out[int(a):int(b)]], f.name_in(),
-                        f.name_out()) for i, (a, b) in enumerate(zip(cuts[:-1], cuts[1:]))]
-
-
-_STEP_CACHE: dict = {}
 
 
 class _Scatter:
@@ -423,7 +336,7 @@ class Transcription:
         Xm = ca.reshape(W[ca.DM(lay.X.ravel(order="F").tolist())], nx, N + 1)
         Um = ca.reshape(W[ca.DM(lay.U.ravel(order="F").tolist())], nu, N)
         hm = self.h_mx(W)
-        # compiled here, not in __init__: fatrop builds its own library from the plain Functions
+        # compiled here, not in __init__ (a transcription for fatrop without a compiler uses the plain step)
         fns = step_functions(model, self.integrator, self.substeps, self.compiled)
         step_map = fns["step"].map(N)
         jac_map = fns["jac"].map(N)
@@ -451,7 +364,7 @@ class Transcription:
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_g)
         Hs = _Scatter(n_w, n_w)
         lam_dyn = ca.reshape(lam_g[:nx * N], nx, N)
-        hnz = ca.vertcat(*[part.map(N)(Xm[:, :N], Um, hm, lam_dyn) for part in fns["hess_parts"]])
+        hnz = fns["hess"].map(N)(Xm[:, :N], Um, hm, lam_dyn)[1]
         scatter_step_hessian(Hs, hnz, fns["hess_sp"], zmap, hscale, 1.0, symmetric=False)
         hrr, hrc = H_rest.sparsity().get_triplet()
         if len(hrr):

@@ -1,0 +1,175 @@
+"""The per-interval step of the multiple-shooting NLP and its derivatives, compiled once per model.
+
+`step_functions(model, integrator, M)` returns, for one interval of length h (s) with M substeps,
+
+    step(x, u, h)          -> x_next
+    jac(x, u, h)           -> (x_next, nonzeros of d x_next / dz)              z = (x, u, h)
+    hess(x, u, h, lam)     -> (d(lam . x_next)/dz (dense), nonzeros of triu d2(lam . x_next)/dz2)
+
+with their sparsity patterns (`jac_sp`, `hess_sp`, in z) and the plain SX step (`plain_step`). IPOPT
+uses the Hessian nonzeros, fatrop both outputs (its `nlp_hess_l` returns the Lagrangian gradient
+too). For the quaternion the step ends by renormalising q (`quaternion_step`).
+
+The step and its Jacobian are one SX expression each, differentiated symbolically (compiled C). The
+Hessian is built one of two ways:
+
+* **M = 1: one SX expression** (casadi's SX Hessian of lam . F).
+* **M >= 2: chained over the substeps.** The SX Hessian of the M-substep composition grows with M
+  (the circuit's quaternion RK4 x 3: 89k instructions, 2.7 MB of C, about 40 s of gcc in two
+  parts, measured). Instead one substep phi (length h/M) gets its SX Jacobian and Hessian in one
+  function (25k instructions for the circuit's), and an MX Function chains them in one reverse
+  sweep (the renormalisation is a last stage of the same form):
+
+      Q_i = [J_i; 0 I] = d(x_{i+1}, u, h) / d(x_i, u, h),   G_M = 0,  g_M = (lam, 0)
+      G_i = Q_i^T G_{i+1} Q_i + H_i(x_i, u, h; mu_{i+1}),    g_i = Q_i^T g_{i+1},  mu_i = g_i[:nx]
+
+  with H_i the Hessian of mu_{i+1} . phi_i in (x_i, u, h); G_0 and g_0 are the Hessian and gradient
+  of lam . x_M in z. The generated C calls the substep's function (emitted once) M times; the result
+  is projected on the exact sparsity of the composition, so the NLP is the same as with one
+  expression (checked against casadi's AD in tests/test_ocp_transcription.py). Measured on the
+  circuit's step (2 busy cores, alternating runs): the same evaluation time per interval (125-155
+  against 133-143 us), about a quarter of the gcc time. The Jacobian is not chained: chained it
+  evaluated 20-40 % slower, and as one expression it compiles beside the Hessian, in no more time.
+
+Compilation: the three Functions are compiled to C (`quadopt.codegen`, cached on disk by their
+source, -O1) without derivatives of their own: nlpsol is told not to differentiate its oracle
+(`NO_ORACLE_DERIVATIVES` in ipopt.py), fatrop's oracle is a library of its own. Each compiled
+library's path is kept (`library_path`) so that fatrop's per-problem library links against it
+instead of compiling the step again (quadopt.ocp.fatrop).
+"""
+
+from __future__ import annotations
+
+import hashlib
+
+import casadi as ca
+
+from ..integrators import discretise
+from ..naming import c_identifier
+
+CHAIN_MIN_SUBSTEPS = 2  # from this many substeps on, the derivatives are chained per substep
+OPT_FLAGS = ["-O1"]  # compute-bound code: -O2/-O3 measured no faster than -O1, and slower to build
+
+
+def compile_functions(jobs: dict) -> dict:
+    """{key: (Function, derivatives)} -> {key: (compiled Function, its library path or None)},
+    built side by side (gcc runs in subprocesses); the Functions themselves (the VM, identical
+    results, slower) when no compiler is available."""
+    try:
+        from ..codegen.host import compile_functions as _cfs
+    except ImportError:
+        return {k: (f, None) for k, (f, _) in jobs.items()}
+    return _cfs(jobs, opt_level=OPT_FLAGS[0], with_path=True)  # Ctrl-C kills the running compilers
+
+
+def quaternion_step(F: ca.Function, model) -> ca.Function:
+    """F followed by renormalising the attitude when it lives on the unit sphere (the quaternion,
+    `AttitudeKind.unit_norm`); F itself otherwise."""
+    kind = model.attitude_kind
+    if not kind.unit_norm:
+        return F
+    x, u, h = (ca.SX.sym(n, F.sparsity_in(i).shape) for i, n in enumerate(("x", "u", "h")))
+    return ca.Function(F.name() + "_qn", [x, u, h], [_renormalised(F(x, u, h), model)], ["x", "u", "h"],
+                       ["x_next"])
+
+
+def _renormalised(x, model):
+    kind, a = model.attitude_kind, model.layout.attitude
+    return ca.vertcat(x[:a.start], kind.normalised(x[a]), x[a.stop:])
+
+
+_STEP_CACHE: dict = {}
+_LIBRARIES: dict = {}  # compiled Function name -> its shared library
+
+
+def library_path(f: ca.Function):
+    """The shared library a compiled per-interval Function was loaded from (None: not compiled)."""
+    return _LIBRARIES.get(f.name())
+
+
+def step_functions(model, integrator: str, substeps: int, compiled: bool = True) -> dict:
+    """The per-interval Functions (see the module docstring), compiled if `compiled`; cached."""
+    key = (id(model.f), model.attitude, integrator, substeps, compiled)
+    hit = _STEP_CACHE.get(key)
+    if hit is not None and hit[0] is model.f:
+        return hit[1]
+    F = quaternion_step(discretise(model.f, integrator, substeps), model)
+    # the name carries a digest of the step itself: two models under one vehicle name (a parameter
+    # sweep) must not share a C symbol when fatrop's library links against these
+    digest = hashlib.sha256(F.serialize().encode()).hexdigest()[:10]
+    tag = c_identifier(f"{model.vehicle.name}_{model.attitude}_{model.inputs}_{integrator}{substeps}_{digest}")
+    x, u, h, _ = _symbols(model)
+    z = ca.vertcat(x, u, h)
+    xn = F(x, u, h)
+    J = ca.jacobian(xn, z)
+    chained = substeps >= CHAIN_MIN_SUBSTEPS
+    grad, hess_nz, hess_sp = (_chained_hessian if chained else _direct_hessian)(model, F, integrator, substeps, tag)
+    fns = {
+        "step": ca.Function(f"ocp_step_{tag}", [x, u, h], [xn], ["x", "u", "h"], ["x_next"]),
+        "jac": ca.Function(f"ocp_step_jac_{tag}", [x, u, h], [xn, ca.vertcat(*J.nonzeros())], ["x", "u", "h"],
+                           ["x_next", "jac_nz"]),
+        "hess": ca.Function(f"ocp_step_hess_{tag}", hess_nz[1], [grad, hess_nz[0]], ["x", "u", "h", "lam"],
+                            ["grad", "hess_nz"]),
+        "jac_sp": J.sparsity(), "hess_sp": hess_sp,
+    }
+    fns["plain_step"] = F
+    if compiled:
+        done = compile_functions({k: (fns[k], "none") for k in ("hess", "jac", "step")})  # largest first
+        for k, (f, path) in done.items():
+            fns[k] = f
+            if path is not None:
+                _LIBRARIES[f.name()] = path
+    _STEP_CACHE[key] = (model.f, fns)
+    return fns
+
+
+def _symbols(model):
+    x, u, h = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("h")
+    return x, u, h, ca.SX.sym("lam", model.nx)
+
+
+def _direct_hessian(model, F, integrator, substeps, tag):
+    """(gradient, (triu Hessian nonzeros, inputs), pattern) of lam . F as one SX expression."""
+    x, u, h, lam = _symbols(model)
+    z = ca.vertcat(x, u, h)
+    H, g = ca.hessian(ca.dot(lam, F(x, u, h)), z)
+    H = ca.triu(H)
+    return ca.densify(g), (ca.vertcat(*H.nonzeros()), [x, u, h, lam]), H.sparsity()
+
+
+def _chained_hessian(model, F, integrator, substeps, tag):
+    """As `_direct_hessian`, chained over the M substeps (and the renormalisation) in MX: one
+    reverse sweep (module docstring)."""
+    nx, nu = model.nx, model.nu
+    nz = nx + nu + 1
+    x, u, h, mu = _symbols(model)
+    z = ca.vertcat(x, u, h)
+    stage_out = [discretise(model.f, integrator, 1)(x, u, h / substeps)]
+    if model.attitude_kind.unit_norm:
+        stage_out.append(_renormalised(x, model))
+    kinds = []
+    for i, xn in enumerate(stage_out):
+        name = f"ocp_sub{i}_{tag}"
+        kinds.append({"f": ca.Function(name, [x, u, h], [xn]),
+                      "jh": ca.Function(f"{name}_jh", [x, u, h, mu],
+                                        [ca.jacobian(xn, z), ca.hessian(ca.dot(mu, xn), z)[0]])})
+    chain = [kinds[0]] * substeps + kinds[1:]
+    # the exact pattern of the composition's Hessian (sparsity only: cheap)
+    hess_sp = ca.triu(ca.jacobian_sparsity(ca.gradient(ca.dot(mu, F(x, u, h)), z), z))
+
+    X, U, Hh, L = ca.MX.sym("x", nx), ca.MX.sym("u", nu), ca.MX.sym("h"), ca.MX.sym("lam", nx)
+    at = [X]  # the state each stage starts from
+    for stage in chain[:-1]:
+        at.append(stage["f"](at[-1], U, Hh))
+    # Q_i = [J_i; 0 I] = d(x_{i+1}, u, h) / d(x_i, u, h); G_M = 0, g_M = (lam, 0);
+    # G_i = Q_i^T G_{i+1} Q_i + H_i(mu_{i+1}), g_i = Q_i^T g_{i+1}, mu_{i+1} = g_{i+1}[:nx]
+    tail = ca.MX(ca.DM(ca.Sparsity.triplet(nu + 1, nz, list(range(nu + 1)), list(range(nx, nz))), 1.0))
+    G, g = None, ca.vertcat(L, ca.MX(nu + 1, 1))
+    for i in reversed(range(len(chain))):
+        Ji, Hi = chain[i]["jh"](at[i], U, Hh, g[:nx])
+        Q = ca.vertcat(Ji, tail)
+        G = Hi if G is None else ca.mtimes([Q.T, G, Q]) + Hi
+        g = ca.mtimes(Q.T, g)
+    # projected on the composition's exact pattern: the NLP is the one of the direct route
+    hess_nz = ca.sparsity_cast(ca.project(ca.triu(G), hess_sp), ca.Sparsity.dense(hess_sp.nnz(), 1))
+    return ca.densify(g), (hess_nz, [X, U, Hh, L]), hess_sp
