@@ -8,7 +8,10 @@
   and the algorithm put on any transcription of this NLP.
 - `hop-fatrop`: the same hop solved by fatrop (`--solver fatrop`), against the same baseline (built
   once per process and shared).
-- `hop-cold`: the first solve in a fresh process with an empty compile cache (compilation included).
+- `hop-cold`, `circuit-cold`: the first solve in a fresh process with an empty compile cache
+  (compilation included), with the default solver.
+- `solvers`: every shipped problem with both solvers (warm solve time, iterations, optimum): the
+  table in the README from which the default solver is chosen.
 
 Reproduce: `python -m quadopt.bench_ocp [hop hop-fatrop hop-cold]` or `quadopt bench hop hop-fatrop`.
 The machine has 2 cores: anything else running (a compile, a test run) inflates every figure, the
@@ -162,7 +165,82 @@ def bench_hop_cold():
              "note": f"fresh process, empty compile cache: build+compile {r['build']:.1f} s, solve {r['solve']:.3f} s; goal <= 20 s"}]
 
 
-BENCHMARKS = {"hop": bench_hop, "hop-fatrop": bench_hop_fatrop, "hop-cold": bench_hop_cold}
+_COLD_CIRCUIT_SCRIPT = """
+import time, json
+t0 = time.perf_counter()
+from quadopt.ocp import build_problem
+prob = build_problem("circuit")
+t1 = time.perf_counter()
+sol = prob.solve()
+t2 = time.perf_counter()
+print(json.dumps({"build": t1 - t0, "solve": sol.solve_time_s, "total": t2 - t0, "T": sol.final_time_s,
+                  "solver": sol.solver, "iterations": sol.iterations}))
+"""
+
+
+def bench_circuit_cold():
+    """circuit: first solve (default solver) in a fresh process with an empty compile cache"""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, QUADOPT_CACHE_DIR=cache)
+        out = subprocess.run([sys.executable, "-c", _COLD_CIRCUIT_SCRIPT], env=env, capture_output=True,
+                             text=True, check=True)
+    r = json.loads(out.stdout.strip().splitlines()[-1])
+    return [{"name": "ocp.circuit.cold_first_solve", "value": r["total"], "unit": "s",
+             "note": f"fresh process, empty compile cache, {r['solver']}: build+compile {r['build']:.1f} s, "
+                     f"solve {r['solve']:.2f} s ({r['iterations']} iterations, T*={r['T']:.5f} s); goal <= 20 s"}]
+
+
+SOLVER_RUNS = 3
+
+
+def solver_table(names=None, runs: int = SOLVER_RUNS) -> list[dict]:
+    """Every shipped problem (or `names`) with both solvers, warm compile cache: per solver the
+    median of `runs` solves from the default guess (after one warm-up), iterations, objective and
+    status; a problem a solver cannot take is marked so."""
+    from .errors import ProblemError
+    from .ocp import build_problem
+
+    rows = []
+    for name in names or SHIPPED_PROBLEMS:
+        row = {"problem": name}
+        for solver in ("ipopt", "fatrop"):
+            try:
+                prob = build_problem(name, solver=solver)
+            except ProblemError as e:
+                row[solver] = {"error": str(e)}
+                continue
+            prob.solve()
+            t, sol = _median(lambda: (lambda s: (s.solve_time_s, s))(prob.solve()), runs)
+            row[solver] = {"time_s": t, "iterations": sol.iterations, "objective": sol.objective,
+                           "status": sol.return_status, "success": sol.success}
+        rows.append(row)
+    return rows
+
+
+SHIPPED_PROBLEMS = ("hop", "hop-energy", "climb", "slalom", "flip", "recover", "circuit", "circuit-energy")
+
+
+def bench_solvers():
+    """every shipped problem with IPOPT and fatrop: warm solve time, iterations, optimum"""
+    out = []
+    for r in solver_table():
+        ip, fa = r["ipopt"], r["fatrop"]
+        for solver, d in (("ipopt", ip), ("fatrop", fa)):
+            if "error" in d:
+                out.append({"name": f"ocp.solvers.{r['problem']}.{solver}", "value": float("nan"), "unit": "s",
+                            "note": d["error"][:120]})
+                continue
+            note = f"{d['iterations']} iterations, objective {d['objective']:.9g}, {d['status']}"
+            if solver == "fatrop" and "objective" in ip:
+                rel = (d["objective"] - ip["objective"]) / abs(ip["objective"])
+                note += f", vs ipopt {rel:+.1e} relative, time ratio ipopt/fatrop {ip['time_s'] / d['time_s']:.2f}"
+            out.append({"name": f"ocp.solvers.{r['problem']}.{solver}", "value": d["time_s"], "unit": "s",
+                        "note": f"median of {SOLVER_RUNS} warm solves; " + note})
+    return out
+
+
+BENCHMARKS = {"hop": bench_hop, "hop-fatrop": bench_hop_fatrop, "hop-cold": bench_hop_cold,
+              "circuit-cold": bench_circuit_cold, "solvers": bench_solvers}
 
 
 def run(names=None):

@@ -41,7 +41,10 @@ def register(sub) -> None:
     p.add_argument("--intervals", type=int, default=None,
                    help="number of shooting intervals N (default: the problem file's grid.intervals)")
     p.add_argument("--model", default=None, help="vehicle file (or name) replacing the problem's")
-    p.add_argument("--solver", default="ipopt", choices=["ipopt", "fatrop"], help="NLP solver (default ipopt; fatrop for problems without waypoints)")
+    p.add_argument("--solver", default="auto", choices=["auto", "ipopt", "fatrop"],
+                   help="NLP solver; auto (the default): fatrop, or ipopt for waypoint flights and problems "
+                        "fatrop cannot take; a fatrop failure is solved again by ipopt, with a notice "
+                        "(README, Solvers)")
     p.add_argument("--out", default=None, help="output folder (default: results/solve/STEM, STEM the problem "
                                                "file's name without .toml)")
     p.add_argument("--force", action="store_true",
@@ -127,7 +130,7 @@ def _solve(args) -> int:
     check_result_dir(out, source=source, force=args.force, known=SOLVE_FILES)
     if progress:
         print(f"solving {prob.spec.name}: N = {prob.spec.intervals}, {prob.spec.model} model, "
-              f"{prob.tr.layout.n_w} variables", file=sys.stderr, flush=True)
+              f"{prob.tr.layout.n_w} variables, {prob.solver_name}", file=sys.stderr, flush=True)
     try:
         sol = solve_refined(prob, args.refine_rounds, _report_round) if args.refine else prob.solve()
     except SolveInterrupted as e:
@@ -150,7 +153,7 @@ def _solve(args) -> int:
         print(json.dumps(summary, indent=2))
     else:
         print(f"{sol.problem}: {sol.status} ({sol.return_status}) after {sol.iterations} iterations "
-              f"in {sol.solve_time_s:.3f} s")
+              f"in {sol.solve_time_s:.3f} s ({sol.solver})")
         print(f"  final time {sol.final_time_s:.4f} s, energy {sol.energy_J:.2f} J, objective {sol.objective:.6g}")
         print(f"  re-simulation from every node: max error {sol.max_resimulation_error_m:.2e} m per interval "
               f"(tolerance {RESIM_TOL_M} m); open-loop drift from x0 {sol.open_loop_drift_m:.2e} m "

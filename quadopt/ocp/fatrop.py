@@ -61,10 +61,16 @@ from .. import interrupt
 from ..naming import c_identifier
 from . import objectives
 from .backend import RawResult
-from .transcription import _Scatter, scatter_step_hessian, scatter_step_jacobian, step_functions
+from .interval import OPT_FLAGS, library_path, step_functions
+from .transcription import _Scatter, scatter_step_hessian, scatter_step_jacobian
 
 FATROP_OPTIONS = {"tol": 1e-8, "constr_viol_tol": 1e-8, "max_iter": 3000, "print_level": 0}
 SOLVED_STATUS = "Solve_Succeeded"
+# The per-problem library (the scatter of the per-interval nonzeros, whose compiled step it calls,
+# and the SX terms of the rest) is compiled at -O1 up to this size, at -O0 above. Measured (gcc CPU
+# time): hop 1.7 MB, 1.5 s at -O1; circuit 6.3 MB (its waypoint rows on 300 nodes), 18 s at -O1,
+# 3.7 s at -O0 (the data arrays alone, 5.5 MB of it, 1.5 s).
+GLUE_OPTIMISE_MAX_BYTES = 2_500_000
 
 
 class Stagewise:
@@ -260,10 +266,11 @@ class Stagewise:
                 hcol[k] = self.Z[nx + i, k] if part == "state" else self.Uz[nu + i, k]
         return np.vstack([self.Z[:nx, :N], self.Uz[:nu], hcol[None, :]]).astype(int), hscale
 
-    def nlp_functions(self) -> list:
+    def nlp_functions(self, fns: dict) -> list:
         """The oracle `nlp` and the functions fatrop asks its oracle for (`nlp_f`, `nlp_g`,
         `nlp_grad_f`, `nlp_jac_g`, `nlp_hess_l`, `nlp_grad`), with casadi's I/O names, built from the
-        plain SX step functions and derivatives (the caller generates C for all of them at once)."""
+        per-interval functions `fns` (`quadopt.ocp.interval.step_functions`, compiled or not: the
+        caller generates C for all of these at once, calling into the compiled ones)."""
         tr, m, N = self.tr, self.model, self.N
         nx, nu, n_w, n_g = m.nx, m.nu, self.n_w, self.n_g
         w_sx, f_sx, g_rest = self.w, self.f, self.g_rest
@@ -276,8 +283,6 @@ class Stagewise:
         rest_jac = ca.Function("fatrop_rest_jac", [w_sx], [ca.vertcat(*J_rest.nonzeros())])
         rest_hess = ca.Function("fatrop_rest_hess", [w_sx, lam_f_sx, lam_r_sx],
                                 [ca.densify(G_rest), ca.vertcat(*H_rest.nonzeros())])
-        fns = step_functions(m, tr.integrator, tr.substeps, compiled=False)
-
         W, P = ca.MX.sym("x", n_w), ca.MX.sym("p", 0)
         idx = lambda a: ca.DM(np.asarray(a).ravel(order="F").tolist())
         Xm = ca.reshape(W[idx(self.Z[:nx])], nx, N + 1)
@@ -305,11 +310,10 @@ class Stagewise:
         # Hessian of the Lagrangian (full symmetric) and the Lagrangian's gradient, both from one
         # per-interval function (the gradient lam . dF/dz comes with the Hessian almost for free)
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_g)
-        lag = self._interval_lagrangian(fns)
         lam_x = ca.reshape(lam_g[idx(self.row_x)], nx, N)
-        gnz, hnz = lag["fn"].map(N)(Xm[:, :N], Um, hm, lam_x)
+        gnz, hnz = fns["hess"].map(N)(Xm[:, :N], Um, hm, lam_x)
         Hs = _Scatter(n_w, n_w)
-        scatter_step_hessian(Hs, hnz, lag["hess_sp"], zmap, hscale, -1.0, symmetric=True)
+        scatter_step_hessian(Hs, hnz, fns["hess_sp"], zmap, hscale, -1.0, symmetric=True)
         lam_rest = lam_g[idx(self.rest_rows)]
         grad_rest, hess_rest = rest_hess(W, lam_f, lam_rest)
         hrr, hrc = H_rest.sparsity().get_triplet()
@@ -335,18 +339,6 @@ class Stagewise:
             ca.Function("nlp_grad", [W, P, lam_f, lam_g], [f_mx, g_step, grad_lag, ca.MX(0, 1)], xpl,
                         ["f", "g", "grad_gamma_x", "grad_gamma_p"]),
         ]
-
-    def _interval_lagrangian(self, fns) -> dict:
-        """(x, u, h, lam) -> (d(lam . F)/dz, triu nonzeros of d2(lam . F)/dz2), z = (x, u, h), SX."""
-        m = self.model
-        F = fns["plain_step"]
-        x, u, h, lam = ca.SX.sym("x", m.nx), ca.SX.sym("u", m.nu), ca.SX.sym("h"), ca.SX.sym("lam", m.nx)
-        z = ca.vertcat(x, u, h)
-        H, g = ca.hessian(ca.dot(lam, F(x, u, h)), z)
-        H = ca.triu(H)
-        fn = ca.Function("fatrop_interval_lag", [x, u, h, lam], [ca.densify(g), ca.vertcat(*H.nonzeros())],
-                         ["x", "u", "h", "lam"], ["grad", "hess_nz"])
-        return {"fn": fn, "hess_sp": H.sparsity()}
 
     def _check_hessian_blocks(self, sp: ca.Sparsity) -> None:
         """Fatrop keeps only the stage blocks of the Hessian: anything outside would be dropped."""
@@ -389,9 +381,15 @@ class FatropBackend:
             from ..codegen.host import generate_source
         except ImportError:
             return None
-        source = generate_source(self.stage.nlp_functions(), with_jac_sparsity=False)
+        tr = self.tr
+        fns = step_functions(tr.model, tr.integrator, tr.substeps, compiled=True)
+        link = [library_path(fns[k]) for k in ("step", "jac", "hess")]
+        if None in link:  # the step is not compiled (no compiler): one library of everything
+            fns, link = step_functions(tr.model, tr.integrator, tr.substeps, compiled=False), []
+        source = generate_source(self.stage.nlp_functions(fns), with_jac_sparsity=False)
         try:
-            lib = build_library(source, ["-O1"], label=f"the fatrop NLP of {self.spec.name}")
+            flags = OPT_FLAGS if len(source) <= GLUE_OPTIMISE_MAX_BYTES else ["-O0"]
+            lib = build_library(source, flags, label=f"the fatrop NLP of {self.spec.name}", link=link)
             return ca.external("nlp", str(lib))
         except (CompilerError, RuntimeError) as e:
             warn_unavailable(str(e))  # once per process, with the other compiled functions' fallback

@@ -10,11 +10,12 @@ the package imports this module; it imports everything it assembles.
 
 from __future__ import annotations
 
+import sys
 import time
 
 import numpy as np
 
-from .. import limits
+from .. import interrupt, limits
 from ..dynamics import build_model
 from ..errors import ProblemError
 from ..vehicle import load_vehicle
@@ -28,7 +29,13 @@ from .solution import Solution
 from .spec import ProblemSpec, load_problem
 from .transcription import Transcription
 
-SOLVERS = ("ipopt", "fatrop")
+SOLVERS = ("auto", "ipopt", "fatrop")
+# The default, chosen from `quadopt bench solvers` (every shipped problem with both solvers: the
+# README's table): fatrop on uniform grids, where it is 1.2-2x faster at the same optimum; IPOPT on
+# waypoint flights (segmented grids), where fatrop needs more iterations and a per-problem library
+# whose compile alone would break the cold circuit's 20 s. A problem fatrop cannot take (coupled
+# rows, extra variables) goes to IPOPT; a fatrop failure is solved again by IPOPT, with a notice.
+DEFAULT_SOLVER = "auto"
 REFINE_FACTOR = 2  # each refinement round splits every interval in two
 REFINE_ROUNDS = 3  # default limit of `solve_refined`
 REFINABLE = (RESIM_FAILED_STATUS, MISSED_STATUS)  # failures a finer grid can mend
@@ -53,6 +60,7 @@ class Problem:
         self.solver_name = backend.name
         self.build_time = build_time
         self.terms = tr.objective_terms_function()
+        self._fallback = None  # the IPOPT backend a failed default-solver fatrop solve falls back to
 
     @property
     def solver(self):
@@ -68,8 +76,20 @@ class Problem:
         return self.plan.segment_nodes if self.plan is not None else None
 
     def solve(self, w0=None) -> Solution:
-        """Solve from w0 (a transcription vector; default the problem's initial guess)."""
-        return make_solution(self, self.backend.run(self.tr.w0 if w0 is None else w0))
+        """Solve from w0 (a transcription vector; default the problem's initial guess). With the
+        default solver ("auto"), a fatrop failure is solved again by IPOPT from the same w0, and
+        stderr says so (the Solution's `solver` is then "ipopt")."""
+        w0 = self.tr.w0 if w0 is None else w0
+        raw = self.backend.run(w0)
+        if self.options.get("solver") == "auto" and self.backend.name == "fatrop" and not raw.success \
+                and raw.status != interrupt.INTERRUPTED_STATUS:
+            print(f"quadopt: fatrop did not solve {self.spec.name} ({raw.status}); solving it again with ipopt "
+                  f"from the same guess (the default solver falls back; --solver fatrop keeps fatrop's result)",
+                  file=sys.stderr, flush=True)
+            if self._fallback is None:
+                self._fallback = _ipopt_backend(self.tr, self.spec, self.options)
+            raw = self._fallback.run(w0)
+        return make_solution(self, raw)
 
 
 _PROBLEM_CACHE: dict = {}
@@ -77,11 +97,13 @@ _OPTIMUM_CACHE: dict = {}
 
 
 def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehicle: str | None = None,
-                  solver: str = "ipopt", progress: bool = False, ipopt_options: dict | None = None,
+                  solver: str = DEFAULT_SOLVER, progress: bool = False, ipopt_options: dict | None = None,
                   fatrop_options: dict | None = None, compiled: bool = True, cache: bool = True) -> Problem:
     """Model + transcription + backend for a spec (a ProblemSpec, a problem name or a file).
-    Problems that do not fit fatrop's stage structure raise ProblemError with `solver="fatrop"`
-    (which has no progress line)."""
+    `solver`: "auto" (the default: fatrop on a uniform grid, IPOPT for waypoint flights and for
+    problems fatrop cannot take, see `DEFAULT_SOLVER`), "ipopt" or "fatrop". Problems that do not
+    fit fatrop's stage structure raise ProblemError with `solver="fatrop"` (which has no progress
+    line)."""
     if not isinstance(spec, ProblemSpec):
         spec = load_problem(spec)
     if solver not in SOLVERS:
@@ -116,13 +138,25 @@ def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehi
 def _assemble(spec: ProblemSpec, compiled: bool, grid, options: dict) -> Problem:
     t0 = time.perf_counter()
     model, tr, plan = transcribe(spec, compiled, grid)
-    if options["solver"] == "fatrop":
-        backend = FatropBackend(tr, spec, options["fatrop_options"])
-    else:
-        ipopt = {**(WAYPOINT_OVERRIDES if tr.grid.segmented else {}), **(options["ipopt_options"] or {})}
-        backend = IpoptBackend(tr, spec.name, ipopt, options["progress"])
+    solver = options["solver"]
+    if solver == "auto":
+        solver = "ipopt" if tr.grid.segmented else "fatrop"
+    backend = None
+    if solver == "fatrop":
+        try:
+            backend = FatropBackend(tr, spec, options["fatrop_options"])
+        except ProblemError:
+            if options["solver"] != "auto":
+                raise
+    if backend is None:  # ipopt, or the default on a problem fatrop cannot take
+        backend = _ipopt_backend(tr, spec, options)
     build_time = time.perf_counter() - t0 - (plan.point_mass_time_s if plan is not None else 0.0)
     return Problem(spec, model, tr, backend, build_time, plan, options)
+
+
+def _ipopt_backend(tr: Transcription, spec: ProblemSpec, options: dict) -> IpoptBackend:
+    ipopt = {**(WAYPOINT_OVERRIDES if tr.grid.segmented else {}), **(options["ipopt_options"] or {})}
+    return IpoptBackend(tr, spec.name, ipopt, options["progress"])
 
 
 def transcribe(spec: ProblemSpec, compiled: bool = True, grid=None):
