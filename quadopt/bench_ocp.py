@@ -190,13 +190,14 @@ def bench_circuit_cold():
                      f"solve {r['solve']:.2f} s ({r['iterations']} iterations, T*={r['T']:.5f} s); goal <= 20 s"}]
 
 
-SOLVER_RUNS = 3
+SOLVER_RUNS = 3  # waypoint flights (seconds to minutes per solve): one solve, no warm-up
 
 
 def solver_table(names=None, runs: int = SOLVER_RUNS) -> list[dict]:
     """Every shipped problem (or `names`) with both solvers, warm compile cache: per solver the
-    median of `runs` solves from the default guess (after one warm-up), iterations, objective and
-    status; a problem a solver cannot take is marked so."""
+    median of `runs` solves from the default guess after one warm-up (waypoint flights: the first
+    solve after the build), iterations, objective and status; a problem a solver cannot take is
+    marked so."""
     from .errors import ProblemError
     from .ocp import build_problem
 
@@ -209,9 +210,11 @@ def solver_table(names=None, runs: int = SOLVER_RUNS) -> list[dict]:
             except ProblemError as e:
                 row[solver] = {"error": str(e)}
                 continue
-            prob.solve()
-            t, sol = _median(lambda: (lambda s: (s.solve_time_s, s))(prob.solve()), runs)
-            row[solver] = {"time_s": t, "iterations": sol.iterations, "objective": sol.objective,
+            n = 1 if prob.tr.grid.segmented else runs
+            if n > 1:
+                prob.solve()
+            t, sol = _median(lambda: (lambda s: (s.solve_time_s, s))(prob.solve()), n)
+            row[solver] = {"runs": n, "time_s": t, "iterations": sol.iterations, "objective": sol.objective,
                            "status": sol.return_status, "success": sol.success}
         rows.append(row)
     return rows
@@ -235,7 +238,7 @@ def bench_solvers():
                 rel = (d["objective"] - ip["objective"]) / abs(ip["objective"])
                 note += f", vs ipopt {rel:+.1e} relative, time ratio ipopt/fatrop {ip['time_s'] / d['time_s']:.2f}"
             out.append({"name": f"ocp.solvers.{r['problem']}.{solver}", "value": d["time_s"], "unit": "s",
-                        "note": f"median of {SOLVER_RUNS} warm solves; " + note})
+                        "note": (f"median of {d['runs']} warm solves; " if d["runs"] > 1 else "one solve; ") + note})
     return out
 
 

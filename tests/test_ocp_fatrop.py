@@ -25,7 +25,8 @@ def pair():
     def get(name, **kw):
         key = (name, tuple(sorted(kw.items())))
         if key not in cache:
-            cache[key] = (build_problem(name, **kw).solve(), build_problem(name, solver="fatrop", **kw).solve())
+            cache[key] = (build_problem(name, solver="ipopt", **kw).solve(),
+                          build_problem(name, solver="fatrop", **kw).solve())
         return cache[key]
     return get
 
@@ -109,7 +110,7 @@ def gates():
     from test_ocp_waypoints import SHORT
     from quadopt.ocp import parse_problem
     spec = parse_problem(SHORT, "<test gates>")
-    ipopt = build_problem(spec, compiled=False)
+    ipopt = build_problem(spec, solver="ipopt", compiled=False)
     fatrop = build_problem(spec, solver="fatrop", compiled=False)
     return spec, fatrop, ipopt.solve(), fatrop.solve()
 
@@ -162,10 +163,44 @@ def test_fatrop_circuit_from_the_cli_is_an_optimum_of_the_ipopt_nlp(tmp_path, ca
     details = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "solved" and details["waypoints_passed"] == details["waypoints_total"] == 20
     assert summary["max_resimulation_error_m"] < 0.01
-    flight = build_problem("circuit")
+    flight = build_problem("circuit", solver="ipopt")
     assert summary["final_time_s"] >= flight.point_mass.total_time
     with np.load(tmp_path / "solution.npz") as z:
         X, U, t = z["X"], z["U"], z["t"]
     assert np.max(np.abs(np.linalg.norm(X[:, 6:10], axis=1) - 1.0)) < 1e-6
     again = flight.solve(flight.tr.pack(X, U, np.diff(t)))
     assert again.success and again.final_time_s == pytest.approx(summary["final_time_s"], rel=1e-5)
+
+
+def test_default_solver_is_fatrop_on_uniform_grids_and_ipopt_otherwise(monkeypatch):
+    """`solver="auto"` (the default): fatrop for a uniform-grid problem with compiled code; IPOPT
+    for a waypoint flight, for the VM (compiled=False), and for a problem fatrop cannot take."""
+    from quadopt.ocp import solve as solve_mod
+    from test_ocp_waypoints import SHORT
+    from quadopt.ocp.spec import parse_problem
+    assert build_problem("climb", intervals=10).solver_name == "fatrop"
+    assert build_problem("climb", intervals=10, compiled=False).solver_name == "ipopt"
+    gates = parse_problem({**SHORT, "grid": {**SHORT["grid"], "intervals": 12, "substeps": 1}}, "<test gates>")
+    assert build_problem(gates, compiled=False).solver_name == "ipopt"
+
+    def refuse(*args, **kwargs):
+        raise ProblemError("p.toml: --solver fatrop cannot solve this problem: test")
+    monkeypatch.setattr(solve_mod, "FatropBackend", refuse)
+    assert build_problem("climb", intervals=12, cache=False).solver_name == "ipopt"
+    with pytest.raises(ProblemError, match="cannot solve this problem"):
+        build_problem("climb", intervals=12, solver="fatrop", cache=False)
+
+
+def test_default_solver_falls_back_to_ipopt_and_says_so(capsys):
+    """A fatrop failure (here its iteration limit) under the default solver: the same problem is
+    solved again by IPOPT from the same guess, stderr names both, and the Solution is IPOPT's, at
+    the optimum `--solver ipopt` finds. With `--solver fatrop` the failure is kept."""
+    limited = {"max_iter": 3}
+    sol = build_problem("climb", intervals=20, fatrop_options=limited).solve()
+    err = capsys.readouterr().err
+    assert "fatrop did not solve climb" in err and "solving it again with ipopt" in err
+    assert sol.success and sol.solver == "ipopt"
+    ref = build_problem("climb", intervals=20, solver="ipopt").solve()
+    assert sol.objective == pytest.approx(ref.objective, rel=1e-9)
+    kept = build_problem("climb", intervals=20, solver="fatrop", fatrop_options=limited).solve()
+    assert not kept.success and kept.solver == "fatrop" and "ipopt" not in capsys.readouterr().err

@@ -34,15 +34,20 @@ What does not fit the stage structure, and how it is made to fit:
   stage-wise clock.
 
 Derivatives are built as in transcription.py, with the same scatter (`scatter_step_jacobian`,
-`scatter_step_hessian`): the per-interval step Jacobian and Hessian (and here the gradient of
-lam . F, which fatrop's `nlp_hess_l` must return next to the full symmetric Hessian) mapped over the
-intervals and scattered into the stage-wise jac_g / hess_lag, the rest (grid and accumulator gaps,
-stage constraints, objective) symbolic SX. casadi's fatrop interface takes no
-`jac_g`/`hess_lag` options, so all seven functions it asks its oracle for (`nlp`, `nlp_f`, `nlp_g`,
-`nlp_grad_f`, `nlp_jac_g`, `nlp_hess_l`, `nlp_grad`) are generated into one C library (cached on disk
-by its source, ~5-10 s to compile once) and the oracle is `casadi.external("nlp", lib)`: an External
-oracle hands out the library's functions instead of differentiating. Without a C compiler the plain
-SX NLP is used (`expand`, correct but about 10x slower).
+`scatter_step_hessian`) and the same compiled per-interval functions (`quadopt.ocp.interval`: the
+step, its Jacobian, and the Hessian of lam . F with its gradient, which fatrop's `nlp_hess_l` must
+return next to the full symmetric Hessian), mapped over the intervals and scattered into the
+stage-wise jac_g / hess_lag; the rest (grid and accumulator gaps, stage constraints, objective)
+symbolic SX. casadi's fatrop interface takes no `jac_g`/`hess_lag` options, so all seven functions
+it asks its oracle for (`nlp`, `nlp_f`, `nlp_g`, `nlp_grad_f`, `nlp_jac_g`, `nlp_hess_l`,
+`nlp_grad`) are generated into one C library and the oracle is `casadi.external("nlp", lib)`: an
+External oracle hands out the library's functions instead of differentiating. That library calls
+the per-interval functions as external symbols and is linked against their cached libraries
+(`interval.library_path`), so only the per-problem part is compiled: the scatter's index arrays and
+the SX rest (measured: hop 1.7 MB of C, 1.5 s of gcc; circuit 6.3 MB, 3.7 s at -O0, see
+`GLUE_OPTIMISE_MAX_BYTES`; before, with the step compiled into it, 10 s and about 2 min). It is
+cached on disk by its source and the linked libraries' paths (which are named by their own source).
+Without a C compiler the plain SX NLP is used (`expand`, correct but about 10x slower).
 
 Fatrop options (`FATROP_OPTIONS`): tol = constr_viol_tol = 1e-8 (as for IPOPT), max_iter 3000,
 print_level 0. Fatrop has no iteration callback here, so there is no progress line and no

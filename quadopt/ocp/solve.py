@@ -34,7 +34,9 @@ SOLVERS = ("auto", "ipopt", "fatrop")
 # README's table): fatrop on uniform grids, where it is 1.2-2x faster at the same optimum; IPOPT on
 # waypoint flights (segmented grids), where fatrop needs more iterations and a per-problem library
 # whose compile alone would break the cold circuit's 20 s. A problem fatrop cannot take (coupled
-# rows, extra variables) goes to IPOPT; a fatrop failure is solved again by IPOPT, with a notice.
+# rows, extra variables) goes to IPOPT, and so does one built without compiled code (`compiled=False`:
+# fatrop's fallback is its expanded SX NLP, slower than IPOPT in the VM); a fatrop failure is solved
+# again by IPOPT, with a notice.
 DEFAULT_SOLVER = "auto"
 REFINE_FACTOR = 2  # each refinement round splits every interval in two
 REFINE_ROUNDS = 3  # default limit of `solve_refined`
@@ -139,8 +141,8 @@ def _assemble(spec: ProblemSpec, compiled: bool, grid, options: dict) -> Problem
     t0 = time.perf_counter()
     model, tr, plan = transcribe(spec, compiled, grid)
     solver = options["solver"]
-    if solver == "auto":
-        solver = "ipopt" if tr.grid.segmented else "fatrop"
+    if solver == "auto":  # fatrop in the VM (no compiled code) is its expanded SX NLP: slower than IPOPT's
+        solver = "ipopt" if tr.grid.segmented or not compiled else "fatrop"
     backend = None
     if solver == "fatrop":
         try:
