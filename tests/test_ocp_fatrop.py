@@ -175,12 +175,13 @@ def test_fatrop_circuit_from_the_cli_is_an_optimum_of_the_ipopt_nlp(tmp_path, ca
 def test_default_solver_is_fatrop_on_uniform_grids_and_ipopt_otherwise(monkeypatch):
     """`solver="auto"` (the default): fatrop for a uniform-grid problem with compiled code; IPOPT
     for a waypoint flight, for the VM (compiled=False), and for a problem fatrop cannot take."""
-    from quadopt.ocp import solve as solve_mod
+    import importlib
+    solve_mod = importlib.import_module("quadopt.ocp.solve")  # the module (quadopt.ocp.solve is also a function)
     from test_ocp_waypoints import SHORT
     from quadopt.ocp.spec import parse_problem
     assert build_problem("climb", intervals=10).solver_name == "fatrop"
     assert build_problem("climb", intervals=10, compiled=False).solver_name == "ipopt"
-    gates = parse_problem({**SHORT, "grid": {**SHORT["grid"], "intervals": 12, "substeps": 1}}, "<test gates>")
+    gates = parse_problem({**SHORT, "grid": {**SHORT["grid"], "intervals": 24, "substeps": 1}}, "<test gates>")
     assert build_problem(gates, compiled=False).solver_name == "ipopt"
 
     def refuse(*args, **kwargs):
