@@ -68,7 +68,8 @@ def test_bad_out_folder_exits_2_before_solving(tmp_path, capsys):
     blocker = tmp_path / "afile"
     blocker.write_text("")
     assert main(["solve", "hop", "--out", str(blocker)]) == 2
-    err = capsys.readouterr().err
+    # a cold compile cache may announce its builds first (quadopt.codegen.cache); then one error line
+    err = "\n".join(ln for ln in capsys.readouterr().err.splitlines() if not ln.startswith("quadopt: compil"))
     assert err.startswith("error: --out") and "solving" not in err and len(err.strip().splitlines()) == 1
 
 

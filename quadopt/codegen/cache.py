@@ -217,7 +217,8 @@ def build_library(source: str, flags: list[str], cache_dir: str | os.PathLike | 
 
     ``flags`` are the optimisation and code-generation flags (e.g. ``["-O2"]``); ``-fPIC -shared``
     and ``-lm`` are always added. ``link``: shared libraries (absolute paths) the source calls into,
-    put on the command line after the source and part of the cache key. ``label`` names the library in the notices. ``cancel``: when set,
+    put on the command line after the source and part of the cache key. ``label`` names the library
+    in the notices. ``cancel``: when set,
     a running build is killed and :class:`BuildCancelled` raised. Raises :class:`CompilerError` if
     the compiler is missing or fails or the cache directory cannot be used (and counts a failure).
     """

@@ -52,14 +52,19 @@ OPT_FLAGS = ["-O1"]  # compute-bound code: -O2/-O3 measured no faster than -O1, 
 
 
 def compile_functions(jobs: dict) -> dict:
-    """{key: (Function, derivatives)} -> {key: (compiled Function, its library path or None)},
-    built side by side (gcc runs in subprocesses); the Functions themselves (the VM, identical
-    results, slower) when no compiler is available."""
+    """{key: (Function, derivatives)} -> {key: compiled Function}, built side by side (gcc runs in
+    subprocesses; Ctrl-C kills them at once); the Functions themselves (the VM, identical results,
+    slower) when no compiler is available."""
+    return {k: f for k, (f, _) in compile_with_paths(jobs).items()}
+
+
+def compile_with_paths(jobs: dict) -> dict:
+    """As `compile_functions`, each value `(Function, its shared library's path or None)`."""
     try:
         from ..codegen.host import compile_functions as _cfs
     except ImportError:
         return {k: (f, None) for k, (f, _) in jobs.items()}
-    return _cfs(jobs, opt_level=OPT_FLAGS[0], with_path=True)  # Ctrl-C kills the running compilers
+    return _cfs(jobs, opt_level=OPT_FLAGS[0], with_path=True)
 
 
 def quaternion_step(F: ca.Function, model) -> ca.Function:
@@ -114,7 +119,7 @@ def step_functions(model, integrator: str, substeps: int, compiled: bool = True)
     }
     fns["plain_step"] = F
     if compiled:
-        done = compile_functions({k: (fns[k], "none") for k in ("hess", "jac", "step")})  # largest first
+        done = compile_with_paths({k: (fns[k], "none") for k in ("hess", "jac", "step")})  # largest first
         for k, (f, path) in done.items():
             fns[k] = f
             if path is not None:

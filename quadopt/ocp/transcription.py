@@ -59,7 +59,7 @@ COMPILE_MAX_INSTRUCTIONS = 50_000
 
 def compile_function(f: ca.Function, derivatives: str = "none") -> ca.Function:
     """The cached C compile of `f` (`quadopt.codegen`), -O1, with derivatives up to `derivatives`."""
-    return compile_functions({"f": (f, derivatives)})["f"][0]
+    return compile_functions({"f": (f, derivatives)})["f"]
 
 
 @dataclass
