@@ -10,53 +10,73 @@ import pytest
 
 import quadopt
 
-# Modules this test walks: every public function and class (their `__all__`, else what they define),
-# and each public method and property of those classes.
-WALKED = ["quadopt.rotations", "quadopt.attitude", "quadopt.state_layout", "quadopt.dynamics",
-          "quadopt.propulsion", "quadopt.integrators", "quadopt.simulation", "quadopt.vehicle",
-          "quadopt.vehicle_report", "quadopt.errors", "quadopt"]  # the package's re-exports last: each
-# object is walked once, under the module that defines it
-# Modules not walked yet: they are being written or rewritten on other branches (issues 8-13: OCP core,
-# export, codegen, CLI, plotting, the file loaders and schema, calibration, LQR, sweeps); each moves to
-# WALKED when its work lands and its docstrings name their units.
-PENDING = ("quadopt.ocp", "quadopt.export", "quadopt.codegen", "quadopt.cli", "quadopt.plotting",
-           "quadopt.scenario", "quadopt.datafiles", "quadopt.fileio", "quadopt.bench_", "quadopt.calibration",
-           "quadopt.schema", "quadopt.naming", "quadopt.csvnames", "quadopt.lqr", "quadopt.sweep",
-           "quadopt.interrupt", "quadopt.limits")
-
-# A docstring names a unit or a frame when it contains one of these.
-_UNIT = r"(?:rad|rad/s|m|m/s|m/s\^?2|N|N·m|N\*m|kg|kg·m²|s|us|µs|rpm|W|J|deg|1/s|\(rad/s\)\^2)"
-UNITS_OR_FRAMES = re.compile(
-    rf"\({_UNIT}[,;)\s]|\[{_UNIT}\]"                   # "(N)", "(s, K+1)", "[rad]"
-    r"|\b(?:rad/s|rad|deg|degrees|rpm|N·m|µs|kg·m²|SI|seconds|dimensionless)\b"
-    r"|\b[a-z]\w*_(?:N|m|kg|us|s|deg|rpm|W|J|m_s|m_s2|kg_m2|N_per_rpm2|N_per_rad2)\b"   # a unit-suffixed name
-    r"|\bNED\b|\bFRD\b|\bbody\b|R_v\^b|R_b\^v|\binertial\b")
-
-# Public callables that handle no physical quantity (registries, names, file plumbing, errors): they
-# need a docstring but no unit. Everything else must name its units or frames.
-NON_PHYSICAL = {
-    "quadopt.attitude.AttitudeKind.continuous", "quadopt.attitude.AttitudeKind.size",
-    "quadopt.attitude.EulerAngles.continuous", "quadopt.attitude.Quaternion.continuous",
-    "quadopt.attitude.Singularity", "quadopt.attitude.attitude_kind", "quadopt.dynamics.Model.attitude_kind",
-    "quadopt.dynamics.Model.has_parameters", "quadopt.dynamics.Model.index", "quadopt.dynamics.Model.layout",
-    "quadopt.dynamics.Model.nu", "quadopt.dynamics.Model.nx", "quadopt.errors.ProblemError",
-    "quadopt.errors.QuadoptError", "quadopt.errors.VehicleError", "quadopt.integrators.ButcherTableau",
-    "quadopt.integrators.ButcherTableau.stages", "quadopt.integrators.get_tableau",
-    "quadopt.integrators.order_conditions", "quadopt.load_scenario", "quadopt.state_layout.StateLayout.groups",
-    "quadopt.state_layout.StateLayout.index", "quadopt.state_layout.StateLayout.nx",
-    "quadopt.state_layout.layout_of_names", "quadopt.state_layout.state_layout",
-    "quadopt.vehicle.Vehicle.n_rotors", "quadopt.vehicle.list_vehicles", "quadopt.vehicle.load_vehicle",
-    "quadopt.vehicle.models_dirs", "quadopt.vehicle.parse_vehicle", "quadopt.vehicle.resolve_vehicle_path",
-}
-
 
 def _public_modules():
     names = ["quadopt"] + [m.name for m in pkgutil.walk_packages(quadopt.__path__, "quadopt.")]
     return [n for n in names if not any(part.startswith("_") for part in n.split("."))]
 
 
+# Every public module is walked (a new module is walked as soon as it exists): every public function
+# and class (its `__all__`, else what it defines), and each public method and property of those classes.
+# An object re-exported by a package is reported under the module that defines it.
+WALKED = _public_modules()
+
+# A docstring names a unit or a frame when it contains one of these.
+_UNIT = r"(?:rad|rad/s|m|m/s|m/s\^?2|N|N·m|N\*m|kg|kg·m²|s|us|µs|rpm|W|J|deg|Hz|1/s|\(rad/s\)\^2|bytes)"
+UNITS_OR_FRAMES = re.compile(
+    rf"\({_UNIT}[,;)\s]|\[{_UNIT}\]"                   # "(N)", "(s, K+1)", "[rad]"
+    r"|\b(?:rad/s|rad|deg|degrees|rpm|N·m|µs|kg·m²|SI|seconds|dimensionless|bytes|Hz)\b"
+    r"|\b[a-z]\w*_(?:N|m|kg|us|s|deg|rpm|W|J|Hz|m_s|m_s2|kg_m2|N_per_rpm2|N_per_rad2|bytes)\b"   # a unit-suffixed name
+    r"|\bNED\b|\bFRD\b|\bbody\b|R_v\^b|R_b\^v|\binertial\b")
+
+# Modules that handle no physical quantity at all: their callables need a docstring but no unit.
+NON_PHYSICAL_MODULES = {
+    "quadopt.cli": "argparse wiring; each option's help names its unit, the maths lives in the library",
+    "quadopt.calibration.fit": "generic least squares and delta-method intervals; each Coefficient carries its unit",
+    "quadopt.codegen.cache": "the compile cache: files, keys, sizes in bytes",
+    "quadopt.codegen.compiler": "runs the C compiler",
+    "quadopt.codegen.elfcheck": "checks a shared library file",
+    "quadopt.codegen.leftovers": "removes files a killed build left",
+    "quadopt.codegen.host": "C source and libraries of any casadi Function",
+    "quadopt.codegen.firmware": "the cross toolchain and the QEMU harness: bytes, instructions, exit codes",
+    "quadopt.codegen.embedded": "C packaging of any casadi Function; each ArgDoc carries its element's unit",
+    "quadopt.datafiles": "finds and reads TOML files",
+    "quadopt.errors": "exception classes",
+    "quadopt.fileio": "atomic writes and result folders",
+    "quadopt.interrupt": "Ctrl-C handling",
+    "quadopt.naming": "names and C identifiers",
+    "quadopt.schema": "the generic TOML key checker; each Field carries its unit",
+}
+
+# Public callables that handle no physical quantity (registries, names, file plumbing, errors) in modules
+# that otherwise do: they need a docstring but no unit. Everything else must name its units or frames.
+NON_PHYSICAL = {
+    "quadopt.attitude.AttitudeKind.continuous", "quadopt.attitude.AttitudeKind.size",
+    "quadopt.attitude.EulerAngles.continuous", "quadopt.attitude.Quaternion.continuous",
+    "quadopt.attitude.Singularity", "quadopt.attitude.attitude_kind", "quadopt.dynamics.Model.attitude_kind",
+    "quadopt.dynamics.Model.has_parameters", "quadopt.dynamics.Model.index", "quadopt.dynamics.Model.layout",
+    "quadopt.dynamics.Model.nu", "quadopt.dynamics.Model.nx", "quadopt.integrators.ButcherTableau",
+    "quadopt.integrators.ButcherTableau.stages", "quadopt.integrators.get_tableau",
+    "quadopt.integrators.order_conditions", "quadopt.scenario.load_scenario", "quadopt.state_layout.StateLayout.groups",
+    "quadopt.state_layout.StateLayout.index", "quadopt.state_layout.StateLayout.nx",
+    "quadopt.state_layout.layout_of_names", "quadopt.state_layout.state_layout",
+    "quadopt.calibration.sample_bench_path", "quadopt.calibration.bench.BenchData.n_rows",
+    "quadopt.calibration.bench.CalibrationError", "quadopt.calibration.model_file.toml_text",
+    "quadopt.calibration.synthetic.header", "quadopt.calibration.synthetic.load_spec",
+    "quadopt.calibration.synthetic.main", "quadopt.plotting.simulation.save_figure",
+    "quadopt.vehicle.Vehicle.n_rotors", "quadopt.vehicle.list_vehicles", "quadopt.vehicle.load_vehicle",
+    "quadopt.vehicle.models_dirs", "quadopt.vehicle.parse_vehicle", "quadopt.vehicle.resolve_vehicle_path",
+}
+
+
+def _owner(obj):
+    """The module that defines `obj` (a function, class or property), or None."""
+    return getattr(obj.fget if isinstance(obj, property) else obj, "__module__", None)
+
+
 def _callables(module_name):
-    """(qualified name, object) of the module's public callables, and of their public methods."""
+    """(qualified name, object) of the module's public callables, and of their public methods; each
+    named under the module that defines it when that is a quadopt module."""
     mod = importlib.import_module(module_name)
     names = getattr(mod, "__all__", None)
     if names is None:
@@ -66,7 +86,9 @@ def _callables(module_name):
         obj = getattr(mod, name)
         if inspect.ismodule(obj) or not callable(obj):
             continue                                   # registries, constants (documented where defined)
-        yield f"{module_name}.{name}", obj
+        owner = _owner(obj)
+        where = owner if owner in WALKED and getattr(obj, "__qualname__", name) == name else module_name
+        yield f"{where}.{name}", obj
         if inspect.isclass(obj):
             for attr, member in vars(obj).items():
                 if attr.startswith("_"):
@@ -74,7 +96,7 @@ def _callables(module_name):
                 if isinstance(member, (staticmethod, classmethod)):
                     member = member.__func__
                 if isinstance(member, property) or inspect.isfunction(member):
-                    yield f"{module_name}.{name}.{attr}", getattr(obj, attr) if not isinstance(
+                    yield f"{where}.{name}.{attr}", getattr(obj, attr) if not isinstance(
                         member, property) else member
 
 
@@ -96,9 +118,19 @@ def _walk():
 CALLABLES = _walk()
 
 
-def test_every_public_module_is_walked_or_pending():
-    undecided = [m for m in _public_modules() if m not in WALKED and not m.startswith(PENDING)]
-    assert undecided == [], f"add these modules to WALKED (or PENDING, with the reason): {undecided}"
+def _module_of(name):
+    return next(m for m in sorted(WALKED, key=len, reverse=True) if name.startswith(m + "."))
+
+
+def _non_physical(name):
+    return name in NON_PHYSICAL or any(name.startswith(m + ".") for m in NON_PHYSICAL_MODULES)
+
+
+def _where(name):
+    """'function f in quadopt/x.py' for the failure messages: the place to write the docstring."""
+    module = _module_of(name)
+    path = importlib.import_module(module).__file__.split("/quadopt/", 1)[-1]
+    return f"`{name[len(module) + 1:]}` in quadopt/{path}"
 
 
 def test_the_walk_finds_the_public_api():
@@ -106,24 +138,33 @@ def test_the_walk_finds_the_public_api():
     assert all(id(getattr(quadopt, n)) in walked for n in quadopt.__all__ if n not in ("rotations", "TABLEAUS"))
     found = {name for name, _ in CALLABLES}
     assert {"quadopt.rotations.dcm_to_quat", "quadopt.dynamics.Model.x_hover", "quadopt.dynamics.Model.nx",
-            "quadopt.attitude.Quaternion.rates", "quadopt.load_scenario"} <= found
+            "quadopt.attitude.Quaternion.rates", "quadopt.scenario.load_scenario", "quadopt.ocp.solve.solve",
+            "quadopt.ocp.solution.Solution.save", "quadopt.lqr.hover.hover_lqr", "quadopt.export.export_model",
+            "quadopt.calibration.rotor.calibrate", "quadopt.sweep.spec.load_sweep", "quadopt.cli.main",
+            "quadopt.plotting.ocp.plot_solution", "quadopt.codegen.host.compile_function"} <= found
+    assert {"quadopt.ocp", "quadopt.cli.solve", "quadopt.sweep.runner", "quadopt.bench_ocp"} <= set(WALKED)
 
 
 @pytest.mark.parametrize("name,obj", CALLABLES, ids=[n for n, _ in CALLABLES])
 def test_public_callable_has_a_docstring(name, obj):
-    assert _doc(obj), f"{name} has no docstring"
+    assert _doc(obj), (
+        f"{name} has no docstring: write one for {_where(name)} saying what it returns and the units and "
+        f"frames of its arguments and results (e.g. 'position (m, NED)', 'rates p, q, r (rad/s, body FRD)'); "
+        f"if it is internal, rename it with a leading _ or leave it out of the module's __all__")
 
 
 @pytest.mark.parametrize("name,obj", CALLABLES, ids=[n for n, _ in CALLABLES])
 def test_docstring_names_units_or_frames(name, obj):
     doc = _doc(obj) or ""
-    if name in NON_PHYSICAL:
+    if _non_physical(name):
         return
     assert UNITS_OR_FRAMES.search(doc), (
-        f"{name}: the docstring names no unit or frame; state them, or add it to NON_PHYSICAL if it "
-        f"handles no physical quantity:\n{doc}")
+        f"{name}: the docstring names no unit or frame: state them in the docstring of {_where(name)} "
+        f"(e.g. '(m)', '(rad/s)', 'thrust1_N', 'NED', 'body FRD'), or, if it handles no physical quantity, "
+        f"add '{name}' to NON_PHYSICAL in tests/test_docstrings.py:\n{doc}")
 
 
-def test_non_physical_list_has_no_stale_names():
+def test_non_physical_lists_have_no_stale_names():
     found = {name for name, _ in CALLABLES}
     assert sorted(NON_PHYSICAL - found) == []
+    assert sorted(m for m in NON_PHYSICAL_MODULES if not any(n.startswith(m + ".") for n in found)) == []

@@ -34,7 +34,8 @@ class CalibrationError(QuadoptError):
 
 @dataclass(frozen=True)
 class BenchData:
-    """Bench measurements, one row per reading; a column the file lacks is None. Units as in COLUMNS."""
+    """Bench measurements, one row per reading: pwm_us (us), rpm (rev/min), thrust_N (N), torque_N_m
+    (N·m), as in COLUMNS; a column the file lacks is None."""
 
     path: str
     pwm_us: np.ndarray | None
@@ -45,7 +46,8 @@ class BenchData:
     ignored_columns: tuple[str, ...] = ()
 
     def column(self, name: str) -> np.ndarray | None:
-        """The column `name` (a key of COLUMNS, in its unit), or None when the file has none."""
+        """The column `name` (a key of COLUMNS, in its unit: us, rpm, N or N·m), or None when the file has
+        none."""
         return getattr(self, name)
 
     @property
@@ -55,8 +57,9 @@ class BenchData:
 
 
 def read_bench_csv(path: str | os.PathLike) -> BenchData:
-    """Read a bench CSV (see the module docstring); CalibrationError naming the file, column and row
-    for a missing file, an empty table, or a cell that is not a finite number."""
+    """Read a bench CSV (columns pwm_us, rpm, thrust_N, torque_N_m; see the module docstring);
+    CalibrationError naming the file, column and row for a missing file, an empty table, or a cell
+    that is not a finite number."""
     path = Path(path)
     try:
         text = path.read_text()
@@ -93,7 +96,8 @@ def read_bench_csv(path: str | os.PathLike) -> BenchData:
 
 
 def bench_csv_bytes(data: dict[str, np.ndarray], comments: list[str] = ()) -> bytes:
-    """The CSV text of `data` (column name -> values, names from COLUMNS) under `#` comment lines."""
+    """The CSV text of `data` (column name -> values, names from COLUMNS: pwm_us, rpm, thrust_N,
+    torque_N_m) under `#` comment lines."""
     out = io.StringIO()
     for line in comments:
         out.write(f"# {line}\n" if line else "#\n")
@@ -105,5 +109,5 @@ def bench_csv_bytes(data: dict[str, np.ndarray], comments: list[str] = ()) -> by
 
 
 def write_bench_csv(path: str | os.PathLike, data: dict[str, np.ndarray], comments: list[str] = ()) -> Path:
-    """Write a bench CSV atomically (see `bench_csv_bytes`)."""
+    """Write a bench CSV of pwm_us, rpm, thrust_N, torque_N_m columns atomically (see `bench_csv_bytes`)."""
     return atomic_write(path, bench_csv_bytes(data, comments))

@@ -35,7 +35,9 @@ def _ci(c: Coefficient, scale: float = 1.0) -> str:
 
 
 def calibrated_vehicle_data(cal: RotorCalibration, name: str) -> dict:
-    """The source vehicle's parsed TOML with the fitted constants and their provenance in place."""
+    """The source vehicle's parsed TOML with the fitted constants and their provenance in place:
+    `motor.thrust_coeff_N_per_rpm2` (N/rpm^2), `motor.torque_to_thrust_m` (m), the pwm map
+    (`pwm_min_us`, `rpm_at_pwm_min`, `rpm_pwm_curvature_rpm_per_us2`) and `thrust_max_N` / `thrust_min_N`."""
     v = cal.vehicle
     data = copy.deepcopy(datafiles.read_toml(Path(v.path), VehicleError))
     motor = data["motor"]
@@ -116,7 +118,8 @@ def toml_text(data: dict, header: list[str] = ()) -> str:
 
 
 def write_calibrated_vehicle(cal: RotorCalibration, out: str | os.PathLike) -> Path:
-    """Write the calibrated vehicle file to `out` (its stem is the new name) after checking it loads."""
+    """Write the calibrated vehicle file (`calibrated_vehicle_data`: SI keys with unit suffixes) to `out`
+    (its stem is the new name) after checking it loads."""
     out = Path(out)
     if out.suffix != ".toml":
         raise CalibrationError(f"--out {out}: expected a .toml vehicle file name")

@@ -49,7 +49,9 @@ class RpmMap:
 
 @dataclass(frozen=True)
 class RotorCalibration:
-    """Everything fitted from one bench file for one vehicle file (units in each Coefficient)."""
+    """Everything fitted from one bench file for one vehicle file: thrust T = c w^2 (c in N/(rad/s)^2),
+    torque Q = a w^2 (a in N·m/(rad/s)^2), their ratio a / c (m) and the rpm-pwm map (rpm against us);
+    units also in each Coefficient."""
 
     bench: BenchData
     vehicle: Vehicle
@@ -79,7 +81,8 @@ class RotorCalibration:
                                            self.vehicle.propeller_pitch_in)
 
     def report(self) -> dict:
-        """A JSON-ready summary: coefficients with their intervals, residuals, the eq. 2.38 comparison."""
+        """A JSON-ready summary: coefficients with their intervals (each with its unit), residual
+        standard deviations (N, N*m), the eq. 2.38 comparison."""
         out: dict = {"bench": self.bench.path, "vehicle": self.vehicle.path, "rows": self.bench.n_rows,
                      "coefficients": {}, "residual_std": {}, "notes": list(self.notes)}
         for fit, unit in ((self.thrust, "N"), (self.torque, "N*m")):

@@ -39,7 +39,9 @@ _KEYS = {"pwm": ("start_us", "stop_us", "step_us", "sweeps"),
 
 @dataclass(frozen=True)
 class SyntheticSpec:
-    """The generating numbers (units in the names; see the module docstring)."""
+    """The generating numbers, units in the key names: pwm sweep (start_us, stop_us, step_us), rpm map
+    (dead_band_edge_us, rpm_at_pwm_max, curvature_rpm_per_us2), torque_to_thrust_m (m) and noise
+    standard deviations (rpm, thrust_N, torque_N_m); see the module docstring."""
 
     path: str
     vehicle: str
@@ -116,6 +118,8 @@ def header(spec: SyntheticSpec) -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """`python -m quadopt.calibration.synthetic SPEC.toml OUT.csv`: write the synthetic bench CSV of
+    SPEC; returns the exit code (2 on a bad spec, with a one-line error)."""
     argv = sys.argv[1:] if argv is None else argv
     if len(argv) != 2:
         print("usage: python -m quadopt.calibration.synthetic SPEC.toml OUT.csv", file=sys.stderr)

@@ -56,6 +56,7 @@ def _version() -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The `quadopt` argument parser: one subcommand per module in `COMMAND_MODULES`."""
     parser = _Parser(prog="quadopt", description=DESCRIPTION, epilog=EPILOG,
                      formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--version", action="version", version=_version())
@@ -66,6 +67,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """Run `quadopt ARGV...` (default: sys.argv); returns the exit code: 0 done, 1 solver failure,
+    2 bad input (a one-line `error:` message, no traceback), 130 Ctrl-C."""
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -16,6 +16,7 @@ BENCH_MODULES = ("quadopt.bench_codegen", "quadopt.bench_ocp", "quadopt.bench_wa
 
 
 def registry() -> dict:
+    """Benchmark name -> function, merged from the `BENCHMARKS` of every `BENCH_MODULES` module."""
     found = {}
     for name in BENCH_MODULES:
         found.update(importlib.import_module(name).BENCHMARKS)
@@ -23,6 +24,7 @@ def registry() -> dict:
 
 
 def register(sub) -> None:
+    """Add `quadopt bench` to the subcommands `sub`."""
     p = sub.add_parser("bench", help="measure speed (medians, ratios against an in-process baseline)",
                        epilog="examples:\n"
                               "  quadopt bench --list             the benchmarks and what each measures\n"

@@ -13,6 +13,7 @@ from ..errors import QuadoptError
 
 
 def register(sub) -> None:
+    """Add `quadopt cache` to the subcommands `sub`."""
     p = sub.add_parser("cache", help="show, prune or clear the compiled-C cache",
                        epilog="examples:\n"
                               "  quadopt cache                      location, entries and size (same as `info`)\n"

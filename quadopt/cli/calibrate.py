@@ -17,6 +17,7 @@ of the seed's Figs. 2.6-2.9 with residuals."""
 
 
 def register(sub) -> None:
+    """Add `quadopt calibrate` to the subcommands `sub`."""
     import argparse
 
     p = sub.add_parser("calibrate", help="fit rotor constants to bench data and write a calibrated vehicle file",

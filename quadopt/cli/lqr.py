@@ -10,6 +10,7 @@ import numpy as np
 
 
 def register(sub) -> None:
+    """Add `quadopt lqr` to the subcommands `sub`."""
     p = sub.add_parser("lqr", help="hover LQR of a vehicle (Bryson weights from its [control] table)",
                        description="Hover LQR on wrench inputs [T, l, m, n] with the 12 error states "
                                    "x y z u v w att_x att_y att_z p q r; u = u_hover - K delta.",

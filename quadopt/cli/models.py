@@ -12,6 +12,7 @@ from ..vehicle_report import vehicle_report
 
 
 def register(sub) -> None:
+    """Add `quadopt models` and `quadopt model show` to the subcommands `sub`."""
     p = sub.add_parser("models", help="list the vehicle files",
                        epilog="examples:\n"
                               "  quadopt models                   name and file of every vehicle\n"

@@ -9,6 +9,8 @@ from pathlib import Path
 
 
 def register_options(p) -> None:
+    """Add the closed-loop options (--controller, --tilt-deg, --offset-m, --rate, ...) to the
+    `quadopt simulate` parser `p`."""
     g = p.add_argument_group("closed loop (--controller lqr)")
     g.add_argument("--controller", default="none", choices=["none", "lqr"],
                    help="none: the scenario's input schedule; lqr: hover LQR recovering from --tilt-deg/--offset-m")
@@ -21,6 +23,8 @@ def register_options(p) -> None:
 
 
 def run_controller(args) -> int:
+    """`quadopt simulate --controller lqr`: fly the hover LQR from --tilt-deg of roll and --offset-m
+    (NED) off the hover point; writes trajectory.npz/.csv/.png to --out and returns the exit code."""
     import numpy as np
 
     from .. import rotations

@@ -26,6 +26,7 @@ _STATUS_HELP = {
 
 
 def register(sub) -> None:
+    """Add `quadopt solve` and `quadopt list` to the subcommands `sub`."""
     p = sub.add_parser("solve", help="solve a named optimal-control problem or a problem file",
                        description="Solve a named optimal-control problem (see `quadopt list`) or a problem "
                                    "file, re-simulate the optimal inputs with a fine integrator, and write "

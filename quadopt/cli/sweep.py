@@ -11,6 +11,7 @@ from ..errors import QuadoptError
 
 
 def register(sub) -> None:
+    """Add `quadopt sweep` to the subcommands `sub`."""
     p = sub.add_parser("sweep", help="run a parameter sweep on Dask (local cluster by default)",
                        epilog="examples:\n"
                               "  quadopt sweep hop-mass-tw --workers 2       problems/sweeps/hop-mass-tw.toml, local cluster\n"

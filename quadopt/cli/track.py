@@ -11,6 +11,7 @@ from pathlib import Path
 
 
 def register(sub) -> None:
+    """Add `quadopt track` to the subcommands `sub`."""
     p = sub.add_parser("track", help="track a solved flight with TVLQR in closed-loop simulation",
                        description="Solve a problem (name or file), or read a `quadopt solve` result folder, and "
                                    "fly it with time-varying LQR at a discrete control rate on the nonlinear "

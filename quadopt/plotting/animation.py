@@ -20,8 +20,9 @@ VEHICLE_SCALE = 0.12  # drawn arm length / the path's largest extent
 
 
 def animate_solution(sol, path: str | os.PathLike, frames: int = 30, fps: int = 15, dpi: int = 80) -> Path:
-    """Write a GIF of `sol` (a `quadopt.ocp` Solution) to `path` atomically; `frames` samples evenly
-    spaced in node index. Returns the path."""
+    """Write a GIF of `sol` (a `quadopt.ocp` Solution) to `path` atomically: the vehicle's arms (body
+    FRD) and thrust axis drawn at the NED position, altitude up, in axes of m; `frames` samples evenly
+    spaced in node index, `fps` frames per second. Returns the path."""
     path = Path(path)
     vehicle = load_vehicle(sol.model_file)
     arms = np.array([r.position_m for r in vehicle.rotors])  # body FRD, m

@@ -97,7 +97,8 @@ def plot_path(sol):
 
 
 def flight(sol) -> Trajectory:
-    """The solution's nodes as a `Trajectory` (for its attitude conversions: Euler 123, DCM)."""
+    """The solution's nodes as a `Trajectory`: times (s), states in the model's order (NED position,
+    body velocity, attitude, body rates), for its attitude conversions (Euler 123 in rad, DCM R_v^b)."""
     return Trajectory(sol.t, sol.X, sol.U, tuple(sol.state_names), tuple(sol.input_names))
 
 
@@ -177,6 +178,9 @@ def plot_rotors(sol):
 
 
 def plot_convergence(sol):
+    """The solver's per-iteration history against iteration: the objective (the weighted sum of the
+    problem's terms, e.g. the final time in seconds), primal and dual infeasibility and the barrier
+    parameter (log scale)."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     h = sol.history
     it = np.arange(len(h.get("obj", [])))
@@ -200,8 +204,8 @@ def plot_convergence(sol):
 
 def plot_resimulation(sol):
     """The acceptance check (`quadopt.ocp.acceptance`): per-interval error of the re-simulation
-    restarted at every node (the verdict, against its tolerance) and the open-loop replay's distance
-    from the nodes (information: an open-loop unstable vehicle drifts however fine the grid)."""
+    restarted at every node (m, the verdict, against its tolerance) and the open-loop replay's distance
+    from the nodes (m; information: an open-loop unstable vehicle drifts however fine the grid)."""
     from ..ocp.acceptance import RESIM_TOL_M
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(7, 5), sharex=True)
     if sol.interval_error_m is not None and len(sol.interval_error_m):
@@ -228,7 +232,8 @@ PLOTS = {"path": plot_path, "states": plot_states, "rotors": plot_rotors, "conve
 
 
 def plot_solution(sol, out_dir, show: bool = False, fmt: str = "png") -> list[Path]:
-    """Write every figure in PLOTS as `<out_dir>/<name>.<fmt>`; `show` opens windows afterwards."""
+    """Write every figure in PLOTS as `<out_dir>/<name>.<fmt>` (NED drawn with altitude up, SI units,
+    angles in deg); `show` opens windows afterwards."""
     out = Path(out_dir)
     paths = [_save(fn(sol), out / f"{name}.{fmt}", keep_open=show) for name, fn in PLOTS.items()]
     if show:
