@@ -34,5 +34,5 @@ def column(name: str) -> str:
 
 
 def header(names) -> list[str]:
-    """`column` of every name."""
+    """`column` of every name: the CSV header with SI unit suffixes (t_s, x_m, u_m_s, p_rad_s, thrust1_N)."""
     return [column(n) for n in names]

@@ -61,7 +61,7 @@ def memory_limit_bytes() -> tuple[int, str]:
 
 
 def fmt_bytes(n: float) -> str:
-    """1536 -> '1.5 kB'; decimal units up to PB, then powers of ten of PB."""
+    """A number of bytes as text: 1536 -> '1.5 kB'; decimal units up to PB, then powers of ten of PB."""
     n = float(n)
     for unit in ("B", "kB", "MB", "GB", "TB"):
         if n < 1000:
@@ -71,7 +71,8 @@ def fmt_bytes(n: float) -> str:
 
 
 def check_memory(what: str, estimate_bytes: float) -> None:
-    """QuadoptError `WHAT: needs about X of memory; the limit here is Y (...)` if it will not fit."""
+    """QuadoptError `WHAT: needs about X of memory; the limit here is Y (...)` if `estimate_bytes` (bytes)
+    is more than `memory_limit_bytes()` allows."""
     limit, source = memory_limit_bytes()
     if estimate_bytes > limit:
         raise QuadoptError(f"{what}: needs about {fmt_bytes(estimate_bytes)} of memory; the limit here is "

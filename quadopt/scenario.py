@@ -77,6 +77,8 @@ class Scenario:
     schedule: tuple[tuple[float, tuple[float, ...]], ...]
 
     def model(self) -> Model:
+        """The scenario's `build_model`: its vehicle file (a relative path is relative to the scenario
+        file), attitude and input kind; states x y z (m, NED), u v w (m/s, body FRD), attitude, p q r (rad/s)."""
         return build_model(load_vehicle(self._vehicle_ref()), self.attitude, self.inputs)
 
     def _vehicle_ref(self) -> str:
@@ -112,6 +114,7 @@ def scenario_dirs() -> list[Path]:
 
 
 def list_scenarios() -> dict[str, Path]:
+    """Name -> file of every scenario in `scenario_dirs()` (the first folder wins)."""
     return datafiles.list_named(scenario_dirs())
 
 

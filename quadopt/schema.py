@@ -41,9 +41,12 @@ class Field:
 
     @property
     def required(self) -> bool:
+        """True when the key has no default (it must be in the file)."""
         return self.default is REQUIRED
 
     def expectation(self) -> str:
+        """The "expected ..." part of the error message: the choices, the length, or the kind with its
+        bounds and unit."""
         if self.what:
             text = self.what
         elif self.choices is not None:
@@ -57,6 +60,7 @@ class Field:
         return f"{text} ({self.unit})" if self.unit else text
 
     def in_bounds(self, v: float) -> bool:
+        """`v` within `lo`/`hi`, each inclusive unless `lo_open`/`hi_open` (the bounds are in the field unit)."""
         if self.lo is not None and (v <= self.lo if self.lo_open else v < self.lo):
             return False
         return not (self.hi is not None and (v >= self.hi if self.hi_open else v > self.hi))

@@ -64,6 +64,11 @@ NON_PHYSICAL = {
     "quadopt.calibration.bench.CalibrationError", "quadopt.calibration.model_file.toml_text",
     "quadopt.calibration.synthetic.header", "quadopt.calibration.synthetic.load_spec",
     "quadopt.calibration.synthetic.main", "quadopt.plotting.simulation.save_figure",
+    "quadopt.limits.check_size", "quadopt.scenario.list_scenarios", "quadopt.scenario.scenario_dirs",
+    "quadopt.ocp.solve.Problem.solver", "quadopt.ocp.solve.build_problem", "quadopt.ocp.spec.ProblemSpec.model",
+    "quadopt.ocp.spec.ProblemSpec.with_changes", "quadopt.ocp.spec.list_problem_files",
+    "quadopt.ocp.spec.list_problems", "quadopt.ocp.spec.problems_dirs", "quadopt.ocp.spec.resolve_problem_path",
+    "quadopt.ocp.solve.Problem.segment_nodes", "quadopt.ocp.solution.Solution.status",
     "quadopt.vehicle.Vehicle.n_rotors", "quadopt.vehicle.list_vehicles", "quadopt.vehicle.load_vehicle",
     "quadopt.vehicle.models_dirs", "quadopt.vehicle.parse_vehicle", "quadopt.vehicle.resolve_vehicle_path",
 }
@@ -102,7 +107,10 @@ def _callables(module_name):
 
 def _doc(obj):
     # inspect.getdoc inherits a method's docstring from the interface it overrides
-    return inspect.getdoc(obj) if not isinstance(obj, property) else inspect.getdoc(obj.fget)
+    doc = inspect.getdoc(obj) if not isinstance(obj, property) else inspect.getdoc(obj.fget)
+    if inspect.isclass(obj) and doc and doc.startswith(f"{obj.__name__}("):
+        return None                                    # the signature dataclasses write is not a docstring
+    return doc
 
 
 def _walk():

@@ -105,9 +105,11 @@ class CompileStats:
     compile_seconds: float = 0.0
 
     def snapshot(self) -> "CompileStats":
+        """A copy of the counters now (compare two snapshots to see what a call did)."""
         return dataclasses.replace(self)
 
     def reset(self) -> None:
+        """Set every counter to zero."""
         self.compiles = self.cache_hits = self.rebuilt = self.failures = 0
         self.compile_seconds = 0.0
 
@@ -141,6 +143,8 @@ def describe_dir(directory: Path) -> str:
 
 
 def cache_key(source: str, compiler_identity: str, flags: list[str]) -> str:
+    """The entry name: sha256 (hex) of the C source, the compiler identity, the flags and the casadi
+    version, so a change in any of them builds a new library."""
     h = hashlib.sha256()
     for part in (source, compiler_identity, "\0".join(flags), casadi.__version__):
         h.update(part.encode())

@@ -34,6 +34,10 @@ MISSED_STATUS = "Waypoint_Missed_On_Resimulation"
 
 @dataclass
 class Acceptance:
+    """The acceptance check of a solution: the re-simulation restarted at every node (`resim_t` in s,
+    `resim_X` in the model state order: NED position, body velocity, attitude, body rates) and its
+    per-interval position error `interval_error_m` (m), the open-loop replay from x_0 and its drift
+    `open_loop_drift_m` (m), and, for waypoint flights, the passes, `pass_times_s` and `lap_times_s` (s)."""
     resim_t: np.ndarray  # (N*(M+1)+1,) times of the node-restarted path (node times appear twice)
     resim_X: np.ndarray  # its states
     interval_error_m: np.ndarray  # (N,) |p_k(end of interval) - p_{k+1}|
@@ -46,11 +50,14 @@ class Acceptance:
 
     @property
     def max_resimulation_error_m(self) -> float:
+        """The largest per-interval position error (m) of the node-restarted re-simulation (0 for N = 0);
+        the flight is accepted when it is at most RESIM_TOL_M."""
         return float(np.max(self.interval_error_m)) if self.interval_error_m.size else 0.0
 
     @property
     def failure(self) -> str | None:
-        """None when accepted, else the status that says why not."""
+        """None when accepted, else the status that says why not: a per-interval re-simulation error
+        above RESIM_TOL_M (m), or a waypoint whose tolerance ball (m) the re-simulated path missed."""
         if not self.max_resimulation_error_m <= RESIM_TOL_M:
             return RESIM_FAILED_STATUS
         if self.passes and not all(p["passed"] for p in self.passes):
@@ -164,7 +171,8 @@ def check_passes(t: np.ndarray, P: np.ndarray, W: np.ndarray, tol: np.ndarray) -
 
 
 def lap_times(spec, pass_times: np.ndarray) -> list[float]:
-    """Times between consecutive passes of the same waypoint position (one per repeated gate)."""
+    """Times (s) between consecutive passes of the same waypoint position (one per repeated gate);
+    `pass_times` (s) per waypoint."""
     W, _ = waypoint_arrays(spec)
     laps = []
     for j in range(len(W)):

@@ -15,6 +15,8 @@ import numpy as np
 
 @dataclass
 class RawResult:
+    """A solver's last iterate `w` (the transcription's decision vector), objective `f`, its own
+    status and success flag, iterations, `solve_time_s` (s, wall time of the solver call) and history."""
     w: np.ndarray  # the transcription's decision vector at the solver's last iterate
     f: float  # objective
     status: str  # the solver's own return status

@@ -28,6 +28,8 @@ from ..errors import ProblemError
 
 
 def rotor_limits(tr, spec) -> None:
+    """Bound the inputs of every interval by `reserved_input_bounds` (the rotor thrust range (N) less
+    the spec's `thrust_reserve` at each end, in the model's input kind and units)."""
     lb, ub = reserved_input_bounds(tr.model, spec.thrust_reserve)
     tr.lbw[tr.layout.U] = lb[:, None]
     tr.ubw[tr.layout.U] = ub[:, None]
@@ -35,8 +37,8 @@ def rotor_limits(tr, spec) -> None:
 
 def reserved_input_bounds(model, reserve: float):
     """Input bounds with `reserve` of the per-rotor thrust range kept free at each end (for a
-    tracking controller): rotor thrust in [lo + r (hi - lo), hi - r (hi - lo)], in the model's input
-    kind (for wrench inputs, the box of those thrusts)."""
+    tracking controller): rotor thrust in [lo + r (hi - lo), hi - r (hi - lo)] (N), in the model's input
+    kind and units (for wrench inputs, the box of those thrusts: N and N·m)."""
     if reserve == 0:
         return model.u_lb, model.u_ub
     from ..dynamics import _thrust_to_input, _wrench_box
@@ -60,6 +62,9 @@ def _node(which: str, N: int) -> int:
 
 
 def boundary_conditions(tr, spec) -> None:
+    """Fix the initial (node 0) and final (node N) states the spec gives: position (m, NED), hover
+    (zero body velocity and rates), body velocity u, v, w (m/s, body FRD), attitude (rad or quaternion)
+    and named states; rest to rest is refused when thrust-to-weight is below 1."""
     m, N = tr.model, tr.N
     check_rest_to_rest(m.vehicle, spec)
     for which, b in (("initial", spec.initial), ("final", spec.final)):
@@ -124,6 +129,8 @@ def _attitude_condition(tr, spec, which, b, k) -> None:
 
 
 def state_bounds(tr, spec) -> None:
+    """Bound named states at nodes 1..N to the spec's [lo, hi] (SI: m, m/s, rad, rad/s); rate bounds
+    (rad/s, body) shrink by `thrust_reserve`, left to a tracking controller."""
     for n, lo, hi in spec.bounds:
         if n in RATES:  # the thrust reserve keeps the same share of the rate bounds for the tracker
             lo, hi = lo * (1 - spec.thrust_reserve), hi * (1 - spec.thrust_reserve)
@@ -131,6 +138,7 @@ def state_bounds(tr, spec) -> None:
 
 
 def speed_limit(tr, spec) -> None:
+    """Keep the speed |(u, v, w)| (m/s, body velocity) at nodes 1..N at most `speed_max_m_s`, when set."""
     if spec.speed_max_m_s is None:
         return
     V = tr.X[3:6, 1:]
@@ -149,7 +157,8 @@ def total_rotation(tr, spec) -> None:
 
 
 def obstacles(tr, spec) -> None:
-    """Keep every node outside each sphere / vertical cylinder (radius + margin)."""
+    """Keep every node's NED position outside each sphere / vertical cylinder (about the down axis) of
+    radius + margin (m)."""
     for i, ob in enumerate(spec.obstacles):
         r = ob.radius_m + ob.margin_m
         if ob.kind == "sphere":
@@ -172,8 +181,8 @@ def waypoint_arrays(spec) -> tuple[np.ndarray, np.ndarray]:
 def waypoints(tr, spec) -> None:
     """Ordered waypoints with free passing times: waypoint j at the end node of grid segment j
     (`tr.grid.segment_ends`; a segmented grid gives every segment its own free duration, see
-    `quadopt.ocp.waypoints`), inside the margin-reduced ball ||p - w_j|| <= tol_j - PASS_MARGIN_M.
-    A grid with fewer segments than waypoints cannot hold them and is refused."""
+    `quadopt.ocp.waypoints`), inside the margin-reduced ball ||p - w_j|| <= tol_j - PASS_MARGIN_M
+    (m, NED positions). A grid with fewer segments than waypoints cannot hold them and is refused."""
     if not spec.waypoints:
         return
     W, tol = waypoint_arrays(spec)

@@ -37,15 +37,20 @@ def rotor_power(model, u, smoothing: float = 0.0):
 
 
 def time_term(tr):
+    """The final time T (s) of the transcription."""
     return ca.SX(tr.T)
 
 
 def energy_term(tr):
+    """Electrical energy (J) of the rotors: sum over intervals of h (s) times `rotor_power` (W), with
+    the thrust smoothed by ENERGY_SMOOTHING_N (N) so its second derivative is bounded at zero thrust."""
     P = rotor_power(tr.model, tr.U, ENERGY_SMOOTHING_N)  # (1, N) via broadcasting of the Function
     return ca.sum2(tr.h_row * P)
 
 
 def effort_term(tr):
+    """Sum over intervals of h (s) times the squared range-normalised inputs (dimensionless): a smooth
+    surrogate for energy, in s."""
     m = tr.model
     scale = ca.DM(1.0 / np.maximum(m.u_ub - m.u_lb, 1e-12))
     return ca.sum2(tr.h_row * ca.sum1((tr.U * ca.repmat(scale, 1, tr.N)) ** 2))
@@ -55,11 +60,13 @@ TERMS = {"time": time_term, "energy": energy_term, "effort": effort_term}
 
 
 def spec_terms(tr, spec) -> list:
-    """[(name, expr, weight)] of the spec's objective (weights > 0)."""
+    """[(name, expr, weight)] of the spec's objective (weights > 0): time (s), energy (J), effort (s)."""
     return [(name, TERMS[name](tr), weight) for name, weight in spec.objective if weight > 0]
 
 
 def add_objectives(tr, spec) -> None:
+    """Add every term of `spec_terms(tr, spec)` (s for time, J for energy) to the transcription with
+    its weight."""
     for name, expr, weight in spec_terms(tr, spec):
         tr.add_objective(name, expr, weight)
 

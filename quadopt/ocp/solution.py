@@ -73,20 +73,27 @@ class Solution:
 
     @property
     def all_passed(self) -> bool:
+        """True when the flight has waypoints and the re-simulated path entered every tolerance ball (m)
+        in order (`quadopt.ocp.acceptance.check_passes`)."""
         return bool(self.passes) and all(p["passed"] for p in self.passes)
 
     @property
     def final_time_s(self) -> float:
+        """The flight duration (s): the time of the last node."""
         return float(self.t[-1])
 
     @property
     def status(self) -> str:
+        """"solved" when the solver succeeded and the acceptance check passed, else "failed"."""
         return "solved" if self.success else "failed"
 
     def state(self, name: str) -> np.ndarray:
+        """The node values (N+1,) of state `name` (e.g. "z": m, NED down; "p": rad/s, body FRD)."""
         return self.X[:, self.state_names.index(name)]
 
     def summary(self) -> dict:
+        """The key figures, units in the names: final_time_s (s), energy_J (J), solve_time_s (s),
+        max_resimulation_error_m and open_loop_drift_m (m), objective, iterations, status, output_dir."""
         return {
             "problem": self.problem,
             "model": self.model_file,
@@ -102,6 +109,8 @@ class Solution:
         }
 
     def details(self) -> dict:
+        """`summary()` plus solver, return status, attitude, intervals, objective terms, build_time_s (s)
+        and, for waypoint flights, the passes (closest_m, tolerance_m, time_s) and lap_times_s (s)."""
         d = self.summary()
         d.update(solver=self.solver, return_status=self.return_status, attitude=self.attitude, intervals=len(self.U),
                  objective_terms={k: float(v) for k, v in self.objective_terms.items()},
@@ -114,7 +123,8 @@ class Solution:
 
     # ---- saving ---------------------------------------------------------------------------------
     def save(self, out_dir, as_dir=None) -> Path:
-        """Write the files into `out_dir`; `as_dir` (default `out_dir`) is the folder recorded as
+        """Write solution.npz, states.csv, inputs.csv (unit-suffixed columns: t_s, x_m, u_m_s, phi_rad,
+        thrust1_N, ...) and summary.json into `out_dir` (see the module docstring); `as_dir` (default `out_dir`) is the folder recorded as
         `output_dir`: the final place when `out_dir` is a staging folder (`quadopt.fileio.result_set`)."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)

@@ -44,7 +44,8 @@ MAX_INTERVALS = 20_000
 
 class Problem:
     """A built problem: model, transcription and backend, reusable for repeated solves. `plan` is
-    the waypoint plan (point-mass flight, segmented grid, guess) of a waypoint flight, else None."""
+    the waypoint plan (point-mass flight, segmented grid, guess) of a waypoint flight, else None.
+    `build_time` (s)."""
 
     def __init__(self, spec: ProblemSpec, model, tr: Transcription, backend, build_time: float, plan=None,
                  options: dict | None = None):
@@ -61,14 +62,18 @@ class Problem:
 
     @property
     def point_mass(self):
+        """The point-mass flight (`quadopt.ocp.pointmass.PointMassResult`: NED positions in m, times
+        in s) that planned a waypoint flight's grid and guess, else None."""
         return self.plan.point_mass if self.plan is not None else None
 
     @property
     def segment_nodes(self):
+        """Intervals per waypoint segment (integers) of a waypoint flight, else None."""
         return self.plan.segment_nodes if self.plan is not None else None
 
     def solve(self, w0=None) -> Solution:
-        """Solve from w0 (a transcription vector; default the problem's initial guess)."""
+        """Solve from w0 (a transcription vector; default the problem's initial guess): a Solution with
+        times in s, states (NED position, body velocity, attitude, body rates) and inputs in SI."""
         return make_solution(self, self.backend.run(self.tr.w0 if w0 is None else w0))
 
 
@@ -128,7 +133,8 @@ def _assemble(spec: ProblemSpec, compiled: bool, grid, options: dict) -> Problem
 def transcribe(spec: ProblemSpec, compiled: bool = True, grid=None):
     """(model, Transcription, waypoint plan or None) of a spec: the grid (uniform, or the waypoint
     plan's segmented one), bounds, every builder, the objectives and the guess. A given `grid`
-    replaces that choice (and with it the plan: the guess is then the straight-line one)."""
+    replaces that choice (and with it the plan: the guess is then the straight-line one). The
+    variables are in the model's SI units (NED position, body velocity), interval lengths in s."""
     veh = load_vehicle(spec.vehicle)
     constraints.check_rest_to_rest(veh, spec)  # before anything is compiled
     model = build_model(veh, spec.attitude, spec.inputs)
@@ -154,7 +160,8 @@ def transcribe(spec: ProblemSpec, compiled: bool = True, grid=None):
 
 
 def build_transcription(spec: ProblemSpec, compiled: bool = True) -> tuple:
-    """(model, Transcription) of a spec; no solver."""
+    """(model, Transcription) of a spec, its variables in the model's SI units (NED position, body
+    velocity, attitude, body rates; interval lengths in s); no solver."""
     model, tr, _ = transcribe(spec, compiled)
     return model, tr
 
@@ -175,7 +182,8 @@ def _fixed_from(spec: ProblemSpec, compiled: bool) -> float:
 
 
 def solve(spec: ProblemSpec | str, **kwargs) -> Solution:
-    """Build (or reuse) the problem and solve it from its default initial guess."""
+    """Build (or reuse) the problem and solve it from its default initial guess: a Solution, times in
+    s, positions in m (NED), body velocities in m/s, attitude in rad (or a quaternion), rates in rad/s."""
     return build_problem(spec, **kwargs).solve()
 
 
@@ -184,7 +192,7 @@ def refined_problem(prob: Problem, sol: Solution, factor: int = REFINE_FACTOR) -
     """(the problem on a grid `factor` times finer, its warm start from `sol`). Every interval is
     split in `factor` (segment j keeps its segment, so its waypoint its node); the states at the new
     nodes are taken from `sol`'s re-simulation restarted at every node (states the dynamics reach
-    under the same inputs), the inputs repeated, the lengths divided."""
+    under the same inputs), the inputs repeated, the interval lengths (s) divided."""
     if RESIM_SUBSTEPS % factor:
         raise ValueError(f"the refinement factor must divide {RESIM_SUBSTEPS}")
     grid = prob.tr.grid.refined(factor)
@@ -199,8 +207,8 @@ def refined_problem(prob: Problem, sol: Solution, factor: int = REFINE_FACTOR) -
 
 
 def solve_refined(prob: Problem, rounds: int = REFINE_ROUNDS, report=None) -> Solution:
-    """Solve; while the acceptance check fails (`REFINABLE`), re-solve on a grid `REFINE_FACTOR`
-    times finer warm-started from the interpolated solution, at most `rounds` times. `report(round,
+    """Solve; while the acceptance check fails (`REFINABLE`: a per-interval re-simulation error above
+    RESIM_TOL_M (m), or a missed waypoint), re-solve on a grid `REFINE_FACTOR` times finer warm-started from the interpolated solution, at most `rounds` times. `report(round,
     problem, solution)` is called after every solve (round 0 is the first). The last solution is
     returned, solved or not."""
     sol = prob.solve()

@@ -139,7 +139,8 @@ _D = {**{f"grid.{k}": v for k, v in defaults(_GRID).items()}, **{f"time.{k}": v 
 
 @dataclass(frozen=True)
 class Boundary:
-    """Conditions at one end of the flight. `None` means free."""
+    """Conditions at one end of the flight. `None` means free. Position (m, NED), body velocity u, v, w
+    (m/s, body FRD), Euler 123 roll, pitch, yaw (rad) or a quaternion (qw, qx, qy, qz), named states."""
 
     hover: bool = False
     position_m: tuple | None = None  # 3 entries, each float or None (free)
@@ -152,12 +153,15 @@ class Boundary:
 
 @dataclass(frozen=True)
 class Waypoint:
+    """A point to pass: `position_m` (x, y, z in m, NED) within `tolerance_m` (m)."""
     position_m: tuple
     tolerance_m: float
 
 
 @dataclass(frozen=True)
 class Obstacle:
+    """A sphere or a vertical cylinder (axis along NED down) to keep out of: `center_m` (m, NED; a
+    cylinder uses x, y), `radius_m` and `margin_m` (m)."""
     kind: str  # "sphere" | "cylinder" (vertical)
     center_m: tuple  # sphere: (x, y, z); cylinder: (x, y) of its vertical axis
     radius_m: float
@@ -166,7 +170,9 @@ class Obstacle:
 
 @dataclass(frozen=True)
 class ProblemSpec:
-    """A validated optimal-control problem (picklable: plain data only)."""
+    """A validated optimal-control problem (picklable: plain data only). SI units, named in the keys:
+    times in s (`time_guess_s`, ...), `speed_max_m_s` (m/s, body velocity), `rotation_rad` (rad);
+    `bounds` in each state's unit; boundary positions and waypoints in m, NED."""
 
     name: str
     description: str
@@ -201,6 +207,8 @@ class ProblemSpec:
         return self.attitude
 
     def weight(self, term: str) -> float:
+        """The weight of objective term `term` ("time", "energy", "effort"), 0 when the objective has
+        none; the terms are time (s), energy (J) and effort (s), see `quadopt.ocp.objectives`."""
         return dict(self.objective).get(term, 0.0)
 
     def with_changes(self, **changes) -> "ProblemSpec":
@@ -228,11 +236,14 @@ def list_problem_files() -> dict[str, list[Path]]:
 
 
 def resolve_problem_path(name_or_path: str | os.PathLike) -> Path:
+    """The file of a problem name (searched in `problems_dirs()`) or path; ProblemError listing the
+    known names otherwise."""
     return datafiles.resolve(name_or_path, problems_dirs(), "problem", ProblemError)
 
 
 def load_problem(name_or_path: str | os.PathLike) -> ProblemSpec:
-    """Load and validate a problem file (a name in `problems/` or a path)."""
+    """Load and validate a problem file (a name in `problems/` or a path): a ProblemSpec in SI units,
+    positions in the NED frame."""
     path = resolve_problem_path(name_or_path)
     data = datafiles.read_toml(path, ProblemError)
     return parse_problem(data, str(path))
@@ -359,7 +370,8 @@ def _obstacle(c: Checker, o, key: str) -> Obstacle:
 
 
 def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
-    """Validate a parsed problem table (format in the module docstring; schema_version 1 or 2)."""
+    """Validate a parsed problem table (format in the module docstring; schema_version 1 or 2): keys in
+    SI units named by their suffix (`_s`, `_m`, `_m_s`, `_rad`; `_deg` converted to rad), positions NED."""
     c = Checker(path, ProblemError)
     top = c.table(_version(c, data), _TOP)
     name = top["name"]
