@@ -33,7 +33,7 @@ import numpy as np
 
 
 class UniformGrid:
-    """N intervals of equal length T / N; T fixed (`T_fixed`) or free in [T_min, T_max]."""
+    """N intervals of equal length T / N; T (s) fixed (`T_fixed`) or free in [T_min, T_max] (s)."""
 
     segmented = False
 
@@ -60,14 +60,17 @@ class UniformGrid:
         return ca.repmat(v[0] / self.N, 1, self.N) if self.free else ca.SX(ca.DM.ones(1, self.N) * self.const[0])
 
     def total_time(self, v):
+        """The final time T (s) from the grid variables v: v[0] when T is free, else T_fixed."""
         return v[0] if self.free else ca.SX(self.T_fixed)
 
     def rows(self, v) -> list:
-        """General rows (name, expr, lb, ub) the grid needs; none for a uniform grid (T is bounded)."""
+        """General rows (name, expr, lb, ub) the grid needs; none for a uniform grid (the final time T (s) is a
+        bounded variable)."""
         return []
 
     # ---- numeric ----
     def h_values(self, v) -> np.ndarray:
+        """Numeric interval lengths h (N,) (s) at grid variables v (the final time T in s, or none)."""
         v = np.asarray(v, float).ravel()
         return np.where(self.col >= 0, self.scale * (v[np.maximum(self.col, 0)] if v.size else 0.0), self.const)
 
@@ -76,32 +79,39 @@ class UniformGrid:
         return np.array([float(np.sum(h))]) if self.free else np.zeros(0)
 
     def refined(self, factor: int):
+        """The same grid with `factor` times as many intervals (the same time bounds and guess (s))."""
         return UniformGrid(self.N * factor, self.T_fixed, float(self.lb[0]) if self.free else 0.0,
                            float(self.ub[0]) if self.free else np.inf,
                            float(self.guess[0]) if self.free else None)
 
     # ---- stage-wise form (fatrop) ----
-    n_stage_states = property(lambda self: 1 if self.free else 0)
+    n_stage_states = property(lambda self: 1 if self.free else 0,
+                              doc="Grid states per stage: the time state T_k (s) for a free T, else none.")
     n_stage_controls = 0
 
     def stagewise_h(self, E, V, k):
-        """h_k at stage k from its grid states E[k] and controls V[k] (k = N too: uniform only)."""
+        """h_k (s) at stage k from its grid states E[k] and controls V[k] (k = N too: uniform only)."""
         return E[k][0] / self.N if self.free else ca.SX(self.const[0])
 
     def stagewise_col(self, k):
-        """(which part, index, scale) of the variable h_k is proportional to: ("state", 0, 1/N)."""
+        """(which part, index, scale) of the variable h_k (s) is proportional to: ("state", 0, 1/N), the
+        time state T_k (s); None for a fixed T."""
         return ("state", 0, 1.0 / self.N) if self.free else None
 
     def stagewise_total_time(self, E, V):
+        """The final time T (s) in the stage-wise form: the time state T_0 (or T_fixed)."""
         return E[0][0] if self.free else ca.SX(self.T_fixed)
 
     def stagewise_rows(self, E, V):
+        """(gaps, stage rows) the grid adds to the stage-wise form: T_{k+1} - T_k (s) per interval when T
+        is free; no stage rows."""
         N = self.N
         gaps = [[E[k + 1][0] - E[k][0]] if self.free else [] for k in range(N)]
         return gaps, [[] for _ in range(N + 1)]
 
     def stagewise_bounds(self):
-        """(state lb, state ub) (n_states, N+1) and (control lb, ub) (n_controls, N)."""
+        """(state lb, state ub) (n_states, N+1) and (control lb, ub) (n_controls, N): T_min <= T_0 <= T_max
+        (s) for a free T."""
         N = self.N
         lb, ub = np.full((self.n_stage_states, N + 1), -np.inf), np.full((self.n_stage_states, N + 1), np.inf)
         if self.free:
@@ -109,16 +119,19 @@ class UniformGrid:
         return (lb, ub), (np.zeros((0, N)), np.zeros((0, N)))
 
     def stagewise_values(self, v):
-        """Grid states (n_states, N+1) and controls (n_controls, N) at grid variables v."""
+        """Grid states (n_states, N+1) and controls (n_controls, N) at grid variables v: T_k = T (s) at every
+        node for a free T."""
         v = np.asarray(v, float).ravel()
         E = np.full((self.n_stage_states, self.N + 1), v[0]) if self.free else np.zeros((0, self.N + 1))
         return E, np.zeros((0, self.N))
 
     def from_stagewise(self, E, V) -> np.ndarray:
+        """Grid variables (the final time T (s), or none) from stage-wise states E and controls V."""
         return np.array([E[0, 0]]) if self.free else np.zeros(0)
 
     def stagewise_substitute(self, v, E, V, k):
-        """(symbols, replacements) turning grid variables v into stage k's own, for a row of stage k."""
+        """(symbols, replacements) turning grid variables v into stage k's own, for a row of stage k: the
+        final time T (s) into the time state T_k."""
         return ([v[0]], [E[k][0]]) if self.free else ([], [])
 
 
@@ -151,25 +164,33 @@ class SegmentedGrid:
 
     @property
     def T_fixed(self):
+        """The total time (s) when T_min = T_max (a fixed total time), else None."""
         return self.T_min if self.T_min == self.T_max else None
 
     def h_row(self, v) -> ca.SX:
+        """(1, N) interval lengths (s): D_j / n_j for each interval of segment j, from the durations v (SX)."""
         return ca.horzcat(*[v[int(j)] * float(s) for j, s in zip(self.seg_of, self.scale)])
 
     def total_time(self, v):
+        """The total time (s): the sum of the segment durations v (s)."""
         return ca.sum1(v)
 
     def rows(self, v) -> list:
+        """The general row "time_range": T_min <= sum_j D_j <= T_max (s)."""
         return [("time_range", ca.sum1(v), np.array([self.T_min]), np.array([self.T_max]))]
 
     def h_values(self, v) -> np.ndarray:
+        """Numeric interval lengths h (N,) (s) at segment durations v (M,) (s)."""
         return self.scale * np.asarray(v, float).ravel()[self.col]
 
     def values_from_h(self, h) -> np.ndarray:
+        """Segment durations (M,) (s) that give interval lengths h (N,) (s): the sum over each segment."""
         h = np.asarray(h, float).ravel()
         return np.array([h[self.seg_of == j].sum() for j in range(self.n_vars)])
 
     def refined(self, factor: int):
+        """The same segments with `factor` times as many intervals each; the lower duration bounds (s) times
+        `factor`, so the shortest interval length (s) stays the same; upper bounds and guess kept."""
         return SegmentedGrid(self.segment_nodes * factor, self.T_min, self.T_max, self.lb * factor, self.ub,
                              self.guess)
 
@@ -178,17 +199,22 @@ class SegmentedGrid:
     n_stage_controls = 1  # d_k (duration of interval k's segment)
 
     def stagewise_h(self, E, V, k):
+        """h_k (s) at stage k < N: the control d_k (the segment duration, s) divided by n_j."""
         if k >= self.N:
             raise ValueError("a segmented grid has no interval at the last node")
         return V[k][0] * float(self.scale[k])
 
     def stagewise_col(self, k):
+        """("control", 0, 1 / n_j): h_k (s) is the control d_k (s) times 1 / n_j."""
         return ("control", 0, float(self.scale[k]))
 
     def stagewise_total_time(self, E, V):
+        """The total time (s): the elapsed-time state a_N."""
         return E[self.N][1]
 
     def stagewise_rows(self, E, V):
+        """(gaps, stage rows): s_{k+1} = d_k and a_{k+1} = a_k + d_k / n_j (s) per interval; d_k - s_k = 0
+        at k = 0 and at every interval that does not start a segment."""
         N = self.N
         gaps = [[E[k + 1][0] - V[k][0], E[k + 1][1] - E[k][1] - V[k][0] * float(self.scale[k])] for k in range(N)]
         stage = [[] for _ in range(N + 1)]
@@ -199,6 +225,8 @@ class SegmentedGrid:
         return gaps, stage
 
     def stagewise_bounds(self):
+        """(state lb, ub) (2, N+1): a_0 = 0 and T_min <= a_N <= T_max (s); (control lb, ub) (1, N): the
+        duration bounds (s) of each interval's segment."""
         N = self.N
         lb, ub = np.full((2, N + 1), -np.inf), np.full((2, N + 1), np.inf)
         lb[1, 0] = ub[1, 0] = 0.0
@@ -206,6 +234,7 @@ class SegmentedGrid:
         return (lb, ub), (self.lb[self.seg_of][None, :], self.ub[self.seg_of][None, :])
 
     def stagewise_values(self, v):
+        """Stage-wise states (s_k, a_k) (2, N+1) and controls d_k (1, N), all in s, at segment durations v (s)."""
         v = np.asarray(v, float).ravel()
         d = v[self.seg_of]
         s = np.concatenate([d[:1], d])
@@ -213,9 +242,11 @@ class SegmentedGrid:
         return np.vstack([s, a]), d[None, :]
 
     def from_stagewise(self, E, V) -> np.ndarray:
+        """Segment durations (M,) (s) from the stage-wise controls V: d_k at the first interval of each segment."""
         return np.asarray(V, float)[0, self.starts]
 
     def stagewise_substitute(self, v, E, V, k):
+        """(symbols, replacements) turning the duration v[j] (s) of stage k's segment into its control d_k."""
         if k >= self.N:
             return [], []
         j = int(self.seg_of[k])
