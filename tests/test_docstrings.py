@@ -107,7 +107,7 @@ def _callables(module_name):
 
 def _doc(obj):
     # inspect.getdoc inherits a method's docstring from the interface it overrides
-    doc = inspect.getdoc(obj) if not isinstance(obj, property) else inspect.getdoc(obj.fget)
+    doc = inspect.getdoc(obj)                          # a property's is its getter's, or its doc=
     if inspect.isclass(obj) and doc and doc.startswith(f"{obj.__name__}("):
         return None                                    # the signature dataclasses write is not a docstring
     return doc
