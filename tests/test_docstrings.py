@@ -176,3 +176,14 @@ def test_non_physical_lists_have_no_stale_names():
     found = {name for name, _ in CALLABLES}
     assert sorted(NON_PHYSICAL - found) == []
     assert sorted(m for m in NON_PHYSICAL_MODULES if not any(n.startswith(m + ".") for n in found)) == []
+
+
+def test_readme_api_section_lists_every_public_module():
+    from pathlib import Path
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    section = readme.split("\n## Python API\n", 1)[1].split("\n## ", 1)[0]
+    listed = set(re.findall(r"`(quadopt(?:\.\w+)?)`", section))
+    top = [m for m in WALKED if m.count(".") <= 1]
+    assert sorted(set(top) - listed) == [], "name these modules in the README's Python API table"
+    assert sorted(listed - set(top)) == [], "the README's Python API table names modules that do not exist"
