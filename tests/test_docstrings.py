@@ -69,6 +69,7 @@ NON_PHYSICAL = {
     "quadopt.ocp.spec.ProblemSpec.with_changes", "quadopt.ocp.spec.list_problem_files",
     "quadopt.ocp.spec.list_problems", "quadopt.ocp.spec.problems_dirs", "quadopt.ocp.spec.resolve_problem_path",
     "quadopt.ocp.solve.Problem.segment_nodes", "quadopt.ocp.solution.Solution.status",
+    "quadopt.lqr.linearise.check_controllable", "quadopt.lqr.riccati.care",
     "quadopt.vehicle.Vehicle.n_rotors", "quadopt.vehicle.list_vehicles", "quadopt.vehicle.load_vehicle",
     "quadopt.vehicle.models_dirs", "quadopt.vehicle.parse_vehicle", "quadopt.vehicle.resolve_vehicle_path",
 }

@@ -14,7 +14,8 @@ from .plant import Mismatch, plant_model, plant_state
 
 def closed_loop(model: Model, law: ca.Function, x0, duration_s: float, rate_hz: float, reference=None,
                 mismatch: Mismatch = Mismatch(), substeps: int = 4, compiled: bool = True) -> Trajectory:
-    """Fly `model`'s vehicle (as `mismatch` says) from x0 under `law` (x, x_ref, u_ref[, p]) -> u.
+    """Fly `model`'s vehicle (as `mismatch` says) from x0 under `law` (x, x_ref, u_ref[, p]) -> u, for
+    `duration_s` (s) at `rate_hz` (Hz); states in the model's order (NED position, body velocity).
 
     The law runs every 1/rate_hz s on the state at that instant; its command is held for the
     period (ZOH) while RK4 with `substeps` steps integrates the plant. `reference` rows are

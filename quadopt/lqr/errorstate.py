@@ -59,5 +59,6 @@ def _error_functions(attitude: str, nx: int) -> tuple[ca.Function, ca.Function]:
 
 def error_functions(model: Model) -> tuple[ca.Function, ca.Function]:
     """(local, retract): `local(x, x_ref) -> delta` and `retract(x_ref, delta) -> x` as casadi
-    Functions for `model`'s attitude kind (see the module docstring)."""
+    Functions for `model`'s attitude kind (see the module docstring): delta (12) = position (m, NED),
+    body velocity (m/s), attitude error (rad, body axes of the reference), body rates (rad/s)."""
     return _error_functions(model.attitude, model.nx)

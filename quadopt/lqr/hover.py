@@ -14,7 +14,8 @@ from .weights import bryson_from_vehicle
 
 
 def wrench_model(model_or_vehicle, attitude: str = "euler123") -> Model:
-    """The wrench-input model LQR is designed on (same vehicle and attitude kind)."""
+    """The wrench-input model LQR is designed on (same vehicle and attitude kind): inputs [T, l, m, n]
+    (N, N·m, body FRD)."""
     if isinstance(model_or_vehicle, Vehicle):
         return build_model(model_or_vehicle, attitude, "wrench")
     m = model_or_vehicle
@@ -22,7 +23,8 @@ def wrench_model(model_or_vehicle, attitude: str = "euler123") -> Model:
 
 
 def design(A: np.ndarray, B: np.ndarray, Q, R, rate_hz: float | None) -> LqrResult:
-    """Continuous LQR (rate_hz None) or discrete LQR at rate_hz (exact ZOH of A, B)."""
+    """Continuous LQR (rate_hz None) or discrete LQR at rate_hz (Hz; exact ZOH of A, B over 1 / rate_hz s),
+    A, B in error coordinates (12 errors: m, m/s, rad, rad/s) and wrench inputs (N, N·m)."""
     check_controllable(A, B)
     if rate_hz is None:
         return care(A, B, Q, R)

@@ -42,17 +42,20 @@ def _law(model: Model, K, extra: list, name: str) -> ca.Function:
 
 
 def hover_law(model: Model, K: np.ndarray) -> ca.Function:
-    """`control_law(x, x_ref, u_ref) -> u` with the constant gain K (4 x 12, wrench per error)."""
+    """`control_law(x, x_ref, u_ref) -> u` with the constant gain K (4 x 12, wrench per error: N and
+    N·m per m, m/s, rad, rad/s); x, x_ref in the model's state order, u and u_ref in its input kind."""
     return _law(model, ca.DM(np.asarray(K, float)), [], "lqr_law")
 
 
 def scheduled_law(model: Model) -> ca.Function:
-    """`control_law(x, x_ref, u_ref, K) -> u` with K (48 = 4 x 12, column-major) given per step."""
+    """`control_law(x, x_ref, u_ref, K) -> u` with K (48 = 4 x 12, column-major; wrench per error: N and
+    N·m per m, m/s, rad, rad/s) given per step; u and u_ref in the model's input kind."""
     k = ca.SX.sym("K", 4 * N_ERROR)
     return _law(model, ca.reshape(k, 4, N_ERROR), [k], "tvlqr_law")
 
 
 def flatten_gains(K: np.ndarray) -> np.ndarray:
-    """Gains (S, 4, 12) -> rows (S, 48) in the column-major order `scheduled_law` reads."""
+    """Gains (S, 4, 12) -> rows (S, 48) in the column-major order `scheduled_law` reads (units unchanged:
+    N and N·m per error unit)."""
     K = np.asarray(K, float)
     return K.transpose(0, 2, 1).reshape(K.shape[0], -1)

@@ -14,7 +14,7 @@ from .errorstate import ERROR_NAMES, N_ERROR, error_functions
 
 def jacobians(model: Model) -> ca.Function:
     """casadi Function `(x, u) -> (A, B)` with A = df/dx, B = df/du of `model.f` (state order and
-    input kind of the model; continuous time, 1/s and state-unit per input-unit per s)."""
+    input kind of the model; continuous time: A in (1/s), B in state unit per input unit per s)."""
     x, u = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu)
     xdot = model.f(x, u)
     return ca.Function("jacobians", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u)], ["x", "u"], ["A", "B"])
@@ -23,7 +23,8 @@ def jacobians(model: Model) -> ca.Function:
 def error_dynamics(model: Model) -> ca.Function:
     """casadi Function `(x_ref, u_ref) -> (A, B)`: the continuous-time linearisation of the error
     delta = local(x, x_ref) (quadopt.lqr.errorstate) about a reference that itself obeys the model,
-    d(x_ref)/dt = f(x_ref, u_ref): d(delta)/dt = A delta + B du to first order (delta: 12 errors)."""
+    d(x_ref)/dt = f(x_ref, u_ref): d(delta)/dt = A delta + B du to first order (delta: 12 errors in m,
+    m/s body, rad, rad/s body; du in the model's input units)."""
     local, retract = error_functions(model)
     xr, ur = ca.SX.sym("x_ref", model.nx), ca.SX.sym("u_ref", model.nu)
     d, du = ca.SX.sym("delta", N_ERROR), ca.SX.sym("du", model.nu)

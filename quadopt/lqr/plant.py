@@ -40,7 +40,8 @@ class Mismatch:
 
 
 def plant_model(model: Model, mismatch: Mismatch = Mismatch()) -> Model:
-    """`model` as flown with `mismatch`. With a motor lag the state gains one applied-input state
+    """`model` as flown with `mismatch` (scaled mass and inertia, wind force in N along NED, input lag in
+    s). With a motor lag the state gains one applied-input state
     per input (named `<input>_applied`, after the model's states) and the input is the command."""
     v = model.vehicle
     flown = dataclasses.replace(v, mass_kg=v.mass_kg * mismatch.mass_scale,
@@ -64,6 +65,7 @@ def plant_model(model: Model, mismatch: Mismatch = Mismatch()) -> Model:
 
 
 def plant_state(model: Model, plant: Model, x) -> np.ndarray:
-    """A model state extended to the plant's (applied inputs start at the hover input)."""
+    """A model state (NED position, body velocity, attitude, body rates) extended to the plant's (applied
+    inputs start at the hover input, in the model's input units)."""
     x = np.asarray(x, float).ravel()
     return np.concatenate([x, model.u_hover[: plant.nx - model.nx]]) if plant.nx > model.nx else x

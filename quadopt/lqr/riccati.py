@@ -15,7 +15,8 @@ from ..errors import QuadoptError
 class LqrResult:
     """An LQR design. u = u_ref - K delta (delta: quadopt.lqr.errorstate). `P` solves the Riccati
     equation, `closed_loop_eigenvalues` are those of A - B K (continuous: real part < 0; discrete:
-    modulus < 1), `riccati_residual` is the Riccati equation's residual norm divided by ||P||."""
+    modulus < 1), `riccati_residual` is the Riccati equation's residual norm divided by ||P||.
+    `rate_hz` (Hz) of a discrete design, else None."""
 
     K: np.ndarray
     P: np.ndarray
@@ -30,6 +31,8 @@ class LqrResult:
 
     @property
     def stable(self) -> bool:
+        """True when every closed-loop eigenvalue of A - B K has a negative real part (continuous) or a
+        modulus below 1 (discrete, at rate_hz in Hz)."""
         ev = self.closed_loop_eigenvalues
         return bool(np.all(np.abs(ev) < 1) if self.discrete else np.all(ev.real < 0))
 
@@ -62,7 +65,8 @@ def care(A, B, Q, R) -> LqrResult:
 
 def dare(Ad, Bd, Q, R, rate_hz: float | None = None) -> LqrResult:
     """Discrete-time LQR: P solves A'PA - P - A'PB (R + B'PB)^-1 B'PA + Q = 0,
-    K = (R + B'PB)^-1 B'PA; u_k = -K x_k."""
+    K = (R + B'PB)^-1 B'PA; u_k = -K x_k. `rate_hz` (Hz), the rate Ad, Bd were discretised at, is kept
+    in the result."""
     Q, R = check_weights(Q, R, Ad.shape[0], Bd.shape[1])
     P = _solve(scipy.linalg.solve_discrete_are, Ad, Bd, Q, R)
     K = np.linalg.solve(R + Bd.T @ P @ Bd, Bd.T @ P @ Ad)

@@ -31,9 +31,13 @@ class TrackResult:
 
     @property
     def tolerances_m(self) -> np.ndarray:
+        """The plan's waypoint tolerances (m), one per waypoint."""
         return np.array([tol for _, tol in self.plan.waypoints])
 
     def summary(self) -> dict:
+        """JSON-ready figures, units in the names: rate_hz (Hz), duration_s (s), the mismatch (mass and
+        inertia scales, wind_N in N along NED, motor_tau_s in s) and, per loop, max/final deviation (m) and
+        waypoint passes (m)."""
         tol = self.tolerances_m
         out = {"plan": self.plan.name, "rate_hz": self.schedule.rate_hz, "duration_s": float(self.schedule.t[-1]
                + 1 / self.schedule.rate_hz), "mass_scale": self.mismatch.mass_scale,
@@ -106,7 +110,7 @@ def _polyline_distance(P: np.ndarray, w: np.ndarray) -> float:
 
 def track(plan: Plan, rate_hz: float = 250.0, mismatch: Mismatch = Mismatch(), Q=None, R=None,
           substeps: int = 4, compiled: bool = True) -> TrackResult:
-    """Fly `plan` with TVLQR at `rate_hz` on the vehicle as `mismatch` says, and replay its inputs
+    """Fly `plan` with TVLQR at `rate_hz` (Hz) on the vehicle as `mismatch` says, and replay its inputs
     open loop on the same vehicle for comparison; both from the plan's initial state. `compiled`:
     run the loops as compiled C (False: the casadi VM, same results)."""
     schedule = gain_schedule(plan, rate_hz, Q, R)
@@ -125,7 +129,8 @@ OPEN_LOOP_SUBSTEPS = 16  # RK4 steps per plan interval in the open-loop replay
 
 def open_loop(plan: Plan, mismatch: Mismatch = Mismatch(), compiled: bool = True) -> Trajectory:
     """The plan's inputs replayed on its own grid (each held over its interval) on the vehicle as
-    `mismatch` says, from the plan's initial state; x[::OPEN_LOOP_SUBSTEPS] are the plan's nodes."""
+    `mismatch` says, from the plan's initial state; x[::OPEN_LOOP_SUBSTEPS] are the plan's nodes (t in s,
+    states in the model order: NED position, body velocity, attitude, body rates)."""
     plant = plant_model(plan.model, mismatch)
     steps = np.repeat(np.diff(plan.t) / OPEN_LOOP_SUBSTEPS, OPEN_LOOP_SUBSTEPS)
     traj = simulate(plant, plant_state(plan.model, plant, plan.x[0]), None, steps,

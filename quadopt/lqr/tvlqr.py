@@ -47,7 +47,8 @@ def _input_kind(input_names) -> str:
 
 
 def plan_from_solution(solution, model: Model | None = None) -> Plan:
-    """A Plan from a quadopt.ocp Solution: its t, states, inputs and model file, attitude and inputs."""
+    """A Plan from a quadopt.ocp Solution: its t (s), states (NED position, body velocity, attitude,
+    body rates), inputs and model file, attitude and inputs."""
     x = getattr(solution, "x", None)
     x = solution.X if x is None else x
     u = getattr(solution, "u", None)
@@ -63,7 +64,8 @@ def plan_from_solution(solution, model: Model | None = None) -> Plan:
 
 
 def load_plan(folder, waypoints_from_problem: bool = False) -> Plan:
-    """A Plan from a result folder written by `quadopt solve` (solution.npz and summary.json).
+    """A Plan from a result folder written by `quadopt solve` (solution.npz and summary.json): t (s),
+    states and inputs in the model's SI units, waypoints as ((position_m, tolerance_m), ...) in m, NED.
     With `waypoints_from_problem`, the waypoints are read from the problem the summary names when
     it is found (quadopt.ocp.spec) and has as many as the summary's passes."""
     folder = Path(folder)
@@ -109,7 +111,8 @@ def load_plan(folder, waypoints_from_problem: bool = False) -> Plan:
 @dataclass(frozen=True)
 class Schedule:
     """The plan at the control rate and its gains: row k of `reference` is [x_ref_k, u_ref_k, K_k]
-    for `quadopt.lqr.scheduled_law` (u_ref in the plan's input kind, K_k 4 x 12 column-major)."""
+    for `quadopt.lqr.scheduled_law` (u_ref in the plan's input kind, K_k 4 x 12 column-major). t (s) the control
+    instants, `rate_hz` (Hz)."""
 
     t: np.ndarray  # (S,) control instants, s
     x_ref: np.ndarray  # (S, nx)
@@ -119,6 +122,9 @@ class Schedule:
 
     @property
     def reference(self) -> np.ndarray:
+        """Rows [x_ref_k, u_ref_k, K_k] (S, nx + nu + 48) for `closed_loop(reference=...)`: states in the
+        model order (NED position, body velocity, attitude, body rates), u_ref in the input kind, K_k
+        column-major (wrench per error: N and N·m per m, m/s, rad, rad/s)."""
         return np.hstack([self.x_ref, self.u_ref, self.K.transpose(0, 2, 1).reshape(len(self.t), -1)])
 
 
@@ -132,7 +138,7 @@ def plan_states(plan: Plan, times, substeps: int = 4) -> np.ndarray:
 
 
 def resample(plan: Plan, rate_hz: float, substeps: int = 4) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(t_k, x*_k, u*_k) at the control instants k / rate_hz covering [0, T] (the last period may
+    """(t_k, x*_k, u*_k) at the control instants k / rate_hz (s) covering [0, T] (the last period may
     reach past T, where the last input is held): x*_k is integrated (RK4,
     `substeps`) from the start node of the interval holding t_k under that interval's input; u*_k
     is the plan's input averaged over [t_k, t_k + 1 / rate_hz]."""
@@ -156,7 +162,7 @@ def resample(plan: Plan, rate_hz: float, substeps: int = 4) -> tuple[np.ndarray,
 
 
 def gain_schedule(plan: Plan, rate_hz: float = 250.0, Q=None, R=None, Q_final=None) -> Schedule:
-    """TVLQR gains along `plan` at `rate_hz`: for each control step the error dynamics of one
+    """TVLQR gains along `plan` at `rate_hz` (Hz): for each control step the error dynamics of one
     control period about (x*_k, wrench*_k) with the input held (ZOH; `discrete_error_dynamics`), then P_k = Q + Phi'P_{k+1}(Phi - Gamma K_k),
     K_k = (R + Gamma'P_{k+1}Gamma)^-1 Gamma'P_{k+1}Phi backwards from P_S = Q_final (default Q).
     Q, R default to Bryson's rule from the vehicle file ([control] with its [control.tracking]

@@ -42,15 +42,19 @@ class Bryson:
 
     @property
     def Q(self) -> np.ndarray:
+        """diag(1 / state_max^2) (12 x 12), in the units of the error states: 1/m^2, s^2/m^2, 1/rad^2,
+        s^2/rad^2."""
         return np.diag(1.0 / self.state_max**2)
 
     @property
     def R(self) -> np.ndarray:
+        """diag(1 / input_max^2) (4 x 4) over the wrench [T, l, m, n]: 1/N^2 and 1/(N·m)^2."""
         return np.diag(1.0 / self.input_max**2)
 
 
 def bryson_from_vehicle(vehicle: Vehicle, purpose: str = "hover") -> Bryson:
-    """The `[control]` table of the vehicle's file (VehicleError naming the file and key if absent or
+    """The `[control]` table of the vehicle's file as Bryson limits (SI: m, m/s, rad, rad/s; N, N·m)
+    (VehicleError naming the file and key if absent or
     bad); purpose "tracking" applies the `[control.tracking]` overrides (TVLQR along a plan)."""
     path = vehicle.path
     try:
@@ -66,7 +70,8 @@ def bryson_from_vehicle(vehicle: Vehicle, purpose: str = "hover") -> Bryson:
 
 
 def parse_control_table(table: dict, path: str, purpose: str = "hover") -> Bryson:
-    """Validate a `[control]` table (see the module docstring)."""
+    """Validate a `[control]` table (see the module docstring): limits in m, m/s, deg, deg/s, N, N·m,
+    kept in SI (deg converted to rad)."""
     known = {**STATE_KEYS, **INPUT_KEYS}
     table = dict(table)
     overrides = table.pop("tracking", {})
