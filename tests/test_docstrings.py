@@ -33,6 +33,12 @@ UNITS_OR_FRAMES = re.compile(
 NON_PHYSICAL_MODULES = {
     "quadopt.cli": "argparse wiring; each option's help names its unit, the maths lives in the library",
     "quadopt.calibration.fit": "generic least squares and delta-method intervals; each Coefficient carries its unit",
+    "quadopt.sweep.overlay": "applies a sample's values to file data; the file keys carry their units",
+    "quadopt.sweep.progress": "progress lines: task counts and tasks per minute",
+    "quadopt.sweep.runner": "Dask clients and clusters",
+    "quadopt.sweep.spec": "sweep files and their samples; parameters are file keys with their unit suffixes",
+    "quadopt.sweep.store": "per-task JSON rows and the table",
+    "quadopt.sweep.toml_writer": "TOML text",
     "quadopt.codegen.cache": "the compile cache: files, keys, sizes in bytes",
     "quadopt.codegen.compiler": "runs the C compiler",
     "quadopt.codegen.elfcheck": "checks a shared library file",
@@ -70,6 +76,7 @@ NON_PHYSICAL = {
     "quadopt.ocp.spec.list_problems", "quadopt.ocp.spec.problems_dirs", "quadopt.ocp.spec.resolve_problem_path",
     "quadopt.ocp.solve.Problem.segment_nodes", "quadopt.ocp.solution.Solution.status",
     "quadopt.lqr.linearise.check_controllable", "quadopt.lqr.riccati.care",
+    "quadopt.sweep.run", "quadopt.sweep.tracking.PlanFailed", "quadopt.sweep.tracking.plan_key",
     "quadopt.vehicle.Vehicle.n_rotors", "quadopt.vehicle.list_vehicles", "quadopt.vehicle.load_vehicle",
     "quadopt.vehicle.models_dirs", "quadopt.vehicle.parse_vehicle", "quadopt.vehicle.resolve_vehicle_path",
 }

@@ -78,6 +78,7 @@ class Sweep:
 
     @property
     def main_output(self) -> str:
+        """The first of `outputs` (e.g. final_time_s): the one the sweep plots."""
         return self.outputs[0]
 
     def tasks(self) -> list[dict]:
@@ -126,6 +127,9 @@ def load_sweep(path: str | Path) -> Sweep:
 
 
 def parse_sweep(data: dict, path: Path) -> Sweep:
+    """Validate a parsed sweep table read from `path` (format in the module docstring): the problem and
+    vehicle files it varies, the parameters (file keys, with their unit suffixes) and the samples;
+    SweepError naming the file and key on any mistake."""
     def fail(key, expected):
         return SweepError(f"{path}: key '{key}': expected {expected}")
 

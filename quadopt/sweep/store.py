@@ -28,9 +28,11 @@ class ResultStore:
         self.tasks_dir.mkdir(parents=True, exist_ok=True)
 
     def path(self, key: str) -> Path:
+        """The JSON file of task `key`: `<out>/tasks/<key>.json`."""
         return self.tasks_dir / f"{key}.json"
 
     def write(self, row: dict) -> Path:
+        """Write `row` atomically as the JSON file of its key (NaN becomes null)."""
         clean = {k: (None if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items()}
         return atomic_write(self.path(row["key"]), json.dumps(clean, indent=1).encode())
 

@@ -19,7 +19,9 @@ from . import overlay
 
 def run_task(task: dict) -> dict:
     """Solve one sample (or, in a tracking study, fly it: quadopt.sweep.tracking). Never raises for
-    a solver failure or a bad sample: those are rows."""
+    a solver failure or a bad sample: those are rows. A row holds the sample's values, status, the
+    outputs (Solution attributes named with their unit: final_time_s, energy_J, ...), iterations and
+    solve_time_s / wall_time_s (s)."""
     if task.get("tracking") is not None:
         from .tracking import run_tracking_task
         return run_tracking_task(task)

@@ -62,7 +62,8 @@ def parse_tracking(table, fail) -> dict:
 
 
 def mismatch(params: dict):
-    """The quadopt.lqr Mismatch of one sample (QuadoptError on a bad value, e.g. a mass scale <= 0)."""
+    """The quadopt.lqr Mismatch of one sample: mass and inertia scales, wind_N (N, NED), motor_tau_s (s)
+    (QuadoptError on a bad value, e.g. a mass scale <= 0)."""
     from ..lqr import Mismatch
     p = {k.split(".", 1)[1]: float(v) for k, v in params.items() if k.startswith("mismatch.")}
     wind = (p.get("wind_north_N", 0.0), p.get("wind_east_N", 0.0), p.get("wind_down_N", 0.0))
@@ -70,6 +71,8 @@ def mismatch(params: dict):
 
 
 def plan_key(sweep) -> str:
+    """sha256 (first 20 hex digits) of what determines the plan: problem and vehicle data,
+    intervals, solver and the thrust reserve; `plan.json` is reused only when it matches."""
     blob = json.dumps({"problem": sweep.problem_data, "vehicle": sweep.vehicle_data, "intervals": sweep.intervals,
                        "solver": sweep.solver, "thrust_reserve": sweep.tracking["thrust_reserve"]},
                       sort_keys=True, default=str)
@@ -78,7 +81,9 @@ def plan_key(sweep) -> str:
 
 def plan_for(sweep, out_dir) -> dict:
     """The study's plan as plain data: read from `out_dir/plan.json` when its key matches, else
-    solved here (compiled=sweep.compiled) and written there atomically. PlanFailed if not solved."""
+    solved here (compiled=sweep.compiled) and written there atomically. PlanFailed if not solved.
+    Keys: t (s), x (states: NED position, body velocity, attitude, body rates), u, waypoints
+    ([position_m, tolerance_m], m, NED), pass_times_s and final_time_s (s), thrust_reserve."""
     from ..fileio import atomic_write
     path, key = Path(out_dir) / "plan.json", plan_key(sweep)
     try:
@@ -117,7 +122,8 @@ def _list(a):
 
 
 def to_plan(data: dict):
-    """A quadopt.lqr Plan from plan_for's data (through plan_from_solution, the one conversion)."""
+    """A quadopt.lqr Plan (t in s, states in the model order: NED position, body velocity, attitude,
+    body rates) from plan_for's data (through plan_from_solution, the one conversion)."""
     from ..lqr.tvlqr import plan_from_solution
     sol = SimpleNamespace(t=data["t"], x=data["x"], u=data["u"], model_file=data["model_file"],
                           attitude=data["attitude"], input_names=tuple(data["input_names"]), problem=data["name"],
@@ -127,7 +133,9 @@ def to_plan(data: dict):
 
 
 def run_tracking_task(task: dict) -> dict:
-    """Fly one sample. Never raises: a diverged loop is a "failed" row, anything else an "error" row."""
+    """Fly one sample. Never raises: a diverged loop is a "failed" row, anything else an "error" row.
+    Outputs: max_deviation_m, final_deviation_m, worst_waypoint_pass_m, open_loop_max_deviation_m (m)
+    and within_tolerance (1 or 0)."""
     import numpy as np
     t0 = time.perf_counter()
     row = {"key": task["key"], **task["params"], "status": "error", "return_status": "", "error": "",
