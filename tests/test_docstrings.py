@@ -77,6 +77,13 @@ NON_PHYSICAL = {
     "quadopt.ocp.solve.Problem.segment_nodes", "quadopt.ocp.solution.Solution.status",
     "quadopt.lqr.linearise.check_controllable", "quadopt.lqr.riccati.care",
     "quadopt.sweep.run", "quadopt.sweep.tracking.PlanFailed", "quadopt.sweep.tracking.plan_key",
+    "quadopt.ocp.fatrop.FatropBackend", "quadopt.ocp.fatrop.Stagewise.nlp_functions",
+    "quadopt.ocp.fatrop.Stagewise.sx_nlp", "quadopt.ocp.ipopt.IpoptBackend",
+    "quadopt.ocp.transcription.Transcription", "quadopt.ocp.transcription.Transcription.add_variables",
+    "quadopt.ocp.transcription.Transcription.add_constraint", "quadopt.ocp.transcription.Transcription.bounds_g",
+    "quadopt.ocp.transcription.Transcription.constraint_slices", "quadopt.ocp.transcription.Transcription.nlp_functions",
+    "quadopt.ocp.transcription.Transcription.objective_expr",
+    "quadopt.ocp.transcription.Transcription.objective_terms_function", "quadopt.ocp.transcription.Transcription.w",
     "quadopt.vehicle.Vehicle.n_rotors", "quadopt.vehicle.list_vehicles", "quadopt.vehicle.load_vehicle",
     "quadopt.vehicle.models_dirs", "quadopt.vehicle.parse_vehicle", "quadopt.vehicle.resolve_vehicle_path",
 }

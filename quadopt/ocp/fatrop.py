@@ -71,7 +71,7 @@ class Stagewise:
     """The stage-wise NLP of a Transcription (see the module docstring). `Z[:, k]`, `Uz[:, k]` index
     z_k = (x_k, e_k, a_k) and u_k = (u_k, v_k) in the fatrop decision vector: e_k (`E[k]`, rows
     `Z[e_rows]`) and v_k (`V[k]`, rows `Uz[v_rows]`) are the grid's stage-wise states and controls,
-    a_k the rotation accumulators. `h_row`, `T`, `U`, `model`, `N` are what the objective terms
+    a_k the rotation accumulators (rad). `h_row` (s), `T` (s), `U`, `model`, `N` are what the objective terms
     read (`quadopt.ocp.objectives`)."""
 
     def __init__(self, tr, spec):
@@ -175,7 +175,8 @@ class Stagewise:
         self.lbw[self.Uz[self.v_rows]], self.ubw[self.Uz[self.v_rows]] = vlb, vub
 
     def from_transcription(self, w) -> np.ndarray:
-        """The Transcription's w -> the stage-wise vector (accumulators from the trapezoid rule)."""
+        """The Transcription's w -> the stage-wise vector (the rotation accumulators a_k, rad, from the
+        trapezoid rule on the body rates)."""
         X, U, v = self.tr.layout.unpack(w)
         nx, nu = self.model.nx, self.model.nu
         z = np.zeros(self.n_w)
@@ -192,6 +193,8 @@ class Stagewise:
         return z
 
     def to_transcription(self, z) -> np.ndarray:
+        """The stage-wise vector z -> the Transcription's w: node states and inputs as they are (SI), the
+        grid's time variables (s) from its stage-wise states and controls; the accumulators are dropped."""
         z = np.asarray(z, float).ravel()
         lay, nx, nu = self.tr.layout, self.model.nx, self.model.nu
         w = np.zeros(lay.n_w)
@@ -398,7 +401,8 @@ class FatropBackend:
             return None
 
     def run(self, w0) -> RawResult:
-        """One fatrop solve from a Transcription vector w0; the result in the Transcription's w."""
+        """One fatrop solve from a Transcription vector w0; the result in the Transcription's w, with
+        solve_time_s (s) the wall time of the solver call."""
         st = self.stage
         z0 = st.from_transcription(w0)
         t0 = time.perf_counter()

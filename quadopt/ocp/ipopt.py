@@ -141,7 +141,8 @@ class IpoptBackend:
         self.solver = ca.nlpsol(c_identifier(f"ocp_{label}"), "ipopt", parts["nlp"], opts)
 
     def run(self, w0) -> RawResult:
-        """One IPOPT solve from the transcription vector w0."""
+        """One IPOPT solve from the transcription vector w0: a RawResult with solve_time_s (s) the wall
+        time of the solver call."""
         tr = self.tr
         if self.progress is not None:
             self.progress.reset()
@@ -158,5 +159,5 @@ class IpoptBackend:
                          history={k: list(it.get(k, [])) for k in ("obj", "inf_pr", "inf_du", "mu")})
 
     def function_time(self) -> float:
-        """Wall time the last solve spent in NLP function evaluations (casadi's per-function stats)."""
+        """Wall time (s) the last solve spent in NLP function evaluations (casadi's per-function stats)."""
         return sum(v for k, v in self.solver.stats().items() if k.startswith("t_wall_nlp_"))

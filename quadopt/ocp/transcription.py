@@ -53,6 +53,9 @@ import numpy as np
 from ..integrators import discretise
 from ..naming import c_identifier
 
+# The NLP's building blocks (step Functions, the scatter) are shared with quadopt.ocp.fatrop only.
+__all__ = ["Layout", "Transcription"]
+
 COMPILE_MIN_INSTRUCTIONS = 2000  # SX functions smaller than this run in the VM (compiling costs more)
 # ... and larger than this too: gcc time grows faster than linearly with source size (a whole-NLP
 # gradient at N = 1200 took minutes, measured); the VM evaluates these sparse, cheap terms fast enough.
@@ -76,7 +79,8 @@ def compile_functions(jobs: dict) -> dict:
 
 @dataclass
 class Layout:
-    """Index arrays into w."""
+    """Index arrays into w: X (nx, N+1) of the node states, U (nu, N) of the inputs, `time` of the
+    grid's time variables in seconds (none, T, or one duration per segment), `extras` by name."""
 
     nx: int
     nu: int
@@ -88,7 +92,8 @@ class Layout:
     extras: dict = field(default_factory=dict)
 
     def unpack(self, w) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(X (nx, N+1), U (nu, N), grid variables) of a decision vector w."""
+        """(X (nx, N+1), U (nu, N), grid variables (s)) of a decision vector w; states in the model's
+        order and SI units (NED position, body velocity, attitude, body rates)."""
         w = np.asarray(w, float).ravel()
         return w[self.X], w[self.U], w[self.time]
 
@@ -291,10 +296,12 @@ class Transcription:
 
     # ---- extension API --------------------------------------------------------------------------
     def state(self, name: str):
-        """Row of X for the state `name` (SX 1 x (N+1))."""
+        """Row of X for the state `name` (SX 1 x (N+1)), in its SI unit (m NED, m/s body, rad, rad/s body)."""
         return self.X[self.model.index(name), :]
 
     def add_variables(self, name: str, n: int, lb, ub, guess) -> ca.SX:
+        """Append `n` decision variables `name` with bounds `lb`, `ub` and `guess` (in whatever unit the
+        caller gives them); their indices go to `layout.extras[name]`. Before the NLP is built only."""
         if self._solver_parts is not None:
             raise RuntimeError("add_variables after the NLP was built")
         v = ca.SX.sym(name, n)
@@ -309,6 +316,8 @@ class Transcription:
         return v
 
     def add_constraint(self, name: str, expr, lb=0.0, ub=0.0) -> None:
+        """Add the general constraint lb <= `expr` <= ub (an SX expression of X, U, T, h_row and the
+        extra variables, in its own units; default an equality to 0) under `name`."""
         expr = ca.vec(ca.SX(expr))
         n = expr.numel()
         lb = np.broadcast_to(np.asarray(lb, float), (n,)).copy()
@@ -318,14 +327,18 @@ class Transcription:
         self.constraints.append((name, expr, lb, ub))
 
     def add_objective(self, name: str, expr, weight: float = 1.0) -> None:
+        """Add `weight * expr` to the objective under `name` (e.g. "time": T (s), "energy" (J))."""
         self.objectives.append((name, ca.SX(expr), float(weight)))
 
     def bound_states(self, name: str, lb, ub, nodes=slice(None)) -> None:
+        """Tighten the bounds of state `name` at `nodes` to [lb, ub], in the state's SI unit (m NED, m/s
+        body, rad, rad/s body)."""
         idx = self.layout.X[self.model.index(name), nodes]
         self.lbw[idx] = np.maximum(self.lbw[idx], lb)
         self.ubw[idx] = np.minimum(self.ubw[idx], ub)
 
     def fix_state(self, name: str, value: float, node: int) -> None:
+        """Fix state `name` at `node` to `value`, in the state's SI unit (m NED, m/s body, rad, rad/s body)."""
         i = self.layout.X[self.model.index(name), node]
         self.lbw[i] = self.ubw[i] = value
 
@@ -346,6 +359,7 @@ class Transcription:
     # ---- NLP ------------------------------------------------------------------------------------
     @property
     def w(self) -> ca.SX:
+        """The decision vector (SX): nodes x_k, u_k, the grid's time variables, then the extras."""
         return ca.vertcat(*self._parts)
 
     def constraint_slices(self) -> dict:
@@ -358,12 +372,14 @@ class Transcription:
         return out
 
     def bounds_g(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lbg, ubg) of g: zeros for the nx*N dynamics gaps, then each constraint's bounds in order."""
         n_dyn = self.model.nx * self.N
         lbg = [np.zeros(n_dyn)] + [c[2] for c in self.constraints]
         ubg = [np.zeros(n_dyn)] + [c[3] for c in self.constraints]
         return np.concatenate(lbg), np.concatenate(ubg)
 
     def objective_expr(self) -> ca.SX:
+        """The weighted sum of the objective terms (SX)."""
         total = ca.SX(0)
         for _, expr, weight in self.objectives:
             total = total + weight * expr
@@ -381,7 +397,7 @@ class Transcription:
         return f
 
     def h_mx(self, W: ca.MX) -> ca.MX:
-        """(1, N) interval lengths as an MX expression of the decision vector W."""
+        """(1, N) interval lengths (s) as an MX expression of the decision vector W."""
         g = self.grid
         if not g.free and g.n_vars == 0:
             return ca.MX(ca.DM(g.const).T)
