@@ -84,6 +84,7 @@ NON_PHYSICAL = {
     "quadopt.ocp.transcription.Transcription.constraint_slices", "quadopt.ocp.transcription.Transcription.nlp_functions",
     "quadopt.ocp.transcription.Transcription.objective_expr",
     "quadopt.ocp.transcription.Transcription.objective_terms_function", "quadopt.ocp.transcription.Transcription.w",
+    "quadopt.ocp.pointmass.allocate_nodes", "quadopt.ocp.waypoints.WaypointPlan.segment_nodes",
     "quadopt.vehicle.Vehicle.n_rotors", "quadopt.vehicle.list_vehicles", "quadopt.vehicle.load_vehicle",
     "quadopt.vehicle.models_dirs", "quadopt.vehicle.parse_vehicle", "quadopt.vehicle.resolve_vehicle_path",
 }

@@ -28,6 +28,10 @@ def _euler_ends(b, default=(0.0, 0.0, 0.0)):
 
 
 def initial_guess(tr, spec) -> None:
+    """Write the straight-line guess (module docstring) into `tr.w0`, clipped to the bounds: NED
+    positions (m) from the initial to the final position over T (s), their constant velocity (m/s, NED
+    components placed in the body u, v, w: exact for a level, north-facing attitude), Euler 123 angles
+    (rad) interpolated plus the guessed turns, their angle rates (rad/s) as p, q, r, hover inputs."""
     m, N, lay = tr.model, tr.N, tr.layout
     T = spec.time_guess_s if tr.grid.free else tr.grid.T_fixed
     s = np.linspace(0.0, 1.0, N + 1)

@@ -49,8 +49,9 @@ def allocate_nodes(weights, N: int, min_per_segment: int = 2) -> np.ndarray:
 
 @dataclass
 class PointMassResult:
-    """A point-mass flight: node times t (K+1,), positions p and velocities v (K+1, 3), thrust
-    accelerations f (K, 3), per-segment times and interval counts, the node index of each waypoint."""
+    """A point-mass flight: node times t (K+1,) (s), positions p (m) and velocities v (m/s) (K+1, 3) in
+    the NED frame, thrust accelerations f (K, 3) (m/s^2, NED), per-segment times (s) and interval
+    counts, the node index of each waypoint; `gravity` (m/s^2, NED)."""
 
     t: np.ndarray
     p: np.ndarray
@@ -66,10 +67,11 @@ class PointMassResult:
 
     @property
     def total_time(self) -> float:
+        """The flight time (s): the sum of the segment times."""
         return float(self.segment_times.sum())
 
     def sample(self, tau) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Exact (p, v, f) at times tau (piecewise-constant f between nodes)."""
+        """Exact (p (m), v (m/s), f (m/s^2)), NED, at times tau (s) (piecewise-constant f between nodes)."""
         tau = np.clip(np.asarray(tau, float).ravel(), 0.0, self.t[-1])
         k = np.clip(np.searchsorted(self.t, tau, side="right") - 1, 0, len(self.f) - 1)
         dt = (tau - self.t[k])[:, None]
@@ -172,5 +174,6 @@ def solve_point_mass(start_m, waypoints_m, tolerances_m, a_max: float, *, gravit
 
 
 def bang_bang_time(distance: float, a_accel: float, a_decel: float) -> float:
-    """Rest-to-rest minimum time along a line with accelerations a_accel then a_decel (analytic)."""
+    """Rest-to-rest minimum time (s) over `distance` (m) along a line with accelerations a_accel then
+    a_decel (m/s^2) (analytic)."""
     return float(np.sqrt(2.0 * distance * (a_accel + a_decel) / (a_accel * a_decel)))

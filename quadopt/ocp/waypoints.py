@@ -164,12 +164,13 @@ def _check_spec(spec: ProblemSpec) -> None:
 
 
 def max_thrust_acceleration(model) -> float:
+    """The largest thrust acceleration (m/s^2) of the vehicle: all rotors at thrust_max_N over mass_kg."""
     veh = model.vehicle
     return veh.n_rotors * veh.thrust_max_N / veh.mass_kg
 
 
 def final_point(spec: ProblemSpec) -> np.ndarray | None:
-    """The fixed final position (3,) of a waypoint spec, or None when the end is free.
+    """The fixed final position (3,) (m, NED) of a waypoint spec, or None when the end is free.
 
     With a final position the flight gets one more segment, from the last waypoint to it: the last
     node is then the final point's, not the last waypoint's (the two conditions would otherwise
@@ -185,7 +186,7 @@ def final_point(spec: ProblemSpec) -> np.ndarray | None:
 
 def point_mass_for(spec: ProblemSpec, model, N: int) -> PointMassResult:
     """The point-mass minimum-time flight of a waypoint spec (same start, waypoints, tolerances),
-    ending exactly at the final position if the spec fixes one."""
+    ending exactly at the final position if the spec fixes one; positions in m, NED, times in s."""
     W, tol = waypoint_arrays(spec)
     tol = tol - PASS_MARGIN_M
     pf = final_point(spec)
@@ -233,6 +234,7 @@ class WaypointPlan:
 
     @property
     def segment_nodes(self) -> np.ndarray:
+        """Intervals per segment (integers) of the plan's grid."""
         return self.grid.segment_nodes
 
 
