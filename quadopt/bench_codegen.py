@@ -55,7 +55,8 @@ def _flight(model):
 
 
 def host_sim() -> list:
-    """10,000 RK4 steps of the FPV250 model: compiled mapaccum vs Python loop over the CasADi VM."""
+    """10,000 RK4 steps of the FPV250 model: compiled mapaccum vs Python loop over the CasADi VM
+    (wall times in ms, ns per step, the speedup ratio)."""
     import casadi as ca
 
     from .codegen import compile_function
@@ -116,7 +117,7 @@ def host_sim() -> list:
 
 def stm32() -> list:
     """STM32F4 export, Euler 123 and quaternion: per function hover / typical / worst-case
-    instructions (emulated M4F, quadopt's QEMU plugin), flash, stack and RAM."""
+    instructions (emulated M4F, quadopt's QEMU plugin), flash, stack and RAM (bytes)."""
     from . import export_cost
     from .codegen import firmware as fwm
     from .export import export_model

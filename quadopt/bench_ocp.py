@@ -41,7 +41,8 @@ def _median(fn, runs=RUNS):
 
 def plain_opti_hop(N: int = 100):
     """The plain baseline: casadi Opti, the RK4 step as an SX Function mapped over the intervals,
-    bounds as subject_to, IPOPT/MUMPS with default options. Returns (Opti, solve closure)."""
+    bounds as subject_to, IPOPT/MUMPS with default options. Returns the solve closure: () -> (wall
+    time in seconds, (final time T in s, iterations))."""
     from .dynamics import build_model
     from .integrators import discretise
     from .vehicle import load_vehicle
@@ -79,7 +80,8 @@ _BASELINE: dict = {}
 
 def baseline_opti_hop():
     """The plain-Opti baseline, built and timed once per process (median of 3), shared by every
-    benchmark that quotes a ratio against it."""
+    benchmark that quotes a ratio against it: {"time": solve wall time (s), "T": final time (s),
+    "iterations"}."""
     if not _BASELINE:
         t_base, (T_base, it_base) = _median(plain_opti_hop(), runs=3)
         _BASELINE.update(time=t_base, T=T_base, iterations=it_base)
@@ -130,12 +132,14 @@ def _function_time(prob) -> float:
 
 
 def bench_hop():
-    """hop N=100, IPOPT, warm compile cache, vs the plain-Opti baseline in the same process"""
+    """hop N=100, IPOPT, warm compile cache, vs the plain-Opti baseline in the same process (median
+    solve times in seconds, speedup ratios)"""
     return _bench_hop("ipopt", "hop")
 
 
 def bench_hop_fatrop():
-    """hop N=100, fatrop (stage-wise), warm compile cache, vs the same plain-Opti baseline"""
+    """hop N=100, fatrop (stage-wise), warm compile cache, vs the same plain-Opti baseline (median solve
+    times in seconds, speedup ratio)"""
     return _bench_hop("fatrop", "hop_fatrop")
 
 
@@ -152,7 +156,7 @@ print(json.dumps({"build": t1 - t0, "solve": sol.solve_time_s, "total": t2 - t0,
 
 
 def bench_hop_cold():
-    """hop N=100: first solve in a fresh process with an empty compile cache"""
+    """hop N=100: first solve in a fresh process with an empty compile cache (wall time in seconds)"""
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, QUADOPT_CACHE_DIR=cache)
         out = subprocess.run([sys.executable, "-c", _COLD_SCRIPT], env=env, capture_output=True, text=True,
@@ -166,6 +170,7 @@ BENCHMARKS = {"hop": bench_hop, "hop-fatrop": bench_hop_fatrop, "hop-cold": benc
 
 
 def run(names=None):
+    """Print the figures of the benchmarks `names` (default all): name, value, unit, note per line."""
     for name in names or BENCHMARKS:
         for row in BENCHMARKS[name]():
             print(f"{row['name']:32s} {row['value']:10.4f} {row['unit']:3s}  {row['note']}")

@@ -49,7 +49,8 @@ def _timed_run(sweep, n_workers, **overrides):
 
 
 def bench_sweep() -> list[dict]:
-    """20-point hop grid: solves/min with 1 and 2 workers, ratio, per-task overhead vs direct solves."""
+    """20-point hop grid: solves/min with 1 and 2 workers, ratio, per-task overhead (% of the wall time
+    in seconds) vs direct solves."""
     from .sweep.task import run_task
     sweep = _sweep()
     tasks = sweep.tasks()
@@ -76,7 +77,7 @@ def bench_sweep() -> list[dict]:
 
 
 def bench_sweep_warm() -> list[dict]:
-    """The same grid on 2 workers, warm starts off vs on: iterations, solve time, optima."""
+    """The same grid on 2 workers, warm starts off vs on: iterations, solve time (seconds), optima."""
     sweep = _sweep()
     tc, _, cold = _timed_run(sweep, 2, warm_start=False)
     tw, _, warm = _timed_run(sweep, 2, warm_start=True)

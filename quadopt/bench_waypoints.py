@@ -48,7 +48,7 @@ def _passed(r) -> int:
 
 
 def bench_circuit() -> list:
-    """circuit: 20 waypoints, 2 laps; solve time, iterations, lap time at N vs 4N"""
+    """circuit: 20 waypoints, 2 laps; solve time, iterations, lap time (seconds) at N vs 4N"""
     from .ocp.spec import load_problem
     spec = load_problem("circuit")
     N = spec.intervals
@@ -92,7 +92,7 @@ def bench_circuit() -> list:
 
 
 def bench_circuit_fatrop() -> list:
-    """circuit, N=300: fatrop against IPOPT on the same NLP and guess (NLP solve time, median of 3)"""
+    """circuit, N=300: fatrop against IPOPT on the same NLP and guess (NLP solve time in seconds, median of 3)"""
     from .ocp.solve import build_problem
     figures = []
     for solver in ("ipopt", "fatrop"):

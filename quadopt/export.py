@@ -149,7 +149,8 @@ def _with_names(f: ca.Function, name: str, in_names, out_names) -> ca.Function:
 
 
 def default_control_law(model: Model, control_model: Model) -> ca.Function:
-    """The default `control_law(x, x_ref, u_ref) -> u`: the feed-forward pass-through u = u_ref."""
+    """The default `control_law(x, x_ref, u_ref) -> u`: the feed-forward pass-through u = u_ref, in the
+    control model's input kind (wrench: N, N·m, body FRD; thrust: N per rotor)."""
     x, x_ref = ca.SX.sym("x", model.nx), ca.SX.sym("x_ref", model.nx)
     u_ref = ca.SX.sym("u_ref", control_model.nu)
     return ca.Function("control_law", [x, x_ref, u_ref], [u_ref], ["x", "x_ref", "u_ref"], ["u"])
@@ -231,7 +232,8 @@ def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4",
                     control_law=None, control_input: str = "wrench", h_max: float = H_MAX_S,
                     parameters: str = "baked", package_name: str | None = None) -> list:
     """The ExportedFunctions of `export_model` (rhs, <method>_step, mixer, pwm_to_thrust, control_law),
-    each with its Guard (statuses and safe output, see quadopt.codegen.embedded.STATUS)."""
+    each with its Guard (statuses and safe output, see quadopt.codegen.embedded.STATUS). States in the
+    model order and SI units (NED position, body FRD velocity and rates), steps in s (at most `h_max`)."""
     if control_input not in CONTROL_INPUTS:
         raise QuadoptError(f"unknown control input {control_input!r}; valid: {', '.join(CONTROL_INPUTS)}")
     if attitude not in ATTITUDES:

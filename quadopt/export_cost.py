@@ -56,7 +56,8 @@ def manoeuvre(model: Model, n_steps: int = MANOEUVRE_STEPS, h: float = MANOEUVRE
 
 
 def hover_inputs(model: Model, wrench_model: Model) -> dict:
-    """One case per function at the trim (c_name suffix -> list of (1, size) arrays)."""
+    """One case per function at the trim (c_name suffix -> list of (1, size) arrays): the hover state,
+    hover thrust (N), its pwm (us), the hover wrench (N, N·m) and a 1 ms step (s)."""
     v = model.vehicle
     x, u, w = model.x_hover(), model.u_hover, wrench_model.u_hover
     from . import propulsion
@@ -99,7 +100,8 @@ def _angles(rng, n):
 
 
 def adversarial_inputs(model: Model, wrench_model: Model, n: int = 1000, seed: int = 0) -> dict:
-    """n finite cases per function on the expensive and the unusual paths (see the module doc)."""
+    """n finite cases per function on the expensive and the unusual paths (see the module doc): angles
+    (rad) wound up to 1e30, steps from 1e-30 s past h_max, thrusts (N) far outside the rotor limits."""
     rng = np.random.default_rng(seed)
     v = model.vehicle
     nx, nr = model.nx, v.n_rotors
@@ -177,7 +179,8 @@ def bound(worst: int) -> int:
 
 
 def trajectory_errors(got, expected, nx: int) -> dict:
-    """Largest |got - expected| per state group (positions, velocities, attitude, rates)."""
+    """Largest |got - expected| per state group of (steps, nx) state rows: position_m (m, NED),
+    velocity_m_s (m/s, body), attitude (rad, or quaternion components), rates_rad_s (rad/s, body)."""
     e = np.abs(np.asarray(got, float) - np.asarray(expected, float))
     return {"position_m": float(e[:, 0:3].max()), "velocity_m_s": float(e[:, 3:6].max()),
             "attitude": float(e[:, 6:nx - 3].max()), "rates_rad_s": float(e[:, nx - 3:].max())}

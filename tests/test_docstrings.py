@@ -25,7 +25,7 @@ WALKED = _public_modules()
 _UNIT = r"(?:rad|rad/s|m|m/s|m/s\^?2|N|N·m|N\*m|kg|kg·m²|s|us|µs|rpm|W|J|deg|Hz|1/s|\(rad/s\)\^2|bytes)"
 UNITS_OR_FRAMES = re.compile(
     rf"\({_UNIT}[,;)\s]|\[{_UNIT}\]"                   # "(N)", "(s, K+1)", "[rad]"
-    r"|\b(?:rad/s|rad|deg|degrees|rpm|N·m|µs|kg·m²|SI|seconds|dimensionless|bytes|Hz)\b"
+    r"|\b(?:rad/s|rad|deg|degrees|rpm|N·m|µs|ms|kg·m²|SI|seconds|dimensionless|bytes|Hz)\b"
     r"|\b[a-z]\w*_(?:N|m|kg|us|s|deg|rpm|W|J|Hz|m_s|m_s2|kg_m2|N_per_rpm2|N_per_rad2|bytes)\b"   # a unit-suffixed name
     r"|\bNED\b|\bFRD\b|\bbody\b|R_v\^b|R_b\^v|\binertial\b")
 
@@ -85,6 +85,10 @@ NON_PHYSICAL = {
     "quadopt.ocp.transcription.Transcription.objective_expr",
     "quadopt.ocp.transcription.Transcription.objective_terms_function", "quadopt.ocp.transcription.Transcription.w",
     "quadopt.ocp.pointmass.allocate_nodes", "quadopt.ocp.waypoints.WaypointPlan.segment_nodes",
+    "quadopt.export.package_name_for", "quadopt.export_cost.bound", "quadopt.export_cost.measure",
+    "quadopt.export_cost.readme_section", "quadopt.export_firmware.firmware_files", "quadopt.export_lqr.lqr_cost",
+    "quadopt.export_lqr.readme_section",
+    "quadopt.bench_ocp.run",
     "quadopt.vehicle.Vehicle.n_rotors", "quadopt.vehicle.list_vehicles", "quadopt.vehicle.load_vehicle",
     "quadopt.vehicle.models_dirs", "quadopt.vehicle.parse_vehicle", "quadopt.vehicle.resolve_vehicle_path",
 }

@@ -18,6 +18,7 @@ from ..vehicle import load_vehicle
 
 
 def register(sub) -> None:
+    """Add `quadopt export-c` to the subcommands `sub`."""
     p = sub.add_parser("export-c", help="write the C99 export of a model (STM32F4 float, or host double)",
                        description="Write the C99 export of a vehicle's model (allocation, mixer, pwm map, "
                                    "dynamics and an RK4 step; float for the STM32F4, double for the host) "

@@ -13,6 +13,8 @@ from ..simulation import simulate
 
 
 def register(sub) -> None:
+    """Add `quadopt simulate` (with the closed-loop options of `quadopt.cli.recover`) to the
+    subcommands `sub`."""
     p = sub.add_parser("simulate", help="simulate a named scenario or a scenario file",
                        epilog="examples:\n"
                               "  quadopt simulate --list                        the scenarios\n"

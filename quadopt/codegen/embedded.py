@@ -113,6 +113,8 @@ class Guard:
 
 @dataclass(frozen=True)
 class ExportedFunction:
+    """A casadi Function to export with its C documentation: `doc` (the header comment), `inputs` and
+    `outputs` (ArgDoc, each element with its name, unit and meaning) and the `guard` around the call."""
     function: ca.Function
     doc: str
     inputs: list
@@ -139,6 +141,7 @@ class ExportedSymbol:
 
     @property
     def macro(self) -> str:
+        """The upper-case C name, the prefix of its `_SZ_*` work-size macros."""
         return self.c_name.upper()
 
     def work_bytes(self, pointer_bytes: int = 4, real_bytes: int = 4) -> int:
@@ -151,6 +154,8 @@ class ExportedSymbol:
 
 @dataclass(frozen=True)
 class EmbeddedPackage:
+    """A written package: its folder, name, precision ("float" or "double"), target, the ExportedSymbol
+    of each function, every .c source and the include folders."""
     out_dir: Path
     package_name: str
     precision: str
@@ -161,15 +166,18 @@ class EmbeddedPackage:
 
     @property
     def real_type(self) -> str:
+        """The C type of every real: "float" or "double"."""
         return PRECISIONS[self.precision]
 
     def symbol(self, c_name: str) -> ExportedSymbol:
+        """The ExportedSymbol whose C name or function name is `c_name` (KeyError listing them otherwise)."""
         for s in self.symbols:
             if s.c_name == c_name or s.function.name() == c_name:
                 return s
         raise KeyError(f"no exported function {c_name!r}; have {[s.c_name for s in self.symbols]}")
 
     def cflags(self, target: str | None = None) -> list:
+        """`compile_flags` of the package for `target` (default its own), plus its include folders."""
         return compile_flags(self.precision, target or self.target) + [f"-I{d}" for d in self.include_dirs]
 
 

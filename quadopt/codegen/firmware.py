@@ -225,6 +225,8 @@ class SuiteResult:
 
 @dataclass
 class HarnessResult:
+    """What a harness run reported: exit code, failed comparisons and errors (-1 when it printed no
+    summary line), the SuiteResult of each suite (outputs and status per case) and its stdout and stderr."""
     exit_code: int
     failures: int
     errors: int
