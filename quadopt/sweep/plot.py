@@ -12,8 +12,9 @@ from ..fileio import save_figure
 
 def plot_sweep(df, parameters: tuple, output: str, path: str | Path, grid: bool = True, title: str = "") -> Path:
     """`output` against the sweep `parameters` (one line per value of the second parameter of a grid,
-    else one panel per parameter), solved rows only, written atomically to `path`; the axes are the
-    column names, which carry their units (final_time_s, energy_J, vehicle.mass_kg, ...)."""
+    else one panel per parameter), rows with a status in OK (solved, tracked) only, written atomically
+    to `path`; the axes are the column names, which carry their units (final_time_s, energy_J,
+    vehicle.mass_kg, ...)."""
     import matplotlib.pyplot as plt  # the backend is the caller's choice (`quadopt sweep` picks Agg)
 
     from .store import OK
