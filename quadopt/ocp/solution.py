@@ -124,8 +124,9 @@ class Solution:
     # ---- saving ---------------------------------------------------------------------------------
     def save(self, out_dir, as_dir=None) -> Path:
         """Write solution.npz, states.csv, inputs.csv (unit-suffixed columns: t_s, x_m, u_m_s, phi_rad,
-        thrust1_N, ...) and summary.json into `out_dir` (see the module docstring); `as_dir` (default `out_dir`) is the folder recorded as
-        `output_dir`: the final place when `out_dir` is a staging folder (`quadopt.fileio.result_set`)."""
+        thrust1_N, ...) and summary.json into `out_dir` (see the module docstring); `as_dir` (default
+        `out_dir`) is the folder recorded as `output_dir`: the final place when `out_dir` is a staging
+        folder (`quadopt.fileio.result_set`)."""
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
         self.output_dir = str(as_dir if as_dir is not None else out)

@@ -208,9 +208,10 @@ def refined_problem(prob: Problem, sol: Solution, factor: int = REFINE_FACTOR) -
 
 def solve_refined(prob: Problem, rounds: int = REFINE_ROUNDS, report=None) -> Solution:
     """Solve; while the acceptance check fails (`REFINABLE`: a per-interval re-simulation error above
-    RESIM_TOL_M (m), or a missed waypoint), re-solve on a grid `REFINE_FACTOR` times finer warm-started from the interpolated solution, at most `rounds` times. `report(round,
-    problem, solution)` is called after every solve (round 0 is the first). The last solution is
-    returned, solved or not."""
+    RESIM_TOL_M (m), or a missed waypoint), re-solve on a grid `REFINE_FACTOR` times finer
+    warm-started from the interpolated solution, at most `rounds` times. `report(round, problem,
+    solution)` is called after every solve (round 0 is the first). The last solution is returned,
+    solved or not."""
     sol = prob.solve()
     if report is not None:
         report(0, prob, sol)
