@@ -183,7 +183,7 @@ print(json.dumps({"build": t1 - t0, "solve": sol.solve_time_s, "total": t2 - t0,
 
 
 def bench_circuit_cold():
-    """circuit: first solve (default solver) in a fresh process with an empty compile cache"""
+    """circuit: first solve (default solver) in a fresh process with an empty compile cache (s)"""
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, QUADOPT_CACHE_DIR=cache)
         out = subprocess.run([sys.executable, "-c", _COLD_CIRCUIT_SCRIPT], env=env, capture_output=True,
@@ -199,7 +199,7 @@ SOLVER_RUNS = 3  # waypoint flights (seconds to minutes per solve): one solve, n
 
 def solver_table(names=None, runs: int = SOLVER_RUNS) -> list[dict]:
     """Every shipped problem (or `names`) with both solvers, warm compile cache: per solver the
-    median of `runs` solves from the default guess after one warm-up (waypoint flights: the first
+    median solve time (s) of `runs` solves from the default guess after one warm-up (waypoint flights: the first
     solve after the build), iterations, objective and status; a problem a solver cannot take is
     marked so."""
     from .errors import ProblemError
@@ -228,7 +228,7 @@ SHIPPED_PROBLEMS = ("hop", "hop-energy", "climb", "slalom", "flip", "recover", "
 
 
 def bench_solvers():
-    """every shipped problem with IPOPT and fatrop: warm solve time, iterations, optimum"""
+    """every shipped problem with IPOPT and fatrop: warm solve time (s), iterations, optimum"""
     out = []
     for r in solver_table():
         ip, fa = r["ipopt"], r["fatrop"]

@@ -52,14 +52,16 @@ OPT_FLAGS = ["-O1"]  # compute-bound code: -O2/-O3 measured no faster than -O1, 
 
 
 def compile_functions(jobs: dict) -> dict:
-    """{key: (Function, derivatives)} -> {key: compiled Function}, built side by side (gcc runs in
-    subprocesses; Ctrl-C kills them at once); the Functions themselves (the VM, identical results,
-    slower) when no compiler is available."""
+    """{key: (Function, derivatives)} -> {key: compiled Function}, same inputs and outputs in the
+    same units (here x in the model's state units, u in its input units, h (s)), built side by
+    side (gcc runs in subprocesses; Ctrl-C kills them at once); the Functions themselves (the VM,
+    identical results, slower) when no compiler is available."""
     return {k: f for k, (f, _) in compile_with_paths(jobs).items()}
 
 
 def compile_with_paths(jobs: dict) -> dict:
-    """As `compile_functions`, each value `(Function, its shared library's path or None)`."""
+    """As `compile_functions` (units unchanged: x, u in the model's units, h (s)), each value
+    `(Function, its shared library's path or None)`."""
     try:
         from ..codegen.host import compile_functions as _cfs
     except ImportError:
@@ -68,8 +70,8 @@ def compile_with_paths(jobs: dict) -> dict:
 
 
 def quaternion_step(F: ca.Function, model) -> ca.Function:
-    """F followed by renormalising the attitude when it lives on the unit sphere (the quaternion,
-    `AttitudeKind.unit_norm`); F itself otherwise."""
+    """F(x, u, h) -> x_next (h in s) followed by renormalising the attitude when it lives on the
+    unit sphere (the quaternion, body to NED, `AttitudeKind.unit_norm`); F itself otherwise."""
     kind = model.attitude_kind
     if not kind.unit_norm:
         return F
@@ -88,12 +90,15 @@ _LIBRARIES: dict = {}  # compiled Function name -> its shared library
 
 
 def library_path(f: ca.Function):
-    """The shared library a compiled per-interval Function was loaded from (None: not compiled)."""
+    """The shared library a compiled per-interval Function of x, u and h (s) was loaded from (None:
+    not compiled)."""
     return _LIBRARIES.get(f.name())
 
 
 def step_functions(model, integrator: str, substeps: int, compiled: bool = True) -> dict:
-    """The per-interval Functions (see the module docstring), compiled if `compiled`; cached."""
+    """The per-interval Functions of one interval of length h (s) with `substeps` RK substeps of
+    `integrator` (x, u in the model's units: NED position m, body velocity m/s, attitude, body
+    rates rad/s; see the module docstring), compiled if `compiled`; cached per model."""
     key = (id(model.f), model.attitude, integrator, substeps, compiled)
     hit = _STEP_CACHE.get(key)
     if hit is not None and hit[0] is model.f:
