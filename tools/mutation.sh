@@ -2,45 +2,55 @@
 # Mutation testing of one quadopt module against its own test file(s), opt-in (never in pytest).
 #
 #   tools/mutation.sh [--resume] MODULE [TEST_FILE ...]     e.g. tools/mutation.sh rotations
+#   tools/mutation.sh ocp/spec                               a module of a subpackage
+#   tools/mutation.sh lqr/riccati tests/test_lqr.py          tests that live in another file
 #
-# MODULE is a file quadopt/MODULE.py; the tests default to tests/test_MODULE.py. The package, the
+# MODULE is a file quadopt/MODULE.py (a subpackage module as ocp/spec); the tests default to
+# tests/test_MODULE.py with '/' read as '_' (ocp/spec: tests/test_ocp_spec.py). The package, the
 # data folders, pyproject.toml and only those tests are copied to a scratch folder
-# ($QUADOPT_MUTATION_DIR/MODULE, default /tmp/quadopt-mutation/MODULE), where mutmut (pip install
+# ($QUADOPT_MUTATION_DIR/NAME, NAME being MODULE with '/' read as '.', default
+# /tmp/quadopt-mutation/NAME), where mutmut (pip install
 # -e '.[mutation]') runs under `nice -n 19` with $QUADOPT_MUTATION_JOBS workers (default 1) and the
 # hypothesis profile "mutation" (fewer, derandomised examples). The score printed at the end does
 # not count the mutants listed in tests/mutation/equivalent.txt. --resume keeps the scratch folder of
 # an interrupted run (with fresh copies of the package and tests) and checks only the mutants without
 # a result yet.
 set -euo pipefail
+# The whole script is one block, read before it runs: editing this file during a run (hours) cannot
+# make bash read the rest of the new text at an old offset.
+{
 here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 python="${PYTHON:-$here/.venv/bin/python}"
 [ -x "$python" ] || python="$(command -v python3)"
 resume=0
 if [ "${1:-}" = "--resume" ]; then resume=1; shift; fi
 if [ $# -lt 1 ]; then
-    echo "usage: tools/mutation.sh [--resume] MODULE [TEST_FILE ...]  (MODULE: a file quadopt/MODULE.py)" >&2
+    echo "usage: tools/mutation.sh [--resume] MODULE [TEST_FILE ...]  (MODULE: quadopt/MODULE.py, e.g. rotations, ocp/spec)" >&2
     exit 2
 fi
-module="$1"; shift
-if [ ! -f "$here/quadopt/$module.py" ]; then
-    echo "error: quadopt/$module.py: no such module; valid: $(cd "$here/quadopt" && ls *.py | sed 's/\.py$//' | tr '\n' ' ')" >&2
+module="${1%.py}"; shift
+module="${module#quadopt/}"
+if [ ! -f "$here/quadopt/$module.py" ] || [ "$(basename "$module")" = __init__ ]; then
+    echo "error: quadopt/$module.py: no such module; valid: $(cd "$here/quadopt" && find . -name '*.py' ! -name '__*' | sed 's|^\./||; s/\.py$//' | sort | tr '\n' ' ')" >&2
     exit 2
 fi
+dotted="${module//\//.}"  # ocp/spec -> ocp.spec: mutmut's names are quadopt.ocp.spec.x_...
 tests=("$@")
-[ ${#tests[@]} -gt 0 ] || tests=("tests/test_$module.py")
+[ ${#tests[@]} -gt 0 ] || tests=("tests/test_${module//\//_}.py")
 for t in "${tests[@]}"; do
-    [ -f "$here/$t" ] || { echo "error: $t: no such test file" >&2; exit 2; }
+    [ -f "$here/$t" ] || { echo "error: $t: no such test file (name the tests: tools/mutation.sh $module TEST_FILE ...)" >&2; exit 2; }
 done
 "$python" -c "import mutmut" 2>/dev/null || {
     echo "error: mutmut is not installed: pip install -e '.[mutation]'" >&2; exit 2; }
 
-scratch="${QUADOPT_MUTATION_DIR:-/tmp/quadopt-mutation}/$module"
+scratch="${QUADOPT_MUTATION_DIR:-/tmp/quadopt-mutation}/$dotted"
 [ $resume = 1 ] || rm -rf "$scratch"
 rm -rf "$scratch/quadopt" "$scratch/tests" "$scratch/models" "$scratch/problems"
 mkdir -p "$scratch/tests"
 cp -r "$here/quadopt" "$here/models" "$here/problems" "$here/pyproject.toml" "$scratch/"
 find "$scratch/quadopt" -name __pycache__ -prune -exec rm -rf {} +
-cp "$here/tests/conftest.py" "$scratch/tests/"
+# conftest.py and the helper modules the test files import (cli_inprocess.py, ...), not other tests
+find "$here/tests" -maxdepth 1 -name '*.py' ! -name 'test_*' -exec cp {} "$scratch/tests/" \;
 # Mutate only MODULE (mutmut would otherwise generate mutants of the whole package, minutes of work).
 "$python" - "$scratch/pyproject.toml" "$module" <<'PY'
 import sys, tomllib
@@ -57,4 +67,6 @@ export QUADOPT_HYPOTHESIS_EXAMPLES="${QUADOPT_HYPOTHESIS_EXAMPLES:-10}"  # test_
 # No mutant names: mutmut then runs every mutant of only_mutate that has no result yet (--resume).
 nice -n 19 "$python" -m mutmut run --max-children "${QUADOPT_MUTATION_JOBS:-1}" \
     >> "$scratch/mutmut-run.log" 2>&1 || { tail -30 "$scratch/mutmut-run.log" >&2; exit 1; }
-"$python" "$here/tools/mutation_score.py" "$scratch/mutants" "$module" "$here/tests/mutation/equivalent.txt"
+"$python" "$here/tools/mutation_score.py" "$scratch/mutants" "$dotted" "$here/tests/mutation/equivalent.txt"
+exit 0
+}

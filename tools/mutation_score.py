@@ -1,6 +1,6 @@
 """Mutation score of one module from a finished mutmut run (called by tools/mutation.sh).
 
-    python tools/mutation_score.py MUTANTS_DIR MODULE EQUIVALENTS_FILE
+    python tools/mutation_score.py MUTANTS_DIR MODULE EQUIVALENTS_FILE      (MODULE: rotations, ocp.spec, ...)
 
 Killed = killed, timeout or crash. The score is killed / (mutants - listed), where the listed
 mutants are the lines `NAME  CATEGORY: reason` of EQUIVALENTS_FILE, CATEGORY being `equivalent`
@@ -36,7 +36,7 @@ def load_equivalents(path: Path, module: str) -> dict[str, str]:
 
 def main(mutants_dir: str, module: str, equivalents_file: str) -> int:
     mutants = Path(mutants_dir)
-    meta = json.loads((mutants / "quadopt" / f"{module}.py.meta").read_text())
+    meta = json.loads((mutants / "quadopt" / f"{module.replace('.', '/')}.py.meta").read_text())
     codes = meta["exit_code_by_key"]
     equivalent = load_equivalents(Path(equivalents_file), module)
     status = {k: KILLED.get(c) or NOT_KILLED.get(c, f"exit {c}") for k, c in codes.items()}
@@ -51,7 +51,7 @@ def main(mutants_dir: str, module: str, equivalents_file: str) -> int:
                        and k not in equivalent)
     denom = len(codes) - n_eq
     listed_text = ", ".join(f"{v} {k}" for k, v in sorted(by_category.items())) or "none"
-    print(f"quadopt/{module}.py: {len(codes)} mutants, {n_killed} killed, {n_eq} listed ({listed_text}), "
+    print(f"quadopt/{module.replace('.', '/')}.py: {len(codes)} mutants, {n_killed} killed, {n_eq} listed ({listed_text}), "
           f"{len(survivors)} not killed ({', '.join(f'{v} {k}' for k, v in sorted(counts.items()))})")
     print(f"score {100 * n_killed / len(codes):.1f} % of all mutants; "
           f"{100 * n_killed / max(denom, 1):.1f} % without the listed ones ({n_killed}/{denom})")
