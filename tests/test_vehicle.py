@@ -191,3 +191,195 @@ def test_model_show_adds_no_citation_outside_the_repo(tmp_path):
         for flags in ((), ("--json",)):
             proc = _show(path, *flags)
             assert "DESIGN" not in proc.stdout + proc.stderr, path
+
+
+# ---- parsed values and every error branch of the loader (mutation run: tools/mutation.sh vehicle) ----
+SECTION_ATTR = {("propeller", "diameter_in"): "propeller_diameter_in", ("propeller", "pitch_in"): "propeller_pitch_in"}
+
+
+def _message(data, path="bad.toml") -> str:
+    with pytest.raises(VehicleError) as err:
+        parse_vehicle(data, path)
+    return str(err.value)
+
+
+def _expect(data, key, expected):
+    """The whole one-line message: file, key, the expectation (and what was found, when given)."""
+    assert _message(data) == f"bad.toml: key '{key}': expected {expected}"
+
+
+@pytest.mark.parametrize("name", ["fpv250", "fpv250x"])
+def test_every_value_and_source_of_the_file_is_what_the_vehicle_holds(name):
+    """Read back against the TOML text itself: each quantity, its provenance, every rotor."""
+    raw = tomllib.loads((MODELS / f"{name}.toml").read_text())
+    v = parse_vehicle(raw, f"{name}.toml")
+    assert (v.name, v.description, v.path) == (raw["name"], raw["description"], f"{name}.toml")
+    n_quantities = 0
+    for section in ("body", "propeller", "motor"):
+        for key, entry in raw[section].items():
+            value = getattr(v, SECTION_ATTR.get((section, key), key))
+            if key == "inertia_kg_m2":
+                assert np.array_equal(value, np.diag(entry["value"]))
+            else:
+                assert value == entry["value"], key
+            expected = entry["source"] if "source" in entry else "ASSUMPTION: " + entry["assumption"]
+            assert v.provenance[f"{section}.{key}"] == expected
+            n_quantities += 1
+    assert [r.position_m for r in v.rotors] == [tuple(r["position_m"]) for r in raw["rotors"]]
+    assert [r.spin for r in v.rotors] == [r["spin"] for r in raw["rotors"]]
+    assert [v.provenance[f"rotors[{i}]"] for i in (1, 2, 3, 4)] == [r["source"] for r in raw["rotors"]]
+    assert len(v.provenance) == n_quantities + 4
+    # Optional keys the shipped files leave out: eq. 2.38 (None) and a linear rpm-pwm map (0).
+    assert (v.thrust_coeff_N_per_rpm2, v.rpm_pwm_curvature_rpm_per_us2) == (None, 0.0)
+    assert v.weight_N == pytest.approx(0.340 * 9.80665, rel=1e-15)
+
+
+def test_optional_motor_keys_default_and_load():
+    data = _mutate(("motor", "electrical_efficiency"), KeyError)
+    assert parse_vehicle(data).electrical_efficiency == 1.0
+    data["motor"]["thrust_coeff_N_per_rpm2"] = {"value": 1e-8, "source": "bench"}
+    data["motor"]["rpm_pwm_curvature_rpm_per_us2"] = {"value": 1e-3, "source": "bench"}
+    v = parse_vehicle(data)
+    assert (v.thrust_coeff_N_per_rpm2, v.rpm_pwm_curvature_rpm_per_us2) == (1e-8, 1e-3)
+    for eff, ok in ((1.0, True), (1e-3, True), (1.001, False), (0.0, False)):
+        data = _mutate(("motor", "electrical_efficiency"), {"value": eff, "source": "x"})
+        if ok:
+            assert parse_vehicle(data).electrical_efficiency == eff
+        else:
+            _expect(data, "motor.electrical_efficiency", f"a finite number in (0, 1], got {eff}")
+
+
+def test_pickled_vehicle_is_reloaded_from_its_file():
+    import pickle
+    v = load_vehicle("fpv250")
+    back = pickle.loads(pickle.dumps(v))
+    assert back is not v and back.path == v.path and back.provenance == v.provenance
+    assert np.array_equal(back.inertia_kg_m2, v.inertia_kg_m2) and back.rotors == v.rotors
+
+
+def test_a_full_inertia_matrix_is_kept_and_its_checks_have_their_limits():
+    # Products of inertia (symmetric, positive definite): kept as written, not reduced to a diagonal.
+    full = [[3e-4, 1e-5, -2e-5], [1e-5, 3e-4, 0.0], [-2e-5, 0.0, 5e-4]]
+    v = parse_vehicle(_mutate(("body", "inertia_kg_m2"), {"value": full, "source": "x"}))
+    assert np.array_equal(v.inertia_kg_m2, full)
+    # A flat plate has I3 = I1 + I2 exactly (perpendicular-axis theorem): the edge of what is physical.
+    plate = parse_vehicle(_mutate(("body", "inertia_kg_m2"), {"value": [1e-4, 2e-4, 3e-4], "source": "x"}))
+    assert np.array_equal(np.diag(plate.inertia_kg_m2), [1e-4, 2e-4, 3e-4])
+    key = "body.inertia_kg_m2"
+    for bad, expected in [
+        ([1e-4, 1e-4, 2.001e-4], "principal moments satisfying the triangle inequality (I1 + I2 >= I3)"),
+        ([0.0, 1e-4, 1e-4], "a positive-definite inertia (all eigenvalues > 0)"),  # a rod: I1 = 0
+        ([[3e-4, 1e-5, 0], [1.00001e-5, 3e-4, 0], [0, 0, 5e-4]], "a symmetric 3x3 matrix"),  # 1e-5 relative
+        ([1e-4, 1e-4], "3 diagonal entries or a 3x3 matrix of numbers"),
+        ([1e-4, "heavy", 1e-4], "3 diagonal entries or a 3x3 matrix of numbers"),
+        ([1e-4, float("nan"), 1e-4], "3 diagonal entries or a 3x3 matrix of numbers"),
+        ([[1e-4, 0], [0, 1e-4, 0]], "3 diagonal entries or a 3x3 matrix of numbers"),  # ragged
+    ]:
+        _expect(_mutate(("body", "inertia_kg_m2"), {"value": bad, "source": "x"}), key, expected)
+    # An asymmetry at rounding level (one unit in the last place) is still a symmetric matrix.
+    ulp = [[3e-4, 1e-5, 0], [np.nextafter(1e-5, 1), 3e-4, 0], [0, 0, 5e-4]]
+    parse_vehicle(_mutate(("body", "inertia_kg_m2"), {"value": ulp, "source": "x"}))
+
+
+def test_every_quantity_needs_a_provenance_and_nothing_else():
+    for entry in ({"value": 0.34, "source": "  "}, {"value": 0.34, "assumption": ""}, {"value": 0.34, "source": 3},
+                  {"value": 0.34, "source": "", "assumption": " \t"}):
+        _expect(_mutate(("body", "mass_kg"), entry), "body.mass_kg",
+                "a 'source' or an 'assumption' string saying where the value comes from")
+    # Either one is enough; a source is cited as is, an assumption is labelled as one.
+    v = parse_vehicle(_mutate(("body", "mass_kg"), {"value": 0.34, "source": "", "assumption": "guess"}))
+    assert v.provenance["body.mass_kg"] == "ASSUMPTION: guess"
+    v = parse_vehicle(_mutate(("body", "mass_kg"), {"value": 0.34, "source": "scale", "assumption": "  "}))
+    assert v.provenance["body.mass_kg"] == "scale"
+    _expect(_mutate(("body", "mass_kg"), {"value": 0.34, "source": "x", "unit": "kg"}), "body.mass_kg.unit",
+            "only 'value', 'source' and 'assumption' (unknown key)")
+    for entry in (0.34, {"source": "x"}):
+        _expect(_mutate(("body", "mass_kg"), entry), "body.mass_kg",
+                "a table { value = ..., source = \"...\" } or { value = ..., assumption = \"...\" }")
+
+
+def test_sections_top_keys_and_names():
+    for section in ("body", "propeller", "motor"):
+        _expect(_mutate((section,), KeyError), section, f"a table [{section}] (missing key)")
+    _expect(_mutate(("propeller",), 5.0), "propeller", "a table [propeller], got 5.0")
+    _expect(_mutate(("schema_version",), 2), "schema_version", "the integer 1, got 2")
+    _expect(_mutate(("name",), "a/b"), "name",
+            "a name without path separators ('/' or '\\') and not '.' or '..' (it names the results folder), got 'a/b'")
+    _expect(_mutate(("colour",), "red"), "colour",
+            "one of ['body', 'control', 'description', 'motor', 'name', 'propeller', 'rotors', 'schema_version'] "
+            "(unknown key)")
+    parse_vehicle(_mutate(("control",), KeyError))  # [control] is optional (LQR limits)
+    _expect(_mutate(("propeller", "pitch_in"), {"value": 0.0, "source": "x"}), "propeller.pitch_in",
+            "a positive finite number (in), got 0.0")
+    assert parse_vehicle(_mutate(("motor", "thrust_min_N"), {"value": 0.0, "source": "x"})).thrust_min_N == 0.0
+    _expect(_mutate(("motor", "thrust_min_N"), {"value": -1e-9, "source": "x"}), "motor.thrust_min_N",
+            "a finite number >= 0 (N), got -1e-09")
+
+
+def test_motor_ranges_must_not_be_empty():
+    _expect(_mutate(("motor", "thrust_min_N"), {"value": 2.35359, "source": "x"}), "motor.thrust_min_N",
+            "less than motor.thrust_max_N = 2.35359, got 2.35359")
+    _expect(_mutate(("motor", "pwm_min_us"), {"value": 2000.0, "source": "x"}), "motor.pwm_min_us",
+            "less than motor.pwm_max_us = 2000, got 2000")
+
+
+def test_rotor_list_entries():
+    data = _fpv250()
+    del data["rotors"][3]
+    _expect(data, "rotors", "at least 4 [[rotors]] tables (position_m, spin, source)")
+    _expect(_mutate(("rotors",), {"position_m": [0, 0, 0]}), "rotors",
+            "at least 4 [[rotors]] tables (position_m, spin, source)")
+    data = _fpv250()
+    data["rotors"][1] = "rotor"
+    _expect(data, "rotors[2]", "a table with position_m, spin, source")
+    data = _fpv250()
+    data["rotors"][0]["source"] = " "
+    _expect(data, "rotors[1].source", "a string saying where the geometry comes from")
+    data = _fpv250()
+    data["rotors"][3]["colour"] = "red"
+    _expect(data, "rotors[4].colour", "one of ['position_m', 'source', 'spin'] (unknown key)")
+    # A hexarotor (six rotors at 60 deg, alternating spins) is a vehicle too.
+    data = _fpv250()
+    data["rotors"] = [{"position_m": [0.1 * np.cos(k * np.pi / 3), 0.1 * np.sin(k * np.pi / 3), 0.0],
+                       "spin": ("ccw", "cw")[k % 2], "source": "hexa"} for k in range(6)]
+    v = parse_vehicle(data)
+    assert v.n_rotors == 6 and [r.spin_sign for r in v.rotors] == [1, -1] * 3
+
+
+def _motor(**values):
+    data = _fpv250()
+    for k, val in values.items():
+        data["motor"][k] = {"value": val, "source": "x"}
+    return data
+
+
+def test_curved_rpm_pwm_map_must_rise_over_the_pwm_range():
+    """rpm(d) = r0 + s d + k2 d^2 with s chosen so that rpm(span) = rpm_max: s = (rpm_max - r0)/span - k2 span.
+    The slope s + 2 k2 d is positive at both ends exactly when |k2| < (rpm_max - r0) / span^2."""
+    rpm_max = (2.35359 / K_RPM2) ** 0.5
+    limit = rpm_max / 1000.0**2  # r0 = 0, span = 1000 us
+    for k2 in (0.99 * limit, -0.99 * limit):
+        assert parse_vehicle(_motor(rpm_pwm_curvature_rpm_per_us2=k2)).rpm_pwm_curvature_rpm_per_us2 == k2
+    for k2 in (1.01 * limit, -1.01 * limit):
+        msg = _message(_motor(rpm_pwm_curvature_rpm_per_us2=k2))
+        assert msg == (f"bad.toml: key 'motor.rpm_pwm_curvature_rpm_per_us2': expected a curvature that keeps the "
+                       f"rpm-pwm map rising on [pwm_min_us, pwm_max_us], got {k2:g}")
+
+
+def test_idle_thrust_uses_the_measured_coefficient_when_given():
+    """With a measured k (N/rpm^2) the top speed is sqrt(T_max / k) and the idle thrust k r0^2."""
+    k = 1e-8
+    top = (2.35359 / k) ** 0.5  # 15,342 rpm
+    idle = k * 3000.0**2  # 0.09 N
+    base = dict(thrust_coeff_N_per_rpm2=k, rpm_at_pwm_min=3000.0)
+    assert parse_vehicle(_motor(**base, thrust_min_N=idle)).thrust_min_N == idle
+    assert parse_vehicle(_motor(**base, thrust_min_N=idle * (1 - 0.5e-6))).thrust_min_N < idle  # printed digits
+    msg = _message(_motor(**base, thrust_min_N=idle * (1 - 2e-6)))
+    assert msg.startswith("bad.toml: key 'motor.thrust_min_N': expected at least 0.09 N, the thrust at "
+                          "motor.rpm_at_pwm_min = 3000 rpm through eq. 2.38")
+    assert msg.endswith(f"got {idle * (1 - 2e-6):g}")
+    assert parse_vehicle(_motor(thrust_coeff_N_per_rpm2=k, rpm_at_pwm_min=0.999 * top,
+                                thrust_min_N=2.35359 * 0.999**2 * 1.000001)).rpm_at_pwm_min == 0.999 * top
+    msg = _message(_motor(thrust_coeff_N_per_rpm2=k, rpm_at_pwm_min=1.001 * top, thrust_min_N=2.3))
+    assert msg.startswith(f"bad.toml: key 'motor.rpm_at_pwm_min': expected less than {top:.6g} rpm, the rpm at "
+                          f"motor.thrust_max_N = 2.35359 N through eq. 2.38 (the rpm at motor.pwm_max_us), got ")
