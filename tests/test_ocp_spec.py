@@ -1,5 +1,6 @@
 """Problem files: every shipped file loads; mistakes name the file, the key and the expectation."""
 
+import math
 import pickle
 import re
 from pathlib import Path
@@ -229,3 +230,245 @@ def test_a_broken_version_1_file_shows_only_its_error(tmp_path, capsys):
     with pytest.raises(ProblemError, match="grid.colour"):
         load_problem(f)
     assert capsys.readouterr().err == ""
+
+
+# ---- what the loader returns, read back against the file, and its remaining branches ----------------
+# (tools/mutation.sh ocp/spec). Defaults are the ones the module docstring documents.
+ROOT = Path(__file__).resolve().parents[1]
+SHIPPED = ["hop", "hop-energy", "climb", "flip", "recover", "slalom", "circuit", "circuit-energy"]
+
+
+def _expected_boundary(raw: dict) -> dict:
+    angles = [raw.get(k) for k in ("roll_deg", "pitch_deg", "yaw_deg")]
+    euler = None
+    if raw.get("hover") or any(a is not None for a in angles):
+        euler = tuple(math.radians(a or 0.0) for a in angles)
+    if raw.get("yaw_free"):
+        euler = (euler or (0.0, 0.0, 0.0))[:2] + (None,)
+    free = lambda v: None if v is None else tuple(None if e == "free" else float(e) for e in v)  # noqa: E731
+    return dict(hover=raw.get("hover", False), position_m=free(raw.get("position_m")),
+                velocity_m_s=free(raw.get("velocity_m_s")), euler_rad=euler, yaw_free=raw.get("yaw_free", False),
+                quaternion=free(raw.get("quaternion")), states=tuple(raw.get("states", {}).items()))
+
+
+@pytest.mark.parametrize("name", [n for n in SHIPPED if (ROOT / "problems" / f"{n}.toml").exists()])
+def test_shipped_problems_hold_what_their_files_say(name):
+    import dataclasses
+    import tomllib
+    raw = tomllib.loads((ROOT / "problems" / f"{name}.toml").read_text())
+    spec = load_problem(name)
+    grid, time, guess = raw.get("grid", {}), raw.get("time", {}), raw.get("guess", {})
+    assert (spec.name, spec.description) == (raw["name"], raw["description"])
+    assert spec.vehicle == str(ROOT / "models" / f"{raw['vehicle']}.toml")
+    assert (spec.attitude, spec.inputs) == (raw.get("attitude", "euler123"), raw.get("inputs", "thrust"))
+    assert (spec.intervals, spec.integrator, spec.substeps) == (
+        grid.get("intervals", 100), grid.get("integrator", "rk4"), grid.get("substeps", 1))
+    fixed = "fixed_s" in time or "fixed_from" in time
+    assert spec.free_time is time.get("free", not fixed)
+    assert (spec.time_min_s, spec.time_max_s) == (time.get("min_s", 0.05), time.get("max_s", 60.0))
+    assert spec.time_guess_s == time.get("fixed_s", time.get("guess_s", 2.0))
+    assert spec.time_fixed_s == time.get("fixed_s")
+    ff = time.get("fixed_from")
+    assert spec.time_fixed_from == (None if ff is None else (ff["problem"], ff.get("factor", 1.0)))
+    assert dict(spec.objective) == raw.get("objective", {"time": 1.0})
+    for term in ("time", "energy", "effort"):
+        assert spec.weight(term) == raw.get("objective", {"time": 1.0}).get(term, 0.0)
+    for end in ("initial", "final"):
+        assert dataclasses.asdict(getattr(spec, end)) == _expected_boundary(raw.get(end, {})), end
+    bounds = {k: v for k, v in raw.get("bounds", {}).items() if k != "speed_m_s"}
+    assert {n: (lo, hi) for n, lo, hi in spec.bounds} == {
+        (k[:-4] if k.endswith("_deg") else k): tuple(math.radians(e) if k.endswith("_deg") else e for e in v)
+        for k, v in bounds.items()}
+    assert spec.speed_max_m_s == raw.get("bounds", {}).get("speed_m_s")
+    assert dict(spec.rotation_rad) == {k[0]: math.radians(v) for k, v in raw.get("rotation", {}).items()}
+    assert (spec.guess_roll_turns, spec.guess_pitch_turns) == (guess.get("roll_turns", 0.0),
+                                                               guess.get("pitch_turns", 0.0))
+    assert [(w.position_m, w.tolerance_m) for w in spec.waypoints] == [
+        (tuple(w["position_m"]), w.get("tolerance_m", 0.1)) for w in raw.get("waypoints", [])]
+    assert [(o.kind, o.center_m, o.radius_m, o.margin_m) for o in spec.obstacles] == [
+        (o["kind"], tuple(o["center_m"]), o["radius_m"], o.get("margin_m", 0.0)) for o in raw.get("obstacles", [])]
+    assert spec.thrust_reserve == raw.get("thrust_reserve", 0.0)
+
+
+def _whole(data, key, expected):
+    with pytest.raises(ProblemError) as e:
+        parse_problem(data, "bad.toml")
+    assert str(e.value) == f"bad.toml: key '{key}': expected {expected}"
+
+
+def test_boundary_angles_hover_and_yaw_free():
+    b = parse_problem(_with(initial={"roll_deg": 90.0}), "x.toml").initial
+    assert b.euler_rad == (math.pi / 2, 0.0, 0.0) and not b.hover and b.position_m is None
+    b = parse_problem(_with(initial={"hover": True}), "x.toml").initial
+    assert b.euler_rad == (0.0, 0.0, 0.0)  # hover: level
+    assert parse_problem(_with(initial={"position_m": [1, "free", 2]}), "x.toml").initial.euler_rad is None
+    b = parse_problem(_with(final={"yaw_free": True}), "x.toml").final
+    assert b.euler_rad == (0.0, 0.0, None) and b.yaw_free
+    b = parse_problem(_with(final={"yaw_free": True, "pitch_deg": -45.0}), "x.toml").final
+    assert b.euler_rad == (0.0, -math.pi / 4, None)
+    b = parse_problem(_with(initial={"velocity_m_s": [1.0, "free", 0], "states": {"x": 2, "p": 0.5}}), "x.toml").initial
+    assert b.velocity_m_s == (1.0, None, 0.0) and b.states == (("x", 2.0), ("p", 0.5))
+    # A position state is not motion: hover with x given is fine, and a zero rate is at rest.
+    b = parse_problem(_with(initial={"hover": True, "states": {"x": 3.0, "q": 0.0}}), "x.toml").initial
+    assert b.states == (("x", 3.0), ("q", 0.0))
+
+
+def test_boundary_errors_in_full():
+    _whole(_with(initial={"hover": True, "velocity_m_s": [0, 0, 0]}), "initial.velocity_m_s",
+           "no velocity with hover = true (hover means at rest)")
+    _whole(_with(final={"yaw_free": True, "yaw_deg": 0.0}), "final.yaw_deg", "no yaw_deg together with yaw_free = true")
+    _whole(_with(initial={"hover": True, "states": {"r": -0.5}}), "initial.states.r",
+           "0 with hover = true (hover means at rest), got r = -0.5")
+    _whole(_with(initial={"states": {"u": "fast"}}), "initial.states.u", "a finite number, got 'fast'")
+    q = {"attitude": "quaternion", "bounds": {}}
+    _whole(_with(**q, initial={"quaternion": [1.0, 0.0, 0.0, 0.75]}), "initial.quaternion",
+           "a unit quaternion (norm is 1.25)")
+    _whole(_with(**q, initial={"quaternion": [1.0, 0, 0, 0], "roll_deg": 0.0}), "initial.quaternion",
+           "either a quaternion or roll/pitch/yaw angles, not both")
+    _whole(_with(**q, final={"quaternion": [1.0, 0, 0, 0], "yaw_free": True}), "final.quaternion",
+           "either a quaternion or roll/pitch/yaw angles, not both")
+    _whole(_with(final={"quaternion": [1.0, 0, 0, 0]}), "final.quaternion",
+           'attitude = "quaternion" (or give roll/pitch/yaw_deg)')
+    _whole(_with(initial={"states": {"qw": 1.0}}), "initial.states.qw",
+           "a state of the euler123 model: x, y, z, u, v, w, phi, theta, psi, p, q, r")
+    # A unit quaternion to 1e-6 (six printed digits) is accepted; 1e-5 off is not.
+    h = math.sqrt(0.5)
+    spec = parse_problem(_with(**q, initial={"quaternion": [h, 0.0, h * (1 + 5e-7), 0.0]}), "x.toml")
+    assert spec.initial.quaternion == (h, 0.0, h * (1 + 5e-7), 0.0)
+    with pytest.raises(ProblemError, match="initial.quaternion"):
+        parse_problem(_with(**q, initial={"quaternion": [h, 0.0, h * (1 + 2e-5), 0.0]}), "x.toml")
+
+
+def test_conditions_must_lie_inside_the_bounds():
+    _whole(_with(bounds={"theta_deg": [-10.0, 10.0]}, initial={"pitch_deg": 20.0}), "initial",
+           "conditions inside [bounds]: theta = 0.349066 is outside [-0.174533, 0.174533] (inconsistent bounds)")
+    _whole(_with(bounds={"w": [-1.0, 1.0]}, final={"states": {"w": 2.0}}), "final",
+           "conditions inside [bounds]: w = 2 is outside [-1, 1] (inconsistent bounds)")
+    _whole(_with(bounds={"z": [-5.0, -1.0]}), "initial",
+           "conditions inside [bounds]: z = 0 is outside [-5, -1] (inconsistent bounds)")
+    # A free component is not a condition; a bound that holds both ends is consistent.
+    parse_problem(_with(bounds={"z": [-5.0, -1.0]}, initial={"position_m": [0, 0, "free"]},
+                        final={"position_m": [1, 0, -2]}), "x.toml")
+
+
+def test_time_tables():
+    spec = parse_problem(_with(time={"fixed_s": 2.5}, objective={"effort": 1.0}), "x.toml")
+    assert (spec.free_time, spec.time_fixed_s, spec.time_guess_s, spec.time_fixed_from) == (False, 2.5, 2.5, None)
+    spec = parse_problem(_with(time={"fixed_from": {"problem": "hop"}}, objective={"energy": 1.0}), "x.toml")
+    assert (spec.free_time, spec.time_fixed_from, spec.time_fixed_s) == (False, ("hop", 1.0), None)
+    spec = parse_problem(_with(time={"free": True, "guess_s": 3.0, "max_s": 9.0}), "x.toml")
+    assert (spec.free_time, spec.time_guess_s, spec.time_min_s, spec.time_max_s) == (True, 3.0, 0.05, 9.0)
+    assert parse_problem(_with(), "x.toml").free_time is True  # no [time]: free
+    _whole(_with(time={"free": False}, objective={"effort": 1.0}), "time",
+           "either free = true or one of fixed_s / fixed_from")
+    _whole(_with(time={"fixed_s": 2.0, "fixed_from": {"problem": "hop"}}, objective={"effort": 1.0}),
+           "time.fixed_from", "only one of fixed_s and fixed_from")
+    _whole(_with(time={"min_s": 3.0, "max_s": 2.0}), "time.max_s",
+           "a number greater than time.min_s = 3.0 (inconsistent bounds)")
+    _whole(_with(time={"guess_s": 70.0}), "time.guess_s", "a number in [min_s, max_s] = [0.05, 60.0], got 70.0")
+    # A fixed time needs no guess inside [min_s, max_s]: the guess is the fixed time.
+    assert parse_problem(_with(time={"fixed_s": 70.0}, objective={"effort": 1.0}), "x.toml").time_guess_s == 70.0
+    _whole(_with(time={"fixed_from": {"problem": "t"}}, objective={"effort": 1.0}), "time.fixed_from.problem",
+           "another problem than this one")
+    with pytest.raises(ProblemError) as e:
+        parse_problem(_with(time={"fixed_from": {"problem": "nope"}}, objective={"effort": 1.0}), "bad.toml")
+    assert str(e.value).startswith("bad.toml: key 'time.fixed_from.problem': expected the name of an existing "
+                                   "problem (unknown problem 'nope'")
+    # Fixed time with a time weight next to another positive weight is a legal (if odd) sum.
+    parse_problem(_with(time={"fixed_s": 2.0}, objective={"time": 1.0, "effort": 1.0}), "x.toml")
+
+
+def test_objective_rotation_guess_and_reserve():
+    spec = parse_problem(_with(objective={"energy": 2.0, "effort": 0.0}), "x.toml")
+    assert spec.objective == (("energy", 2.0), ("effort", 0.0)) and spec.weight("time") == 0.0
+    _whole(_with(objective={"time": 0.0}), "objective", "at least one positive weight among time, energy, effort")
+    q = {"attitude": "quaternion", "bounds": {}}
+    spec = parse_problem(_with(**q, rotation={"q_deg": -720.0, "r_deg": 90.0}), "x.toml")
+    assert spec.rotation_rad == (("q", -4 * math.pi), ("r", math.pi / 2))
+    _whole(_with(rotation={"p_deg": 360.0}), "rotation",
+           'attitude = "quaternion" (large rotations need the quaternion model)')
+    spec = parse_problem(_with(guess={"roll_turns": 1.0, "pitch_turns": -2.0}), "x.toml")
+    assert (spec.guess_roll_turns, spec.guess_pitch_turns) == (1.0, -2.0)
+    assert parse_problem(_with(thrust_reserve=0.49), "x.toml").thrust_reserve == 0.49
+    _whole(_with(thrust_reserve=0.5), "thrust_reserve",
+           "a number in [0, 0.5): the share of the thrust range kept for the tracker, got 0.5")
+
+
+def test_bound_names_per_attitude_model():
+    spec = parse_problem(_with(attitude="euler121", bounds={"theta1_deg": [-90.0, 90.0], "speed_m_s": 5.0},
+                               initial={"position_m": [0, 0, 0]}, final={"position_m": [1, 0, 0]}), "x.toml")
+    assert spec.bounds == (("theta1", -math.pi / 2, math.pi / 2),) and spec.speed_max_m_s == 5.0
+    spec = parse_problem(_with(attitude="quaternion", bounds={"qw": [0.0, 1.0], "r_deg": [-180.0, 180.0]}), "x.toml")
+    assert spec.bounds == (("qw", 0.0, 1.0), ("r", -math.pi, math.pi))
+    with pytest.raises(ProblemError, match=r"^bad.toml: key 'bounds.qw_deg': expected one of \["):
+        parse_problem(_with(attitude="quaternion", bounds={"qw_deg": [0.0, 1.0]}), "bad.toml")
+    with pytest.raises(ProblemError, match=r"^bad.toml: key 'bounds.phi': expected one of \["):
+        parse_problem(_with(attitude="quaternion", bounds={"phi": [0.0, 1.0]}), "bad.toml")
+    _whole(_with(bounds={"phi": [1.0, -1.0]}), "bounds.phi",
+           "[lower, upper] with lower <= upper (got [1.0, -1.0]: inconsistent bounds)")
+    _whole(_with(bounds={"phi_deg": [-1.0, 1.0], "phi": [-1.0, 1.0]}), "bounds.phi",
+           "one bound per state (bounds.phi and bounds.phi_deg both given)")
+
+
+def test_waypoints_and_obstacles():
+    spec = parse_problem(_with(waypoints=[{"position_m": [1, 2, -3]}, {"position_m": [0, 0, -1], "tolerance_m": 0.5}],
+                               obstacles=[{"kind": "sphere", "center_m": [1, 0, -1], "radius_m": 0.5},
+                                          {"kind": "cylinder", "center_m": [2, 1], "radius_m": 0.3, "margin_m": 0.1}]),
+                         "x.toml")
+    assert [(w.position_m, w.tolerance_m) for w in spec.waypoints] == [((1.0, 2.0, -3.0), 0.1), ((0.0, 0.0, -1.0), 0.5)]
+    assert spec.obstacles[0].kind == "sphere" and spec.obstacles[0].center_m == (1.0, 0.0, -1.0)
+    assert (spec.obstacles[0].radius_m, spec.obstacles[0].margin_m) == (0.5, 0.0)
+    assert (spec.obstacles[1].kind, spec.obstacles[1].center_m, spec.obstacles[1].margin_m) == ("cylinder", (2.0, 1.0), 0.1)
+    _whole(_with(waypoints=[{"position_m": [1, 2, 3]}, {"tolerance_m": 0.5}]), "waypoints[1].position_m",
+           "a list of 3 numbers (m, NED) (missing key)")
+    _whole(_with(obstacles=[{"kind": "cylinder", "center_m": [1, 2, 3], "radius_m": 0.5}]), "obstacles[0].center_m",
+           "a list of 2 numbers [x, y] of the vertical axis (no z) (m), got [1, 2, 3]")
+    _whole(_with(obstacles=[{"kind": "sphere", "center_m": [1, 2], "radius_m": 0.5}]), "obstacles[0].center_m",
+           "a list of 3 numbers [x, y, z] of the centre (m), got [1, 2]")
+    _whole(_with(obstacles=[{"kind": "cube", "center_m": [1, 2, 3], "radius_m": 0.5}]), "obstacles[0].kind",
+           "one of sphere, cylinder, got 'cube'")
+    _whole(_with(obstacles=[{"kind": "sphere", "center_m": [1, 2, 3], "radius_m": 0.0}]), "obstacles[0].radius_m",
+           "a positive finite number (m), got 0.0")
+    _whole(_with(obstacles=[{"kind": "sphere", "center_m": [1, 2, 3], "radius_m": 1.0, "margin_m": -0.1}]),
+           "obstacles[0].margin_m", "a finite number >= 0 (m), got -0.1")
+    _whole(_with(obstacles=[{"kind": "sphere", "center_m": [1, 2, 3], "radius_m": 1.0, "colour": 1}]),
+           "obstacles[0].colour", "one of ['center_m', 'kind', 'margin_m', 'radius_m'] (unknown key)")
+
+
+def test_top_level_and_version_errors_in_full(tmp_path, monkeypatch):
+    with pytest.raises(ProblemError) as e:
+        parse_problem([1, 2], "bad.toml")
+    assert str(e.value) == "bad.toml: key '': expected a table of keys"
+    _whole(_with(schema_version=3), "schema_version", "1 or 2 (the current version), got 3")
+    _whole(_with(name="a\\b"), "name", "a name without path separators ('/' or '\\') and not '.' or '..' "
+                                       "(it names the results folder), got 'a\\\\b'")
+    spec = parse_problem(_with(schema_version=1, model="quaternion", bounds={}), "v1.toml")
+    assert spec.attitude == spec.model == "quaternion"
+    with pytest.raises(ProblemError, match=r"^bad.toml: key 'grid.integrator': expected a known integrator \(.*rk9"):
+        parse_problem(_with(grid={"integrator": "rk9"}), "bad.toml")
+    spec = parse_problem(_with(grid={"intervals": 7, "integrator": "heun", "substeps": 2}, inputs="wrench"), "x.toml")
+    assert (spec.intervals, spec.integrator, spec.substeps, spec.inputs) == (7, "heun", 2, "wrench")
+    assert spec.with_changes(intervals=9).intervals == 9 and spec.intervals == 7
+
+
+def test_vehicle_paths_and_problem_folders(tmp_path, monkeypatch):
+    (tmp_path / "v").mkdir()
+    text = (ROOT / "models" / "fpv250.toml").read_text().replace('"fpv250"', '"mine"')
+    (tmp_path / "v" / "mine.toml").write_text(text)
+    problem = tmp_path / "p.toml"
+    problem.write_text(HOP.replace('vehicle = "fpv250"', 'vehicle = "v/mine.toml"'))
+    assert load_problem(problem).vehicle == str(tmp_path / "v" / "mine.toml")  # next to the problem file
+    (tmp_path / "v" / "broken.toml").write_text(text.replace("value = 0.340", "value = -0.340"))
+    problem.write_text(HOP.replace('vehicle = "fpv250"', 'vehicle = "v/broken.toml"'))
+    with pytest.raises(ProblemError) as e:
+        load_problem(problem)
+    msg = str(e.value)
+    assert msg.startswith(f"{problem}: key 'vehicle': expected an existing vehicle that loads (") and "body.mass_kg" in msg
+    # Problems are found by name in $QUADOPT_PROBLEMS first, and a shadowed file is listed after it.
+    from quadopt.ocp.spec import list_problem_files
+    (tmp_path / "hop.toml").write_text(HOP)
+    monkeypatch.setenv("QUADOPT_PROBLEMS", str(tmp_path))
+    assert list_problems()["hop"] == tmp_path / "hop.toml"
+    files = list_problem_files()["hop"]
+    assert files[0] == tmp_path / "hop.toml" and files[-1] == ROOT / "problems" / "hop.toml"
+    assert load_problem("hop").path == str(tmp_path / "hop.toml")
