@@ -383,3 +383,13 @@ def test_idle_thrust_uses_the_measured_coefficient_when_given():
     msg = _message(_motor(thrust_coeff_N_per_rpm2=k, rpm_at_pwm_min=1.001 * top, thrust_min_N=2.3))
     assert msg.startswith(f"bad.toml: key 'motor.rpm_at_pwm_min': expected less than {top:.6g} rpm, the rpm at "
                           f"motor.thrust_max_N = 2.35359 N through eq. 2.38 (the rpm at motor.pwm_max_us), got ")
+
+
+def test_vehicles_are_found_by_name_in_QUADOPT_MODELS_first(tmp_path, monkeypatch):
+    (tmp_path / "fpv250.toml").write_text((MODELS / "fpv250.toml").read_text().replace("value = 0.340", "value = 0.5"))
+    (tmp_path / "mine.toml").write_text((MODELS / "fpv250.toml").read_text().replace('"fpv250"', '"mine"'))
+    monkeypatch.setenv("QUADOPT_MODELS", str(tmp_path))
+    names = list_vehicles()
+    assert names["fpv250"] == tmp_path / "fpv250.toml" and names["mine"] == tmp_path / "mine.toml"
+    assert names["fpv250x"] == MODELS / "fpv250x.toml"  # the shipped ones follow
+    assert load_vehicle("fpv250").mass_kg == 0.5 and load_vehicle("mine").path == str(tmp_path / "mine.toml")
