@@ -4,6 +4,7 @@
 #   tools/mutation.sh [--resume] MODULE [TEST_FILE ...]     e.g. tools/mutation.sh rotations
 #   tools/mutation.sh ocp/spec                               a module of a subpackage
 #   tools/mutation.sh lqr/riccati tests/test_lqr.py          tests that live in another file
+#   tools/mutation.sh -k "not model_show" vehicle           only the tests pytest -k selects
 #
 # MODULE is a file quadopt/MODULE.py (a subpackage module as ocp/spec); the tests default to
 # tests/test_MODULE.py with '/' read as '_' (ocp/spec: tests/test_ocp_spec.py). The package, the
@@ -23,9 +24,16 @@ here="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 python="${PYTHON:-$here/.venv/bin/python}"
 [ -x "$python" ] || python="$(command -v python3)"
 resume=0
-if [ "${1:-}" = "--resume" ]; then resume=1; shift; fi
+select=""
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --resume) resume=1; shift ;;
+        -k) [ $# -ge 2 ] || { echo "error: -k needs a pytest expression" >&2; exit 2; }; select="$2"; shift 2 ;;
+        *) break ;;
+    esac
+done
 if [ $# -lt 1 ]; then
-    echo "usage: tools/mutation.sh [--resume] MODULE [TEST_FILE ...]  (MODULE: quadopt/MODULE.py, e.g. rotations, ocp/spec)" >&2
+    echo "usage: tools/mutation.sh [--resume] [-k PYTEST_EXPR] MODULE [TEST_FILE ...]  (MODULE: quadopt/MODULE.py, e.g. rotations, ocp/spec)" >&2
     exit 2
 fi
 module="${1%.py}"; shift
@@ -52,12 +60,20 @@ find "$scratch/quadopt" -name __pycache__ -prune -exec rm -rf {} +
 # conftest.py and the helper modules the test files import (cli_inprocess.py, ...), not other tests
 find "$here/tests" -maxdepth 1 -name '*.py' ! -name 'test_*' -exec cp {} "$scratch/tests/" \;
 # Mutate only MODULE (mutmut would otherwise generate mutants of the whole package, minutes of work).
-"$python" - "$scratch/pyproject.toml" "$module" <<'PY'
-import sys, tomllib
-path, module = sys.argv[1:]
+# -k EXPR: only the tests pytest -k selects (e.g. -k 'not model_show' leaves out tests that spend a
+# minute in subprocesses, so that a run fits on a busy machine; say so next to the score).
+"$python" - "$scratch/pyproject.toml" "$module" "$select" <<'PY'
+import json, sys, tomllib
+path, module, select = sys.argv[1:]
 text = open(path).read()
-assert "[tool.mutmut]\n" in text and "only_mutate" not in tomllib.loads(text)["tool"]["mutmut"]
-open(path, "w").write(text.replace("[tool.mutmut]\n", f'[tool.mutmut]\nonly_mutate = ["quadopt/{module}.py"]\n', 1))
+mutmut = tomllib.loads(text)["tool"]["mutmut"]
+assert "[tool.mutmut]\n" in text and "only_mutate" not in mutmut
+lines = f'only_mutate = ["quadopt/{module}.py"]\n'
+if select:
+    old = next(line for line in text.splitlines() if line.startswith("pytest_add_cli_args"))
+    text = text.replace(old + "\n", "")
+    lines += f"pytest_add_cli_args = {json.dumps(mutmut.get('pytest_add_cli_args', []) + ['-k', select])}\n"
+open(path, "w").write(text.replace("[tool.mutmut]\n", "[tool.mutmut]\n" + lines, 1))
 PY
 for t in "${tests[@]}"; do cp "$here/$t" "$scratch/tests/"; done
 
