@@ -1,0 +1,77 @@
+"""quadopt.lqr.linearise on small systems with closed-form answers: the Jacobians of a pendulum, the
+exact zero-order hold of x' = a x + b u, and the PBH controllability test naming the stuck states.
+(The quadrotor's own linearisations are checked in test_lqr.py.) Cheap."""
+
+import math
+from types import SimpleNamespace
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from quadopt.errors import QuadoptError
+from quadopt.lqr.linearise import check_controllable, jacobians, zoh
+
+
+def test_jacobians_of_a_pendulum():
+    """theta'' = -sin(theta) - c theta' + u: A = [[0, 1], [-cos(theta), -c]], B = [[0], [1]]."""
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    f = ca.Function("f", [x, u], [ca.vertcat(x[1], -ca.sin(x[0]) - 0.3 * x[1] + u)])
+    J = jacobians(SimpleNamespace(nx=2, nu=1, f=f))
+    assert J.name_in() == ["x", "u"] and J.name_out() == ["A", "B"]
+    for theta in (0.0, 0.7, 2.0):
+        A, B = (np.array(M) for M in J([theta, 1.5], [0.2]))
+        assert A == pytest.approx(np.array([[0.0, 1.0], [-math.cos(theta), -0.3]]), abs=1e-15)
+        assert B == pytest.approx(np.array([[0.0], [1.0]]), abs=0)
+
+
+@pytest.mark.parametrize("a, b, dt", [(-2.0, 3.0, 0.01), (0.5, -1.0, 0.2), (1e-3, 1.0, 1.0)])
+def test_zoh_of_a_scalar_system(a, b, dt):
+    """x(t + dt) = e^(a dt) x + (e^(a dt) - 1) / a * b u for u held over the step."""
+    Ad, Bd = zoh(np.array([[a]]), np.array([[b]]), dt)
+    assert Ad[0, 0] == pytest.approx(math.exp(a * dt), rel=1e-13)
+    assert Bd[0, 0] == pytest.approx(math.expm1(a * dt) / a * b, rel=1e-12)
+
+
+def test_zoh_of_two_inputs_keeps_shapes_and_columns():
+    A = np.array([[0.0, 1.0], [0.0, 0.0]])
+    B = np.array([[0.0, 1.0], [1.0, 0.0]])  # input 1 accelerates, input 2 moves the position directly
+    dt = 0.5
+    Ad, Bd = zoh(A, B, dt)
+    assert Ad.shape == (2, 2) and Bd.shape == (2, 2)
+    assert Bd == pytest.approx(np.array([[dt**2 / 2, dt], [dt, 0.0]]), abs=1e-15)
+    for bad in (0.0, -0.01, float("nan")):
+        with pytest.raises(QuadoptError) as err:
+            zoh(A, B, bad)
+        assert str(err.value) == f"the control period must be > 0 s, got {bad}"
+
+
+def _pbh_message(A, B, **kw):
+    with pytest.raises(QuadoptError) as err:
+        check_controllable(np.asarray(A, float), np.asarray(B, float), **kw)
+    return str(err.value)
+
+
+def test_pbh_names_the_states_of_the_mode_no_input_reaches():
+    A = np.diag([1.0, 2.0, 3.0])
+    msg = _pbh_message(A, [[1.0], [1.0], [0.0]], names=("a", "b", "c"))
+    assert msg == ("uncontrollable: the continuous-time mode with eigenvalue 3 (states c) cannot be moved by the "
+                   "inputs (PBH rank test), so no LQR gain can place it")
+    assert "discrete-time mode with eigenvalue 3" in _pbh_message(A, [[1.0], [1.0], [0.0]], discrete=True,
+                                                                  names=("a", "b", "c"))
+    # Two states with the same eigenvalue and one input: the combination 2 a - b cannot be moved.
+    msg = _pbh_message(np.diag([1.0, 1.0, 2.0]), [[1.0], [2.0], [1.0]], names=("a", "b", "c"))
+    assert "eigenvalue 1 (states a, b)" in msg
+    # Default names: the 12 LQR error states.
+    A12 = np.zeros((12, 12))
+    B12 = np.eye(12)[:, :11]  # no input on the last state (r)
+    assert "(states r)" in _pbh_message(A12, B12)
+
+
+def test_pbh_accepts_controllable_pairs_however_weakly_reached():
+    double = np.array([[0.0, 1.0], [0.0, 0.0]])
+    check_controllable(double, np.array([[0.0], [1.0]]))  # through the chain
+    check_controllable(double, np.array([[0.0], [1e-3]]))  # weakly, but controllable
+    check_controllable(np.diag([1.0, 2.0, 3.0]), np.ones((3, 1)))  # distinct eigenvalues, one input
+    with pytest.raises(QuadoptError, match="eigenvalue 0"):
+        check_controllable(double, np.array([[1.0], [0.0]]))  # pushes the position only: velocity stuck
