@@ -516,7 +516,8 @@ def test_numeric_results_are_numpy_arrays_and_floats():
     (rot.euler121_to_euler123, (np.zeros(2),), "Euler 121 angles must have 3 elements"),
     (rot.euler123_to_euler121, (np.zeros(2),), "Euler 123 angles must have 3 elements"),
     (rot.singularity_margin, (np.zeros((2, 3)), "123"), r"a DCM must be 3x3, got shape \(2, 3\)"),
-])
+], ids=lambda v: v.__name__ if callable(v) else v.replace("\\", "") if isinstance(v, str) else None)
+# (no backslash in an id: mutmut passes ids back to pytest, which cannot find an escaped one)
 def test_each_function_names_the_argument_of_the_wrong_size(fn, args, message):
     with pytest.raises(ValueError, match=message):
         fn(*args)

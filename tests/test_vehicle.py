@@ -68,7 +68,8 @@ BAD_FILES = [
 ]
 
 
-@pytest.mark.parametrize("path,value,message", BAD_FILES, ids=[m for *_, m in BAD_FILES])
+# ids without backslashes: mutmut passes the ids back to pytest, which cannot find an escaped one
+@pytest.mark.parametrize("path,value,message", BAD_FILES, ids=[m.replace("\\", "") for *_, m in BAD_FILES])
 def test_each_bad_file_gets_its_own_error(path, value, message):
     with pytest.raises(VehicleError, match=message) as err:
         parse_vehicle(_mutate(path, value), "bad.toml")
