@@ -394,3 +394,11 @@ def test_vehicles_are_found_by_name_in_QUADOPT_MODELS_first(tmp_path, monkeypatc
     assert names["fpv250"] == tmp_path / "fpv250.toml" and names["mine"] == tmp_path / "mine.toml"
     assert names["fpv250x"] == MODELS / "fpv250x.toml"  # the shipped ones follow
     assert load_vehicle("fpv250").mass_kg == 0.5 and load_vehicle("mine").path == str(tmp_path / "mine.toml")
+
+
+def test_a_geometry_without_all_three_moments_is_refused_in_full():
+    """Four rotors on the y axis: no pitch moment (every x is 0), so the mixer has rank 3."""
+    data = _fpv250()
+    for r, y in zip(data["rotors"], (-0.1, -0.05, 0.05, 0.1)):
+        r["position_m"] = [0.0, y, 0.0]
+    _expect(data, "rotors", "a rotor geometry that can produce thrust and all three moments (mixer of rank 4)")
