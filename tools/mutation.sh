@@ -83,6 +83,6 @@ export QUADOPT_HYPOTHESIS_EXAMPLES="${QUADOPT_HYPOTHESIS_EXAMPLES:-10}"  # test_
 # No mutant names: mutmut then runs every mutant of only_mutate that has no result yet (--resume).
 nice -n 19 "$python" -m mutmut run --max-children "${QUADOPT_MUTATION_JOBS:-1}" \
     >> "$scratch/mutmut-run.log" 2>&1 || { tail -30 "$scratch/mutmut-run.log" >&2; exit 1; }
-"$python" "$here/tools/mutation_score.py" "$scratch/mutants" "$dotted" "$here/tests/mutation/equivalent.txt"
+nice -n 19 "$python" "$here/tools/mutation_score.py" "$scratch/mutants" "$dotted" "$here/tests/mutation/equivalent.txt"
 exit 0
 }

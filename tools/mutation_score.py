@@ -18,7 +18,7 @@ from pathlib import Path
 
 KILLED = {1: "killed", 3: "killed", 36: "timeout", 24: "timeout", -24: "timeout", 152: "timeout",
           255: "timeout", -11: "crash", -9: "crash"}
-NOT_KILLED = {0: "survived", 5: "no tests", 33: "no tests", None: "not checked"}
+NOT_KILLED = {0: "survived", 5: "no tests", 33: "no tests", 35: "suspicious", None: "not checked"}
 
 
 def load_equivalents(path: Path, module: str) -> dict[str, str]:
@@ -62,6 +62,9 @@ def main(mutants_dir: str, module: str, equivalents_file: str) -> int:
     report = mutants.parent / f"survivors-{module}.txt"
     with report.open("w") as fh:
         for k in survivors:
+            if status[k] not in ("survived", "no tests"):  # not checked, suspicious: no diff to read yet
+                fh.write(f"## {k} ({status[k]})\n")
+                continue
             diff = subprocess.run([sys.executable, "-m", "mutmut", "show", k], cwd=mutants.parent,
                                   capture_output=True, text=True).stdout
             fh.write(f"## {k} ({status[k]})\n{diff}\n")
