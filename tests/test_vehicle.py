@@ -269,6 +269,7 @@ def test_a_full_inertia_matrix_is_kept_and_its_checks_have_their_limits():
     key = "body.inertia_kg_m2"
     for bad, expected in [
         ([1e-4, 1e-4, 2.001e-4], "principal moments satisfying the triangle inequality (I1 + I2 >= I3)"),
+        ([1e-4, 3e-4, 4.5e-4], "principal moments satisfying the triangle inequality (I1 + I2 >= I3)"),
         ([0.0, 1e-4, 1e-4], "a positive-definite inertia (all eigenvalues > 0)"),  # a rod: I1 = 0
         ([[3e-4, 1e-5, 0], [1.00001e-5, 3e-4, 0], [0, 0, 5e-4]], "a symmetric 3x3 matrix"),  # 1e-5 relative
         ([1e-4, 1e-4], "3 diagonal entries or a 3x3 matrix of numbers"),
@@ -402,3 +403,18 @@ def test_a_geometry_without_all_three_moments_is_refused_in_full():
     for r, y in zip(data["rotors"], (-0.1, -0.05, 0.05, 0.1)):
         r["position_m"] = [0.0, y, 0.0]
     _expect(data, "rotors", "a rotor geometry that can produce thrust and all three moments (mixer of rank 4)")
+
+
+def test_a_map_that_is_flat_at_either_end_is_not_rising():
+    """Numbers exact in binary: k = 2^-27 N/rpm^2 and T_max = 2 N give rpm_max = 2^14; over a span of
+    1024 us, k2 = +-2^-6 rpm/us^2 makes the slope exactly 0 at pwm_min (+) or at pwm_max (-)."""
+    exact = dict(thrust_coeff_N_per_rpm2=2.0**-27, thrust_max_N=2.0, pwm_max_us=2024.0)
+    assert parse_vehicle(_motor(**exact, rpm_pwm_curvature_rpm_per_us2=2.0**-7)).thrust_max_N == 2.0
+    for k2 in (2.0**-6, -(2.0**-6)):
+        assert _message(_motor(**exact, rpm_pwm_curvature_rpm_per_us2=k2)) == (
+            "bad.toml: key 'motor.rpm_pwm_curvature_rpm_per_us2': expected a curvature that keeps the rpm-pwm map "
+            f"rising on [pwm_min_us, pwm_max_us], got {k2:g}")
+    # An idle speed equal to the top speed leaves no range at all.
+    assert _message(_motor(**exact, rpm_at_pwm_min=2.0**14, thrust_min_N=1.0)) == (
+        "bad.toml: key 'motor.rpm_at_pwm_min': expected less than 16384 rpm, the rpm at motor.thrust_max_N = 2 N "
+        "through eq. 2.38 (the rpm at motor.pwm_max_us), got 16384")
