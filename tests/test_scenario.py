@@ -3,6 +3,7 @@
 import re
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -199,7 +200,7 @@ def test_the_input_switches_at_the_step_that_starts_at_from_s(tmp_path):
 
 
 def test_a_relative_vehicle_path_is_read_next_to_the_scenario(tmp_path):
-    from tests.test_vehicle import MODELS
+    MODELS = Path(__file__).resolve().parent.parent / "models"
     (tmp_path / "sub").mkdir()
     (tmp_path / "sub" / "heavy.toml").write_text(
         (MODELS / "fpv250.toml").read_text().replace("value = 0.340", "value = 0.400").replace('"fpv250"', '"heavy"'))

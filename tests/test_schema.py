@@ -143,3 +143,12 @@ def test_an_unknown_kind_is_a_programming_error():
 def test_defaults_lists_the_optional_fields_only():
     fields = (Field("a", "number"), Field("b", "number", default=1.0), Field("c", "string", default=None))
     assert defaults(fields) == {"b": 1.0, "c": None}
+
+
+def test_a_checker_reports_in_its_own_file_and_error_type():
+    other = Checker("g.toml", KeyError)
+    err = other.fail("k", "x", 1)
+    assert type(err) is KeyError and err.args == ("g.toml: key 'k': expected x, got 1",)
+    # value() without a prefix names the bare key, for a missing key and for a bad value
+    assert _raises(C.value, {}, Field("n", "integer")) == "f.toml: key 'n': expected an integer (missing key)"
+    assert _raises(C.value, {"n": 1.5}, Field("n", "integer")) == "f.toml: key 'n': expected an integer, got 1.5"
