@@ -472,3 +472,12 @@ def test_vehicle_paths_and_problem_folders(tmp_path, monkeypatch):
     files = list_problem_files()["hop"]
     assert files[0] == tmp_path / "hop.toml" and files[-1] == ROOT / "problems" / "hop.toml"
     assert load_problem("hop").path == str(tmp_path / "hop.toml")
+
+
+def test_a_speed_bound_keeps_the_state_bounds_after_it_and_bad_toml_is_a_problem_error(tmp_path):
+    spec = parse_problem(_with(bounds={"speed_m_s": 5.0, "phi": [-1.0, 1.0], "r_deg": [-2.0, 2.0]}), "x.toml")
+    assert spec.speed_max_m_s == 5.0 and [n for n, _, _ in spec.bounds] == ["phi", "r"]
+    f = tmp_path / "broken.toml"
+    f.write_text("name = = 1")
+    with pytest.raises(ProblemError, match="^" + re.escape(f"{f}: not valid TOML")):
+        load_problem(f)
