@@ -15,7 +15,9 @@
 # hypothesis profile "mutation" (fewer, derandomised examples). The score printed at the end does
 # not count the mutants listed in tests/mutation/equivalent.txt. --resume keeps the scratch folder of
 # an interrupted run (with fresh copies of the package and tests) and checks only the mutants without
-# a result yet.
+# a result yet. --recheck re-runs only the survivors of the last run against the current tests
+# (tools/mutation_recheck.py: one pytest run each in the run's folder, as mutmut's workers do) and
+# prints the score again: after adding tests, instead of a full run that would repeat every mutant.
 set -euo pipefail
 # The whole script is one block, read before it runs: editing this file during a run (hours) cannot
 # make bash read the rest of the new text at an old offset.
@@ -28,12 +30,13 @@ select=""
 while [ $# -gt 0 ]; do
     case "$1" in
         --resume) resume=1; shift ;;
+        --recheck) resume=2; shift ;;
         -k) [ $# -ge 2 ] || { echo "error: -k needs a pytest expression" >&2; exit 2; }; select="$2"; shift 2 ;;
         *) break ;;
     esac
 done
 if [ $# -lt 1 ]; then
-    echo "usage: tools/mutation.sh [--resume] [-k PYTEST_EXPR] MODULE [TEST_FILE ...]  (MODULE: quadopt/MODULE.py, e.g. rotations, ocp/spec)" >&2
+    echo "usage: tools/mutation.sh [--resume|--recheck] [-k PYTEST_EXPR] MODULE [TEST_FILE ...]  (MODULE: quadopt/MODULE.py, e.g. rotations, ocp/spec)" >&2
     exit 2
 fi
 module="${1%.py}"; shift
@@ -52,7 +55,20 @@ done
     echo "error: mutmut is not installed: pip install -e '.[mutation]'" >&2; exit 2; }
 
 scratch="${QUADOPT_MUTATION_DIR:-/tmp/quadopt-mutation}/$dotted"
-[ $resume = 1 ] || rm -rf "$scratch"
+if [ $resume = 2 ]; then
+    [ -f "$scratch/mutants/quadopt/$module.py.meta" ] || { echo "error: no finished run in $scratch to re-check" >&2; exit 2; }
+    cmp -s "$here/quadopt/$module.py" "$scratch/quadopt/$module.py" || {
+        echo "error: quadopt/$module.py changed since the run in $scratch: its mutant names mean other mutants; run again" >&2; exit 2; }
+    for t in "${tests[@]}"; do cp "$here/$t" "$scratch/tests/"; cp "$here/$t" "$scratch/mutants/tests/"; done
+    find "$here/tests" -maxdepth 1 -name '*.py' ! -name 'test_*' -exec cp {} "$scratch/mutants/tests/" \;
+    args='["-p", "no:cacheprovider"]'
+    [ -z "$select" ] || args="[\"-p\", \"no:cacheprovider\", \"-k\", \"$select\"]"
+    export QUADOPT_HYPOTHESIS_PROFILE=mutation QUADOPT_HYPOTHESIS_EXAMPLES="${QUADOPT_HYPOTHESIS_EXAMPLES:-10}"
+    nice -n 19 "$python" "$here/tools/mutation_recheck.py" "$scratch" "$dotted" "$args" "${tests[@]}"
+    nice -n 19 "$python" "$here/tools/mutation_score.py" "$scratch/mutants" "$dotted" "$here/tests/mutation/equivalent.txt"
+    exit 0
+fi
+[ $resume = 1 ] || rm -rf "$scratch"  # (--recheck exited above)
 rm -rf "$scratch/quadopt" "$scratch/tests" "$scratch/models" "$scratch/problems"
 mkdir -p "$scratch/tests"
 cp -r "$here/quadopt" "$here/models" "$here/problems" "$here/pyproject.toml" "$scratch/"
