@@ -1,6 +1,7 @@
 """Sweep files, parameter overlays and the task adapter (no Dask cluster here)."""
 
 import math
+import re
 import sys
 import tomllib
 
@@ -127,3 +128,122 @@ def test_shipped_sweeps_load():
     for f in files:
         s = load_sweep(f)
         assert len(s.tasks()) == len(s.samples) >= 20
+
+
+# ---- the loader's values and each of its messages (tools/mutation.sh sweep/spec tests/test_sweep_spec.py) ----
+def _sweep_fails(tmp_path, text, key, expected):
+    p = _write(tmp_path, text)
+    with pytest.raises(SweepError) as err:
+        load_sweep(p)
+    assert str(err.value) == f"{p}: key '{key}': expected {expected}"
+
+
+GRID = '[grid]\nvehicle.mass_kg = [0.3]\n'
+
+
+@pytest.mark.parametrize("text, key, expected", [
+    ('problem = "hop"\nschema_version = 2\n' + GRID, "schema_version", "1"),
+    ('problem = 3\n' + GRID, "problem", "a problem name or a path to a .toml file"),
+    (GRID, "problem", "a problem name or a path to a .toml file"),
+    ('problem = "hop"\nintervals = 1\n' + GRID, "intervals", "an integer >= 2"),
+    ('problem = "hop"\nintervals = true\n' + GRID, "intervals", "an integer >= 2"),
+    ('problem = "hop"\nintervals = 30.0\n' + GRID, "intervals", "an integer >= 2"),
+    ('problem = "hop"\nsolver = "snopt"\n' + GRID, "solver", "'ipopt' or 'fatrop'"),
+    ('problem = "hop"\ncompiled = "yes"\n' + GRID, "compiled", 'true, false or "auto"'),
+    ('problem = "hop"\noutputs = []\n' + GRID, "outputs", "a non-empty list of " + ", ".join(
+        ("objective", "final_time_s", "energy_J", "solve_time_s", "iterations", "max_resimulation_error_m"))),
+    ('problem = "hop"\noutputs = "energy_J"\n' + GRID, "outputs", "a non-empty list of objective, final_time_s, "
+     "energy_J, solve_time_s, iterations, max_resimulation_error_m"),
+    ('problem = "hop"\noutputs = ["energy_J", "colour"]\n' + GRID, "outputs", "a non-empty list of objective, "
+     "final_time_s, energy_J, solve_time_s, iterations, max_resimulation_error_m"),
+    ('problem = "hop"\nwarm_start = 1\n' + GRID, "warm_start", "true or false"),
+    ('problem = "hop"\n', "grid", "exactly one of a [grid] or a [random] table"),
+    ('problem = "hop"\n' + GRID + '[random]\nseed = 1\nsamples = 2\n', "grid", "exactly one of a [grid] or a [random] table"),
+    ('problem = "hop"\n[grid]\nvehicle.mass_kg = 0.3\n', "grid.vehicle.mass_kg", "a non-empty list of numbers"),
+    ('problem = "hop"\n[grid]\nvehicle.mass_kg = [0.3, "x"]\n', "grid.vehicle.mass_kg", "a non-empty list of numbers"),
+    ('problem = "hop"\n[grid]\nvehicle.mass_kg = [true]\n', "grid.vehicle.mass_kg", "a non-empty list of numbers"),
+    ('problem = "hop"\n[random]\nseed = true\nsamples = 2\nvehicle.mass_kg = { uniform = [0.3, 0.4] }\n', "random.seed",
+     "an integer (the samples are reproducible)"),
+    ('problem = "hop"\n[random]\nseed = 1\nsamples = 0\nvehicle.mass_kg = { uniform = [0.3, 0.4] }\n', "random.samples",
+     "an integer >= 1"),
+    ('problem = "hop"\n[random]\nseed = 1\nsamples = true\nvehicle.mass_kg = { uniform = [0.3, 0.4] }\n',
+     "random.samples", "an integer >= 1"),
+    ('problem = "hop"\n[random]\nseed = 1\nsamples = 2\n', "random", "at least one parameter with a distribution"),
+    ('problem = "hop"\n[random]\nseed = 1\nsamples = 2\nvehicle.mass_kg = { uniform = [0.4, 0.4] }\n',
+     "random.vehicle.mass_kg", "low < high (uniform) or std > 0 (normal)"),
+    ('problem = "hop"\n[random]\nseed = 1\nsamples = 2\nvehicle.mass_kg = { normal = [0.4, 0.0] }\n',
+     "random.vehicle.mass_kg", "low < high (uniform) or std > 0 (normal)"),
+    ('problem = "hop"\n[random]\nseed = 1\nsamples = 2\nvehicle.mass_kg = { normal = [0.4, 0.1], uniform = [0, 1] }\n',
+     "random.vehicle.mass_kg", "{ uniform = [low, high] } or { normal = [mean, std] }"),
+    ('problem = "hop"\n[random]\nseed = 1\nsamples = 2\nvehicle.mass_kg = { uniform = [0.3] }\n',
+     "random.vehicle.mass_kg", "{ uniform = [low, high] } or { normal = [mean, std] }"),
+    ('problem = "hop"\n[random]\nseed = 1\nsamples = 2\nvehicle.mass_kg = { uniform = [0.3, "0.4"] }\n',
+     "random.vehicle.mass_kg", "{ uniform = [low, high] } or { normal = [mean, std] }"),
+    ('problem = "hop"\n[random]\nseed = 1\nsamples = 2\nvehicle.mass_kg = { uniform = 0.3 }\n',
+     "random.vehicle.mass_kg", "{ uniform = [low, high] } or { normal = [mean, std] }"),
+    ('problem = "hop"\n[grid]\nmismatch.mass_scale = [1.1]\n', "grid.mismatch.mass_scale", "a parameter among "
+     "vehicle.mass_kg, vehicle.thrust_max_N, vehicle.torque_to_thrust_m, vehicle.inertia_scale, vehicle.arm_length_m, "
+     "vehicle.thrust_to_weight, problem.time_fixed_s, problem.waypoint_tolerance_m"),
+    ('problem = "hop"\nwarm_start = true\n[tracking]\n[grid]\nmismatch.mass_scale = [1.1]\n', "warm_start",
+     "false in a tracking study (the plan is solved once)"),
+    ('problem = "hop"\n[tracking]\n[grid]\nvehicle.mass_kg = [0.3]\n', "grid.vehicle.mass_kg", "a parameter among "
+     "mismatch.mass_scale, mismatch.inertia_scale, mismatch.wind_north_N, mismatch.wind_east_N, mismatch.wind_down_N, "
+     "mismatch.motor_tau_s (a tracking study varies the mismatch only)"),
+])
+def test_each_sweep_mistake_in_full(tmp_path, text, key, expected):
+    _sweep_fails(tmp_path, text, key, expected)
+
+
+def test_sweep_values_defaults_and_keys(tmp_path):
+    s = load_sweep(_write(tmp_path, 'problem = "hop-energy"\n[grid]\nproblem.time_fixed_s = [2.0, 3.0]\n', "mine.toml"))
+    assert (s.name, s.description, s.kind, s.intervals, s.solver, s.warm_start) == ("mine", "", "grid", None, "ipopt", False)
+    assert s.outputs == ("objective",) and s.main_output == "objective" and s.tracking is None
+    assert s.compiled is True  # "auto" with only problem values swept: one compiled vehicle
+    assert s.parameters == ("problem.time_fixed_s",) and s.samples == ({"problem.time_fixed_s": 2.0},
+                                                                        {"problem.time_fixed_s": 3.0})
+    tasks = s.tasks()
+    assert [t["params"] for t in tasks] == list(s.samples) and tasks[0]["problem_path"] == s.problem_path
+    assert tasks[0]["intervals"] is None and tasks[0]["outputs"] == ["objective"] and "tracking" not in tasks[0]
+    assert tasks[0]["key"] != tasks[1]["key"] and len(tasks[0]["key"]) == 20
+    t = load_sweep(_write(tmp_path, 'name = "n"\ndescription = "d"\nproblem = "hop-energy"\nintervals = 12\nsolver = "fatrop"\n'
+                                    'compiled = false\nwarm_start = true\noutputs = ["energy_J", "iterations"]\n'
+                                    '[grid]\nproblem.time_fixed_s = [2.0]\n', "other.toml"))
+    assert (t.name, t.description, t.intervals, t.solver, t.compiled, t.warm_start) == ("n", "d", 12, "fatrop", False, True)
+    assert t.outputs == ("energy_J", "iterations") and t.main_output == "energy_J"
+    assert t.tasks()[0]["key"] != s.tasks()[0]["key"]  # another grid and solver: another result
+
+
+def test_normal_draws_are_numpys_default_generator(tmp_path):
+    s = load_sweep(_write(tmp_path, 'problem = "hop"\n[random]\nseed = 11\nsamples = 4\n'
+                                    'vehicle.mass_kg = { normal = [0.34, 0.01] }\n'
+                                    'vehicle.inertia_scale = { uniform = [0.9, 1.1] }\n'))
+    rng = np.random.default_rng(11)  # columns drawn in file order
+    mass, scale = rng.normal(0.34, 0.01, 4), rng.uniform(0.9, 1.1, 4)
+    assert [x["vehicle.mass_kg"] for x in s.samples] == list(mass)
+    assert [x["vehicle.inertia_scale"] for x in s.samples] == list(scale)
+    assert s.kind == "random" and s.parameters == ("vehicle.mass_kg", "vehicle.inertia_scale")
+
+
+def test_a_tracking_study_and_paths_relative_to_the_sweep(tmp_path):
+    from quadopt.ocp.spec import resolve_problem_path
+    (tmp_path / "p").mkdir()
+    (tmp_path / "p" / "myhop.toml").write_text(
+        open(resolve_problem_path("hop")).read().replace('name = "hop"', 'name = "myhop"'))
+    s = load_sweep(_write(tmp_path, 'problem = "p/myhop.toml"\n[tracking]\nrate_hz = 100.0\n'
+                                    '[grid]\nmismatch.mass_scale = [1.1]\n'))
+    assert s.problem_path == str(tmp_path / "p" / "myhop.toml")
+    assert s.tracking["rate_hz"] == 100.0 and s.compiled is False and s.outputs == ("max_deviation_m",)
+    task = s.tasks()[0]
+    assert task["tracking"] == s.tracking and task["plan"] is None
+    p = _write(tmp_path, 'problem = "p/nope.toml"\n' + GRID)
+    with pytest.raises(SweepError, match="^" + re.escape(f"{p}: key 'problem': ") + ".*nope.toml"):
+        load_sweep(p)
+
+
+def test_more_than_five_bad_samples_are_counted_not_listed(tmp_path):
+    p = _write(tmp_path, 'problem = "hop"\n[grid]\nvehicle.mass_kg = [-1, -2, -3, -4, -5, -6, -7, 0.3]\n')
+    with pytest.raises(SweepError) as err:
+        load_sweep(p)
+    msg = str(err.value)
+    assert msg.startswith(f"{p}: [grid]: 7 of 8 samples are invalid: sample 0 vehicle.mass_kg=-1; ")
+    assert "sample 4 vehicle.mass_kg=-5 (and 2 more); first reason: " in msg and "sample 5" not in msg
