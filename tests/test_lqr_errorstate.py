@@ -8,10 +8,23 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from quadopt.lqr import errorstate
 from quadopt.lqr.errorstate import ERROR_NAMES, N_ERROR, error_functions
 
-EULER = error_functions(SimpleNamespace(attitude="euler123", nx=12))
-QUAT = error_functions(SimpleNamespace(attitude="quaternion", nx=13))
+
+@pytest.fixture(autouse=True)
+def _built_in_each_test():
+    """error_functions keeps its Functions per process; each test builds its own (a mutation run
+    forks its workers from a process that built them already, which would hide a changed formula)."""
+    getattr(errorstate._error_functions, "cache_clear", lambda: None)()
+
+
+def _euler():
+    return error_functions(SimpleNamespace(attitude="euler123", nx=12))
+
+
+def _quat():
+    return error_functions(SimpleNamespace(attitude="quaternion", nx=13))
 
 
 def _q(angle, axis):
@@ -44,7 +57,7 @@ def test_names_and_size():
                                            (math.pi, -math.pi), (-math.pi, -math.pi),
                                            (2 * math.pi + 0.25, 0.25), (-4 * math.pi - 0.25, -0.25)])
 def test_euler_angle_differences_are_wrapped_to_minus_pi_pi(dphi, wrapped):
-    local, retract = EULER
+    local, retract = _euler()
     x_ref = np.array([1.0, 2, 3, 4, 5, 6, 0.1, -0.2, 0.3, 7, 8, 9])
     x = x_ref.copy()
     x[6] += dphi
@@ -61,7 +74,7 @@ def test_euler_angle_differences_are_wrapped_to_minus_pi_pi(dphi, wrapped):
 @pytest.mark.parametrize("angle", [0.3, -1.2, 2.5, math.pi - 1e-3])
 @pytest.mark.parametrize("axis", [(1, 0, 0), (0, 1, 0), (0, 0, 1), (1, -2, 0.5)])
 def test_quaternion_error_is_the_rotation_vector_in_the_reference_body_axes(angle, axis):
-    local, _ = QUAT
+    local, _ = _quat()
     q_ref = _q(0.9, (0.2, 1.0, -0.4))
     q = _hamilton(q_ref, _q(angle, axis))  # the body turned by `angle` about `axis` of the reference body
     x_ref, x = _state(q_ref), _state(q, np.arange(1.0, 10.0) * 1.5)
@@ -75,7 +88,7 @@ def test_quaternion_error_is_the_rotation_vector_in_the_reference_body_axes(angl
 
 def test_quaternion_error_takes_the_shorter_rotation():
     """A turn of 270 deg about z is a turn of -90 deg: 2 sin(-45 deg) e_z, not 2 sin(135 deg) e_z."""
-    local, _ = QUAT
+    local, _ = _quat()
     q_ref = _q(0.4, (1, 1, 0))
     d = _ev(local, _state(_hamilton(q_ref, _q(1.5 * math.pi, (0, 0, 1)))), _state(q_ref))
     assert d[6:9] == pytest.approx([0, 0, -math.sqrt(2)], abs=1e-12)
@@ -84,7 +97,7 @@ def test_quaternion_error_takes_the_shorter_rotation():
 @pytest.mark.parametrize("theta", [0.2, -1.0, 2.0])
 def test_retract_turns_the_reference_by_2_atan_of_half_the_error(theta):
     """[1, a/2] / |[1, a/2]| with a = 2 tan(theta/2) e is exactly the rotation by theta about e."""
-    _, retract = QUAT
+    _, retract = _quat()
     q_ref = _q(-0.7, (0.3, -1.0, 2.0))
     e = np.array([2.0, -1.0, 2.0]) / 3.0
     delta = np.concatenate([[1.0, -2, 3, 0.1, 0.2, 0.3], 2 * math.tan(theta / 2) * e, [4.0, 5, 6]])
