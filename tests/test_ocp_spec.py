@@ -481,3 +481,25 @@ def test_a_speed_bound_keeps_the_state_bounds_after_it_and_bad_toml_is_a_problem
     f.write_text("name = = 1")
     with pytest.raises(ProblemError, match="^" + re.escape(f"{f}: not valid TOML")):
         load_problem(f)
+
+
+def test_version_messages_in_full():
+    _whole(_with(schema_version=1, model="euler123", attitude="euler123"), "model",
+           "only one of 'model' (schema_version 1) and 'attitude' (schema_version 2): both name the attitude model")
+    _whole(_with(model="euler123"), "model",
+           "'attitude' (schema_version 2 renamed 'model' to 'attitude'; the vehicle is the key 'vehicle')")
+    _whole(_with(schema_version=1, attitude="euler123"), "attitude",
+           "schema_version = 2 for the key 'attitude' (version-1 files call it 'model')")
+
+
+def test_a_vehicle_file_next_to_the_problem_and_a_name_that_is_not_a_file(tmp_path, monkeypatch):
+    text = (ROOT / "models" / "fpv250.toml").read_text().replace('"fpv250"', '"mine"')
+    (tmp_path / "mine.toml").write_text(text)
+    problem = tmp_path / "p.toml"
+    problem.write_text(HOP.replace('vehicle = "fpv250"', 'vehicle = "mine.toml"'))
+    monkeypatch.chdir(ROOT)  # not the problem's folder: the file is found next to the problem
+    assert load_problem(problem).vehicle == str(tmp_path / "mine.toml")
+    # A plain name is a vehicle name even when a file of that name lies next to the problem.
+    (tmp_path / "fpv250").write_text("not a vehicle")
+    problem.write_text(HOP)
+    assert load_problem(problem).vehicle == str(ROOT / "models" / "fpv250.toml")
