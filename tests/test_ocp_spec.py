@@ -503,3 +503,11 @@ def test_a_vehicle_file_next_to_the_problem_and_a_name_that_is_not_a_file(tmp_pa
     (tmp_path / "fpv250").write_text("not a vehicle")
     problem.write_text(HOP)
     assert load_problem(problem).vehicle == str(ROOT / "models" / "fpv250.toml")
+
+
+def test_a_table_without_a_file_is_named_dict_and_fixed_time_minimum_time_in_full():
+    assert parse_problem(_with()).path == "<dict>"
+    with pytest.raises(ProblemError, match=r"^<dict>: key 'colour': expected "):
+        parse_problem(_with(colour="red"))
+    _whole(_with(time={"fixed_s": 2.0}), "objective.time",
+           "a free final time (time is fixed, so minimum time is meaningless)")
