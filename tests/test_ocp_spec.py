@@ -511,3 +511,11 @@ def test_a_table_without_a_file_is_named_dict_and_fixed_time_minimum_time_in_ful
         parse_problem(_with(colour="red"))
     _whole(_with(time={"fixed_s": 2.0}), "objective.time",
            "a free final time (time is fixed, so minimum time is meaningless)")
+
+
+def test_rotation_and_guess_keys_are_named_with_their_table():
+    q = {"attitude": "quaternion", "bounds": {}}
+    _whole(_with(**q, rotation={"x_deg": 1.0}), "rotation.x_deg", "one of ['p_deg', 'q_deg', 'r_deg'] (unknown key)")
+    _whole(_with(**q, rotation={"p_deg": "360"}), "rotation.p_deg", "a finite number (deg), got '360'")
+    _whole(_with(guess={"yaw_turns": 1.0}), "guess.yaw_turns", "one of ['pitch_turns', 'roll_turns'] (unknown key)")
+    _whole(_with(guess={"roll_turns": "1"}), "guess.roll_turns", "a finite number, got '1'")
