@@ -301,3 +301,14 @@ def test_the_singularity_message_in_full(tmp_path):
     _whole(p, "initial.theta", "an initial attitude at least 1 deg from the euler123 singularity "
                                "(theta = ±90 deg: the angle rates divide by cos theta), got theta = 90 deg with "
                                'switching = false; set switching = true or use attitude = "quaternion"')
+
+
+def test_unknown_names_missing_files_and_bad_toml_are_problem_errors(tmp_path):
+    with pytest.raises(ProblemError, match=r"^unknown scenario 'nope'; known: .*hover-step"):
+        load_scenario("nope")
+    with pytest.raises(ProblemError, match="^" + re.escape(f"{tmp_path / 'gone.toml'}: scenario file not found")):
+        load_scenario(tmp_path / "gone.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = = 1")
+    with pytest.raises(ProblemError, match="^" + re.escape(f"{bad}: not valid TOML")):
+        load_scenario(bad)
