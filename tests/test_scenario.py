@@ -312,3 +312,29 @@ def test_unknown_names_missing_files_and_bad_toml_are_problem_errors(tmp_path):
     bad.write_text("name = = 1")
     with pytest.raises(ProblemError, match="^" + re.escape(f"{bad}: not valid TOML")):
         load_scenario(bad)
+
+
+def test_one_step_and_exactly_the_step_cap_are_allowed(tmp_path, monkeypatch):
+    s = load_scenario(_file(tmp_path, duration_s="0.5", step_s="0.5"))
+    assert s.input_schedule(s.model()).shape == (1, 4)
+    monkeypatch.setenv("QUADOPT_MEMORY_LIMIT_MB", "1000000")  # the check of the cap, not of this machine
+    assert load_scenario(_file(tmp_path, "cap.toml", duration_s="1.0", step_s="1e-6")).step_s == 1e-6  # 10^6 steps
+
+
+def test_the_memory_estimate_is_checked_before_anything_is_allocated(tmp_path, monkeypatch):
+    from quadopt.errors import QuadoptError
+    monkeypatch.setenv("QUADOPT_MEMORY_LIMIT_MB", "0.1")  # 100 kB: less than 100 steps of 2 kB
+    p = _file(tmp_path)
+    with pytest.raises(QuadoptError) as err:
+        load_scenario(p)
+    assert str(err.value).startswith(f"{p}: 100 steps of step_s = 0.01 s: needs about 200 kB of memory; the limit here "
+                                     "is 100 kB")
+    monkeypatch.setenv("QUADOPT_MEMORY_LIMIT_MB", "0.3")
+    assert load_scenario(p).step_s == 0.01
+
+
+def test_full_and_zero_collective_thrust_are_producible_wrenches(tmp_path):
+    """Every rotor at thrust_max (4 T_max, no moment) or at 0 N: on the limits, not beyond them."""
+    for u in ([4 * 2.35359, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, 0.0]):
+        s = load_scenario(_file(tmp_path, inputs='"wrench"', tables=f"[[schedule]]\nfrom_s = 0.0\nu = {u}\n"))
+        assert s.schedule[0][1] == tuple(u)
