@@ -418,3 +418,9 @@ def test_a_map_that_is_flat_at_either_end_is_not_rising():
     assert _message(_motor(**exact, rpm_at_pwm_min=2.0**14, thrust_min_N=1.0)) == (
         "bad.toml: key 'motor.rpm_at_pwm_min': expected less than 16384 rpm, the rpm at motor.thrust_max_N = 2 N "
         "through eq. 2.38 (the rpm at motor.pwm_max_us), got 16384")
+
+
+def test_a_table_without_a_file_is_named_dict():
+    assert parse_vehicle(_fpv250()).path == "<dict>"
+    with pytest.raises(VehicleError, match=r"^<dict>: key 'schema_version': expected the integer 1, got 2$"):
+        parse_vehicle(_mutate(("schema_version",), 2))

@@ -5,7 +5,8 @@
 A full run repeats every mutant once a test file changes (mutmut resets the verdicts of every function
 the changed tests cover); on a busy machine that is an hour for a module. Tests added to kill the
 survivors only need the survivors run again: each is one pytest run of TEST_FILEs in the run's
-mutants folder with MUTANT_UNDER_TEST set, as mutmut's own workers do. A failing run (exit 1) is a
+mutants folder with MUTANT_UNDER_TEST set, as mutmut's own workers do (mutants no test covered are
+run against every test of the files). A failing run (exit 1) is a
 kill and is recorded in the run's meta file (exit code 1); the others keep their verdict. The module's
 source must be the one the mutants were made from (else the names mean other mutants).
 """
@@ -23,7 +24,7 @@ def main(scratch: str, module: str, pytest_args: str, *tests: str) -> int:
     meta_path = scratch_dir / "mutants" / f"{rel}.meta"
     meta = json.loads(meta_path.read_text())
     codes = meta["exit_code_by_key"]
-    survivors = sorted(k for k, c in codes.items() if c == 0)
+    survivors = sorted(k for k, c in codes.items() if c in (0, 5, 33))  # survived, or no test covered it
     print(f"{rel}: re-checking {len(survivors)} survivors against {', '.join(tests)}")
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
     killed = []
