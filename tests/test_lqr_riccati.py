@@ -20,7 +20,7 @@ def test_scalar_care_gain_and_closed_loop_pole(a, b, q, r):
     assert res.P[0, 0] == pytest.approx(p, rel=1e-12)
     assert res.K[0, 0] == pytest.approx(b * p / r, rel=1e-12)
     assert res.closed_loop_eigenvalues[0] == pytest.approx(-root, rel=1e-12)
-    assert res.riccati_residual < 1e-13 and res.stable and not res.discrete and res.rate_hz is None
+    assert res.riccati_residual < 1e-13 and res.stable and res.discrete is False and res.rate_hz is None
     assert np.array_equal(res.A, [[a]]) and np.array_equal(res.B, [[b]])
     assert np.array_equal(res.Q, [[q]]) and np.array_equal(res.R, [[r]])
 
@@ -35,7 +35,9 @@ def test_scalar_dare_gain_and_closed_loop_pole(a, b, q, r):
     assert res.P[0, 0] == pytest.approx(p, rel=1e-12)
     assert res.K[0, 0] == pytest.approx(a * b * p / (r + b * b * p), rel=1e-12)
     assert res.closed_loop_eigenvalues[0] == pytest.approx(a * r / (r + b * b * p), rel=1e-12)
-    assert res.riccati_residual < 1e-13 and res.stable and res.discrete and res.rate_hz == 250.0
+    assert res.riccati_residual < 1e-13 and res.stable and res.discrete is True and res.rate_hz == 250.0
+    assert np.array_equal(res.A, [[a]]) and np.array_equal(res.B, [[b]])
+    assert np.array_equal(res.Q, [[q]]) and np.array_equal(res.R, [[r]])
 
 
 def test_double_integrator_care_in_closed_form():
@@ -79,6 +81,7 @@ def test_weight_checks_and_their_messages():
         (np.diag([1.0, np.inf]), [[1.0]], "Q must be a finite 2x2 matrix, got shape (2, 2)"),
         (np.eye(2), [[np.nan]], "R must be a finite 1x1 matrix, got shape (1, 1)"),
         (np.array([[1.0, 1e-6], [0.0, 1.0]]), [[1.0]], "Q must be symmetric"),
+        (np.array([[2.0, 1.0 + 1e-6], [1.0, 2.0]]), [[1.0]], "Q must be symmetric"),  # 1e-6 relative, not rounding
         (np.diag([1.0, -1e-6]), [[1.0]], "Q must be positive semi-definite; its smallest eigenvalue is -1e-06"),
         (np.eye(2), [[0.0]], "R must be positive definite; its smallest eigenvalue is 0"),
         (np.eye(2), [[-2.0]], "R must be positive definite; its smallest eigenvalue is -2"),
