@@ -96,3 +96,12 @@ def test_a_vehicle_file_without_a_control_table(tmp_path):
         bryson_from_vehicle(v)
     assert str(err.value) == (f"{tmp_path / 'bare.toml'}: key 'control': expected a table [control] with the "
                               f"Bryson's-rule limits {', '.join(KEYS)} (or give Q and R explicitly)")
+
+
+def test_two_axis_limits_and_a_vehicle_without_a_file():
+    for bad in ([0.1], [0.1, -0.1], "x"):
+        _fails(_table(roll_pitch_moment_N_m=bad), "t.toml: key 'control.roll_pitch_moment_N_m.value': expected a "
+                                                  f"positive number or a list of 2 positive numbers, got {bad!r}")
+    v = parse_vehicle(tomllib.loads((MODELS / "fpv250.toml").read_text()))  # no file behind it: "<dict>"
+    with pytest.raises(VehicleError, match="^<dict>: "):
+        bryson_from_vehicle(v)

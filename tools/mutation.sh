@@ -57,8 +57,20 @@ done
 scratch="${QUADOPT_MUTATION_DIR:-/tmp/quadopt-mutation}/$dotted"
 if [ $resume = 2 ]; then
     [ -f "$scratch/mutants/quadopt/$module.py.meta" ] || { echo "error: no finished run in $scratch to re-check" >&2; exit 2; }
-    cmp -s "$here/quadopt/$module.py" "$scratch/quadopt/$module.py" || {
-        echo "error: quadopt/$module.py changed since the run in $scratch: its mutant names mean other mutants; run again" >&2; exit 2; }
+    # the same code (docstrings aside, which mutmut does not mutate), or the names mean other mutants
+    "$python" - "$here/quadopt/$module.py" "$scratch/quadopt/$module.py" <<'PY' || {
+import ast, sys
+def code(path):
+    tree = ast.parse(open(path).read())
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(body, list) and body and isinstance(body[0], ast.Expr) and isinstance(
+                getattr(body[0], "value", None), ast.Constant) and isinstance(body[0].value.value, str):
+            node.body = body[1:] or [ast.Pass()]
+    return ast.dump(tree)
+sys.exit(code(sys.argv[1]) != code(sys.argv[2]))
+PY
+        echo "error: quadopt/$module.py changed since the run in $scratch (not only docstrings): its mutant names mean other mutants; run again" >&2; exit 2; }
     for t in "${tests[@]}"; do cp "$here/$t" "$scratch/tests/"; cp "$here/$t" "$scratch/mutants/tests/"; done
     find "$here/tests" -maxdepth 1 -name '*.py' ! -name 'test_*' -exec cp {} "$scratch/mutants/tests/" \;
     args='["-p", "no:cacheprovider"]'
