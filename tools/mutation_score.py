@@ -62,7 +62,7 @@ def main(mutants_dir: str, module: str, equivalents_file: str) -> int:
     report = mutants.parent / f"survivors-{module}.txt"
     with report.open("w") as fh:
         for k in survivors:
-            if status[k] not in ("survived", "no tests"):  # not checked, suspicious: no diff to read yet
+            if status[k] != "survived":  # no tests, not checked, suspicious: the name says enough (mutmut show is slow)
                 fh.write(f"## {k} ({status[k]})\n")
                 continue
             diff = subprocess.run([sys.executable, "-m", "mutmut", "show", k], cwd=mutants.parent,
