@@ -76,7 +76,7 @@ PY
     args='["-p", "no:cacheprovider"]'
     [ -z "$select" ] || args="[\"-p\", \"no:cacheprovider\", \"-k\", \"$select\"]"
     export QUADOPT_HYPOTHESIS_PROFILE=mutation QUADOPT_HYPOTHESIS_EXAMPLES="${QUADOPT_HYPOTHESIS_EXAMPLES:-10}"
-    nice -n 19 "$python" "$here/tools/mutation_recheck.py" "$scratch" "$dotted" "$args" "${tests[@]}"
+    nice -n 19 "$python" "$here/tools/mutation_recheck.py" "$scratch" "$dotted" "$here/tests/mutation/equivalent.txt" "$args" "${tests[@]}"
     nice -n 19 "$python" "$here/tools/mutation_score.py" "$scratch/mutants" "$dotted" "$here/tests/mutation/equivalent.txt"
     exit 0
 fi

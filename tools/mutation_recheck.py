@@ -1,6 +1,6 @@
 """Re-check the survivors of a finished mutmut run against the current tests (tools/mutation.sh --recheck).
 
-    python tools/mutation_recheck.py SCRATCH MODULE PYTEST_ARGS_JSON TEST_FILE ...
+    python tools/mutation_recheck.py SCRATCH MODULE EQUIVALENTS_FILE PYTEST_ARGS_JSON TEST_FILE ...
 
 A full run repeats every mutant once a test file changes (mutmut resets the verdicts of every function
 the changed tests cover); on a busy machine that is an hour for a module. Tests added to kill the
@@ -8,7 +8,8 @@ survivors only need the survivors run again: each is one pytest run of TEST_FILE
 mutants folder with MUTANT_UNDER_TEST set, as mutmut's own workers do (mutants no test covered are
 run against every test of the files). A failing run (exit 1) is a
 kill and is recorded in the run's meta file (exit code 1); the others keep their verdict. The module's
-source must be the one the mutants were made from (else the names mean other mutants).
+source must be the one the mutants were made from (else the names mean other mutants). Mutants listed
+in EQUIVALENTS_FILE are not run.
 """
 
 import json
@@ -18,13 +19,16 @@ import sys
 from pathlib import Path
 
 
-def main(scratch: str, module: str, pytest_args: str, *tests: str) -> int:
+def main(scratch: str, module: str, equivalents: str, pytest_args: str, *tests: str) -> int:
     scratch_dir = Path(scratch)
     rel = f"quadopt/{module.replace('.', '/')}.py"
     meta_path = scratch_dir / "mutants" / f"{rel}.meta"
     meta = json.loads(meta_path.read_text())
     codes = meta["exit_code_by_key"]
-    survivors = sorted(k for k, c in codes.items() if c in (0, 5, 33))  # survived, or no test covered it
+    listed = {line.split()[0] for line in Path(equivalents).read_text().splitlines()
+              if line.strip() and not line.startswith("#")}
+    # survived, or no test covered it; the listed ones are not counted anyway
+    survivors = sorted(k for k, c in codes.items() if c in (0, 5, 33) and k not in listed)
     print(f"{rel}: re-checking {len(survivors)} survivors against {', '.join(tests)}")
     env = {**os.environ, "PYTHONDONTWRITEBYTECODE": "1"}
     killed = []
