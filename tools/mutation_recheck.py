@@ -6,8 +6,9 @@ A full run repeats every mutant once a test file changes (mutmut resets the verd
 the changed tests cover); on a busy machine that is an hour for a module. Tests added to kill the
 survivors only need the survivors run again: each is one pytest run of TEST_FILEs in the run's
 mutants folder with MUTANT_UNDER_TEST set, as mutmut's own workers do (mutants no test covered are
-run against every test of the files). A failing run (exit 1) is a
-kill and is recorded in the run's meta file (exit code 1); the others keep their verdict. The module's
+run against every test of the files). A failing run (exit 1), or one whose tests cannot be collected
+with the mutant on (exit 2; the clean run collects them), is a kill and is recorded in the run's meta
+file (exit code 1); the others keep their verdict. The module's
 source must be the one the mutants were made from (else the names mean other mutants). Mutants listed
 in EQUIVALENTS_FILE are not run.
 """
@@ -36,12 +37,12 @@ def main(scratch: str, module: str, equivalents: str, pytest_args: str, *tests: 
         env["MUTANT_UNDER_TEST"] = name
         proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:randomly", *json.loads(pytest_args),
                                *tests], cwd=scratch_dir / "mutants", env=env, capture_output=True, text=True)
-        if proc.returncode == 1:
+        if proc.returncode in (1, 2):  # failed, or the tests cannot even be collected with the mutant on
             killed.append(name)
             codes[name] = 1
         elif proc.returncode != 0:
             print(f"  {name}: pytest exit {proc.returncode} (left as it was)\n{proc.stdout[-400:]}")
-        print(f"  {name}: {'killed' if proc.returncode == 1 else 'survives'}", flush=True)
+        print(f"  {name}: {'killed' if proc.returncode in (1, 2) else 'survives'}", flush=True)
     meta_path.write_text(json.dumps(meta))
     print(f"{len(killed)} of {len(survivors)} survivors killed by the current tests")
     return 0
