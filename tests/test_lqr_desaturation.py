@@ -34,14 +34,31 @@ def _wrench(t):
     return np.array([t.sum(), D * (t[0] - t[2]), D * (t[1] - t[3]), KAPPA * (t[0] - t[1] + t[2] - t[3])])
 
 
-def test_yaw_gives_way_last_and_keeps_its_sign():
-    """At hover (m g / 4 = 0.834 N each) a yaw demand of 1 N m is far beyond the rotors: rotors 1, 3
+@pytest.mark.parametrize("kappa", [KAPPA, 0.5])  # 0.5 m: yaw allocation entries below 1 (1 / (4 kappa))
+def test_yaw_gives_way_last_and_keeps_its_sign(kappa):
+    """At hover (m g / 4 = 0.834 N each) a yaw demand of 10 N m is far beyond the rotors: rotors 1, 3
     rise and 2, 4 fall until 2 and 4 reach 0, so n = kappa W; thrust, roll and pitch are untouched."""
+    data = tomllib.loads((MODELS / "fpv250.toml").read_text())
+    data["motor"]["torque_to_thrust_m"] = {"value": kappa, "source": "test"}
+    v = parse_vehicle(data, "k.toml")
     for sign, up, down in ((1, [0, 2], [1, 3]), (-1, [1, 3], [0, 2])):
-        t, rest = _run(V, [W, 0.0, 0.0, sign * 1.0])
+        t, rest = _run(v, [W, 0.0, 0.0, sign * 10.0])
         assert t[up] == pytest.approx([W / 2, W / 2], abs=1e-12) and t[down] == pytest.approx([0, 0], abs=1e-12)
-        assert _wrench(t) == pytest.approx([W, 0, 0, sign * KAPPA * W], abs=1e-12)
-        assert rest == pytest.approx([0, 0, 0, sign * (1.0 - KAPPA * W)], abs=1e-12)
+        assert _wrench(t)[:3] == pytest.approx([W, 0, 0], abs=1e-12) and rest[3] == pytest.approx(
+            sign * (10.0 - kappa * W), abs=1e-12)
+
+
+def test_at_full_collective_the_roll_moment_is_kept():
+    """Thrust gives way to roll: for [5 T_max, 0.05 N m, 0, 0] rotor 1 sits at T_max, rotor 3 at
+    T_max - 0.05 / d and rotors 2, 4 halfway between, so l = 0.05 N m exactly and T = 4 T_max - 0.1 / d."""
+    t, rest = _run(V, [5 * TMAX, 0.05, 0.0, 0.0])
+    assert t == pytest.approx([TMAX, TMAX - 0.025 / D, TMAX - 0.05 / D, TMAX - 0.025 / D], abs=1e-12)
+    assert _wrench(t) == pytest.approx([4 * TMAX - 0.1 / D, 0.05, 0, 0], abs=1e-12)
+
+
+def test_the_function_interface_the_c_export_names():
+    f = desaturation_function(V)
+    assert f.name() == "desaturate" and f.name_in() == ["wrench"] and f.name_out() == ["thrust_N", "unallocated"]
 
 
 def test_thrust_gives_way_into_the_range_the_rotors_have():
