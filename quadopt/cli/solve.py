@@ -55,6 +55,13 @@ def register(sub) -> None:
                         "from the interpolated solution) until it passes or --refine-rounds is reached")
     p.add_argument("--refine-rounds", type=int, default=3, metavar="R",
                    help="the most refinement rounds with --refine (default 3)")
+    p.add_argument("--reallocate", type=int, default=None, metavar="R",
+                   help="waypoint flights: the most rounds of re-allocating the nodes to the segments in "
+                        "proportion to their solved durations, each re-solved warm-started (default "
+                        "%(default)s: the strategy's own, quadopt.ocp.strategy.REALLOCATE_ROUNDS; 0 for none)")
+    p.add_argument("--starts", type=int, default=1, metavar="K",
+                   help="waypoint flights: solve from K guesses (headings turned by 90 deg) and keep the best "
+                        "accepted flight (default 1)")
     p.set_defaults(handler=_solve)
 
     p = sub.add_parser("list", help="list the optimal-control problems",
@@ -107,6 +114,13 @@ def _report_round(r, prob, sol) -> None:
           file=sys.stderr, flush=True)
 
 
+def _solve_flight(prob, args, progress: bool):
+    from ..ocp.strategy import REALLOCATE_ROUNDS, solve_flight
+    rounds = REALLOCATE_ROUNDS if args.reallocate is None else args.reallocate
+    report = (lambda stage: print(stage.line(), file=sys.stderr, flush=True)) if progress else None
+    return solve_flight(prob, reallocate=rounds, starts=args.starts, report=report)
+
+
 def _solve(args) -> int:
     from ..errors import ProblemError
     from ..fileio import check_result_dir, result_set
@@ -117,6 +131,10 @@ def _solve(args) -> int:
 
     if args.refine_rounds < 0:
         raise ProblemError(f"--refine-rounds: expected an integer >= 0, got {args.refine_rounds}")
+    if args.reallocate is not None and args.reallocate < 0:
+        raise ProblemError(f"--reallocate: expected an integer >= 0, got {args.reallocate}")
+    if args.starts < 1:
+        raise ProblemError(f"--starts: expected an integer >= 1, got {args.starts}")
     spec = load_problem(args.problem)
     source = str(Path(spec.path).resolve())
     progress = not args.json
@@ -129,7 +147,12 @@ def _solve(args) -> int:
         print(f"solving {prob.spec.name}: N = {prob.spec.intervals}, {prob.spec.model} model, "
               f"{prob.tr.layout.n_w} variables", file=sys.stderr, flush=True)
     try:
-        sol = solve_refined(prob, args.refine_rounds, _report_round) if args.refine else prob.solve()
+        if args.refine:
+            sol = solve_refined(prob, args.refine_rounds, _report_round)
+        elif prob.plan is not None:  # a waypoint flight: the staged strategy
+            sol = _solve_flight(prob, args, progress)
+        else:
+            sol = prob.solve()
     except SolveInterrupted as e:
         if e.solution is not None:
             _save_interrupted(e.solution, out, source)

@@ -12,7 +12,8 @@ variables). Quaternion end attitudes are general constraints that accept q and -
   with |q_N| = 1 this holds exactly for q_N = ±q_t, and its Jacobian has full rank on the unit
   sphere (unlike 1 - (q_N·q_t)^2, whose gradient is radial there).
 - level with free yaw: the body z axis is the inertial z axis: R_b^v[0,2] = R_b^v[1,2] = 0 and
-  R_b^v[2,2] >= 0.5 (which excludes upside down).
+  R_b^v[2,2] >= 0.5 (which excludes upside down); at the start node, which no step renormalises,
+  qx = qy = 0 and qw^2 + qz^2 = 1 instead.
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ import casadi as ca
 import numpy as np
 
 from .. import rotations
-from ..dynamics import ATTITUDE_STATES, POSITION, RATES, VELOCITY
+from ..dynamics import POSITION, RATES, VELOCITY
 from ..errors import ProblemError
+from .spec import attitude_states
 
 
 def rotor_limits(tr, spec) -> None:
@@ -93,27 +95,32 @@ def _attitude_condition(tr, spec, which, b, k) -> None:
     m = tr.model
     if b.euler_rad is None and b.quaternion is None:
         return
-    if m.attitude == "euler123":
-        for n, v in zip(ATTITUDE_STATES["euler123"], b.euler_rad):
-            if v is not None:
-                tr.fix_state(n, v, k)
+    kind = m.attitude_kind
+    if not kind.unit_norm:  # Euler angles: the conditions are bounds on the angle states
+        a = attitude_states(kind, b.euler_rad)
+        if a is None:
+            raise ProblemError(f"{spec.path}: key '{which}.yaw_free': not supported by the {kind.name} model")
+        for n, v in zip(kind.state_names, a):
+            if np.isfinite(v):
+                tr.fix_state(n, float(v), k)
         return
-    if m.attitude == "euler121":
-        if b.euler_rad[2] is None:
-            raise ProblemError(f"{spec.path}: key '{which}.yaw_free': not supported by the euler121 model")
-        a121 = rotations.euler123_to_euler121(np.array(b.euler_rad, float))
-        for n, v in zip(ATTITUDE_STATES["euler121"], np.asarray(a121).ravel()):
-            tr.fix_state(n, float(v), k)
-        return
-    q_idx = [m.index(n) for n in ATTITUDE_STATES["quaternion"]]
+    q_idx = [m.index(n) for n in kind.state_names]
     q = tr.X[q_idx, k]
-    if b.quaternion is None and b.euler_rad[2] is None:  # level, any yaw
-        R = rotations.quat_to_dcm(q).T  # R_b^v
+    if b.quaternion is None and b.euler_rad[2] is None and k == 0:  # level, any yaw, at the start
+        # q = (cos psi/2, 0, 0, sin psi/2): qx = qy = 0 and a unit norm. The start node is no step's
+        # output, so nothing else fixes its norm: with only "level" rows its scale was free and
+        # IPOPT diverged (the circuit with yaw_free: Diverging_Iterates, 0.26 m interval errors).
+        for n in kind.state_names[1:3]:
+            tr.fix_state(n, 0.0, 0)
+        tr.add_constraint(f"{which}_unit", q[0] ** 2 + q[3] ** 2, 1.0, 1.0)
+        return
+    if b.quaternion is None and b.euler_rad[2] is None:  # level, any yaw (q_N: unit by the step)
+        R = kind.dcm(q).T  # R_b^v
         tr.add_constraint(f"{which}_level", ca.vertcat(R[0, 2], R[1, 2]), 0.0, 0.0)
         tr.add_constraint(f"{which}_upright", R[2, 2], 0.5, 1.0)
         return
     qt = np.asarray(b.quaternion if b.quaternion is not None
-                    else rotations.euler123_to_quat(np.array(b.euler_rad, float)), float).ravel()
+                    else kind.from_euler123(np.array(b.euler_rad, float)), float).ravel()
     if k == 0:  # the initial node is fixed exactly (a unit quaternion: the sign is a convention)
         for i, v in zip(q_idx, qt):
             tr.lbw[tr.layout.X[i, 0]] = tr.ubw[tr.layout.X[i, 0]] = v

@@ -40,19 +40,13 @@ def initial_guess(tr, spec) -> None:
     ef = _euler_ends(spec.final, e0) or e0
     turns = np.array([spec.guess_roll_turns, spec.guess_pitch_turns, 0.0]) * 2 * math.pi
     ang = np.array(e0)[:, None] * (1 - s) + np.array(ef)[:, None] * s + turns[:, None] * s
-    n_att = 4 if m.attitude == "quaternion" else 3
-    for k in range(N + 1):
-        if m.attitude == "euler123":
-            X[6:9, k] = ang[:, k]
-        elif m.attitude == "euler121":
-            X[6:9, k] = np.asarray(rotations.euler123_to_euler121(ang[:, k])).ravel()
-        else:
-            q = np.asarray(rotations.euler123_to_quat(ang[:, k])).ravel()
-            if k and np.dot(q, X[6:10, k - 1]) < 0:
-                q = -q  # keep the guess continuous
-            X[6:10, k] = q
+    kind, sl = m.attitude_kind, m.layout
+    A = np.array([np.asarray(kind.from_euler123(ang[:, k]), float).ravel() for k in range(N + 1)])
+    if kind.unit_norm:
+        A = kind.continuous(A)  # q and -q: keep the guess continuous
+    X[sl.attitude] = A.T
     rates = (np.array(ef) - np.array(e0) + turns) / T
-    X[6 + n_att:9 + n_att] = rates[:, None]
+    X[sl.rates] = rates[:, None]
     tr.w0[lay.X] = X
     tr.w0[lay.U] = m.u_hover[:, None]
     tr.w0[lay.time] = tr.grid.values_from_h(np.full(N, T / N))

@@ -82,10 +82,13 @@ class _Progress(ca.Callback):
         self.n_w, self.n_g, self.lbg, self.ubg = n_w, n_g, lbg, ubg
         self.stream, self.after_s = stream, after_s
         self.iter, self.t0, self.last_print = 0, time.perf_counter(), 0.0
+        # watch(iteration, x, g) -> a one-line reason to stop, or None (quadopt.ocp.wandering)
+        self.watch, self.stop_reason = None, None
         self.construct("quadopt_progress", {})
 
     def reset(self):
         self.iter, self.t0, self.last_print = 0, time.perf_counter(), 0.0
+        self.stop_reason = None
 
     def get_n_in(self):
         return ca.nlpsol_n_out()
@@ -118,8 +121,13 @@ class _Progress(ca.Callback):
             print(f"  iter {self.iter:5d}  objective {f: .6e}  infeasibility {inf:.2e}  ({now:.1f} s)",
                   file=self.stream, flush=True)
             self.last_print = now
+        if self.watch is not None and self.stop_reason is None:
+            names = ca.nlpsol_out()
+            self.stop_reason = self.watch(self.iter, np.asarray(arg[names.index("x")]).ravel(),
+                                          np.asarray(arg[names.index("g")]).ravel())
         self.iter += 1
-        return [1 if interrupt.requested() else 0]  # nonzero: IPOPT stops (User_Requested_Stop)
+        stop = interrupt.requested() or self.stop_reason is not None
+        return [1 if stop else 0]  # nonzero: IPOPT stops (User_Requested_Stop)
 
 
 class IpoptBackend:

@@ -70,6 +70,7 @@ class Solution:
     pass_times_s: np.ndarray | None = None  # at the nodes assigned to the waypoints
     lap_times_s: list = field(default_factory=list)
     segment_nodes: np.ndarray | None = None
+    stages: list = field(default_factory=list)  # waypoint strategy stages (quadopt.ocp.strategy)
 
     @property
     def all_passed(self) -> bool:
@@ -110,6 +111,8 @@ class Solution:
             d.update(waypoints_passed=sum(p["passed"] for p in self.passes), waypoints_total=len(self.passes),
                      lap_times_s=[float(v) for v in self.lap_times_s], passes=self.passes,
                      segment_intervals=[int(n) for n in self.segment_nodes])
+        if self.stages:
+            d["stages"] = self.stages
         return d
 
     # ---- saving ---------------------------------------------------------------------------------

@@ -4,8 +4,9 @@ A `Problem` is a model, a `Transcription` on a time grid (`quadopt.ocp.grid`: un
 problems, segmented for waypoint flights, whose grid and guess come from `quadopt.ocp.waypoints`)
 and a backend below it (`quadopt.ocp.ipopt.IpoptBackend`, `quadopt.ocp.fatrop.FatropBackend`, each
 `run(w0) -> RawResult`); `Problem.solve` turns the raw result into the `Solution` with the one
-function that does it for every problem family (`quadopt.ocp.result.make_solution`). Nothing in
-the package imports this module; it imports everything it assembles.
+function that does it for every problem family (`quadopt.ocp.result.make_solution`). Only the
+waypoint strategy above it (`quadopt.ocp.strategy`) imports this module; it imports everything it
+assembles.
 """
 
 from __future__ import annotations
@@ -179,6 +180,12 @@ def solve(spec: ProblemSpec | str, **kwargs) -> Solution:
     return build_problem(spec, **kwargs).solve()
 
 
+def problem_on_grid(prob: Problem, grid) -> Problem:
+    """The same problem (spec, solver, options) on another time grid, N = grid.N; its guess is the
+    straight-line one: warm-start it (`refined_problem`, `quadopt.ocp.strategy`)."""
+    return _assemble(prob.spec.with_changes(intervals=grid.N), prob.tr.compiled, grid, prob.options)
+
+
 # ---- refinement ---------------------------------------------------------------------------------
 def refined_problem(prob: Problem, sol: Solution, factor: int = REFINE_FACTOR) -> tuple:
     """(the problem on a grid `factor` times finer, its warm start from `sol`). Every interval is
@@ -187,9 +194,7 @@ def refined_problem(prob: Problem, sol: Solution, factor: int = REFINE_FACTOR) -
     under the same inputs), the inputs repeated, the lengths divided."""
     if RESIM_SUBSTEPS % factor:
         raise ValueError(f"the refinement factor must divide {RESIM_SUBSTEPS}")
-    grid = prob.tr.grid.refined(factor)
-    spec = prob.spec.with_changes(intervals=grid.N)
-    new = _assemble(spec, prob.tr.compiled, grid, prob.options)
+    new = problem_on_grid(prob, prob.tr.grid.refined(factor))
     N, M = len(sol.U), RESIM_SUBSTEPS
     path = np.asarray(sol.resim_X)[:N * (M + 1)].reshape(N, M + 1, -1)
     X = np.vstack([path[:, 0:M:M // factor].reshape(N * factor, -1), sol.X[-1:]])

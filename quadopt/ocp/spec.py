@@ -60,7 +60,10 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from .. import datafiles, naming
+from ..attitude import attitude_kind
 from ..errors import ProblemError, QuadoptError
 from ..schema import Checker, Field, defaults
 
@@ -425,25 +428,38 @@ def _known_bound_names(model: str) -> set:
 def _check_states(c: Checker, spec: ProblemSpec) -> None:
     """State names in boundary conditions must exist in the chosen model; initial must be complete
     enough and consistent with the bounds."""
-    from ..dynamics import ATTITUDE_STATES, POSITION, RATES, VELOCITY
-    names = POSITION + VELOCITY + ATTITUDE_STATES[spec.attitude] + RATES
+    from ..dynamics import POSITION, RATES, VELOCITY
+    kind = attitude_kind(spec.attitude)
+    names = POSITION + VELOCITY + kind.state_names + RATES
     for which, b in (("initial", spec.initial), ("final", spec.final)):
         for n, _ in b.states:
             if n not in names:
                 raise c.fail(f"{which}.states.{n}", f"a state of the {spec.attitude} model: {', '.join(names)}")
-        if spec.attitude != "quaternion" and b.quaternion is not None:
+        if not kind.unit_norm and b.quaternion is not None:
             raise c.fail(f"{which}.quaternion", 'attitude = "quaternion" (or give roll/pitch/yaw_deg)')
     bounds = {n: (lo, hi) for n, lo, hi in spec.bounds}
     for which, b in (("initial", spec.initial), ("final", spec.final)):
         values = dict(b.states)
         if b.position_m:
             values.update({n: v for n, v in zip(POSITION, b.position_m) if v is not None})
-        if b.euler_rad and spec.attitude == "euler123":
-            values.update({n: v for n, v in zip(ATTITUDE_STATES["euler123"], b.euler_rad) if v is not None})
+        att = attitude_states(kind, b.euler_rad) if b.euler_rad and not kind.unit_norm else None
+        if att is not None:  # angle states (a quaternion's components are not bounded by name)
+            values.update({n: float(v) for n, v in zip(kind.state_names, att) if math.isfinite(v)})
         for n, v in values.items():
             if n in bounds and not bounds[n][0] <= v <= bounds[n][1]:
                 raise c.fail(f"{which}", f"conditions inside [bounds]: {n} = {v:.6g} is outside "
                              f"[{bounds[n][0]:.6g}, {bounds[n][1]:.6g}] (inconsistent bounds)")
+
+
+def attitude_states(kind, euler_rad):
+    """A boundary attitude (roll, pitch, yaw) rad, None = free, in the states of attitude kind `kind`
+    (`quadopt.attitude`), as an array with NaN where free; None when a free angle leaves no state
+    free on its own (the quaternion, or euler121, whose angles all depend on the yaw)."""
+    e = np.array([np.nan if v is None else v for v in euler_rad], float)
+    a = np.asarray(kind.from_euler123(e), float).ravel()
+    if np.isnan(e).any() and not np.array_equal(np.isnan(a), np.isnan(e)):
+        return None
+    return a
 
 
 def _check_reference(c: Checker, other: str) -> None:

@@ -55,7 +55,7 @@ from ..errors import ProblemError
 from .constraints import PASS_MARGIN_M, waypoint_arrays
 from .grid import SegmentedGrid
 from .pointmass import PointMassResult, allocate_nodes, solve_point_mass
-from .spec import ProblemSpec
+from .spec import ProblemSpec, attitude_states
 
 MIN_INTERVALS_PER_SEGMENT = 3
 H_MIN_S = 1e-4  # the shortest interval a segment duration allows (s): keeps every h_k > 0
@@ -101,39 +101,24 @@ def guess_from_point_mass(model, pm: PointMassResult, seg_nodes: np.ndarray, yaw
     N = tau.size - 1
     X = np.zeros((N + 1, model.nx))
     X[:, 0:3] = p
-    qs = []
-    q_init = None
-    if initial_attitude is not None and model.attitude == "quaternion":
-        q_init = np.asarray(initial_attitude, float).ravel()
+    kind, sl = model.attitude_kind, model.layout
+    A = np.zeros((N + 1, kind.size))
     for k in range(N + 1):
         R = _attitude_from_thrust(f_node[k], yaw)
-        X[k, 3:6] = R @ v[k]
-        if model.attitude == "quaternion":
-            q = np.asarray(rotations.dcm_to_quat(R), float).ravel()
-            if k == 0 and q_init is not None:
-                q = q_init
-            if qs and np.dot(q, qs[-1]) < 0:
-                q = -q
-            qs.append(q)
-            X[k, 6:10] = q
-        elif model.attitude == "euler123":
-            X[k, 6:9] = np.asarray(rotations.dcm_to_euler123(R), float).ravel()
-        else:
-            X[k, 6:9] = np.asarray(rotations.dcm_to_euler121(R), float).ravel()
-    if model.attitude != "quaternion":  # continuous angles (no 2 pi jumps), from the start attitude
-        A = X[:, 6:9]
-        if initial_attitude is not None:
-            a0 = np.asarray(initial_attitude, float).ravel()
-            A[0] = np.where(np.isfinite(a0), a0, A[0])
-        X[:, 6:9] = np.unwrap(A, axis=0)
-    if model.attitude == "quaternion":  # body rates from consecutive attitudes
-        Q = np.array(qs)
+        X[k, sl.velocity] = R @ v[k]
+        A[k] = np.asarray(kind.from_dcm(R), float).ravel()
+    if initial_attitude is not None:  # the fixed start (free components keep the guess)
+        a0 = np.asarray(initial_attitude, float).ravel()
+        A[0] = np.where(np.isfinite(a0), a0, A[0])
+    A = kind.continuous(A)  # no 2 pi jumps in an angle, no q -> -q
+    X[:, sl.attitude] = A
+    if kind.unit_norm:  # body rates from consecutive quaternions (Euler guesses keep zero rates)
         dt = np.diff(tau)
         for k in range(N):
-            conj = Q[k] * np.array([1, -1, -1, -1])
-            dq = np.asarray(rotations.quat_multiply(conj, Q[k + 1]), float).ravel()
-            X[k, 10:13] = 2.0 * dq[1:] / max(dt[k], 1e-9)
-        X[N, 10:13] = X[N - 1, 10:13]
+            conj = A[k] * np.array([1, -1, -1, -1])
+            dq = np.asarray(rotations.quat_multiply(conj, A[k + 1]), float).ravel()
+            X[k, sl.rates] = 2.0 * dq[1:] / max(dt[k], 1e-9)
+        X[N, sl.rates] = X[N - 1, sl.rates]
     m = model.vehicle.mass_kg
     U = np.repeat(model.u_hover[None, :], N, axis=0)
     if model.inputs == "thrust":
@@ -201,21 +186,19 @@ def point_mass_for(spec: ProblemSpec, model, N: int) -> PointMassResult:
 # ------------------------------------------------------------------------------------------------
 # solve
 # ------------------------------------------------------------------------------------------------
-def _initial_attitude(spec: ProblemSpec, model):
-    """The fixed start attitude in the model's attitude coordinates (None where free)."""
+def _initial_attitude(spec: ProblemSpec, model, yaw_guess: float = 0.0):
+    """The start attitude of the guess in the model's attitude states: the fixed one (NaN where
+    free), level at `yaw_guess` (rad) when only the yaw is free and free angles leave no state free
+    on their own (the quaternion), None when the start attitude is free."""
     b = spec.initial
-    if model.attitude == "quaternion":
-        if b.quaternion is not None:
-            return np.asarray(b.quaternion, float)
-        if b.euler_rad is not None and None not in b.euler_rad:
-            return np.asarray(rotations.euler123_to_quat(np.array(b.euler_rad, float)), float).ravel()
-        return None
+    if b.quaternion is not None:  # only quaternion models accept one (quadopt.ocp.spec)
+        return np.asarray(b.quaternion, float)
     if b.euler_rad is None:
         return None
-    e = np.array([np.nan if v is None else v for v in b.euler_rad], float)
-    if model.attitude == "euler121":
-        return np.asarray(rotations.euler123_to_euler121(np.nan_to_num(e)), float).ravel()
-    return e
+    a = attitude_states(model.attitude_kind, b.euler_rad)
+    if a is None and b.yaw_free:
+        return model.attitude_kind.level(yaw_guess)
+    return a
 
 
 
@@ -238,7 +221,8 @@ class WaypointPlan:
 
 def plan_flight(spec: ProblemSpec, model, T_fixed: float | None = None) -> WaypointPlan:
     """The point-mass solve, the node allocation (a segmented grid) and the guess of a waypoint spec.
-    `T_fixed` (s): a fixed total time (the guess is the point-mass flight slowed down to it)."""
+    `T_fixed` (s): a fixed total time (the guess is the point-mass flight slowed down to it). The
+    guess heads at the initial yaw (0 when it is free; `guess_at_yaw` gives others)."""
     _check_spec(spec)
     N = spec.intervals
     t0 = time.perf_counter()
@@ -253,17 +237,32 @@ def plan_flight(spec: ProblemSpec, model, T_fixed: float | None = None) -> Waypo
     if T_fixed is not None and T_fixed < pm.total_time:
         raise ProblemError(f"{spec.path}: key 'time': a fixed time of {T_fixed:.4g} s is below the point-mass "
                            f"lower bound {pm.total_time:.4g} s: no flight can pass the waypoints in it")
-    yaw0 = (spec.initial.euler_rad[2] if spec.initial.euler_rad and spec.initial.euler_rad[2] is not None
-            else 0.0)
     seg_nodes = allocate_nodes(pm.segment_times, N, MIN_INTERVALS_PER_SEGMENT)
-    X, U, h = guess_from_point_mass(model, pm, seg_nodes, yaw0, _initial_attitude(spec, model))
     T_min, T_max = (spec.time_min_s, spec.time_max_s) if T_fixed is None else (T_fixed, T_fixed)
+    grid = SegmentedGrid(seg_nodes, T_min, T_max, D_min=H_MIN_S * seg_nodes, D_max=T_max)
+    plan = WaypointPlan(grid=grid, guess=None, point_mass=pm, point_mass_time_s=pm_time)
+    plan.guess = guess_at_yaw(spec, model, plan, initial_yaw(spec))
+    grid.guess = grid.values_from_h(plan.guess[2])
+    return plan
+
+
+def initial_yaw(spec: ProblemSpec) -> float:
+    """The fixed initial yaw (rad), 0 when it is free."""
+    e = spec.initial.euler_rad
+    return e[2] if e and e[2] is not None else 0.0
+
+
+def guess_at_yaw(spec: ProblemSpec, model, plan: WaypointPlan, yaw: float) -> tuple:
+    """The guess (states (N+1, nx), inputs (N, nu), lengths (N,) s) of a plan's point-mass flight on
+    its grid, its attitude heading at `yaw` (rad; a free start yaw starts level there), slowed down
+    to a fixed total time if the grid has one."""
+    X, U, h = guess_from_point_mass(model, plan.point_mass, plan.grid.segment_nodes, yaw,
+                                    _initial_attitude(spec, model, yaw))
+    T_fixed = plan.grid.T_fixed
     if T_fixed is not None:  # the same path flown slower: lengths stretched, speeds and rates shrunk
         c = T_fixed / float(np.sum(h))
         h = h * c
         X = X.copy()
-        X[:, 3:6] /= c
-        X[:, model.nx - 3:] /= c
-    grid = SegmentedGrid(seg_nodes, T_min, T_max, D_min=H_MIN_S * seg_nodes, D_max=T_max,
-                         guess=[h[grid_seg].sum() for grid_seg in np.split(np.arange(N), np.cumsum(seg_nodes)[:-1])])
-    return WaypointPlan(grid=grid, guess=(X, U, h), point_mass=pm, point_mass_time_s=pm_time)
+        X[:, model.layout.velocity] /= c
+        X[:, model.layout.rates] /= c
+    return X, U, h
