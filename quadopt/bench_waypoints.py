@@ -1,4 +1,4 @@
-"""Benchmarks of the waypoint race (`quadopt bench circuit`, `quadopt bench circuit-fatrop`): the shipped `circuit` problem (20
+"""Benchmarks of the waypoint races (`quadopt bench circuit`, `circuit-fatrop`, `race`): the shipped `circuit` problem (20
 waypoints, 2 laps, quaternion model) solved end to end from its default initial guess (point mass
 -> node allocation and guess -> one full-model IPOPT solve), no tuning, as `quadopt solve` does it.
 
@@ -9,6 +9,12 @@ lower bound, the re-simulation error and the pass check on the re-simulated path
 
 `circuit-fatrop` solves the same circuit NLP with fatrop and with IPOPT from the same guess (the
 two can end in different local optima of this non-convex problem).
+
+`race` solves the shipped `race` problem (20 waypoints with a climb, a dive and a hairpin) by the
+staged strategy (`quadopt.ocp.strategy`: point mass, first solve, up to 3 re-allocations) at N = 300
+and 1200, each twice in the process ("cold": the first run, which builds every Function and compiles
+if the cache is cold; "warm": the second), with the lap, iterations and time of every stage, and the
+default strategy's lap at N = 300 (warm) against the N = 1200 lap.
 
 For scale, the plain CPC figures (a 19-waypoint track, same machine, measured before quadopt existed) are
 *recorded* figures, not measured in this process: building that baseline is minutes to
@@ -111,4 +117,55 @@ def bench_circuit_fatrop() -> list:
     return figures
 
 
-BENCHMARKS = {"circuit": bench_circuit, "circuit-fatrop": bench_circuit_fatrop}
+RACE_SIZES = (300, 1200)
+RACE_REALLOCATE = 3  # rounds shown by the bench (the strategy stops earlier when the lap settles)
+RACE_GOAL_S, RACE_GOAL_LAP = 10.0, 0.003  # issue 14: within 0.3 % of the N = 1200 lap in <= 10 s warm
+
+
+def _race_run(N: int):
+    """One end-to-end staged solve of `race` at N, as `quadopt solve race --reallocate 3` does it:
+    (Solution, wall time s, the end of the default strategy: (lap s, wall s) after its stages)."""
+    from .ocp.solve import build_problem
+    from .ocp.strategy import REALLOCATE_ROUNDS, solve_flight
+    t0 = time.perf_counter()
+    prob = build_problem("race", intervals=N, cache=False)
+    build = time.perf_counter() - t0 - prob.plan.point_mass_time_s
+    sol = solve_flight(prob, reallocate=RACE_REALLOCATE)
+    wall = time.perf_counter() - t0
+    # the default strategy is the same run stopped after REALLOCATE_ROUNDS re-allocations
+    kept = [s for s in sol.stages[1:] if s["status"] == "solved" and "dropped" not in s["note"]]
+    upto = [s for s in sol.stages if not s["name"].startswith("re-allocation")
+            or int(s["name"].split()[-1]) <= REALLOCATE_ROUNDS]
+    default_kept = [s for s in kept if s in upto]
+    default = (default_kept[-1]["lap_s"] if default_kept else None, build + sum(s["time_s"] for s in upto))
+    return sol, wall, build, default
+
+
+def bench_race() -> list:
+    """race: 20 waypoints (climb, dive, hairpin), the staged solve at N=300 and 1200, cold and warm"""
+    figures, finals = [], {}
+    for N in RACE_SIZES:
+        for run in ("cold", "warm"):
+            sol, wall, build, default = _race_run(N)
+            label = f"N={N} {run}"
+            figures.append({"name": f"{label}: build (point mass excluded)", "value": build, "unit": "s",
+                            "note": "cold: first run in this process (compiles if the cache is cold)"})
+            for st in sol.stages:
+                value = st["lap_s"] if st["lap_s"] is not None else st["final_time_s"]
+                figures.append({"name": f"{label}: {st['name']}", "value": value, "unit": "s lap",
+                                "note": f"{st['iterations']} iterations, {st['time_s']:.2f} s, final time "
+                                        f"{st['final_time_s']:.4f} s, {st['status']}"
+                                        + (f"; {st['note']}" if st["note"] else "")})
+            figures.append({"name": f"{label}: end to end", "value": wall, "unit": "s",
+                            "note": f"final lap {sol.lap_times_s[-1]:.4f} s, {sol.return_status}"})
+            finals[(N, run)] = (sol.lap_times_s[-1], default)
+    ref = finals[(RACE_SIZES[-1], "warm")][0]
+    lap, secs = finals[(RACE_SIZES[0], "warm")][1]
+    figures.append({"name": f"default strategy N={RACE_SIZES[0]} warm: lap / N={RACE_SIZES[-1]} lap",
+                    "value": lap / ref if lap else None, "unit": "",
+                    "note": f"{100 * (lap / ref - 1):+.3f} % in {secs:.2f} s; goal within "
+                            f"{100 * RACE_GOAL_LAP:g} % in <= {RACE_GOAL_S:g} s" if lap else "failed"})
+    return figures
+
+
+BENCHMARKS = {"circuit": bench_circuit, "circuit-fatrop": bench_circuit_fatrop, "race": bench_race}

@@ -29,6 +29,9 @@ IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.mu_strategy
                  "ipopt.tol": 1e-8, "ipopt.max_iter": 1000, "ipopt.sb": "yes"}
 
 
+MIN_PER_SEGMENT = 4  # intervals per segment of a point-mass solve allocated by distance
+
+
 def allocate_nodes(weights, N: int, min_per_segment: int = 2) -> np.ndarray:
     """Integers n_j >= min_per_segment summing to N, proportional to `weights` (largest remainder)."""
     w = np.maximum(np.asarray(weights, float).ravel(), 0.0)
@@ -93,7 +96,7 @@ def solve_point_mass(start_m, waypoints_m, tolerances_m, a_max: float, *, gravit
         raise ValueError("a_max must be > 0")
     d = np.linalg.norm(np.diff(np.vstack([start, W]), axis=0), axis=1)
     if segment_nodes is None:
-        segment_nodes = allocate_nodes(d, N if N is not None else 20 * M, 4)
+        segment_nodes = allocate_nodes(d, N if N is not None else 20 * M, MIN_PER_SEGMENT)
     nseg = np.asarray(segment_nodes, int)
     K = int(nseg.sum())
     seg_of = np.repeat(np.arange(M), nseg)

@@ -28,7 +28,7 @@ import time
 import numpy as np
 
 from .grid import SegmentedGrid
-from .pointmass import allocate_nodes
+from .pointmass import MIN_PER_SEGMENT, allocate_nodes
 from .solve import problem_on_grid
 from .wandering import WANDERING_STATUS, watch_for
 from .warmstart import onto_grid, segment_durations
@@ -165,7 +165,8 @@ def _continuation(prob, failed, watch: bool, done):
     """N/4 -> N/2 -> N from the plan of the coarsest grid; (best Solution, its Problem)."""
     from .solve import build_problem
     N, M = prob.tr.N, prob.tr.grid.n_vars
-    sizes = [N // c for c in CONTINUATION if N // c >= M * MIN_INTERVALS_PER_SEGMENT] + [N]
+    least = M * max(MIN_INTERVALS_PER_SEGMENT, MIN_PER_SEGMENT)  # the coarse point mass allocates by distance
+    sizes = [N // c for c in CONTINUATION if N // c >= least] + [N]
     if len(sizes) == 1:
         return failed, prob
     t0 = time.perf_counter()

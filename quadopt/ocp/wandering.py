@@ -33,11 +33,12 @@ class Watch:
     the total time (s) at a decision vector, `T_max` its upper bound (s), `lbg`, `ubg` the bounds of
     g."""
 
-    def __init__(self, total_time, T_max: float, lbg, ubg, grace: int = GRACE,
-                 stuck: int = STUCK_ITERATIONS):
+    def __init__(self, total_time, T_max: float, lbg, ubg, grace: int | None = None,
+                 stuck: int | None = None):
         self.total_time, self.T_max = total_time, float(T_max)
         self.lbg, self.ubg = np.asarray(lbg, float), np.asarray(ubg, float)
-        self.grace, self.stuck = grace, stuck
+        self.grace = GRACE if grace is None else grace
+        self.stuck = STUCK_ITERATIONS if stuck is None else stuck
         self.best = np.inf
         self.at_bound = 0
         self.high = 0

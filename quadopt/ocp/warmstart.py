@@ -5,8 +5,8 @@ Segment j keeps its solved duration D_j (s) and is cut into the new grid's n_j e
 state at a new node, time tau inside old interval k, comes from the node-restarted re-simulation of
 that interval (`Solution.resim_X`, `quadopt.ocp.acceptance.RESIM_SUBSTEPS` fine RK4 steps from
 x_k under u_k, linear between the fine samples): a point the dynamics reach, so the new defects are
-the interpolation error only. The quaternion is renormalised. A new interval's input is the old
-input at its midpoint (the inputs are piecewise constant). Segment ends map onto segment ends, so
+the interpolation error only. The quaternion is renormalised. A new interval's input is the time
+average of the old (piecewise-constant) inputs over it. Segment ends map onto segment ends, so
 every waypoint keeps its node.
 """
 
@@ -50,6 +50,10 @@ def onto_grid(sol, old_grid, new_grid, model) -> tuple:
     X[ends] = sol.X[old_ends]  # the waypoint nodes and both ends exactly
     att = model.layout.attitude
     X[:, att] = model.attitude_kind.normalised(X[:, att])
-    mid = 0.5 * (tau[:-1] + tau[1:])
-    U = sol.U[np.clip(np.searchsorted(t_old, mid, side="right") - 1, 0, N - 1)]
+    # the time average of the old inputs over each new interval: the same impulse, so the rates
+    # (driven linearly by the rotor thrusts) change over it as on the old path; the old input at
+    # the new midpoint left defects of 4 rad/s in r where a new interval straddled a switch
+    C = np.vstack([np.zeros((1, sol.U.shape[1])), np.cumsum(sol.U * h_old[:, None], axis=0)])
+    Ct = np.column_stack([np.interp(tau, t_old, C[:, j]) for j in range(C.shape[1])])
+    U = np.diff(Ct, axis=0) / np.maximum(np.diff(tau), 1e-300)[:, None]
     return X, U, np.diff(tau)
