@@ -173,3 +173,108 @@ def test_a_wandering_solve_stops_early_with_a_one_line_reason_and_falls_back(mon
     assert first["status"] == WANDERING_STATUS and first["iterations"] <= 2
     assert "wandering" in first["note"] and "\n" not in first["note"]
     assert [s["name"] for s in sol.stages[2:]] == ["continuation"]  # stopped as well: no solve left
+
+
+def test_quadopt_solve_prints_the_stages_and_writes_them(tmp_path, capsys):
+    """`quadopt solve FILE --reallocate 1` on a waypoint problem (the euler123 hop through a gate,
+    compiled like the hop): a line per stage on stderr, the same stages in summary.json."""
+    from quadopt.cli import main
+    f = tmp_path / "hop-gate.toml"
+    f.write_text("""schema_version = 2
+name = "hop-gate"
+description = "the hop through a gate"
+vehicle = "fpv250"
+attitude = "euler123"
+[grid]
+intervals = 60
+[time]
+free = true
+guess_s = 2.0
+min_s = 0.1
+max_s = 20.0
+[initial]
+hover = true
+position_m = [0.0, 0.0, 0.0]
+yaw_deg = 0.0
+[final]
+hover = true
+position_m = [10.0, 0.0, 0.0]
+[bounds]
+phi = [-1.3, 1.3]
+theta = [-1.3, 1.3]
+[[waypoints]]
+position_m = [5.0, 2.0, -1.0]
+tolerance_m = 0.3
+""")
+    out = tmp_path / "out"
+    assert main(["solve", str(f), "--reallocate", "1", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    stage_lines = [line for line in err.splitlines() if line.startswith("stage ")]
+    stages = json.loads((out / "summary.json").read_text())["stages"]
+    assert len(stage_lines) == len(stages) >= 2
+    assert stage_lines[0].startswith("stage point mass") and stage_lines[1].startswith("stage first solve")
+    assert main(["solve", str(f), "--starts", "0", "--out", str(out)]) == 2
+
+
+# ---- the shipped long waypoint problems (slow: N up to 1200) -------------------------------------
+HOLD = 1e-4  # "holds" as N grows: within 0.01 %, the spread of this problem's nearby local optima
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["circuit", "race"])
+def test_lap_converges_with_the_grid(name):
+    """The lap at N = 300, 600, 1200 agrees within 0.2 % and decreases or holds as N grows."""
+    laps, times = [], []
+    for N in (300, 600, 1200):
+        sol = solve_flight(build_problem(name, intervals=N, cache=False))
+        assert sol.success and sol.all_passed, (N, sol.return_status)
+        laps.append(sol.lap_times_s[-1])
+        times.append(sol.final_time_s)
+    assert max(laps) <= 1.002 * min(laps), laps
+    for coarse, fine in zip(laps[:-1], laps[1:]):
+        assert fine <= coarse * (1 + HOLD), laps
+
+
+@pytest.fixture(scope="module")
+def circuit_300():
+    return solve_flight(build_problem("circuit", cache=False))
+
+
+@pytest.mark.slow
+def test_circuit_with_rate_bounds_loosened_tenfold_is_no_slower(circuit_300):
+    spec = load_problem("circuit")
+    loose = spec.with_changes(bounds=tuple((n, 10 * lo, 10 * hi) for n, lo, hi in spec.bounds))
+    sol = solve_flight(build_problem(loose, cache=False))
+    assert sol.success and circuit_300.success
+    assert sol.final_time_s <= circuit_300.final_time_s * (1 + REL)
+
+
+@pytest.mark.slow
+def test_circuit_with_a_free_start_yaw_is_no_slower_than_yaw_0():
+    spec = load_problem("circuit")
+    at = lambda **k: spec.with_changes(initial=dataclasses.replace(spec.initial, **k))
+    yaw0 = solve_flight(build_problem(at(euler_rad=(0.0, 0.0, 0.0)), cache=False))
+    free = solve_flight(build_problem(at(euler_rad=(0.0, 0.0, None), yaw_free=True), cache=False))
+    assert yaw0.success and free.success, (yaw0.return_status, free.return_status)
+    assert free.final_time_s <= yaw0.final_time_s * (1 + REL)
+
+
+@pytest.mark.slow
+def test_circuit_from_a_far_too_short_time_guess_solves_or_stops_early():
+    """The point-mass guess squeezed into 5 % of its time (0.43 s for a 8.8 s flight): without the
+    watch IPOPT needed 580 iterations, wandering at infeasibility 3e2 after it had found the flight.
+    Now: solved in a few hundred iterations in all, or failed with one-line reasons."""
+    prob = build_problem("circuit", cache=False)
+    X, U, h = prob.plan.guess
+    c = 0.05
+    X = X.copy()
+    X[:, prob.model.layout.velocity] /= c
+    X[:, prob.model.layout.rates] /= c
+    prob.tr.w0 = prob.tr.pack(X, U, h * c)
+    sol = solve_flight(prob)
+    assert all("\n" not in s["note"] for s in sol.stages)
+    total = sum(s["iterations"] for s in sol.stages[1:])
+    if sol.success:
+        assert total <= 700 and sol.all_passed, sol.stages
+    else:
+        assert sol.stages[1]["status"] == WANDERING_STATUS and sol.stages[1]["iterations"] <= 400

@@ -35,7 +35,11 @@ from .warmstart import onto_grid, segment_durations
 from .waypoints import H_MIN_S, MIN_INTERVALS_PER_SEGMENT, guess_at_yaw, initial_yaw
 
 SETTLED = 1e-4  # relative objective change below which re-allocation stops (0.01 %)
-REALLOCATE_ROUNDS = 1  # default: one re-allocation (see quadopt bench race)
+# Default: no re-allocation. Measured at N = 300 (load ~8 on 2 cores): circuit first solve 77
+# iterations, lap 4.2227 s; one re-allocation 24 more iterations and +58 % time for -0.0135 % in
+# the final time, the lap unchanged; race 69 iterations, then 30 more (+95 % time) for -0.020 %.
+# The point-mass allocation is already within 0.03 % of the settled one; `--reallocate R` asks for it.
+REALLOCATE_ROUNDS = 0
 START_YAWS_DEG = (0.0, 90.0, 180.0, -90.0)  # guess headings tried with starts > 1 (relative, deg)
 CONTINUATION = (4, 2)  # coarse grids N/4, N/2, then N
 

@@ -19,9 +19,9 @@ minutes at N = 400, with poor local optima and gates missed through the relaxati
   (positions, velocities, attitude from the thrust direction, rotor thrust from its magnitude);
   the guessed attitude starts from the fixed initial one and stays sign-continuous (see
   `guess_from_point_mass`: getting this wrong cost 2.4 % on the circuit, a local optimum);
-* one solve, no re-allocation. A second solve on nodes re-allocated from the first solution's
-  segment times was tried (removed): it gained about 0.1 %, and at N = 240 IPOPT did not converge
-  from the interpolated point. With the guess fixed, N = 300 is within 0.1 % of N = 1200 anyway.
+* what is solved after that (a watched first solve, a continuation from coarser grids when it
+  fails, re-allocation rounds on request, several starts) is `quadopt.ocp.strategy`'s; measured
+  there, re-allocating the nodes from the solved segment times gains 0.01-0.02 % at N = 300.
 
 This module is a client of the transcription like any other: `plan_flight` gives the segmented
 grid and the initial guess, `quadopt.ocp.solve.build_problem` builds the usual transcription on that
