@@ -121,6 +121,19 @@ def test_free_start_yaw_is_no_slower_than_yaw_0_and_starts_level(gates):
     np.testing.assert_allclose(q0[1:3], 0.0, atol=1e-12)  # level: a rotation about z only
 
 
+def test_free_end_yaw_is_no_slower_than_a_fixed_one_and_ends_level():
+    """Ending at rest: with yaw_free the end is level at any heading; fixed at 0 deg or at 90 deg
+    (the last leg's rough heading) it can only be slower or as fast."""
+    end = lambda **k: _spec(final={"hover": True, **k})
+    fixed = [build_problem(end(yaw_deg=y), compiled=False, cache=False).solve() for y in (0.0, 90.0)]
+    free = build_problem(end(yaw_free=True), compiled=False, cache=False).solve()
+    assert free.success and all(f.success for f in fixed), [f.return_status for f in (free, *fixed)]
+    assert free.final_time_s <= min(f.final_time_s for f in fixed) * (1 + REL)
+    qN = free.X[-1, 6:10]
+    assert np.linalg.norm(qN) == pytest.approx(1.0, abs=1e-8)
+    np.testing.assert_allclose(qN[1:3], 0.0, atol=1e-6)
+
+
 def test_a_rate_bound_loosened_tenfold_is_no_slower(gates):
     _, tight = gates
     loose_bounds = {k: [10 * v[0], 10 * v[1]] for k, v in GATES["bounds"].items()}
