@@ -142,7 +142,7 @@ def _race_run(N: int):
 
 
 def bench_race() -> list:
-    """race: 20 waypoints (climb, dive, hairpin), the staged solve at N=300 and 1200, cold and warm"""
+    """race: 20 waypoints (climb, dive, hairpin), the staged solve at N=300 and 1200, cold and warm (s)"""
     figures, finals = [], {}
     for N in RACE_SIZES:
         for run in ("cold", "warm"):

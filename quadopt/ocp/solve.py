@@ -181,8 +181,9 @@ def solve(spec: ProblemSpec | str, **kwargs) -> Solution:
 
 
 def problem_on_grid(prob: Problem, grid) -> Problem:
-    """The same problem (spec, solver, options) on another time grid, N = grid.N; its guess is the
-    straight-line one: warm-start it (`refined_problem`, `quadopt.ocp.strategy`)."""
+    """The same problem (spec, solver, options) on another time grid (`quadopt.ocp.grid`, interval
+    lengths in s), N = grid.N; its guess is the straight-line one: warm-start it (`refined_problem`,
+    `quadopt.ocp.strategy`)."""
     return _assemble(prob.spec.with_changes(intervals=grid.N), prob.tr.compiled, grid, prob.options)
 
 

@@ -46,7 +46,8 @@ CONTINUATION = (4, 2)  # coarse grids N/4, N/2, then N
 
 @dataclasses.dataclass
 class Stage:
-    """One stage of a waypoint solve: what it was, its grid size, result and cost."""
+    """One stage of a waypoint solve: its name, intervals N, status, final time and last flying lap
+    (s; no lap for the point mass), objective, iterations, wall time `time_s` (s) and a note."""
 
     name: str
     intervals: int
@@ -59,9 +60,11 @@ class Stage:
     note: str = ""
 
     def as_dict(self) -> dict:
+        """The stage as a JSON-ready dict (times in s), as listed under `stages` in summary.json."""
         return dataclasses.asdict(self)
 
     def line(self) -> str:
+        """One progress line: stage, N, status, final time and lap (s), iterations, wall time (s)."""
         lap = f", lap {self.lap_s:.4f} s" if self.lap_s is not None else ""
         return (f"stage {self.name}: N = {self.intervals}, {self.status}, final time {self.final_time_s:.4f} s"
                 f"{lap}, {self.iterations} iterations, {self.time_s:.2f} s" + (f"; {self.note}" if self.note else ""))
@@ -112,8 +115,9 @@ def _reallocated(prob, sol, N: int):
 def solve_flight(prob, *, reallocate: int = REALLOCATE_ROUNDS, starts: int = 1, watch: bool = True,
                  report=None):
     """Solve a built waypoint Problem by the stages of the module docstring; the best accepted
-    Solution (else the last one), with `stages` (a list of dicts). `report(stage)` is called after
-    every stage (e.g. to print `stage.line()`)."""
+    Solution (else the last one), with `stages` (a list of `Stage.as_dict()`, times in s) and
+    `solve_time_s` the wall time of all stages (s). `report(stage)` is called after every stage
+    (e.g. to print `stage.line()`)."""
     if prob.plan is None:
         raise ValueError("solve_flight needs a waypoint problem (built with its point-mass plan)")
     stages = []

@@ -63,7 +63,8 @@ class Watch:
 
 
 def watch_for(prob) -> Watch | None:
-    """A Watch for a built Problem's IPOPT backend (None for a backend without an iteration callback)."""
+    """A Watch for a built Problem's IPOPT backend, on its total time (s) and the bound of it (s);
+    None for a backend without an iteration callback."""
     progress = getattr(prob.backend, "progress", None)
     if progress is None:
         return None
