@@ -66,7 +66,7 @@ def watch_for(prob) -> Watch | None:
     """A Watch for a built Problem's IPOPT backend, on its total time (s) and the bound of it (s);
     None for a backend without an iteration callback."""
     progress = getattr(prob.backend, "progress", None)
-    if progress is None:
+    if not hasattr(progress, "stop_reason"):  # no callback, or one without the watch hook
         return None
     tr = prob.tr
     grid = tr.grid
