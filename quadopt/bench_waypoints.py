@@ -124,14 +124,16 @@ RACE_GOAL_S, RACE_GOAL_LAP = 10.0, 0.003  # issue 14: within 0.3 % of the N = 12
 
 def _race_run(N: int):
     """One end-to-end staged solve of `race` at N, as `quadopt solve race --reallocate 3` does it:
-    (Solution, wall time s, the end of the default strategy: (lap s, wall s) after its stages)."""
+    (Solution (with `cpu_s`, this process's CPU time, s), wall time s, build time s, the end of the
+    default strategy: (lap s, wall s) after its stages)."""
     from .ocp.solve import build_problem
     from .ocp.strategy import REALLOCATE_ROUNDS, solve_flight
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     prob = build_problem("race", intervals=N, cache=False)
     build = time.perf_counter() - t0 - prob.plan.point_mass_time_s
     sol = solve_flight(prob, reallocate=RACE_REALLOCATE)
     wall = time.perf_counter() - t0
+    sol.cpu_s = time.process_time() - c0  # this process's CPU time: the wall time of a quiet machine
     # the default strategy is the same run stopped after REALLOCATE_ROUNDS re-allocations
     kept = [s for s in sol.stages[1:] if s["status"] == "solved" and "dropped" not in s["note"]]
     upto = [s for s in sol.stages if not s["name"].startswith("re-allocation")
@@ -157,7 +159,8 @@ def bench_race() -> list:
                                         f"{st['final_time_s']:.4f} s, {st['status']}"
                                         + (f"; {st['note']}" if st["note"] else "")})
             figures.append({"name": f"{label}: end to end", "value": wall, "unit": "s",
-                            "note": f"final lap {sol.lap_times_s[-1]:.4f} s, {sol.return_status}"})
+                            "note": f"final lap {sol.lap_times_s[-1]:.4f} s, {sol.return_status}; CPU "
+                                    f"{sol.cpu_s:.1f} s (compilers excluded)"})
             finals[(N, run)] = (sol.lap_times_s[-1], default)
     ref = finals[(RACE_SIZES[-1], "warm")][0]
     lap, secs = finals[(RACE_SIZES[0], "warm")][1]
