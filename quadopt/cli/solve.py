@@ -62,8 +62,8 @@ def register(sub) -> None:
                         "proportion to their solved durations, each re-solved warm-started (default "
                         "%(default)s: the strategy's own, quadopt.ocp.strategy.REALLOCATE_ROUNDS; 0 for none)")
     p.add_argument("--starts", type=int, default=1, metavar="K",
-                   help="waypoint flights: solve from K guesses (headings turned by 90 deg) and keep the best "
-                        "accepted flight (default 1)")
+                   help="waypoint flights: solve from K guesses (headings turned by 90 deg, K <= 4) and keep the "
+                        "best accepted flight (default 1)")
     p.set_defaults(handler=_solve)
 
     p = sub.add_parser("list", help="list the optimal-control problems",
@@ -135,8 +135,8 @@ def _solve(args) -> int:
         raise ProblemError(f"--refine-rounds: expected an integer >= 0, got {args.refine_rounds}")
     if args.reallocate is not None and args.reallocate < 0:
         raise ProblemError(f"--reallocate: expected an integer >= 0, got {args.reallocate}")
-    if args.starts < 1:
-        raise ProblemError(f"--starts: expected an integer >= 1, got {args.starts}")
+    if not 1 <= args.starts <= 4:
+        raise ProblemError(f"--starts: expected an integer from 1 to 4, got {args.starts}")
     spec = load_problem(args.problem)
     source = str(Path(spec.path).resolve())
     progress = not args.json

@@ -40,7 +40,10 @@ SETTLED = 1e-4  # relative objective change below which re-allocation stops (0.0
 # the final time, the lap unchanged; race 69 iterations, then 30 more (+95 % time) for -0.020 %.
 # The point-mass allocation is already within 0.03 % of the settled one; `--reallocate R` asks for it.
 REALLOCATE_ROUNDS = 0
-START_YAWS_DEG = (0.0, 90.0, 180.0, -90.0)  # guess headings tried with starts > 1 (relative, deg)
+# Guess headings tried with starts > 1 (deg, relative to the initial yaw; at most these 4). Measured
+# on the circuit, N = 300 (`quadopt solve circuit --starts 4`): final times 8.7612 / 8.7591 /
+# 8.7685 / 8.7562 s (laps 4.2227 / 4.2217 / 4.2226 / 4.2211 s), 15.6 s CPU against 5.2 s for one.
+START_YAWS_DEG = (0.0, 90.0, 180.0, -90.0)
 CONTINUATION = (4, 2)  # coarse grids N/4, N/2, then N
 
 
@@ -132,12 +135,12 @@ def solve_flight(prob, *, reallocate: int = REALLOCATE_ROUNDS, starts: int = 1, 
                None, pm.total_time, pm.iterations, prob.plan.point_mass_time_s, "lower bound, guess and allocation"))
     best, best_prob = None, prob
     yaw0 = initial_yaw(prob.spec)
-    for i in range(max(1, starts)):
+    for i in range(min(max(1, starts), len(START_YAWS_DEG))):
         t0 = time.perf_counter()
         if i == 0:
             w0, name = prob.tr.w0, "first solve"
         else:
-            yaw = yaw0 + np.radians(START_YAWS_DEG[i % len(START_YAWS_DEG)]) + 2 * np.pi * (i // len(START_YAWS_DEG))
+            yaw = yaw0 + np.radians(START_YAWS_DEG[i])
             w0 = prob.tr.pack(*guess_at_yaw(prob.spec, prob.model, prob.plan, yaw))
             name = f"start {i + 1}: guess heading {np.degrees(yaw - yaw0):+.0f} deg"
         sol, reason = _solve_watched(prob, w0, watch)

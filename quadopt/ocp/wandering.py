@@ -2,9 +2,12 @@
 
 Seen on waypoint flights (issue 14: the circuit-like track at N = 800): for ~880 iterations the
 total time sat at its upper bound with the infeasibility up to 1.5e3, and the solve found the
-flight only after 1,138 iterations and 143 s. A solve that converges does neither for long: on the
-shipped circuit at N = 300 the infeasibility falls below 1e-2 within about 50 iterations and the
-time stays far from its bounds. `Watch` stops the solve when, after `GRACE` iterations,
+flight only after 1,138 iterations and 143 s. A solve that converges does neither for long
+(measured, N = 300: circuit, race and the circuit with a free start yaw; their infeasibility came
+back within 10x its best after at most ~20 iterations away, the time far from its bound). Made to
+wander here: the circuit from its guess squeezed into 5 % of its time, which found the flight
+(8.76 s) at iteration ~280, then left it at infeasibility 3e2 and took 580 iterations in all;
+watched, it stops at iteration 357. `Watch` stops the solve when, after `GRACE` iterations,
 
 - the total time has been within `BOUND_SHARE` of its upper bound for `STUCK_ITERATIONS`
   consecutive iterations while infeasible (above `FEASIBLE`); or
