@@ -4,9 +4,9 @@ A `Problem` is a model, a `Transcription` on a time grid (`quadopt.ocp.grid`: un
 problems, segmented for waypoint flights, whose grid and guess come from `quadopt.ocp.waypoints`)
 and a backend below it (`quadopt.ocp.ipopt.IpoptBackend`, `quadopt.ocp.fatrop.FatropBackend`, each
 `run(w0) -> RawResult`); `Problem.solve` turns the raw result into the `Solution` with the one
-function that does it for every problem family (`quadopt.ocp.result.make_solution`). Only the
-waypoint strategy above it (`quadopt.ocp.strategy`) imports this module; it imports everything it
-assembles.
+function that does it for every problem family (`quadopt.ocp.result.make_solution`). Nothing in
+the package imports this module; it imports everything it assembles (the waypoint strategy,
+`quadopt.ocp.strategy`, changes grids through `Problem.on_grid` and `Problem.with_intervals`).
 """
 
 from __future__ import annotations
@@ -71,6 +71,18 @@ class Problem:
     def solve(self, w0=None) -> Solution:
         """Solve from w0 (a transcription vector; default the problem's initial guess)."""
         return make_solution(self, self.backend.run(self.tr.w0 if w0 is None else w0))
+
+    def on_grid(self, grid) -> "Problem":
+        """This problem on another time grid (`problem_on_grid`; interval lengths in s)."""
+        return problem_on_grid(self, grid)
+
+    def with_intervals(self, N: int) -> "Problem":
+        """This problem built anew with N intervals, same solver and options (a waypoint problem gets
+        its own plan: point mass, allocation, guess); not cached."""
+        o = self.options
+        return build_problem(self.spec, intervals=N, solver=o["solver"], progress=o["progress"],
+                             ipopt_options=o["ipopt_options"], fatrop_options=o["fatrop_options"],
+                             compiled=self.tr.compiled, cache=False)
 
 
 _PROBLEM_CACHE: dict = {}

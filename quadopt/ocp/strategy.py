@@ -29,7 +29,6 @@ import numpy as np
 
 from .grid import SegmentedGrid
 from .pointmass import MIN_PER_SEGMENT, allocate_nodes
-from .solve import problem_on_grid
 from .wandering import WANDERING_STATUS, watch_for
 from .warmstart import onto_grid, segment_durations
 from .waypoints import H_MIN_S, MIN_INTERVALS_PER_SEGMENT, guess_at_yaw, initial_yaw
@@ -111,7 +110,7 @@ def _reallocated(prob, sol, N: int):
     D = segment_durations(sol, grid)
     nodes = allocate_nodes(D, N, MIN_INTERVALS_PER_SEGMENT)
     new_grid = SegmentedGrid(nodes, grid.T_min, grid.T_max, D_min=H_MIN_S * nodes, D_max=grid.T_max, guess=D)
-    new = problem_on_grid(prob, new_grid)
+    new = prob.on_grid(new_grid)
     return new, new.tr.pack(*onto_grid(sol, grid, new_grid, prob.model))
 
 
@@ -174,14 +173,13 @@ def solve_flight(prob, *, reallocate: int = REALLOCATE_ROUNDS, starts: int = 1, 
 
 def _continuation(prob, failed, watch: bool, done):
     """N/4 -> N/2 -> N from the plan of the coarsest grid; (best Solution, its Problem)."""
-    from .solve import build_problem
     N, M = prob.tr.N, prob.tr.grid.n_vars
     least = M * max(MIN_INTERVALS_PER_SEGMENT, MIN_PER_SEGMENT)  # the coarse point mass allocates by distance
     sizes = [N // c for c in CONTINUATION if N // c >= least] + [N]
     if len(sizes) == 1:
         return failed, prob
     t0 = time.perf_counter()
-    cur = build_problem(prob.spec.with_changes(intervals=sizes[0]), **_build_options(prob))
+    cur = prob.with_intervals(sizes[0])
     sol, reason = _solve_watched(cur, None, watch)
     done(_stage("continuation", sol, time.perf_counter() - t0, reason or "coarse grid from its own point mass"))
     for n in sizes[1:]:
@@ -195,8 +193,3 @@ def _continuation(prob, failed, watch: bool, done):
         return sol, cur
     return failed, prob
 
-
-def _build_options(prob) -> dict:
-    o = prob.options
-    return {"solver": o["solver"], "progress": o["progress"], "ipopt_options": o["ipopt_options"],
-            "fatrop_options": o["fatrop_options"], "compiled": prob.tr.compiled, "cache": False}
