@@ -36,7 +36,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from . import export_cost, export_firmware, export_lqr, propulsion
+from . import export_cost, export_firmware, export_lqr, export_track, propulsion
 from .codegen.embedded import ArgDoc, EmbeddedPackage, ExportedFunction, Guard, export_package
 from .attitude import attitude_kind
 from .dynamics import Model, build_model
@@ -429,7 +429,8 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
                  substeps: int = 1, control_law=None, control_input: str = "wrench", method: str = "rk4",
                  attitude: str = "euler123", package_name: str | None = None, h_max: float = H_MAX_S,
                  parameters: str = "baked", measure_cost: bool | None = None, controller: str | None = None,
-                 controller_rate_hz: float = export_lqr.DEFAULT_RATE_HZ) -> EmbeddedPackage:
+                 controller_rate_hz: float = export_lqr.DEFAULT_RATE_HZ, track=None,
+                 track_every: int | None = None) -> EmbeddedPackage:
     """Write the C99 export of `vehicle` (a Vehicle, or a name/path for load_vehicle) into out_dir.
 
     target: "stm32f4" (Cortex-M4F) or "host"; precision: "float" or "double" (default float for
@@ -444,6 +445,10 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
     export where qemu-system-arm and the cross compiler are installed.
     controller: None, or "lqr" to add `<pkg>_lqr_hover` (quadopt.export_lqr: the hover LQR designed at
     controller_rate_hz, through prioritised desaturation to pwm).
+    track: a planned flight (a quadopt.lqr.tvlqr Plan, a quadopt.ocp Solution or a `quadopt solve`
+    result folder) on this vehicle and attitude, to add `<pkg>_track_step` (quadopt.export_track: the
+    TVLQR schedule at controller_rate_hz as const tables, a knot every `track_every` control steps,
+    default the fewest that fit export_track.TABLE_BUDGET_BYTES); the example firmware then flies it.
     Returns the EmbeddedPackage (its symbols hold the exact functions that were generated).
     """
     if not isinstance(vehicle, Vehicle):
@@ -470,6 +475,16 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
             vehicle, attitude, lambda what: _state_docs(smodel, what), _wrench_docs(),
             lambda pattern, unit, meaning: _rotor_docs(vehicle, pattern, unit, meaning), controller_rate_hz)
         functions.append(law)
+    tables, glue = None, {}
+    if track is not None:
+        plan = _plan_of(track, vehicle, attitude)
+        tables = export_track.track_tables(plan, controller_rate_hz, track_every)
+        smodel = build_model(vehicle, attitude, "thrust")
+        law, glue = export_track.track_functions(
+            pkg, tables, plan.name, lambda what: _state_docs(smodel, what), _wrench_docs(),
+            lambda pattern, unit, meaning: _rotor_docs(vehicle, pattern, unit, meaning),
+            "float" if precision == "float" else "double")
+        functions.append(law)
     model = build_model(vehicle, attitude, "thrust")
     control_model = model if control_input == "thrust" else build_model(vehicle, attitude, "wrench")
     real = "float" if precision == "float" else "double"
@@ -480,8 +495,8 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
                              readme_extra=_readme_extra(vehicle, model, control_model, method, int(substeps), pkg)
                              + (_FIRMWARE_README.format(pkg=pkg) if firmware else ""),
                              example_source=example,
-                             extra_files=export_firmware.firmware_files(pkg, model, control_model, par)
-                             if firmware else None,
+                             extra_files={**glue, **(export_firmware.firmware_files(pkg, model, control_model, par,
+                                                                                     tables) if firmware else {})},
                              makefile_extra=export_firmware.MAKE_RULES if firmware else "")
     if target == "stm32f4" and precision == "float":
         costs = None
@@ -497,4 +512,25 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
                 cost = export_lqr.lqr_cost(package, vehicle, attitude, tmp)
         readme = package.out_dir / "README.md"
         readme.write_text(readme.read_text() + "\n" + export_lqr.readme_section(pkg, lqr, cost))
+    if tables is not None:
+        cost = None
+        if target == "stm32f4" and precision == "float" and measure_cost is not False:
+            with tempfile.TemporaryDirectory(prefix="quadopt-cost-") as tmp:
+                cost = export_track.track_cost(package, tables, vehicle, tmp)
+        readme = package.out_dir / "README.md"
+        readme.write_text(readme.read_text() + "\n" + export_track.readme_section(pkg, tables, plan.name, cost))
     return package
+
+
+def _plan_of(track, vehicle: Vehicle, attitude: str):
+    """The Plan of `track` (a Plan, a Solution or a result folder), checked to be planned on this
+    vehicle (same name) and attitude kind."""
+    from .lqr.tvlqr import Plan, load_plan, plan_from_solution
+
+    plan = track if isinstance(track, Plan) else (load_plan(track) if isinstance(track, (str, Path))
+                                                  else plan_from_solution(track))
+    m = plan.model
+    if m.vehicle.name != vehicle.name or m.attitude != attitude:
+        raise QuadoptError(f"the flight '{plan.name}' was planned for vehicle '{m.vehicle.name}' with attitude "
+                           f"{m.attitude}: export it for that (got '{vehicle.name}', {attitude})")
+    return plan

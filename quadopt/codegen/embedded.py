@@ -639,12 +639,13 @@ def _wrapper_source(pkg: str, s: ExportedSymbol, real: str) -> str:
     return "\n".join(L)
 
 
-def _umbrella(pkg: str, symbols, precision: str, real: str) -> str:
+def _umbrella(pkg: str, symbols, precision: str, real: str, extra_headers=()) -> str:
     guard = f"{pkg.upper()}_H"
     L = [f"/* {pkg}.h -- all functions of the {pkg} export. */", f"#ifndef {guard}", f"#define {guard}",
          f"#define {pkg.upper()}_PRECISION_{precision.upper()} 1", f"typedef {real} {pkg}_real;",
          f'#include "{pkg}_status.h"']
     L += [f'#include "{s.c_name}.h"' for s in symbols]
+    L += [f'#include "{h}"' for h in extra_headers]
     L += [f"#endif /* {guard} */", ""]
     return "\n".join(L)
 
@@ -674,11 +675,11 @@ def _example(pkg: str, symbols, real: str, target: str) -> str:
     return "\n".join(L)
 
 
-def _makefile(pkg: str, symbols, precision: str, target: str, params: bool = False) -> str:
+def _makefile(pkg: str, symbols, precision: str, target: str, params: bool = False, extra_src=()) -> str:
     cc, ar = ("gcc", "ar") if target == "host" else ("arm-none-eabi-gcc", "arm-none-eabi-ar")
     flags = " ".join(compile_flags(precision, target))
     srcs = " ".join([f"src/{pkg}_casadi.c"] + [f"src/{s.c_name}.c" for s in symbols]
-                    + ([f"src/{pkg}_params.c"] if params else []))
+                    + ([f"src/{pkg}_params.c"] if params else []) + list(extra_src))
     example_rule = ("example/main: example/main.c lib$(PKG).a\n\t$(CC) $(CFLAGS) -o $@ $< -L. -l$(PKG) -lm\n"
                     if target == "host" else
                     "example/main: example/main.c lib$(PKG).a\n"
@@ -766,8 +767,9 @@ def export_package(functions, out_dir, *, precision: str = "float", target: str 
 
     readme_extra: Markdown appended to the README; example_source: the text of example/main.c (default:
     call every function once on zero inputs). The example must build under the package's flags.
-    extra_files: {relative path: text} written as they are (e.g. a firmware folder); makefile_extra:
-    rules appended to the Makefile."""
+    extra_files: {relative path: text} written as they are (e.g. a firmware folder); of them, `src/*.c`
+    are part of the library (Makefile, `sources`) and `include/*.h` are included by the umbrella header
+    (hand-written glue around the generated functions); makefile_extra: rules appended to the Makefile."""
     _check_choice("precision", precision, PRECISIONS)
     _check_choice("target", target, TARGETS)
     _check_ident("package_name", package_name)
@@ -820,7 +822,10 @@ def export_package(functions, out_dir, *, precision: str = "float", target: str 
         s.source.write_text(_wrapper_source(pkg, s, real))
         symbols.append(s)
 
-    (out / "include" / f"{pkg}.h").write_text(_umbrella(pkg, symbols, precision, real))
+    extra_src = tuple(rel for rel in extra_files or {} if rel.startswith("src/") and rel.endswith(".c"))
+    extra_h = tuple(rel[len("include/"):] for rel in extra_files or {} if rel.startswith("include/")
+                    and rel.endswith(".h"))
+    (out / "include" / f"{pkg}.h").write_text(_umbrella(pkg, symbols, precision, real, extra_h))
     (out / "example" / "main.c").write_text(example_source if example_source is not None
                                              else _example(pkg, symbols, real, target))
     structs = {d.struct: d for ef in functions for d in ef.inputs if d.struct}
@@ -830,9 +835,10 @@ def export_package(functions, out_dir, *, precision: str = "float", target: str 
     for rel, text in (extra_files or {}).items():
         (out / rel).parent.mkdir(parents=True, exist_ok=True)
         (out / rel).write_text(text)
-    (out / "Makefile").write_text(_makefile(pkg, symbols, precision, target, bool(structs)) + makefile_extra)
+    (out / "Makefile").write_text(_makefile(pkg, symbols, precision, target, bool(structs), extra_src)
+                                  + makefile_extra)
     (out / "README.md").write_text(_readme(pkg, symbols, precision, target, real, readme_extra))
-    extra_src = (out / "src" / f"{pkg}_params.c",) if structs else ()
+    extra_src = ((out / "src" / f"{pkg}_params.c",) if structs else ()) + tuple(out / rel for rel in extra_src)
     return EmbeddedPackage(out_dir=out, package_name=pkg, precision=precision, target=target,
                            symbols=tuple(symbols), sources=(csrc,) + tuple(s.source for s in symbols) + extra_src,
                            include_dirs=(out / "include", out / "src"))

@@ -1,0 +1,349 @@
+"""The TVLQR tracker of a solved flight in the STM32 package (`export_model(..., track=plan)`).
+
+``<pkg>_track_step(t, x) -> (pwm_us, thrust_N)`` flies the plan at the control rate::
+
+    k = the control step holding t            (t in s from the plan's start; clamped to the plan)
+    x*, u*, K = tables at k                    (knots every `every` steps, linear in between)
+    delta = local(x, x*)                       12 errors (quadopt.lqr.errorstate; q* renormalised)
+    wrench = u* - K delta                      u* the planned wrench [T, l, m, n], K the TVLQR gain
+    thrust = desaturate(wrench), pwm = thrust_to_pwm(thrust)
+
+The gains are `quadopt.lqr.tvlqr.gain_schedule` of the plan; the law after the lookup is
+`<pkg>_track_law`, the casadi chain quadopt.lqr simulates (error_functions, desaturation_function,
+thrust_to_input); only the table lookup is hand-written C (`_glue_source`), and `interpolate` is its
+numpy mirror, so the Python closed loop can fly exactly the tables the MCU holds (`fly_tables`).
+
+A full-rate schedule costs (nx + 4 + 48) floats per control step: 256 B at 250 Hz for Euler 123, so
+the 1.46 s hop (365 steps, 93 KB) fits 128 KiB of flash but the 9.7 s circuit (633 KB) does not;
+`every` keeps one knot per `every` steps (`auto_every`: the fewest that fit TABLE_BUDGET_BYTES).
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from . import propulsion
+from .codegen.embedded import ArgDoc, ExportedFunction, ExportedSymbol, Guard
+from .dynamics import build_model
+from .errors import QuadoptError
+from .lqr import desaturation_function, error_functions, flatten_gains, scheduled_law, thrust_to_input
+from .lqr.closedloop import closed_loop
+from .lqr.errorstate import N_ERROR
+from .lqr.hover import wrench_model
+from .lqr.plant import Mismatch
+from .lqr.tvlqr import Plan, Schedule, gain_schedule
+
+__all__ = ["FLASH_BYTES", "TABLE_BUDGET_BYTES", "TrackTables", "track_tables", "auto_every", "interpolate",
+           "step_index", "fly_tables", "track_functions", "step_symbol", "track_cost", "readme_section",
+           "EARLY_S"]
+
+FLASH_BYTES = 128 * 1024  # the flash the issue allows for a tracked flight
+# what the tables may take of it: the export's code (model, mixer, both laws, libm) is about 14 KiB
+# (measured with arm-none-eabi-size by `quadopt bench track`), so 16 KiB are left for it
+TABLE_BUDGET_BYTES = FLASH_BYTES - 16 * 1024
+EARLY_S = 0.01  # t up to this share of a control period before an instant counts as that instant
+LAW = "track_law"
+STEP = "track_step"
+N_GAIN = 4 * N_ERROR
+
+
+@dataclass(frozen=True)
+class TrackTables:
+    """The tracker's tables: `knots` (n_knots, nx + 4 + 48) rows [x*, u* (wrench, N and N*m), K_k
+    (column-major, wrench per error)] at control steps 0, every, 2 every, ... and the last one."""
+
+    knots: np.ndarray
+    every: int
+    n_steps: int  # control steps of the schedule
+    rate_hz: float
+    schedule: Schedule
+    model: object  # the plan's Model (vehicle, attitude kind)
+
+    @property
+    def nx(self) -> int:
+        return self.model.nx
+
+    @property
+    def row_size(self) -> int:
+        return self.nx + 4 + N_GAIN
+
+    @property
+    def bytes(self) -> int:
+        """Flash of the tables as float (B)."""
+        return int(self.knots.size) * 4
+
+    def stored(self) -> np.ndarray:
+        """The knots as the MCU holds them: rounded to float, as double."""
+        return self.knots.astype(np.float32).astype(float)
+
+
+def knot_steps(n_steps: int, every: int) -> np.ndarray:
+    """Control steps that carry a knot: 0, every, 2 every, ... and the last step."""
+    steps = np.arange(0, n_steps, every)
+    return steps if steps[-1] == n_steps - 1 else np.append(steps, n_steps - 1)
+
+
+def table_bytes(n_steps: int, nx: int, every: int) -> int:
+    """Flash (B) of the float tables of n_steps control steps with a knot every `every` steps."""
+    return len(knot_steps(n_steps, every)) * (nx + 4 + N_GAIN) * 4
+
+
+def auto_every(n_steps: int, nx: int, budget: int = TABLE_BUDGET_BYTES) -> int:
+    """The smallest knot spacing (control steps) whose tables fit `budget` bytes."""
+    every = 1
+    while table_bytes(n_steps, nx, every) > budget:
+        if every >= n_steps:
+            raise QuadoptError(f"a tracking table of {n_steps} steps does not fit {budget} bytes")
+        every += 1
+    return every
+
+
+def track_tables(plan: Plan, rate_hz: float = 250.0, every: int | None = None, Q=None, R=None) -> TrackTables:
+    """The TVLQR schedule of `plan` at rate_hz (quadopt.lqr.tvlqr.gain_schedule) as knot tables;
+    every: control steps per knot (None: `auto_every`, the fewest knots that fit the flash budget)."""
+    sched = gain_schedule(plan, rate_hz, Q, R)
+    S, nx = len(sched.t), plan.model.nx
+    if every is None:
+        every = auto_every(S, nx)
+    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
+        raise QuadoptError(f"the knot spacing must be an integer >= 1 control steps, got {every!r}")
+    wrench = np.array(plan.model.wrench.map(S)(sched.u_ref.T)).T
+    rows = np.hstack([sched.x_ref, wrench, flatten_gains(sched.K)])
+    return TrackTables(rows[knot_steps(S, int(every))], int(every), S, float(rate_hz), sched, plan.model)
+
+
+def step_index(t, rate_hz: float, n_steps: int) -> np.ndarray:
+    """The control step holding time t (s): floor(t rate + EARLY_S), clamped to [0, n_steps - 1]
+    (the same arithmetic as the C lookup, in double)."""
+    k = np.floor(np.asarray(t, float) * rate_hz + EARLY_S)
+    return np.clip(k, 0, n_steps - 1).astype(int)
+
+
+def interpolate(tables: TrackTables, k, knots: np.ndarray | None = None) -> np.ndarray:
+    """Rows [x*, u*, K] at control steps k: linear between the knots around each step (the numpy
+    mirror of the C lookup); knots default to the stored (float-rounded) ones."""
+    knots = tables.stored() if knots is None else knots
+    k = np.atleast_1d(np.asarray(k, int))
+    D, last = tables.every, tables.n_steps - 1
+    j = k // D
+    k0, k1 = j * D, np.minimum((j + 1) * D, last)
+    j1 = np.minimum(j + 1, len(knots) - 1)
+    f = np.where(k1 > k0, (k - k0) / np.maximum(k1 - k0, 1), 0.0)
+    return knots[j] + f[:, None] * (knots[j1] - knots[j])
+
+
+def fly_tables(plan: Plan, tables: TrackTables, mismatch: Mismatch = Mismatch(), substeps: int = 4,
+               compiled: bool = True):
+    """The Python closed loop of the exported tracker: the plan flown at the tables' rate with the
+    interpolated tables (quaternion x* renormalised, as the C law does) through `scheduled_law` on
+    the wrench model, from the plan's initial state. Returns the Trajectory."""
+    wm = wrench_model(plan.model)
+    ref = interpolate(tables, np.arange(tables.n_steps))
+    kind = wm.attitude_kind
+    if kind.unit_norm:
+        i = wm.index(kind.state_names[0])
+        ref[:, i:i + kind.size] = kind.normalised(ref[:, i:i + kind.size])
+    return closed_loop(wm, scheduled_law(wm), plan.x[0], tables.n_steps / tables.rate_hz, tables.rate_hz, ref,
+                       mismatch, substeps, compiled)
+
+
+# ----------------------------------------------------------------------------------------------
+# the exported functions
+
+
+def _law_function(vehicle, attitude: str) -> ca.Function:
+    """track_law(x, x_ref, u_ref, K) -> (pwm_us, thrust_N), u_ref a wrench, K 48 column-major."""
+    wm = build_model(vehicle, attitude, "wrench")
+    local, _ = error_functions(wm)
+    kind = wm.attitude_kind
+    x, xr = ca.SX.sym("x", wm.nx), ca.SX.sym("x_ref", wm.nx)
+    ur, k = ca.SX.sym("u_ref", 4), ca.SX.sym("K", N_GAIN)
+    if kind.unit_norm:  # an interpolated q* is shorter than 1: the error map needs a unit one
+        i = wm.index(kind.state_names[0])
+        xr_n = ca.vertcat(xr[:i], kind.normalised(xr[i:i + kind.size]), xr[i + kind.size:])
+    else:
+        xr_n = xr
+    thrust, _ = desaturation_function(vehicle)(ur - ca.mtimes(ca.reshape(k, 4, N_ERROR), local(x, xr_n)))
+    pwm = thrust_to_input(build_model(vehicle, attitude, "pwm"), thrust)
+    return ca.Function(LAW, [x, xr, ur, k], ca.cse([pwm, thrust]), ["x", "x_ref", "u_ref", "K"],
+                       ["pwm_us", "thrust_N"])
+
+
+def _outputs(vehicle, rotor_docs) -> list:
+    return [ArgDoc("pwm_us", vehicle.n_rotors, rotor_docs("pwm{i}", "us", "pwm pulse width")),
+            ArgDoc("thrust_N", vehicle.n_rotors, rotor_docs("thrust{i}", "N", "desaturated thrust"))]
+
+
+def _safe(vehicle) -> dict:
+    idle = float(propulsion.pwm_to_thrust(vehicle, vehicle.pwm_min_us))
+    return {"pwm_us": [float(vehicle.pwm_min_us)] * vehicle.n_rotors, "thrust_N": [idle] * vehicle.n_rotors}
+
+
+def track_functions(pkg: str, tables: TrackTables, plan_name: str, state_docs, wrench_docs,
+                    rotor_docs, real: str = "float") -> tuple[ExportedFunction, dict]:
+    """(ExportedFunction `track_law`, {relative path: text} of the glue: include/<pkg>_track_step.h
+    and src/<pkg>_track_step.c with the tables and `<pkg>_track_step`)."""
+    vehicle, kind = tables.model.vehicle, tables.model.attitude_kind
+    fn = _law_function(vehicle, tables.model.attitude)
+    lo, hi = vehicle.thrust_min_N, vehicle.thrust_max_N
+    safe = _safe(vehicle)
+    guard = Guard(safe=safe, saturation=("thrust_N", lo, hi),
+                  doc=f"every motor at pwm_min: pwm_us = {vehicle.pwm_min_us:g} us, thrust_N = "
+                      f"{safe['thrust_N'][0]:.6g} N.")
+    law = ExportedFunction(
+        fn,
+        "TVLQR tracking law at one control step: delta = error of x from x_ref (12 errors"
+        + (", x_ref's quaternion renormalised first" if kind.unit_norm else "")
+        + ") -> wrench = u_ref - K delta -> prioritised desaturation (roll and pitch first, then thrust, then "
+        f"yaw; rotor limits [{lo:g}, {hi:g}] N) -> rotor thrust -> pwm. {pkg}_track_step calls it with the "
+        "tables of the exported flight; call it yourself for another reference.",
+        [ArgDoc("x", tables.nx, state_docs(" (current state)")),
+         ArgDoc("x_ref", tables.nx, state_docs(" (reference state)")),
+         ArgDoc("u_ref", 4, [(n, u, m + " (planned wrench)") for n, u, m in wrench_docs]),
+         ArgDoc("K", N_GAIN, [(f"K{i % 4}_{j}", "per error unit", f"gain of wrench {i % 4} on error {j}")
+                              for i, j in ((c, c // 4) for c in range(N_GAIN))])],
+        _outputs(vehicle, rotor_docs), guard)
+    return law, {f"include/{pkg}_{STEP}.h": _glue_header(pkg, tables, plan_name, vehicle),
+                 f"src/{pkg}_{STEP}.c": _glue_source(pkg, tables, vehicle, real)}
+
+
+def _hex(v: float, real: str = "float") -> str:
+    """An exact C literal of v in `real` (float: v rounded to float first)."""
+    return float(np.float32(v)).hex() + "f" if real == "float" else float(v).hex()
+
+
+def _glue_header(pkg: str, tables: TrackTables, plan_name: str, vehicle) -> str:
+    P, M = pkg.upper(), f"{pkg.upper()}_{STEP.upper()}"
+    n = vehicle.n_rotors
+    return "\n".join([
+        f"/* {pkg}_{STEP}.h -- the TVLQR tracker of the flight '{plan_name}', generated by quadopt.",
+        " *",
+        f" * {pkg}_{STEP}(t, x, pwm_us, thrust_N, &work): one control update at time t (s from the start of",
+        f" * the plan) from the state estimate x ({tables.nx} states, the model's order and units). It picks the",
+        f" * control step k = floor(t * {tables.rate_hz:g} Hz + {EARLY_S:g}) (clamped to the plan's {tables.n_steps}"
+        " steps: before",
+        " * the start the first, after the end the last is held), interpolates the reference x*, u* (planned",
+        f" * wrench) and the gain K_k linearly between the knots around k (one knot every {tables.every} step(s))",
+        f" * and calls {pkg}_{LAW}. Call it at {tables.rate_hz:g} Hz; write pwm_us to the ESC timers.",
+        f" * Returns the status of {pkg}_{LAW}; {P}_ERR_NONFINITE (and the safe output: every motor at",
+        f" * pwm_min) for a non-finite t; {P}_ERR_WORK for a NULL work.",
+        " */", f"#ifndef {M}_H", f"#define {M}_H", f'#include "{pkg}_status.h"', f'#include "{pkg}_{LAW}.h"', "",
+        f"#define {M}_X_SIZE {tables.nx}", f"#define {M}_PWM_US_SIZE {n}", f"#define {M}_THRUST_N_SIZE {n}",
+        f"#define {M}_RATE_HZ {tables.rate_hz:g}", f"#define {M}_N_STEPS {tables.n_steps}",
+        f"#define {M}_EVERY {tables.every}", f"#define {M}_N_KNOTS {len(tables.knots)}",
+        f"#define {M}_ROW {tables.row_size}", f"#define {M}_TABLE_BYTES {tables.bytes}", "",
+        "typedef struct {", f"  {pkg}_{LAW}_work_t law;", f"  {pkg}_real row[{tables.row_size}];",
+        f"}} {pkg}_{STEP}_work_t;", "",
+        f"int {pkg}_{STEP}({pkg}_real t, const {pkg}_real x[{tables.nx}], {pkg}_real pwm_us[{n}], "
+        f"{pkg}_real thrust_N[{n}], {pkg}_{STEP}_work_t *work);", "", f"#endif /* {M}_H */", ""])
+
+
+def _glue_source(pkg: str, tables: TrackTables, vehicle, real: str) -> str:
+    P, M = pkg.upper(), f"{pkg.upper()}_{STEP.upper()}"
+    nx, n = tables.nx, vehicle.n_rotors
+    safe = _safe(vehicle)
+    h = lambda v: _hex(v, real)  # noqa: E731
+    rows = ["  " + ", ".join(h(v) for v in row) + "," for row in tables.knots]
+    return "\n".join([
+        f"/* {pkg}_{STEP}.c -- generated by quadopt: the tracker's tables (knots of [x*, u*, K], float) and",
+        " * their lookup; the law itself is the generated track_law. */",
+        f'#include "{pkg}.h"', f'#include "{pkg}_guard.h"', "",
+        f"static const {pkg}_real table[{M}_N_KNOTS * {M}_ROW] = {{", *rows, "};", "",
+        f"int {pkg}_{STEP}({pkg}_real t, const {pkg}_real x[{nx}], {pkg}_real pwm_us[{n}], "
+        f"{pkg}_real thrust_N[{n}], {pkg}_{STEP}_work_t *work) {{",
+        "  const long last = " + f"{M}_N_STEPS - 1;",
+        "  long k, k0, k1, j, j1;", "  int i;", f"  const {pkg}_real *row, *a, *b;", f"  {pkg}_real s, f;",
+        f"  if (!work) return {P}_ERR_WORK;",
+        f"  if (!{pkg}_all_finite(&t, 1)) {{",
+        f"    for (i = 0; i < {n}; i++) {{ pwm_us[i] = {h(safe['pwm_us'][0])}; thrust_N[i] = "
+        f"{h(safe['thrust_N'][0])}; }}",
+        f"    return {P}_ERR_NONFINITE;", "  }",
+        f"  s = t * {h(tables.rate_hz)} + {h(EARLY_S)};",
+        f"  k = s <= {h(0.0)} ? 0 : s >= ({pkg}_real)last ? last : (long)s; /* the step holding t, clamped */",
+        f"  j = k / {M}_EVERY;", f"  k0 = j * {M}_EVERY;", f"  k1 = k0 + {M}_EVERY < last ? k0 + {M}_EVERY : last;",
+        f"  j1 = j + 1 < {M}_N_KNOTS ? j + 1 : {M}_N_KNOTS - 1;",
+        f"  a = table + j * {M}_ROW;", "  row = a;",
+        "  if (k > k0) { /* between two knots: linear */",
+        f"    b = table + j1 * {M}_ROW;", f"    f = ({pkg}_real)(k - k0) / ({pkg}_real)(k1 - k0);",
+        f"    for (i = 0; i < {M}_ROW; i++) work->row[i] = a[i] + f * (b[i] - a[i]);", "    row = work->row;", "  }",
+        f"  return {pkg}_{LAW}(x, row, row + {nx}, row + {nx + 4}, pwm_us, thrust_N, &work->law);", "}", ""])
+
+
+def step_symbol(pkg, tables: TrackTables, vehicle) -> ExportedSymbol:
+    """An ExportedSymbol for `<pkg>_track_step` (for the test harness of quadopt.codegen.firmware:
+    inputs t and x, outputs pwm_us and thrust_N; its `function` is the law, not the lookup)."""
+    law = pkg.symbol(f"{pkg.package_name}_{LAW}")
+    n = vehicle.n_rotors
+    return dataclasses.replace(
+        law, c_name=f"{pkg.package_name}_{STEP}", inputs=(ArgDoc("t", 1), ArgDoc("x", tables.nx)),
+        outputs=(ArgDoc("pwm_us", n), ArgDoc("thrust_N", n)),
+        header=pkg.out_dir / "include" / f"{pkg.package_name}_{STEP}.h",
+        source=pkg.out_dir / "src" / f"{pkg.package_name}_{STEP}.c")
+
+
+def along_flight_inputs(tables: TrackTables, n: int, seed: int, spread: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """n random (t, x) along the flight: t a random control instant (every third one a random time
+    inside its period), x = x*_k plus spread times N(0, 1) of (0.1 m, 0.3 m/s, 0.1 rad, 1 rad/s) per
+    group (a quaternion: the perturbed one, normalised)."""
+    rng = np.random.default_rng(seed)
+    k = rng.integers(0, tables.n_steps, n)
+    t = k / tables.rate_hz
+    t[::3] += rng.uniform(0.05, 0.95, len(t[::3])) / tables.rate_hz
+    x = tables.schedule.x_ref[k].copy()
+    nx = tables.nx
+    x[:, 0:3] += spread * 0.1 * rng.normal(size=(n, 3))
+    x[:, 3:6] += spread * 0.3 * rng.normal(size=(n, 3))
+    x[:, 6:nx - 3] += spread * 0.1 * rng.normal(size=(n, nx - 9))
+    x[:, nx - 3:] += spread * rng.normal(size=(n, 3))
+    kind = tables.model.attitude_kind
+    if kind.unit_norm:
+        x[:, 6:nx - 3] = kind.normalised(x[:, 6:nx - 3])
+    return t, x
+
+
+def track_cost(pkg, tables: TrackTables, vehicle, build_dir, n: int = 200, seed: int = 0) -> dict | None:
+    """Instructions of one `track_step` on the emulated STM32F405 at n random states along the
+    flight: {"max", "mean", "median", "at_knot_max" (t on a knot), "between_max", "n"}; None without
+    the cross tools."""
+    from .codegen import firmware as fwm
+
+    tc = fwm.toolchain()
+    if not all(tc[t] for t in (fwm.ARM_GCC, fwm.ARM_NM, fwm.QEMU)):
+        return None
+    t, x = along_flight_inputs(tables, n, seed)
+    sym = step_symbol(pkg, tables, vehicle)
+    st = {"symbol": sym, "inputs": [np.asarray(t, np.float32)[:, None].astype(float),
+                                    np.asarray(x, np.float32).astype(float)],
+          "expected": np.zeros((n, 2 * vehicle.n_rotors)), "label": STEP}
+    elf = fwm.build_harness(pkg, [st], build_dir, platform="qemu", rtol=1e30, atol=1e30)
+    ins = fwm.run_harness(elf, platform="qemu", timeout=300, count=True).suites[STEP].insns
+    k = step_index(np.asarray(t, np.float32), tables.rate_hz, tables.n_steps)
+    on = (k % tables.every == 0) | (k == tables.n_steps - 1)
+    return {"max": int(ins.max()), "mean": float(ins.mean()), "median": float(np.median(ins)),
+            "at_knot_max": int(ins[on].max()) if on.any() else None,
+            "between_max": int(ins[~on].max()) if (~on).any() else None, "n": int(n)}
+
+
+def readme_section(pkg: str, tables: TrackTables, plan_name: str, cost: dict | None) -> str:
+    """Markdown: the exported tracker, its tables and their flash, its cost."""
+    P = pkg
+    S, D = tables.n_steps, tables.every
+    full = table_bytes(S, tables.nx, 1)
+    L = ["## Tracking a planned flight (TVLQR)", "",
+         f"`{P}_track_step(t, x, pwm_us, thrust_N, &work)` flies the plan `{plan_name}` ({S} control steps at "
+         f"{tables.rate_hz:g} Hz, {S / tables.rate_hz:.3f} s): it looks up the reference state x*, the planned "
+         "wrench u* and the TVLQR gain K_k of the control step holding t (`quadopt track`'s schedule: the plan "
+         "linearised in error coordinates at every step, the discrete Riccati equation recursed backwards) and "
+         f"calls `{P}_track_law`: state error -> wrench = u* - K delta -> prioritised desaturation -> rotor "
+         "thrust -> pwm. Call it at that rate with t counted from the start of the plan.", "",
+         f"Tables (`src/{P}_track_step.c`, const float in flash): {len(tables.knots)} knots of {tables.row_size} "
+         f"floats (x*, u*, K), one every {D} control step(s){', linear in between' if D > 1 else ''}: "
+         f"{tables.bytes:,} B of the {FLASH_BYTES // 1024} KiB budget (the full-rate schedule would be "
+         f"{full:,} B).", ""]
+    if cost:
+        L += [f"Instructions per `{P}_track_step` on the emulated STM32F405 ({cost['n']} random states along the "
+              f"flight): median {cost['median']:.0f}, max {cost['max']}.", ""]
+    return "\n".join(L)
