@@ -477,7 +477,7 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
         functions.append(law)
     tables, glue = None, {}
     if track is not None:
-        plan = _plan_of(track, vehicle, attitude)
+        plan = export_track.plan_for(track, vehicle, attitude)
         tables = export_track.track_tables(plan, controller_rate_hz, track_every)
         smodel = build_model(vehicle, attitude, "thrust")
         law, glue = export_track.track_functions(
@@ -520,17 +520,3 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
         readme = package.out_dir / "README.md"
         readme.write_text(readme.read_text() + "\n" + export_track.readme_section(pkg, tables, plan.name, cost))
     return package
-
-
-def _plan_of(track, vehicle: Vehicle, attitude: str):
-    """The Plan of `track` (a Plan, a Solution or a result folder), checked to be planned on this
-    vehicle (same name) and attitude kind."""
-    from .lqr.tvlqr import Plan, load_plan, plan_from_solution
-
-    plan = track if isinstance(track, Plan) else (load_plan(track) if isinstance(track, (str, Path))
-                                                  else plan_from_solution(track))
-    m = plan.model
-    if m.vehicle.name != vehicle.name or m.attitude != attitude:
-        raise QuadoptError(f"the flight '{plan.name}' was planned for vehicle '{m.vehicle.name}' with attitude "
-                           f"{m.attitude}: export it for that (got '{vehicle.name}', {attitude})")
-    return plan

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -37,7 +38,8 @@ from .lqr.plant import Mismatch
 from .lqr.tvlqr import Plan, Schedule, gain_schedule
 
 __all__ = ["FLASH_BYTES", "TABLE_BUDGET_BYTES", "TrackTables", "track_tables", "auto_every", "interpolate",
-           "step_index", "fly_tables", "track_functions", "step_symbol", "track_cost", "readme_section",
+           "step_index", "fly_tables", "plan_for", "knot_steps", "table_bytes",
+           "along_flight_inputs", "track_functions", "step_symbol", "track_cost", "readme_section",
            "EARLY_S"]
 
 FLASH_BYTES = 128 * 1024  # the flash the issue allows for a tracked flight
@@ -148,6 +150,20 @@ def fly_tables(plan: Plan, tables: TrackTables, mismatch: Mismatch = Mismatch(),
         ref[:, i:i + kind.size] = kind.normalised(ref[:, i:i + kind.size])
     return closed_loop(wm, scheduled_law(wm), plan.x[0], tables.n_steps / tables.rate_hz, tables.rate_hz, ref,
                        mismatch, substeps, compiled)
+
+
+def plan_for(track, vehicle, attitude: str) -> Plan:
+    """The Plan of `track` (a Plan, a quadopt.ocp Solution or a result folder), checked to be planned
+    on `vehicle` (same name) with `attitude` (QuadoptError otherwise)."""
+    from .lqr.tvlqr import load_plan, plan_from_solution
+
+    plan = track if isinstance(track, Plan) else (load_plan(track) if isinstance(track, (str, Path))
+                                                  else plan_from_solution(track))
+    m = plan.model
+    if m.vehicle.name != vehicle.name or m.attitude != attitude:
+        raise QuadoptError(f"the flight '{plan.name}' was planned for vehicle '{m.vehicle.name}' with attitude "
+                           f"{m.attitude}: export it for that (got '{vehicle.name}', {attitude})")
+    return plan
 
 
 # ----------------------------------------------------------------------------------------------

@@ -27,26 +27,35 @@ def register(sub) -> None:
                               "      STM32F4 float package; then `make -C build/fpv250_c qemu` runs its loop on QEMU\n"
                               "  quadopt export-c --model fpv250 --controller lqr --rate 500 --out build/fpv250_lqr\n"
                               "      the hover LQR at 500 Hz in the loop (state -> wrench -> desaturation -> pwm)\n"
-                              "  quadopt export-c --model fpv250 --target host --attitude quaternion --out build/fpv250_host",
+                              "  quadopt export-c --model fpv250 --target host --attitude quaternion --out build/fpv250_host\n"
+                              "  quadopt export-c --track results/hop --out build/hop_c\n"
+                              "      the TVLQR tracker of a solved flight (tables + track_step); `make qemu` flies it",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--model", required=True, help="vehicle name (see `quadopt models`) or path to a .toml file")
+    p.add_argument("--model", default=None, help="vehicle name (see `quadopt models`) or path to a .toml file "
+                   "(required unless --track gives the plan's)")
     p.add_argument("--target", choices=tuple(DEFAULT_PRECISION), default="stm32f4",
                    help="stm32f4 (Cortex-M4F, arm-none-eabi-gcc) or host (gcc); default stm32f4")
     p.add_argument("--out", required=True, help="output folder (created; files in it are overwritten)")
     p.add_argument("--precision", choices=("float", "double"), default=None,
                    help="default: float for stm32f4, double for host")
     p.add_argument("--substeps", type=int, default=1, help="RK4 substeps per step call (default 1)")
-    p.add_argument("--attitude", choices=ATTITUDES, default="euler123",
-                   help="euler123 (default; status SINGULAR near theta = +-90 deg) or quaternion "
-                        "(renormalised inside the step)")
+    p.add_argument("--attitude", choices=ATTITUDES, default=None,
+                   help="euler123 (default, or the plan's with --track; status SINGULAR near theta = +-90 deg) "
+                        "or quaternion (renormalised inside the step)")
     p.add_argument("--parameters", choices=PARAMETERS, default="baked",
                    help="baked (default: the vehicle's numbers as constants) or runtime (mass, inertia, torque "
                         "and thrust coefficients from a const struct passed to each call)")
     p.add_argument("--controller", choices=CONTROLLERS, default=None,
                    help="lqr: add <pkg>_lqr_hover, the hover LQR (state error -> wrench -> prioritised "
                         "desaturation -> rotor thrust -> pwm, K baked in)")
+    p.add_argument("--track", default=None, metavar="RESULT_DIR",
+                   help="a `quadopt solve` result folder: add <pkg>_track_step, its TVLQR schedule as const tables "
+                        "(state error -> wrench -> desaturation -> pwm); the example firmware flies it")
+    p.add_argument("--track-every", type=int, default=None, metavar="N",
+                   help="one table knot every N control steps, linear in between (default: the fewest knots "
+                        "that fit the 128 KiB flash budget)")
     p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ,
-                   help=f"control rate (Hz) the LQR is designed for (default {DEFAULT_RATE_HZ:g})")
+                   help=f"control rate (Hz) the LQR and the tracker are designed for (default {DEFAULT_RATE_HZ:g})")
     p.add_argument("--no-cost", action="store_true",
                    help="skip measuring the instruction counts on the emulated STM32F405 (about 5 s; the "
                         "package README then says how to measure them)")
@@ -65,7 +74,21 @@ def _run(args) -> int:
         raise QuadoptError(f"--substeps must be >= 1, got {args.substeps}")
     if not (args.rate > 0 and args.rate < float("inf")):
         raise QuadoptError(f"--rate must be a positive number of Hz, got {args.rate:g}")
+    plan = None
+    if args.track is not None:  # a bad result folder is reported before any folder is created
+        from ..lqr.tvlqr import load_plan
+        plan = load_plan(args.track)
+        args.model = args.model or plan.model.vehicle.path
+        args.attitude = args.attitude or plan.model.attitude
+        if args.track_every is not None and args.track_every < 1:
+            raise QuadoptError(f"--track-every must be >= 1 control steps, got {args.track_every}")
+    if args.model is None:
+        raise QuadoptError("--model is required (or --track RESULT_DIR, whose plan names the vehicle)")
+    args.attitude = args.attitude or "euler123"
     vehicle = load_vehicle(args.model)  # a bad vehicle is reported before any folder is created
+    if plan is not None:
+        from ..export_track import plan_for
+        plan_for(plan, vehicle, args.attitude)
     one = discretise(build_model(vehicle, args.attitude, "thrust").f, "rk4", 1).n_instructions()
     if one * args.substeps > MAX_STEP_INSTRUCTIONS:
         raise QuadoptError(f"--substeps {args.substeps}: the unrolled step would be about {one * args.substeps:.3g} "
@@ -76,7 +99,7 @@ def _run(args) -> int:
     pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps,
                        attitude=args.attitude, parameters=args.parameters,
                        measure_cost=False if args.no_cost else None, controller=args.controller,
-                       controller_rate_hz=args.rate)
+                       controller_rate_hz=args.rate, track=plan, track_every=args.track_every)
     built = (".o", ".a", ".su", ".elf")  # left by an earlier build in the same folder
     files = sorted(p.relative_to(out) for p in out.rglob("*")
                    if p.is_file() and p.suffix not in built and p != out / "example" / "main")
