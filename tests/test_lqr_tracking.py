@@ -96,22 +96,18 @@ def test_missing_or_corrupt_result_folders_are_bad_input(tmp_path, hop_reserved)
 
 @pytest.mark.slow
 def test_circuit_with_reserve_and_gate_margin_is_flown_through_every_gate_in_closed_loop():
-    """The circuit planned with a 15 % thrust reserve and its gates tightened from 0.3 m to 0.25 m
-    (5 cm left for the tracker), tracked at 250 Hz: every one of the 20 original 0.3 m gates is
+    """The circuit planned with a 15 % thrust reserve and gate_margin_m = 0.05 (the gates planned at
+    0.25 m instead of 0.3 m: 5 cm left for the tracker), tracked at 250 Hz: every one of the 20 original 0.3 m gates is
     passed in closed loop with the true mass and with mass +10 %; open loop the heavier vehicle
     misses them (for comparison)."""
-    import dataclasses
-
     from quadopt.ocp import solve
     from quadopt.ocp.spec import load_problem
 
     spec = load_problem("circuit")
-    planned = spec.with_changes(thrust_reserve=0.15, waypoints=tuple(
-        dataclasses.replace(w, tolerance_m=w.tolerance_m - 0.05) for w in spec.waypoints))
-    sol = solve(planned)
-    assert sol.success
-    plan = dataclasses.replace(plan_from_solution(sol),
-                               waypoints=tuple((tuple(w.position_m), w.tolerance_m) for w in spec.waypoints))
+    sol = solve(spec.with_changes(thrust_reserve=0.15, gate_margin_m=0.05))
+    assert sol.success and all(p["tolerance_m"] == 0.3 for p in sol.passes)  # accepted at the gates' 0.3 m
+    plan = plan_from_solution(sol)
+    assert [tol for _, tol in plan.waypoints] == [0.3] * 20
     for mass_scale in (1.0, 1.1):
         res = track(plan, 250.0, Mismatch(mass_scale=mass_scale))
         assert np.all(res.closed_passes_m <= res.tolerances_m), (mass_scale, res.closed_passes_m)

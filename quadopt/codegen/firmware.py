@@ -318,13 +318,14 @@ def elf_forbidden_symbols(elf) -> list:
     return sorted({s for s in names if FORBIDDEN.match(s)})
 
 
-def export_sizes(package: EmbeddedPackage, build_dir) -> dict:
+def export_sizes(package: EmbeddedPackage, build_dir, roots=()) -> dict:
     """Flash and static RAM of the export alone, linked (with --gc-sections) against newlib's libm,
-    keeping every wrapper as a root. Caller-supplied work structs are not included (see work_bytes)."""
+    keeping every wrapper and the C names in `roots` (e.g. hand-written glue) as roots.
+    Caller-supplied work structs are not included (see work_bytes)."""
     b = Path(build_dir)
     objs = _export_objects(package, b)
     elf = b / f"{package.package_name}_alone.elf"
-    keep = [f"-Wl,-u,{s.c_name}" for s in package.symbols]
+    keep = [f"-Wl,-u,{name}" for name in [s.c_name for s in package.symbols] + list(roots)]
     _run([ARM_GCC, *CORTEX_M4F_FLAGS, "-nostartfiles", f"-T{firmware_dir() / 'stm32f405.ld'}",
           "-Wl,--gc-sections", f"-Wl,--entry={package.symbols[0].c_name}", *keep, "-o", elf, *objs,
           "-lm", "-lgcc"], cwd=b)

@@ -162,6 +162,12 @@ def obstacles(tr, spec) -> None:
 PASS_MARGIN_M = 0.02  # NLP tolerance = tol - margin: absorbs a re-simulation error up to 2 cm
 
 
+def planning_margin_m(spec) -> float:
+    """How far inside its tolerance (m) each waypoint is planned: PASS_MARGIN_M plus the problem's
+    `gate_margin_m` (room left for a tracking controller; acceptance is judged at the tolerance)."""
+    return PASS_MARGIN_M + float(getattr(spec, "gate_margin_m", 0.0))
+
+
 def waypoint_arrays(spec) -> tuple[np.ndarray, np.ndarray]:
     """Waypoint positions (M, 3) (m, NED) and tolerances (M,) (m) of a spec."""
     W = np.array([w.position_m for w in spec.waypoints], float).reshape(-1, 3)
@@ -172,7 +178,7 @@ def waypoint_arrays(spec) -> tuple[np.ndarray, np.ndarray]:
 def waypoints(tr, spec) -> None:
     """Ordered waypoints with free passing times: waypoint j at the end node of grid segment j
     (`tr.grid.segment_ends`; a segmented grid gives every segment its own free duration, see
-    `quadopt.ocp.waypoints`), inside the margin-reduced ball ||p - w_j|| <= tol_j - PASS_MARGIN_M.
+    `quadopt.ocp.waypoints`), inside the margin-reduced ball ||p - w_j|| <= tol_j - planning_margin_m(spec).
     A grid with fewer segments than waypoints cannot hold them and is refused."""
     if not spec.waypoints:
         return
@@ -183,7 +189,7 @@ def waypoints(tr, spec) -> None:
                            "segment per waypoint (build them with quadopt.ocp.solve.build_problem)")
     for j, k in enumerate(ends[:len(W)]):  # a final segment, if any, ends at [final]
         d = tr.X[0:3, int(k)] - ca.DM(W[j])
-        tr.add_constraint(f"waypoint_{j}", ca.sumsqr(d) / (tol[j] - PASS_MARGIN_M) ** 2, -np.inf, 1.0)
+        tr.add_constraint(f"waypoint_{j}", ca.sumsqr(d) / (tol[j] - planning_margin_m(spec)) ** 2, -np.inf, 1.0)
 
 
 BUILDERS = [rotor_limits, boundary_conditions, state_bounds, speed_limit, total_rotation, obstacles,

@@ -47,6 +47,8 @@ The file format (units in key names, SI unless the key ends in `_deg`)::
 
     thrust_reserve = 0.15       # optional (top level), in [0, 0.5): share of the rotor thrust range kept
                                 # free for a tracking controller at each end, and of each body-rate bound
+    gate_margin_m = 0.05        # optional (top level), m >= 0: waypoints are planned within tolerance_m -
+                                # gate_margin_m (room for a tracker), accepted at tolerance_m
 
 Every key, its type, unit, bounds and default is declared once below (`quadopt.schema.Field`).
 A mistake raises `ProblemError` naming the file, the key and what was expected.
@@ -85,6 +87,8 @@ _TOP = (
     Field("obstacles", "array", default=[], what="an array of tables [[obstacles]]"),
     Field("thrust_reserve", "number", default=0.0, lo=0, hi=0.5, hi_open=True,
           what="a number in [0, 0.5): the share of the thrust range kept for the tracker"),
+    Field("gate_margin_m", "number", default=0.0, lo=0, unit="m",
+          what="a distance >= 0 (m): waypoints are planned this much inside their tolerance"),
 )
 _GRID = (
     Field("intervals", "integer", default=100, lo=2),
@@ -194,6 +198,7 @@ class ProblemSpec:
     waypoints: tuple = ()
     obstacles: tuple = ()
     thrust_reserve: float = _D["thrust_reserve"]  # share of the thrust range (each end) and rate bounds left to a tracker
+    gate_margin_m: float = _D["gate_margin_m"]  # m: waypoints planned within tolerance_m - this, judged at tolerance_m
 
     @property
     def model(self) -> str:
@@ -405,7 +410,7 @@ def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
         substeps=grid["substeps"], **time, objective=weights, initial=initial, final=final,
         bounds=bounds, speed_max_m_s=speed, rotation_rad=rotation, guess_roll_turns=guess["roll_turns"],
         guess_pitch_turns=guess["pitch_turns"], waypoints=tuple(waypoints), obstacles=tuple(obstacles),
-        thrust_reserve=top["thrust_reserve"])
+        thrust_reserve=top["thrust_reserve"], gate_margin_m=top["gate_margin_m"])
     _check_states(c, spec)
     if data.get("schema_version") == 1:
         _notify_version_1(path)

@@ -52,7 +52,7 @@ import numpy as np
 
 from .. import interrupt, rotations
 from ..errors import ProblemError
-from .constraints import PASS_MARGIN_M, waypoint_arrays
+from .constraints import planning_margin_m, waypoint_arrays
 from .grid import SegmentedGrid
 from .pointmass import PointMassResult, allocate_nodes, solve_point_mass
 from .spec import ProblemSpec
@@ -153,8 +153,9 @@ def _check_spec(spec: ProblemSpec) -> None:
     if spec.initial.position_m is None or any(v is None for v in spec.initial.position_m):
         raise ProblemError(f"{spec.path}: key 'initial.position_m': waypoint problems need a full start position")
     for w in spec.waypoints:
-        if w.tolerance_m <= PASS_MARGIN_M:
-            raise ProblemError(f"{spec.path}: key 'waypoints.tolerance_m': expected > {PASS_MARGIN_M} m")
+        if w.tolerance_m <= planning_margin_m(spec):
+            raise ProblemError(f"{spec.path}: key 'waypoints.tolerance_m': expected > {planning_margin_m(spec):g} m "
+                               f"(2 cm for the re-simulation plus gate_margin_m)")
     N = spec.intervals
     M = len(spec.waypoints) + (final_point(spec) is not None)  # segments
     if N < M * MIN_INTERVALS_PER_SEGMENT:
@@ -187,7 +188,7 @@ def point_mass_for(spec: ProblemSpec, model, N: int) -> PointMassResult:
     """The point-mass minimum-time flight of a waypoint spec (same start, waypoints, tolerances),
     ending exactly at the final position if the spec fixes one."""
     W, tol = waypoint_arrays(spec)
-    tol = tol - PASS_MARGIN_M
+    tol = tol - planning_margin_m(spec)
     pf = final_point(spec)
     if pf is not None:
         W, tol = np.vstack([W, pf]), np.append(tol, 0.0)
