@@ -9,6 +9,8 @@
   quadopt/data/qemu_plugin, built on first use; goal: bound <= 1.3 x hover); stack per call from
   ``-fstack-usage``; flash and static RAM of an image holding only the export and the libm it pulls
   in (goal < 16 KiB flash, zero heap).
+- ``track``: the TVLQR tracker of the circuit: gain schedule time against the solve time, table sizes
+  against 128 KiB with the measured tracking cost of the knot spacing, `track_step` instructions.
 """
 from __future__ import annotations
 
@@ -19,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["BENCHMARKS", "host_sim", "stm32"]
+__all__ = ["BENCHMARKS", "host_sim", "stm32", "track"]
 
 VEHICLE = "fpv250"
 N_STEPS = 10_000
@@ -176,4 +178,72 @@ def _hover_law(vehicle, att: str, tmp: Path) -> list:
     ]
 
 
-BENCHMARKS = {"host-sim": host_sim, "stm32": stm32}
+def _timed(fn):
+    t0 = time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0
+
+
+def track() -> list:
+    """The exported TVLQR tracker of the circuit (planned with thrust_reserve 0.15 and gate_margin_m
+    0.05): the gain schedule's time against the solve's, the tables against 128 KiB of flash (full
+    rate, and the knot spacing export-c picks) with the tracking cost of that spacing measured in the
+    Python closed loop of the exported tables (true mass and +10 %), and `track_step` instructions
+    per update on the emulated Cortex-M4 (circuit and hop)."""
+    from . import export_track as et
+    from .codegen import firmware as fwm
+    from .export import export_model
+    from .lqr import Mismatch
+    from .lqr.tracking import deviation_and_passes
+    from .lqr.tvlqr import gain_schedule, plan_from_solution
+    from .ocp import solve
+    from .ocp.spec import load_problem
+    from .vehicle import load_vehicle
+
+    figures = []
+    sol, t_solve = _timed(lambda: solve(load_problem("circuit").with_changes(thrust_reserve=0.15,
+                                                                              gate_margin_m=0.05)))
+    plan = plan_from_solution(sol)
+    gain_schedule(plan, 250.0)  # warm (casadi map, Bryson weights)
+    t_gain = _median_time(lambda: gain_schedule(plan, 250.0), 3)
+    S = len(gain_schedule(plan, 250.0).t)
+    figures += [
+        _figure("circuit solve (reserve 0.15, gate margin 5 cm)", t_solve, "s",
+                f"end to end, one run (compile cache as found); planned T {sol.final_time_s:.4f} s"),
+        _figure("circuit TVLQR gain schedule at 250 Hz", t_gain * 1e3, "ms",
+                f"median of 3, {S} steps (linearise + backward Riccati); {t_gain / t_solve:.2%} of the solve"),
+    ]
+    auto = et.auto_every(S, plan.model.nx)
+    for every in (1, auto):
+        tab = et.track_tables(plan, 250.0, every)
+        res = []
+        for ms in (1.0, 1.1):
+            dev, passes = deviation_and_passes(et.fly_tables(plan, tab, Mismatch(mass_scale=ms)), tab.schedule, plan)
+            res.append(f"mass x{ms:g}: {dev.max() * 100:.1f} cm, {int((passes <= 0.3).sum())} of {len(passes)} gates")
+        figures.append(_figure(f"circuit tables, a knot every {every} step(s)", tab.bytes, "bytes",
+                               f"{'fits' if tab.bytes <= et.FLASH_BYTES else 'does NOT fit'} 128 KiB; closed loop "
+                               f"of these tables (largest deviation from the plan, gates passed): {'; '.join(res)}"))
+    tc = fwm.toolchain()
+    if not all(tc[t] for t in (fwm.ARM_GCC, fwm.ARM_NM, fwm.ARM_SIZE, fwm.QEMU)):
+        return figures + [_figure("track_step on the STM32F4", None, "", "arm-none-eabi toolchain or qemu absent")]
+    vehicle = load_vehicle(VEHICLE)
+    hop = solve(load_problem("hop").with_changes(thrust_reserve=0.15))
+    with tempfile.TemporaryDirectory(prefix="quadopt-bench-track-") as tmp:
+        tmp = Path(tmp)
+        for name, p, att in (("circuit", plan, "quaternion"), ("hop", plan_from_solution(hop), "euler123")):
+            pkg = export_model(vehicle, tmp / name, attitude=att, track=p, measure_cost=False)
+            tab = et.track_tables(p, 250.0)
+            c = et.track_cost(pkg, tab, vehicle, tmp / f"cost_{name}")
+            size = fwm.export_sizes(pkg, tmp / f"size_{name}", roots=[f"{pkg.package_name}_track_step"])
+            figures += [
+                _figure(f"{name} track_step: instructions per update", c["max"], "insn",
+                        f"max of {c['n']} random states along the flight, median {c['median']:.0f}; on a knot "
+                        f"{c['at_knot_max']}, between knots {c['between_max']} (a knot every {tab.every})"),
+                _figure(f"{name}: flash of the export with the tracker", size["flash"], "bytes",
+                        f"tables {tab.bytes} B + code; {'fits' if size['flash'] <= et.FLASH_BYTES else 'does NOT fit'} "
+                        f"128 KiB; static RAM {size['ram']} B"),
+            ]
+    return figures
+
+
+BENCHMARKS = {"host-sim": host_sim, "stm32": stm32, "track": track}

@@ -246,8 +246,9 @@ def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4",
     control_model = model if control_input == "thrust" else build_model(vehicle, attitude, "wrench")
     nx, n_rot = model.nx, vehicle.n_rotors
     frames = "NED inertial frame, body frame front-right-down (FRD), thrust along -z_body"
-    singular = attitude == "euler123"
-    theta = model.index("theta") if singular else None
+    kind = attitude_kind(attitude)
+    singular = kind.sequence == "123"  # the guard tests |cos theta|, the divisor of Euler 123's rates
+    theta = model.index(kind.singularity.angle) if singular else None
     sing_doc = (f" Status SINGULAR when |cos(theta)| < {SINGULAR_COS:g} (theta within "
                 f"{90 - np.degrees(np.arccos(SINGULAR_COS)):.2f} deg of +-90 deg), where the Euler rates blow up."
                 if singular else "")

@@ -48,6 +48,7 @@ def hover_controller(vehicle: Vehicle, attitude: str, state_docs, wrench_docs, r
     prioritised desaturation to pwm (us). state_docs(what), wrench_docs, rotor_docs(pattern, unit,
     meaning) give the element docs (quadopt.export's)."""
     res, wm, _, u_trim = hover_lqr(vehicle, rate_hz, attitude=attitude)
+    unit_norm = wm.attitude_kind.unit_norm
     pwm_model = build_model(vehicle, attitude, "pwm")
     local, _ = error_functions(wm)
     desat = desaturation_function(vehicle)
@@ -60,7 +61,7 @@ def hover_controller(vehicle: Vehicle, attitude: str, state_docs, wrench_docs, r
     n = vehicle.n_rotors
     hover = ", ".join(f"{v:.6g}" for v in np.where(np.abs(u_trim) < 1e-12, 0.0, u_trim))
     doc = (f"Hover LQR, one full update: delta = error of x from x_ref (12 errors: position, body velocity, "
-           f"attitude{' (rotation vector of the quaternion error)' if attitude == 'quaternion' else ' (angles wrapped)'}, "
+           f"attitude{' (rotation vector of the quaternion error)' if unit_norm else ' (angles wrapped)'}, "
            f"body rates) -> wrench = u_ref - K delta (K: discrete LQR at {rate_hz:g} Hz, exact ZOH, Bryson weights "
            f"from the vehicle file's [control] table, baked in) -> prioritised desaturation (roll and pitch first, "
            f"then thrust, then yaw; rotor limits [{lo:g}, {hi:g}] N) -> rotor thrust -> pwm. Hover: x_ref = the "
@@ -89,7 +90,8 @@ def law_inputs(model, n: int, seed: int, spread: float) -> list:
     x[:, 0:3] += spread * rng.normal(size=(n, 3))
     x[:, 3:6] += spread * rng.normal(size=(n, 3))
     x[:, nx - 3:] += spread * rng.normal(size=(n, 3))
-    if model.attitude == "quaternion":
+    unit_norm = model.attitude_kind.unit_norm
+    if unit_norm:
         half = 0.5 * 0.3 * spread * rng.normal(size=(n, 3))
         q = np.hstack([np.ones((n, 1)), half])
         x[:, 6:10] = q / np.linalg.norm(q, axis=1, keepdims=True)
@@ -97,7 +99,7 @@ def law_inputs(model, n: int, seed: int, spread: float) -> list:
         x[:, 6:9] += 0.3 * spread * rng.normal(size=(n, 3))
     xr = np.tile(model.x_hover(), (n, 1))
     xr[:, 0:3] += min(1.0, spread) * rng.uniform(-1, 1, (n, 3))
-    if model.attitude != "quaternion":
+    if not unit_norm:
         xr[:, 8] = rng.uniform(-0.5, 0.5, n)
     return [x, xr, np.tile(wm.u_hover, (n, 1))]
 

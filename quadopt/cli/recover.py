@@ -23,7 +23,7 @@ def register_options(p) -> None:
 def run_controller(args) -> int:
     import numpy as np
 
-    from .. import rotations
+    from ..attitude import SINGULARITY_MARGIN_DEG
     from ..errors import QuadoptError
     from ..fileio import output_dir
     from ..lqr import Mismatch, closed_loop, hover_law, hover_lqr
@@ -32,9 +32,10 @@ def run_controller(args) -> int:
 
     scenario = load_scenario(args.scenario)
     model = scenario.model()
-    if model.attitude not in ("euler123", "quaternion"):
-        raise QuadoptError(f"{scenario.name}: --controller lqr needs attitude euler123 or quaternion, "
-                           f"not {model.attitude} (hover is its singularity)")
+    kind = model.attitude_kind
+    if kind.near_singularity(kind.level(), SINGULARITY_MARGIN_DEG):
+        raise QuadoptError(f"{scenario.name}: --controller lqr needs an attitude kind regular at hover "
+                           f"(euler123 or quaternion), not {model.attitude} (hover is its singularity)")
     if not (math.isfinite(args.duration) and args.duration > 0):
         raise QuadoptError(f"--duration: expected a time > 0 s, got {args.duration}")
     offset = parse_vector(args.offset_m, "--offset-m")
@@ -42,10 +43,8 @@ def run_controller(args) -> int:
     res, *_ = hover_lqr(model.vehicle, args.rate, attitude=model.attitude)
     x0 = model.x_hover(offset)
     tilt = np.array([math.radians(args.tilt_deg), 0.0, 0.0])
-    if model.attitude == "quaternion":
-        x0[6:10] = rotations.euler123_to_quat(tilt)
-    else:
-        x0[6:9] = tilt
+    i = model.index(kind.state_names[0])
+    x0[i:i + kind.size] = np.asarray(kind.from_euler123(tilt), float).ravel()
     steps = round(args.duration * args.rate)
     out = output_dir(args.out or Path("results") / "simulate" / f"{scenario.name}-lqr")
     traj = closed_loop(model, hover_law(model, res.K), x0, steps / args.rate, args.rate, mismatch=mismatch,

@@ -18,6 +18,7 @@ import functools
 import casadi as ca
 
 from .. import rotations
+from ..attitude import attitude_kind
 from ..dynamics import Model
 
 N_ERROR = 12
@@ -31,7 +32,7 @@ def _wrap(a):
 
 
 def _local(attitude: str, x, x_ref):
-    if attitude != "quaternion":
+    if not attitude_kind(attitude).unit_norm:
         d = x - x_ref
         return ca.vertcat(d[0:6], _wrap(d[6:9]), d[9:12])
     q, qr = x[6:10], x_ref[6:10]
@@ -41,7 +42,7 @@ def _local(attitude: str, x, x_ref):
 
 
 def _retract(attitude: str, x_ref, delta):
-    if attitude != "quaternion":
+    if not attitude_kind(attitude).unit_norm:
         return x_ref + delta
     half = ca.vertcat(1, delta[6:9] / 2)
     q = rotations.quat_multiply(x_ref[6:10], half / ca.norm_2(half))

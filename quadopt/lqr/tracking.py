@@ -48,6 +48,12 @@ class TrackResult:
         return out
 
 
+def deviation_and_passes(traj: Trajectory, schedule: Schedule, plan: Plan) -> tuple[np.ndarray, np.ndarray]:
+    """(position deviation (m) from the plan at each control instant, closest approach (m) to each
+    waypoint) of a closed-loop flight `traj` of `plan` flown with `schedule`'s rate."""
+    return _deviation(traj, schedule, plan), _passes(traj, plan)
+
+
 def _deviation(traj: Trajectory, schedule: Schedule, plan: Plan) -> np.ndarray:
     t_end = schedule.t[-1] + 1 / schedule.rate_hz  # the last sample, less than one period after t_N
     ref = np.vstack([schedule.x_ref[:, :3], plan_states(plan, [t_end])[:, :3]])

@@ -48,8 +48,10 @@ def trim(model: Model, fixed: dict | None = None, velocity_ned_m_s=(0.0, 0.0, 0.
     u = z[len(free):]
     target = np.concatenate([np.asarray(velocity_ned_m_s, float), np.zeros(model.nx - 3)])
     r = [model.f(x, u) - ca.DM(target)]
-    if model.attitude == "quaternion":
-        r.append(ca.sumsqr(x[6:10]) - 1)
+    kind = model.attitude_kind
+    if kind.unit_norm:  # the attitude states live on the unit sphere
+        i = model.index(kind.state_names[0])
+        r.append(ca.sumsqr(x[i:i + kind.size]) - 1)
     r = ca.vertcat(*r)
     fun = ca.Function("trim_residual", [z], [r, ca.jacobian(r, z)])
     lb = np.concatenate([np.full(len(free), -np.inf), model.u_lb])
@@ -71,8 +73,7 @@ def trim(model: Model, fixed: dict | None = None, velocity_ned_m_s=(0.0, 0.0, 0.
 def hover_trim(model: Model, position=(0.0, 0.0, 0.0), yaw: float = 0.0) -> Trim:
     """Hover at `position` (m, NED) with heading `yaw` (rad) for any input kind of `model`."""
     x_hover = model.x_hover(position, yaw)
-    attitude = model.state_names[6:model.nx - 3]
-    fixed = {n: x_hover[model.index(n)] for n in ("x", "y", "z", *attitude)}
+    fixed = {n: x_hover[model.index(n)] for n in ("x", "y", "z", *model.attitude_kind.state_names)}
     return trim(model, fixed)
 
 
@@ -80,6 +81,7 @@ def forward_flight_trim(model: Model, speed_m_s: float, yaw: float = 0.0, altitu
     """Steady level flight at `speed_m_s` (m/s) along heading `yaw` (rad, from north), rates zero."""
     velocity = (speed_m_s * np.cos(yaw), speed_m_s * np.sin(yaw), 0.0)
     fixed = {"x": 0.0, "y": 0.0, "z": altitude_z_m, "p": 0.0, "q": 0.0, "r": 0.0}
-    if model.attitude == "euler123":
-        fixed["psi"] = yaw
+    kind = model.attitude_kind
+    if kind.sequence == "123":  # its third angle is the heading; other kinds leave it to the solve
+        fixed[kind.state_names[2]] = yaw
     return trim(model, fixed, velocity)
