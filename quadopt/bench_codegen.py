@@ -213,16 +213,18 @@ def track() -> list:
         _figure("circuit TVLQR gain schedule at 250 Hz", t_gain * 1e3, "ms",
                 f"median of 3, {S} steps (linearise + backward Riccati); {t_gain / t_solve:.2%} of the solve"),
     ]
-    auto = et.auto_every(S, plan.model.nx)
-    for every in (1, auto):
-        tab = et.track_tables(plan, 250.0, every)
+    auto = et.auto_spacing(S, plan.model.nx)
+    one = next(D for D in range(1, S) if et.table_bytes(S, plan.model.nx, D) <= et.TABLE_BUDGET_BYTES)
+    for every, gain_every in ((1, 1), auto, (one, one)):
+        tab = et.track_tables(plan, 250.0, every, gain_every)
         res = []
         for ms in (1.0, 1.1):
             dev, passes = deviation_and_passes(et.fly_tables(plan, tab, Mismatch(mass_scale=ms)), tab.schedule, plan)
-            res.append(f"mass x{ms:g}: {dev.max() * 100:.1f} cm, {int((passes <= 0.3).sum())} of {len(passes)} gates")
-        figures.append(_figure(f"circuit tables, a knot every {every} step(s)", tab.bytes, "bytes",
-                               f"{'fits' if tab.bytes <= et.FLASH_BYTES else 'does NOT fit'} 128 KiB; closed loop "
-                               f"of these tables (largest deviation from the plan, gates passed): {'; '.join(res)}"))
+            res.append(f"mass x{ms:g}: {dev.max() * 100:.2f} cm, {int((passes <= 0.3).sum())} of {len(passes)} gates")
+        figures.append(_figure(f"circuit tables, x* every {every} step(s), K every {gain_every}", tab.bytes, "bytes",
+                               f"{'fits' if tab.bytes <= et.FLASH_BYTES else 'does NOT fit'} 128 KiB"
+                               f"{' (the default)' if (every, gain_every) == auto else ''}; closed loop of these "
+                               f"tables (largest deviation from the plan, gates passed): {'; '.join(res)}"))
     tc = fwm.toolchain()
     if not all(tc[t] for t in (fwm.ARM_GCC, fwm.ARM_NM, fwm.ARM_SIZE, fwm.QEMU)):
         return figures + [_figure("track_step on the STM32F4", None, "", "arm-none-eabi toolchain or qemu absent")]
@@ -238,7 +240,8 @@ def track() -> list:
             figures += [
                 _figure(f"{name} track_step: instructions per update", c["max"], "insn",
                         f"max of {c['n']} random states along the flight, median {c['median']:.0f}; on a knot "
-                        f"{c['at_knot_max']}, between knots {c['between_max']} (a knot every {tab.every})"),
+                        f"{c['at_knot_max']}, between knots {c['between_max']} (x* every {tab.every}, K every "
+                        f"{tab.gain_every})"),
                 _figure(f"{name}: flash of the export with the tracker", size["flash"], "bytes",
                         f"tables {tab.bytes} B + code; {'fits' if size['flash'] <= et.FLASH_BYTES else 'does NOT fit'} "
                         f"128 KiB; static RAM {size['ram']} B"),

@@ -431,7 +431,7 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
                  attitude: str = "euler123", package_name: str | None = None, h_max: float = H_MAX_S,
                  parameters: str = "baked", measure_cost: bool | None = None, controller: str | None = None,
                  controller_rate_hz: float = export_lqr.DEFAULT_RATE_HZ, track=None,
-                 track_every: int | None = None) -> EmbeddedPackage:
+                 track_every: int | None = None, track_gain_every: int | None = None) -> EmbeddedPackage:
     """Write the C99 export of `vehicle` (a Vehicle, or a name/path for load_vehicle) into out_dir.
 
     target: "stm32f4" (Cortex-M4F) or "host"; precision: "float" or "double" (default float for
@@ -448,8 +448,8 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
     controller_rate_hz, through prioritised desaturation to pwm).
     track: a planned flight (a quadopt.lqr.tvlqr Plan, a quadopt.ocp Solution or a `quadopt solve`
     result folder) on this vehicle and attitude, to add `<pkg>_track_step` (quadopt.export_track: the
-    TVLQR schedule at controller_rate_hz as const tables, a knot every `track_every` control steps,
-    default the fewest that fit export_track.TABLE_BUDGET_BYTES); the example firmware then flies it.
+    TVLQR schedule at controller_rate_hz as const tables: x*, u* every `track_every` control steps and K
+    every `track_gain_every`, default export_track.auto_spacing); the example firmware then flies it.
     Returns the EmbeddedPackage (its symbols hold the exact functions that were generated).
     """
     if not isinstance(vehicle, Vehicle):
@@ -479,7 +479,7 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
     tables, glue = None, {}
     if track is not None:
         plan = export_track.plan_for(track, vehicle, attitude)
-        tables = export_track.track_tables(plan, controller_rate_hz, track_every)
+        tables = export_track.track_tables(plan, controller_rate_hz, track_every, track_gain_every)
         smodel = build_model(vehicle, attitude, "thrust")
         law, glue = export_track.track_functions(
             pkg, tables, plan.name, lambda what: _state_docs(smodel, what), _wrench_docs(),

@@ -3,7 +3,7 @@
 ``<pkg>_track_step(t, x) -> (pwm_us, thrust_N)`` flies the plan at the control rate::
 
     k = the control step holding t            (t in s from the plan's start; clamped to the plan)
-    x*, u*, K = tables at k                    (knots every `every` steps, linear in between)
+    x*, u*, K = tables at k                    (knots every `every` / `gain_every` steps, linear between)
     delta = local(x, x*)                       12 errors (quadopt.lqr.errorstate; q* renormalised)
     wrench = u* - K delta                      u* the planned wrench [T, l, m, n], K the TVLQR gain
     thrust = desaturate(wrench), pwm = thrust_to_pwm(thrust)
@@ -15,7 +15,8 @@ numpy mirror, so the Python closed loop can fly exactly the tables the MCU holds
 
 A full-rate schedule costs (nx + 4 + 48) floats per control step: 256 B at 250 Hz for Euler 123, so
 the 1.46 s hop (365 steps, 93 KB) fits 128 KiB of flash but the 9.7 s circuit (633 KB) does not;
-`every` keeps one knot per `every` steps (`auto_every`: the fewest that fit TABLE_BUDGET_BYTES).
+so x*, u* keep a knot every `every` steps and K every `gain_every` (`auto_spacing`: full rate where
+it fits TABLE_BUDGET_BYTES, else K every GAIN_EVERY steps and x* as fine as fits).
 """
 from __future__ import annotations
 
@@ -37,7 +38,7 @@ from .lqr.hover import wrench_model
 from .lqr.plant import Mismatch
 from .lqr.tvlqr import Plan, Schedule, gain_schedule
 
-__all__ = ["FLASH_BYTES", "TABLE_BUDGET_BYTES", "TrackTables", "track_tables", "auto_every", "interpolate",
+__all__ = ["FLASH_BYTES", "TABLE_BUDGET_BYTES", "TrackTables", "track_tables", "auto_spacing", "GAIN_EVERY", "interpolate",
            "step_index", "fly_tables", "plan_for", "knot_steps", "table_bytes",
            "along_flight_inputs", "track_functions", "step_symbol", "track_cost", "readme_section",
            "EARLY_S"]
@@ -52,13 +53,23 @@ STEP = "track_step"
 N_GAIN = 4 * N_ERROR
 
 
+GAIN_EVERY = 16
+"""Gain knot spacing (control steps) when the full-rate tables do not fit: K_k varies slowly along a
+flight, x* does not. Measured on the circuit at 250 Hz (`fly_tables`, true mass / mass +10 %): x* at
+full rate with K every 16 steps 0.01 / 1.98 cm, the same as full rate (0.01 / 1.95 cm), with K every
+32 steps the heavier vehicle diverges; x* every 6 steps with K at full rate 1.8 / 2.5 cm."""
+
+
 @dataclass(frozen=True)
 class TrackTables:
-    """The tracker's tables: `knots` (n_knots, nx + 4 + 48) rows [x*, u* (wrench, N and N*m), K_k
-    (column-major, wrench per error)] at control steps 0, every, 2 every, ... and the last one."""
+    """The tracker's tables: `ref_knots` (n, nx + 4) rows [x*, u* (wrench, N and N*m)] at control
+    steps 0, every, 2 every, ... and the last one; `gain_knots` (m, 48) rows K_k (column-major,
+    wrench per error) likewise every `gain_every` steps."""
 
-    knots: np.ndarray
+    ref_knots: np.ndarray
+    gain_knots: np.ndarray
     every: int
+    gain_every: int
     n_steps: int  # control steps of the schedule
     rate_hz: float
     schedule: Schedule
@@ -66,20 +77,22 @@ class TrackTables:
 
     @property
     def nx(self) -> int:
+        """Number of states of the plan's model."""
         return self.model.nx
 
     @property
-    def row_size(self) -> int:
-        return self.nx + 4 + N_GAIN
+    def ref_size(self) -> int:
+        """Floats per reference knot: nx + 4."""
+        return self.nx + 4
 
     @property
     def bytes(self) -> int:
         """Flash of the tables as float (B)."""
-        return int(self.knots.size) * 4
+        return int(self.ref_knots.size + self.gain_knots.size) * 4
 
-    def stored(self) -> np.ndarray:
-        """The knots as the MCU holds them: rounded to float, as double."""
-        return self.knots.astype(np.float32).astype(float)
+    def stored(self) -> tuple[np.ndarray, np.ndarray]:
+        """(reference, gain) knots as the MCU holds them: rounded to float, as double."""
+        return tuple(a.astype(np.float32).astype(float) for a in (self.ref_knots, self.gain_knots))
 
 
 def knot_steps(n_steps: int, every: int) -> np.ndarray:
@@ -88,33 +101,47 @@ def knot_steps(n_steps: int, every: int) -> np.ndarray:
     return steps if steps[-1] == n_steps - 1 else np.append(steps, n_steps - 1)
 
 
-def table_bytes(n_steps: int, nx: int, every: int) -> int:
-    """Flash (B) of the float tables of n_steps control steps with a knot every `every` steps."""
-    return len(knot_steps(n_steps, every)) * (nx + 4 + N_GAIN) * 4
+def table_bytes(n_steps: int, nx: int, every: int, gain_every: int | None = None) -> int:
+    """Flash (B) of the float tables of n_steps control steps: a reference knot (nx + 4 floats)
+    every `every` steps, a gain knot (48 floats) every `gain_every` (default: every) steps."""
+    g = every if gain_every is None else gain_every
+    return (len(knot_steps(n_steps, every)) * (nx + 4) + len(knot_steps(n_steps, g)) * N_GAIN) * 4
 
 
-def auto_every(n_steps: int, nx: int, budget: int = TABLE_BUDGET_BYTES) -> int:
-    """The smallest knot spacing (control steps) whose tables fit `budget` bytes."""
-    every = 1
-    while table_bytes(n_steps, nx, every) > budget:
-        if every >= n_steps:
-            raise QuadoptError(f"a tracking table of {n_steps} steps does not fit {budget} bytes")
-        every += 1
-    return every
+def auto_spacing(n_steps: int, nx: int, budget: int = TABLE_BUDGET_BYTES) -> tuple[int, int]:
+    """(every, gain_every): full rate if it fits `budget` bytes, else the gains every GAIN_EVERY
+    steps (or every, if coarser) and the reference at the finest spacing that fits."""
+    if table_bytes(n_steps, nx, 1, 1) <= budget:
+        return 1, 1
+    for every in range(1, n_steps + 1):
+        g = max(every, GAIN_EVERY)
+        if table_bytes(n_steps, nx, every, g) <= budget:
+            return every, g
+    raise QuadoptError(f"a tracking table of {n_steps} steps does not fit {budget} bytes")
 
 
-def track_tables(plan: Plan, rate_hz: float = 250.0, every: int | None = None, Q=None, R=None) -> TrackTables:
-    """The TVLQR schedule of `plan` at rate_hz (quadopt.lqr.tvlqr.gain_schedule) as knot tables;
-    every: control steps per knot (None: `auto_every`, the fewest knots that fit the flash budget)."""
+def _spacing(name: str, v) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+        raise QuadoptError(f"the {name} knot spacing must be an integer >= 1 control steps, got {v!r}")
+    return int(v)
+
+
+def track_tables(plan: Plan, rate_hz: float = 250.0, every: int | None = None, gain_every: int | None = None,
+                 Q=None, R=None) -> TrackTables:
+    """The TVLQR schedule of `plan` at rate_hz (quadopt.lqr.tvlqr.gain_schedule) as knot tables:
+    x*, u* every `every` control steps and K every `gain_every` (default: every); every None: both
+    from `auto_spacing` (full rate if it fits the flash budget)."""
     sched = gain_schedule(plan, rate_hz, Q, R)
-    S, nx = len(sched.t), plan.model.nx
+    S = len(sched.t)
     if every is None:
-        every = auto_every(S, nx)
-    if isinstance(every, bool) or not isinstance(every, (int, np.integer)) or every < 1:
-        raise QuadoptError(f"the knot spacing must be an integer >= 1 control steps, got {every!r}")
+        every, auto_g = auto_spacing(S, plan.model.nx)
+        gain_every = auto_g if gain_every is None else gain_every
+    every = _spacing("reference", every)
+    gain_every = _spacing("gain", every if gain_every is None else gain_every)
     wrench = np.array(plan.model.wrench.map(S)(sched.u_ref.T)).T
-    rows = np.hstack([sched.x_ref, wrench, flatten_gains(sched.K)])
-    return TrackTables(rows[knot_steps(S, int(every))], int(every), S, float(rate_hz), sched, plan.model)
+    ref = np.hstack([sched.x_ref, wrench])
+    return TrackTables(ref[knot_steps(S, every)], flatten_gains(sched.K)[knot_steps(S, gain_every)], every,
+                       gain_every, S, float(rate_hz), sched, plan.model)
 
 
 def step_index(t, rate_hz: float, n_steps: int) -> np.ndarray:
@@ -124,17 +151,22 @@ def step_index(t, rate_hz: float, n_steps: int) -> np.ndarray:
     return np.clip(k, 0, n_steps - 1).astype(int)
 
 
-def interpolate(tables: TrackTables, k, knots: np.ndarray | None = None) -> np.ndarray:
-    """Rows [x*, u*, K] at control steps k: linear between the knots around each step (the numpy
-    mirror of the C lookup); knots default to the stored (float-rounded) ones."""
-    knots = tables.stored() if knots is None else knots
-    k = np.atleast_1d(np.asarray(k, int))
-    D, last = tables.every, tables.n_steps - 1
-    j = k // D
-    k0, k1 = j * D, np.minimum((j + 1) * D, last)
+def _lerp(knots: np.ndarray, every: int, n_steps: int, k: np.ndarray) -> np.ndarray:
+    """Rows of knots (every `every` steps, and the last) at steps k, linear in between."""
+    last = n_steps - 1
+    j = k // every
+    k0, k1 = j * every, np.minimum((j + 1) * every, last)
     j1 = np.minimum(j + 1, len(knots) - 1)
     f = np.where(k1 > k0, (k - k0) / np.maximum(k1 - k0, 1), 0.0)
     return knots[j] + f[:, None] * (knots[j1] - knots[j])
+
+
+def interpolate(tables: TrackTables, k, knots: tuple | None = None) -> np.ndarray:
+    """Rows [x*, u*, K] at control steps k: linear between the knots around each step (the numpy
+    mirror of the C lookup); knots: (reference, gain) knots, default the stored (float-rounded) ones."""
+    ref, gain = tables.stored() if knots is None else knots
+    k = np.atleast_1d(np.asarray(k, int))
+    return np.hstack([_lerp(ref, tables.every, tables.n_steps, k), _lerp(gain, tables.gain_every, tables.n_steps, k)])
 
 
 def fly_tables(plan: Plan, tables: TrackTables, mismatch: Mismatch = Mismatch(), substeps: int = 4,
@@ -242,16 +274,19 @@ def _glue_header(pkg: str, tables: TrackTables, plan_name: str, vehicle) -> str:
         f" * control step k = floor(t * {tables.rate_hz:g} Hz + {EARLY_S:g}) (clamped to the plan's {tables.n_steps}"
         " steps: before",
         " * the start the first, after the end the last is held), interpolates the reference x*, u* (planned",
-        f" * wrench) and the gain K_k linearly between the knots around k (one knot every {tables.every} step(s))",
-        f" * and calls {pkg}_{LAW}. Call it at {tables.rate_hz:g} Hz; write pwm_us to the ESC timers.",
+        f" * wrench) and the gain K_k linearly between the knots around k (a reference knot every {tables.every}",
+        f" * step(s), a gain knot every {tables.gain_every}) and calls {pkg}_{LAW}. Call it at {tables.rate_hz:g} Hz; write pwm_us to the ESC timers.",
         f" * Returns the status of {pkg}_{LAW}; {P}_ERR_NONFINITE (and the safe output: every motor at",
         f" * pwm_min) for a non-finite t; {P}_ERR_WORK for a NULL work.",
         " */", f"#ifndef {M}_H", f"#define {M}_H", f'#include "{pkg}_status.h"', f'#include "{pkg}_{LAW}.h"', "",
         f"#define {M}_X_SIZE {tables.nx}", f"#define {M}_PWM_US_SIZE {n}", f"#define {M}_THRUST_N_SIZE {n}",
         f"#define {M}_RATE_HZ {tables.rate_hz:g}", f"#define {M}_N_STEPS {tables.n_steps}",
-        f"#define {M}_EVERY {tables.every}", f"#define {M}_N_KNOTS {len(tables.knots)}",
-        f"#define {M}_ROW {tables.row_size}", f"#define {M}_TABLE_BYTES {tables.bytes}", "",
-        "typedef struct {", f"  {pkg}_{LAW}_work_t law;", f"  {pkg}_real row[{tables.row_size}];",
+        f"#define {M}_EVERY {tables.every}", f"#define {M}_N_REF_KNOTS {len(tables.ref_knots)}",
+        f"#define {M}_REF_ROW {tables.ref_size}", f"#define {M}_GAIN_EVERY {tables.gain_every}",
+        f"#define {M}_N_GAIN_KNOTS {len(tables.gain_knots)}", f"#define {M}_GAIN_ROW {N_GAIN}",
+        f"#define {M}_TABLE_BYTES {tables.bytes}", "",
+        "typedef struct {", f"  {pkg}_{LAW}_work_t law;", f"  {pkg}_real ref[{tables.ref_size}];",
+        f"  {pkg}_real K[{N_GAIN}];",
         f"}} {pkg}_{STEP}_work_t;", "",
         f"int {pkg}_{STEP}({pkg}_real t, const {pkg}_real x[{tables.nx}], {pkg}_real pwm_us[{n}], "
         f"{pkg}_real thrust_N[{n}], {pkg}_{STEP}_work_t *work);", "", f"#endif /* {M}_H */", ""])
@@ -262,16 +297,30 @@ def _glue_source(pkg: str, tables: TrackTables, vehicle, real: str) -> str:
     nx, n = tables.nx, vehicle.n_rotors
     safe = _safe(vehicle)
     h = lambda v: _hex(v, real)  # noqa: E731
-    rows = ["  " + ", ".join(h(v) for v in row) + "," for row in tables.knots]
+    table = lambda knots: ["  " + ", ".join(h(v) for v in row) + "," for row in knots]  # noqa: E731
+    R = f"{pkg}_real"
     return "\n".join([
-        f"/* {pkg}_{STEP}.c -- generated by quadopt: the tracker's tables (knots of [x*, u*, K], float) and",
-        " * their lookup; the law itself is the generated track_law. */",
+        f"/* {pkg}_{STEP}.c -- generated by quadopt: the tracker's tables (knots of [x*, u*] and of K, float)",
+        " * and their lookup; the law itself is the generated track_law. */",
         f'#include "{pkg}.h"', f'#include "{pkg}_guard.h"', "",
-        f"static const {pkg}_real table[{M}_N_KNOTS * {M}_ROW] = {{", *rows, "};", "",
+        f"static const {R} ref_table[{M}_N_REF_KNOTS * {M}_REF_ROW] = {{", *table(tables.ref_knots), "};", "",
+        f"static const {R} gain_table[{M}_N_GAIN_KNOTS * {M}_GAIN_ROW] = {{", *table(tables.gain_knots), "};", "",
+        "/* the row of step k of a table with a knot every `every` steps (and at the last step): the knot",
+        "   itself on a knot, else written into out, linear between the knots around k */",
+        f"static const {R} *lookup(const {R} *table, int row, long k, long every, long n_knots, long last, "
+        f"{R} *out) {{",
+        "  const long j = k / every, k0 = j * every, k1 = k0 + every < last ? k0 + every : last;",
+        "  const long j1 = j + 1 < n_knots ? j + 1 : n_knots - 1;",
+        f"  const {R} *a = table + j * row, *b = table + j1 * row;",
+        f"  {R} f;", "  int i;",
+        "  if (k == k0) return a;",
+        f"  f = ({R})(k - k0) / ({R})(k1 - k0);",
+        "  for (i = 0; i < row; i++) out[i] = a[i] + f * (b[i] - a[i]);",
+        "  return out;", "}", "",
         f"int {pkg}_{STEP}({pkg}_real t, const {pkg}_real x[{nx}], {pkg}_real pwm_us[{n}], "
         f"{pkg}_real thrust_N[{n}], {pkg}_{STEP}_work_t *work) {{",
         "  const long last = " + f"{M}_N_STEPS - 1;",
-        "  long k, k0, k1, j, j1;", "  int i;", f"  const {pkg}_real *row, *a, *b;", f"  {pkg}_real s, f;",
+        "  long k;", "  int i;", f"  const {R} *ref, *K;", f"  {R} s;",
         f"  if (!work) return {P}_ERR_WORK;",
         f"  if (!{pkg}_all_finite(&t, 1)) {{",
         f"    for (i = 0; i < {n}; i++) {{ pwm_us[i] = {h(safe['pwm_us'][0])}; thrust_N[i] = "
@@ -279,13 +328,9 @@ def _glue_source(pkg: str, tables: TrackTables, vehicle, real: str) -> str:
         f"    return {P}_ERR_NONFINITE;", "  }",
         f"  s = t * {h(tables.rate_hz)} + {h(EARLY_S)};",
         f"  k = s <= {h(0.0)} ? 0 : s >= ({pkg}_real)last ? last : (long)s; /* the step holding t, clamped */",
-        f"  j = k / {M}_EVERY;", f"  k0 = j * {M}_EVERY;", f"  k1 = k0 + {M}_EVERY < last ? k0 + {M}_EVERY : last;",
-        f"  j1 = j + 1 < {M}_N_KNOTS ? j + 1 : {M}_N_KNOTS - 1;",
-        f"  a = table + j * {M}_ROW;", "  row = a;",
-        "  if (k > k0) { /* between two knots: linear */",
-        f"    b = table + j1 * {M}_ROW;", f"    f = ({pkg}_real)(k - k0) / ({pkg}_real)(k1 - k0);",
-        f"    for (i = 0; i < {M}_ROW; i++) work->row[i] = a[i] + f * (b[i] - a[i]);", "    row = work->row;", "  }",
-        f"  return {pkg}_{LAW}(x, row, row + {nx}, row + {nx + 4}, pwm_us, thrust_N, &work->law);", "}", ""])
+        f"  ref = lookup(ref_table, {M}_REF_ROW, k, {M}_EVERY, {M}_N_REF_KNOTS, last, work->ref);",
+        f"  K = lookup(gain_table, {M}_GAIN_ROW, k, {M}_GAIN_EVERY, {M}_N_GAIN_KNOTS, last, work->K);",
+        f"  return {pkg}_{LAW}(x, ref, ref + {nx}, K, pwm_us, thrust_N, &work->law);", "}", ""])
 
 
 def step_symbol(pkg, tables: TrackTables, vehicle) -> ExportedSymbol:
@@ -337,7 +382,8 @@ def track_cost(pkg, tables: TrackTables, vehicle, build_dir, n: int = 200, seed:
     elf = fwm.build_harness(pkg, [st], build_dir, platform="qemu", rtol=1e30, atol=1e30)
     ins = fwm.run_harness(elf, platform="qemu", timeout=300, count=True).suites[STEP].insns
     k = step_index(np.asarray(t, np.float32), tables.rate_hz, tables.n_steps)
-    on = (k % tables.every == 0) | (k == tables.n_steps - 1)
+    last = k == tables.n_steps - 1
+    on = ((k % tables.every == 0) | last) & ((k % tables.gain_every == 0) | last)  # no interpolation
     return {"max": int(ins.max()), "mean": float(ins.mean()), "median": float(np.median(ins)),
             "at_knot_max": int(ins[on].max()) if on.any() else None,
             "between_max": int(ins[~on].max()) if (~on).any() else None, "n": int(n)}
@@ -346,7 +392,7 @@ def track_cost(pkg, tables: TrackTables, vehicle, build_dir, n: int = 200, seed:
 def readme_section(pkg: str, tables: TrackTables, plan_name: str, cost: dict | None) -> str:
     """Markdown: the exported tracker, its tables and their flash, its cost."""
     P = pkg
-    S, D = tables.n_steps, tables.every
+    S, D, G = tables.n_steps, tables.every, tables.gain_every
     full = table_bytes(S, tables.nx, 1)
     L = ["## Tracking a planned flight (TVLQR)", "",
          f"`{P}_track_step(t, x, pwm_us, thrust_N, &work)` flies the plan `{plan_name}` ({S} control steps at "
@@ -355,10 +401,10 @@ def readme_section(pkg: str, tables: TrackTables, plan_name: str, cost: dict | N
          "linearised in error coordinates at every step, the discrete Riccati equation recursed backwards) and "
          f"calls `{P}_track_law`: state error -> wrench = u* - K delta -> prioritised desaturation -> rotor "
          "thrust -> pwm. Call it at that rate with t counted from the start of the plan.", "",
-         f"Tables (`src/{P}_track_step.c`, const float in flash): {len(tables.knots)} knots of {tables.row_size} "
-         f"floats (x*, u*, K), one every {D} control step(s){', linear in between' if D > 1 else ''}: "
-         f"{tables.bytes:,} B of the {FLASH_BYTES // 1024} KiB budget (the full-rate schedule would be "
-         f"{full:,} B).", ""]
+         f"Tables (`src/{P}_track_step.c`, const float in flash): {len(tables.ref_knots)} knots of x*, u* "
+         f"({tables.ref_size} floats), one every {D} control step(s), and {len(tables.gain_knots)} of K (48 floats), "
+         f"one every {G}{'; linear in between' if max(D, G) > 1 else ''}: {tables.bytes:,} B of the "
+         f"{FLASH_BYTES // 1024} KiB budget (the full-rate schedule would be {full:,} B).", ""]
     if cost:
         L += [f"Instructions per `{P}_track_step` on the emulated STM32F405 ({cost['n']} random states along the "
               f"flight): median {cost['median']:.0f}, max {cost['max']}.", ""]

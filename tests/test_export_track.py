@@ -15,8 +15,8 @@ from quadopt.codegen import firmware as fwm
 from quadopt.dynamics import build_model
 from quadopt.errors import QuadoptError
 from quadopt.export import export_model
-from quadopt.export_track import (TABLE_BUDGET_BYTES, along_flight_inputs, auto_every, interpolate, step_symbol,
-                                  table_bytes, track_tables)
+from quadopt.export_track import (GAIN_EVERY, TABLE_BUDGET_BYTES, along_flight_inputs, auto_spacing, interpolate,
+                                  step_symbol, table_bytes, track_tables)
 from quadopt.lqr import scheduled_law
 from quadopt.lqr.tracking import track
 from quadopt.lqr.tvlqr import Plan, load_plan
@@ -57,21 +57,24 @@ def _hover_plan(n_steps):
 
 
 def test_table_size_and_the_knot_spacing_that_fits_the_budget():
-    """Rows of nx + 4 + 48 floats; the automatic spacing is the smallest whose knot count
-    (ceil((S - 1) / D) + 1) fits the budget."""
+    """nx + 4 floats per reference knot, 48 per gain knot, ceil((S - 1) / D) + 1 knots at spacing D;
+    full rate where it fits, else K every GAIN_EVERY steps and x* as fine as fits."""
+    knots = lambda S, D: -(-(S - 1) // D) + 1  # noqa: E731
     assert table_bytes(365, 12, 1) == 365 * 64 * 4  # the hop at 250 Hz, full rate: 93,440 B
+    assert auto_spacing(365, 12) == (1, 1)
     S = 2435  # the circuit at 250 Hz
-    fits = TABLE_BUDGET_BYTES // (65 * 4)
-    want = next(D for D in range(1, S) if -(-(S - 1) // D) + 1 <= fits)
-    assert auto_every(S, 13) == want and table_bytes(S, 13, want) <= TABLE_BUDGET_BYTES
-    assert table_bytes(S, 13, want - 1) > TABLE_BUDGET_BYTES
-    assert table_bytes(S, 13, 1) > 4 * 128 * 1024  # the full-rate circuit does not fit 128 KiB
+    assert table_bytes(S, 13, 1) == S * 65 * 4 > 4 * 128 * 1024  # the full-rate circuit does not fit 128 KiB
+    assert table_bytes(S, 13, 3, 16) == (knots(S, 3) * 17 + knots(S, 16) * 48) * 4
+    gains = knots(S, GAIN_EVERY) * 48 * 4
+    want = next(D for D in range(1, S) if knots(S, D) * 17 * 4 + gains <= TABLE_BUDGET_BYTES)
+    assert auto_spacing(S, 13) == (want, GAIN_EVERY) and want > 1
+    assert table_bytes(S, 13, want - 1, GAIN_EVERY) > TABLE_BUDGET_BYTES
 
 
 def test_interpolated_rows_are_the_schedule_at_knots_and_linear_between():
-    tab = track_tables(_hover_plan(40), RATE, every=7)
+    tab = track_tables(_hover_plan(40), RATE, every=7, gain_every=7)
     rows = np.hstack([tab.schedule.x_ref, np.zeros((40, 4)), tab.schedule.K.transpose(0, 2, 1).reshape(40, -1)])
-    exact = interpolate(tab, np.arange(40), tab.knots)
+    exact = interpolate(tab, np.arange(40), (tab.ref_knots, tab.gain_knots))
     for k in (0, 7, 14, 35):  # knots
         np.testing.assert_array_equal(exact[k, :13], rows[k, :13])
         np.testing.assert_array_equal(exact[k, 17:], rows[k, 17:])
@@ -79,22 +82,33 @@ def test_interpolated_rows_are_the_schedule_at_knots_and_linear_between():
     np.testing.assert_allclose(exact[39, 17:], rows[39, 17:], rtol=1e-12, atol=tol)  # the last step, a knot
     # step 38 lies between the knots at 35 and 39 (the last, nearer): 3/4 of the way
     np.testing.assert_allclose(exact[38, 17:], 0.25 * rows[35, 17:] + 0.75 * rows[39, 17:], rtol=1e-12, atol=tol)
+    # the gains on a spacing of their own (knots at 0, 5, 10, ...): step 10 is a knot, step 12 is 2/5 of
+    # the way from 10 to 15; the reference (knots at 0, 7, 14) is 5/7 of the way from 7 to 14 there
+    tab2 = track_tables(_hover_plan(40), RATE, every=7, gain_every=5)
+    got = interpolate(tab2, [10, 12], (tab2.ref_knots, tab2.gain_knots))
+    np.testing.assert_array_equal(got[0, 17:], rows[10, 17:])
+    np.testing.assert_allclose(got[1, 17:], 0.6 * rows[10, 17:] + 0.4 * rows[15, 17:], rtol=1e-12, atol=tol)
+    np.testing.assert_allclose(got[1, :13], (2 * rows[7, :13] + 5 * rows[14, :13]) / 7, rtol=1e-12, atol=1e-12)
     with pytest.raises(QuadoptError, match="knot spacing"):
         track_tables(_hover_plan(40), RATE, every=0)
+    with pytest.raises(QuadoptError, match="gain knot spacing"):
+        track_tables(_hover_plan(40), RATE, every=2, gain_every=-1)
 
 
-@pytest.fixture(scope="module", params=[1, 3])
+@pytest.fixture(scope="module", params=[(1, 1), (3, 5)], ids=["full-rate", "knots"])
 def exported(request, hop_dir, tmp_path_factory):
     _need()
-    d = tmp_path_factory.mktemp(f"track_{request.param}")
-    pkg = export_model(V, d / "pkg", track=hop_dir, track_every=request.param, measure_cost=False)
-    return {"pkg": pkg, "dir": d, "every": request.param, "plan": load_plan(hop_dir),
-            "tables": track_tables(load_plan(hop_dir), RATE, request.param)}
+    every, gain_every = request.param
+    d = tmp_path_factory.mktemp(f"track_{every}")
+    pkg = export_model(V, d / "pkg", track=hop_dir, track_every=every, track_gain_every=gain_every,
+                       measure_cost=False)
+    return {"pkg": pkg, "dir": d, "every": every, "gain_every": gain_every, "plan": load_plan(hop_dir),
+            "tables": track_tables(load_plan(hop_dir), RATE, every, gain_every)}
 
 
-def _python_commands(tab, every, t, x):
+def _python_commands(tab, every, gain_every, t, x):
     """The Python law at each (t, x): the schedule row of the step holding t (rows of the knots
-    around it, linear, when every > 1), rounded to float as the MCU holds it, through
+    around it, linear, when the spacing is > 1), rounded to float as the MCU holds it, through
     quadopt.lqr.scheduled_law on the pwm model."""
     sched = tab.schedule
     S = len(sched.t)
@@ -106,12 +120,14 @@ def _python_commands(tab, every, t, x):
     pwm = []
     for ti, xi in zip(t, x):
         k = min(int(np.floor(np.float32(ti) * RATE + 0.01)), S - 1)
-        k0 = k - k % every
-        k1 = min(k0 + every, S - 1)
-        w = (k - k0) / (k1 - k0) if k1 > k0 else 0.0
-        mix = lambda A: (1 - w) * A[k0] + w * A[k1]  # noqa: E731
-        u_ref = propulsion.thrust_to_pwm(V, mix(U))
-        pwm.append(np.asarray(law(xi, mix(X), u_ref, mix(K)), float).ravel())
+
+        def mix(A, D):
+            k0 = k - k % D
+            k1 = min(k0 + D, S - 1)
+            w = (k - k0) / (k1 - k0) if k1 > k0 else 0.0
+            return (1 - w) * A[k0] + w * A[k1]
+        u_ref = propulsion.thrust_to_pwm(V, mix(U, every))
+        pwm.append(np.asarray(law(xi, mix(X, every), u_ref, mix(K, gain_every)), float).ravel())
     pwm = np.array(pwm)
     return pwm, np.asarray(propulsion.pwm_to_thrust(V, pwm), float)
 
@@ -130,7 +146,7 @@ def test_track_step_gives_the_python_commands_along_the_flight(exported):
                           timeout=120)
     got = res.suites["along"]
     pwm_c, thrust_c, rcs = got.outputs[:N, :4], got.outputs[:N, 4:], got.rcs
-    pwm_py, thrust_py = _python_commands(tab, every, t, x)
+    pwm_py, thrust_py = _python_commands(tab, every, exported["gain_every"], t, x)
     assert np.abs(thrust_c - thrust_py).max() <= THRUST_TOL_N, np.abs(thrust_c - thrust_py).max()
     above = thrust_py > THRUST_FLOOR_N
     assert np.abs(pwm_c - pwm_py)[above].max() <= PWM_TOL_US and above.mean() > 0.5
@@ -171,7 +187,8 @@ def test_cli_export_track_writes_the_tables_and_refuses_bad_input(capsys, hop_di
     assert '#include "fpv250_track_step.h"' in header
     for argv, message in [(("--track", tmp_path / "none"), "result folder not found"),
                           (("--track", hop_dir, "--attitude", "quaternion"), "planned for vehicle"),
-                          (("--track", hop_dir, "--track-every", "0"), "--track-every")]:
+                          (("--track", hop_dir, "--track-every", "0"), "--track-every"),
+                          (("--track", hop_dir, "--gain-every", "-2"), "--gain-every")]:
         r = run_cli(capsys, "export-c", *argv, "--out", tmp_path / "bad", "--no-cost")
         assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert not (tmp_path / "bad").exists()

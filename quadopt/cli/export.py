@@ -52,8 +52,11 @@ def register(sub) -> None:
                    help="a `quadopt solve` result folder: add <pkg>_track_step, its TVLQR schedule as const tables "
                         "(state error -> wrench -> desaturation -> pwm); the example firmware flies it")
     p.add_argument("--track-every", type=int, default=None, metavar="N",
-                   help="one table knot every N control steps, linear in between (default: the fewest knots "
-                        "that fit the 128 KiB flash budget)")
+                   help="a knot of the reference x*, u* every N control steps, linear in between (default: 1 "
+                        "if the full-rate tables fit the 128 KiB flash budget, else the finest that fits)")
+    p.add_argument("--gain-every", type=int, default=None, metavar="M",
+                   help="a knot of the gain K every M control steps (default: N with --track-every, else 1 "
+                        "if the full-rate tables fit, else 16)")
     p.add_argument("--rate", type=float, default=DEFAULT_RATE_HZ,
                    help=f"control rate (Hz) the LQR and the tracker are designed for (default {DEFAULT_RATE_HZ:g})")
     p.add_argument("--no-cost", action="store_true",
@@ -80,8 +83,9 @@ def _run(args) -> int:
         plan = load_plan(args.track)
         args.model = args.model or plan.model.vehicle.path
         args.attitude = args.attitude or plan.model.attitude
-        if args.track_every is not None and args.track_every < 1:
-            raise QuadoptError(f"--track-every must be >= 1 control steps, got {args.track_every}")
+        for opt, v in (("--track-every", args.track_every), ("--gain-every", args.gain_every)):
+            if v is not None and v < 1:
+                raise QuadoptError(f"{opt} must be >= 1 control steps, got {v}")
     if args.model is None:
         raise QuadoptError("--model is required (or --track RESULT_DIR, whose plan names the vehicle)")
     args.attitude = args.attitude or "euler123"
@@ -99,7 +103,8 @@ def _run(args) -> int:
     pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps,
                        attitude=args.attitude, parameters=args.parameters,
                        measure_cost=False if args.no_cost else None, controller=args.controller,
-                       controller_rate_hz=args.rate, track=plan, track_every=args.track_every)
+                       controller_rate_hz=args.rate, track=plan, track_every=args.track_every,
+                       track_gain_every=args.gain_every)
     built = (".o", ".a", ".su", ".elf")  # left by an earlier build in the same folder
     files = sorted(p.relative_to(out) for p in out.rglob("*")
                    if p.is_file() and p.suffix not in built and p != out / "example" / "main")
