@@ -192,3 +192,33 @@ def test_cli_export_track_writes_the_tables_and_refuses_bad_input(capsys, hop_di
         r = run_cli(capsys, "export-c", *argv, "--out", tmp_path / "bad", "--no-cost")
         assert r.returncode == 2 and message in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
         assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.slow
+def test_the_circuit_fits_128_kib_and_its_tracked_flight_on_the_mcu_passes_every_gate(tmp_path):
+    """The circuit (reserve 0.15, gate margin 5 cm) exported with the default knots: export and
+    tables within 128 KiB of flash; flown on the emulated MCU it stays within 1 cm of the Python
+    closed loop of the same tables and passes all 20 gates of 0.3 m."""
+    _need()
+    from quadopt.export_track import FLASH_BYTES, fly_tables
+    from quadopt.lqr.tracking import deviation_and_passes
+    from quadopt.lqr.tvlqr import plan_from_solution
+    from quadopt.ocp import solve
+    from quadopt.ocp.spec import load_problem
+
+    sol = solve(load_problem("circuit").with_changes(thrust_reserve=0.15, gate_margin_m=0.05))
+    assert sol.success
+    plan = plan_from_solution(sol)
+    pkg = export_model(V, tmp_path / "pkg", attitude="quaternion", track=plan, measure_cost=False)
+    tab = track_tables(plan, RATE)
+    assert tab.bytes <= TABLE_BUDGET_BYTES and (tab.every, tab.gain_every) != (1, 1)
+    size = fwm.export_sizes(pkg, tmp_path / "size", roots=["fpv250_track_step"])
+    assert tab.bytes < size["flash"] <= FLASH_BYTES
+    p = subprocess.run(["make", "-s", "qemu"], cwd=pkg.out_dir, capture_output=True, text=True, timeout=600)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr
+    P = np.array([[float(v) for v in ln.split()[2:]] for ln in p.stdout.splitlines() if ln.startswith("p ")])
+    py = fly_tables(plan, tab)
+    assert np.linalg.norm(P - py.x[1:, :3], axis=1).max() < 0.01
+    py.x[1:, :3] = P  # the MCU's flight, judged like the Python one
+    _, passes = deviation_and_passes(py, tab.schedule, plan)
+    assert passes.size == 20 and np.all(passes <= 0.3), passes
