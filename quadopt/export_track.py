@@ -33,7 +33,7 @@ from .dynamics import build_model
 from .errors import QuadoptError
 from .lqr import desaturation_function, error_functions, flatten_gains, scheduled_law, thrust_to_input
 from .lqr.closedloop import closed_loop
-from .lqr.errorstate import N_ERROR
+from .lqr.errorstate import ERROR_NAMES, N_ERROR
 from .lqr.hover import wrench_model
 from .lqr.plant import Mismatch
 from .lqr.tvlqr import Plan, Schedule, gain_schedule
@@ -251,8 +251,9 @@ def track_functions(pkg: str, tables: TrackTables, plan_name: str, state_docs, w
         [ArgDoc("x", tables.nx, state_docs(" (current state)")),
          ArgDoc("x_ref", tables.nx, state_docs(" (reference state)")),
          ArgDoc("u_ref", 4, [(n, u, m + " (planned wrench)") for n, u, m in wrench_docs]),
-         ArgDoc("K", N_GAIN, [(f"K{i % 4}_{j}", "per error unit", f"gain of wrench {i % 4} on error {j}")
-                              for i, j in ((c, c // 4) for c in range(N_GAIN))])],
+         ArgDoc("K", N_GAIN, [(f"K{c % 4}_{c // 4}", "N or N*m per error unit",
+                               f"gain of wrench element {c % 4} (T, l, m, n) on error {ERROR_NAMES[c // 4]}")
+                              for c in range(N_GAIN)])],
         _outputs(vehicle, rotor_docs), guard)
     return law, {f"include/{pkg}_{STEP}.h": _glue_header(pkg, tables, plan_name, vehicle),
                  f"src/{pkg}_{STEP}.c": _glue_source(pkg, tables, vehicle, real)}
@@ -354,14 +355,14 @@ def along_flight_inputs(tables: TrackTables, n: int, seed: int, spread: float = 
     t = k / tables.rate_hz
     t[::3] += rng.uniform(0.05, 0.95, len(t[::3])) / tables.rate_hz
     x = tables.schedule.x_ref[k].copy()
-    nx = tables.nx
+    kind, m = tables.model.attitude_kind, tables.model
+    att = slice(m.index(kind.state_names[0]), m.index(kind.state_names[0]) + kind.size)
     x[:, 0:3] += spread * 0.1 * rng.normal(size=(n, 3))
     x[:, 3:6] += spread * 0.3 * rng.normal(size=(n, 3))
-    x[:, 6:nx - 3] += spread * 0.1 * rng.normal(size=(n, nx - 9))
-    x[:, nx - 3:] += spread * rng.normal(size=(n, 3))
-    kind = tables.model.attitude_kind
+    x[:, att] += spread * 0.1 * rng.normal(size=(n, kind.size))
+    x[:, att.stop:] += spread * rng.normal(size=(n, 3))
     if kind.unit_norm:
-        x[:, 6:nx - 3] = kind.normalised(x[:, 6:nx - 3])
+        x[:, att] = kind.normalised(x[:, att])
     return t, x
 
 
