@@ -44,9 +44,9 @@ __all__ = ["FLASH_BYTES", "TABLE_BUDGET_BYTES", "TrackTables", "track_tables", "
            "EARLY_S"]
 
 FLASH_BYTES = 128 * 1024  # the flash the issue allows for a tracked flight
-# what the tables may take of it: the export's code (model, mixer, both laws, libm) is about 14 KiB
-# (measured with arm-none-eabi-size by `quadopt bench track`), so 16 KiB are left for it
-TABLE_BUDGET_BYTES = FLASH_BYTES - 16 * 1024
+# what the tables may take of it: the rest of the export (model, mixer, the laws, the lookup, libm) is
+# 17.7 KiB for Euler 123 and 11.5 KiB for the quaternion (arm-none-eabi-size, `quadopt bench track`)
+TABLE_BUDGET_BYTES = FLASH_BYTES - 20 * 1024
 EARLY_S = 0.01  # t up to this share of a control period before an instant counts as that instant
 LAW = "track_law"
 STEP = "track_step"
