@@ -38,8 +38,8 @@ from .lqr.hover import wrench_model
 from .lqr.plant import Mismatch
 from .lqr.tvlqr import Plan, Schedule, gain_schedule
 
-__all__ = ["FLASH_BYTES", "TABLE_BUDGET_BYTES", "TrackTables", "track_tables", "auto_spacing", "GAIN_EVERY", "interpolate",
-           "step_index", "fly_tables", "plan_for", "knot_steps", "table_bytes",
+__all__ = ["FLASH_BYTES", "TABLE_BUDGET_BYTES", "TrackTables", "track_tables", "auto_spacing", "GAIN_EVERY",
+           "interpolate", "step_index", "fly_tables", "plan_for", "knot_steps", "table_bytes",
            "along_flight_inputs", "track_functions", "step_symbol", "track_cost", "readme_section",
            "EARLY_S"]
 
@@ -77,32 +77,34 @@ class TrackTables:
 
     @property
     def nx(self) -> int:
-        """Number of states of the plan's model."""
+        """Number of states of the plan's model (m, m/s body, attitude, rad/s body: its state order)."""
         return self.model.nx
 
     @property
     def ref_size(self) -> int:
-        """Floats per reference knot: nx + 4."""
+        """Floats per reference knot: nx states (SI, NED / body FRD) + 4 wrench elements (N, N·m)."""
         return self.nx + 4
 
     @property
     def bytes(self) -> int:
-        """Flash of the tables as float (B)."""
+        """Flash of the tables as float (bytes)."""
         return int(self.ref_knots.size + self.gain_knots.size) * 4
 
     def stored(self) -> tuple[np.ndarray, np.ndarray]:
-        """(reference, gain) knots as the MCU holds them: rounded to float, as double."""
+        """(reference, gain) knots as the MCU holds them (SI: x* NED / body FRD, u* in N and N·m, K wrench
+        per error unit): rounded to float, as double."""
         return tuple(a.astype(np.float32).astype(float) for a in (self.ref_knots, self.gain_knots))
 
 
 def knot_steps(n_steps: int, every: int) -> np.ndarray:
-    """Control steps that carry a knot: 0, every, 2 every, ... and the last step."""
+    """Control steps (indices at rate_hz, dimensionless) that carry a knot: 0, every, 2 every, ... and
+    the last step."""
     steps = np.arange(0, n_steps, every)
     return steps if steps[-1] == n_steps - 1 else np.append(steps, n_steps - 1)
 
 
 def table_bytes(n_steps: int, nx: int, every: int, gain_every: int | None = None) -> int:
-    """Flash (B) of the float tables of n_steps control steps: a reference knot (nx + 4 floats)
+    """Flash (bytes) of the float tables of n_steps control steps: a reference knot (nx + 4 floats)
     every `every` steps, a gain knot (48 floats) every `gain_every` (default: every) steps."""
     g = every if gain_every is None else gain_every
     return (len(knot_steps(n_steps, every)) * (nx + 4) + len(knot_steps(n_steps, g)) * N_GAIN) * 4
@@ -128,7 +130,7 @@ def _spacing(name: str, v) -> int:
 
 def track_tables(plan: Plan, rate_hz: float = 250.0, every: int | None = None, gain_every: int | None = None,
                  Q=None, R=None) -> TrackTables:
-    """The TVLQR schedule of `plan` at rate_hz (quadopt.lqr.tvlqr.gain_schedule) as knot tables:
+    """The TVLQR schedule of `plan` at rate_hz (Hz; quadopt.lqr.tvlqr.gain_schedule) as knot tables:
     x*, u* every `every` control steps and K every `gain_every` (default: every); every None: both
     from `auto_spacing` (full rate if it fits the flash budget)."""
     sched = gain_schedule(plan, rate_hz, Q, R)
@@ -162,8 +164,8 @@ def _lerp(knots: np.ndarray, every: int, n_steps: int, k: np.ndarray) -> np.ndar
 
 
 def interpolate(tables: TrackTables, k, knots: tuple | None = None) -> np.ndarray:
-    """Rows [x*, u*, K] at control steps k: linear between the knots around each step (the numpy
-    mirror of the C lookup); knots: (reference, gain) knots, default the stored (float-rounded) ones."""
+    """Rows [x* (SI, NED / body FRD), u* (N, N·m), K] at control steps k: linear between the knots
+    around each step (the numpy mirror of the C lookup); knots: (reference, gain) knots, default the stored (float-rounded) ones."""
     ref, gain = tables.stored() if knots is None else knots
     k = np.atleast_1d(np.asarray(k, int))
     return np.hstack([_lerp(ref, tables.every, tables.n_steps, k), _lerp(gain, tables.gain_every, tables.n_steps, k)])
@@ -171,7 +173,7 @@ def interpolate(tables: TrackTables, k, knots: tuple | None = None) -> np.ndarra
 
 def fly_tables(plan: Plan, tables: TrackTables, mismatch: Mismatch = Mismatch(), substeps: int = 4,
                compiled: bool = True):
-    """The Python closed loop of the exported tracker: the plan flown at the tables' rate with the
+    """The Python closed loop of the exported tracker: the plan flown at the tables' rate (Hz) with the
     interpolated tables (quaternion x* renormalised, as the C law does) through `scheduled_law` on
     the wrench model, from the plan's initial state. Returns the Trajectory."""
     wm = wrench_model(plan.model)
@@ -185,8 +187,8 @@ def fly_tables(plan: Plan, tables: TrackTables, mismatch: Mismatch = Mismatch(),
 
 
 def plan_for(track, vehicle, attitude: str) -> Plan:
-    """The Plan of `track` (a Plan, a quadopt.ocp Solution or a result folder), checked to be planned
-    on `vehicle` (same name) with `attitude` (QuadoptError otherwise)."""
+    """The Plan of `track` (a Plan, a quadopt.ocp Solution or a result folder: t in s, states in NED /
+    body FRD), checked to be planned on `vehicle` (same name) with `attitude` (QuadoptError otherwise)."""
     from .lqr.tvlqr import load_plan, plan_from_solution
 
     plan = track if isinstance(track, Plan) else (load_plan(track) if isinstance(track, (str, Path))
@@ -232,8 +234,9 @@ def _safe(vehicle) -> dict:
 
 def track_functions(pkg: str, tables: TrackTables, plan_name: str, state_docs, wrench_docs,
                     rotor_docs, real: str = "float") -> tuple[ExportedFunction, dict]:
-    """(ExportedFunction `track_law`, {relative path: text} of the glue: include/<pkg>_track_step.h
-    and src/<pkg>_track_step.c with the tables and `<pkg>_track_step`)."""
+    """(ExportedFunction `track_law` (x, x_ref in NED / body FRD, u_ref in N and N·m -> pwm_us,
+    thrust_N), {relative path: text} of the glue: include/<pkg>_track_step.h and src/<pkg>_track_step.c
+    with the tables and `<pkg>_track_step`)."""
     vehicle, kind = tables.model.vehicle, tables.model.attitude_kind
     fn = _law_function(vehicle, tables.model.attitude)
     lo, hi = vehicle.thrust_min_N, vehicle.thrust_max_N
@@ -276,7 +279,8 @@ def _glue_header(pkg: str, tables: TrackTables, plan_name: str, vehicle) -> str:
         " steps: before",
         " * the start the first, after the end the last is held), interpolates the reference x*, u* (planned",
         f" * wrench) and the gain K_k linearly between the knots around k (a reference knot every {tables.every}",
-        f" * step(s), a gain knot every {tables.gain_every}) and calls {pkg}_{LAW}. Call it at {tables.rate_hz:g} Hz; write pwm_us to the ESC timers.",
+        f" * step(s), a gain knot every {tables.gain_every}) and calls {pkg}_{LAW}. Call it at {tables.rate_hz:g} Hz;",
+        " * write pwm_us to the ESC timers.",
         f" * Returns the status of {pkg}_{LAW}; {P}_ERR_NONFINITE (and the safe output: every motor at",
         f" * pwm_min) for a non-finite t; {P}_ERR_WORK for a NULL work.",
         " */", f"#ifndef {M}_H", f"#define {M}_H", f'#include "{pkg}_status.h"', f'#include "{pkg}_{LAW}.h"', "",
@@ -367,7 +371,7 @@ def along_flight_inputs(tables: TrackTables, n: int, seed: int, spread: float = 
 
 
 def track_cost(pkg, tables: TrackTables, vehicle, build_dir, n: int = 200, seed: int = 0) -> dict | None:
-    """Instructions of one `track_step` on the emulated STM32F405 at n random states along the
+    """Instructions (dimensionless counts) of one `track_step` on the emulated STM32F405 at n random states along the
     flight: {"max", "mean", "median", "at_knot_max" (t on a knot), "between_max", "n"}; None without
     the cross tools."""
     from .codegen import firmware as fwm
@@ -391,7 +395,7 @@ def track_cost(pkg, tables: TrackTables, vehicle, build_dir, n: int = 200, seed:
 
 
 def readme_section(pkg: str, tables: TrackTables, plan_name: str, cost: dict | None) -> str:
-    """Markdown: the exported tracker, its tables and their flash, its cost."""
+    """Markdown: the exported tracker, its tables and their flash (bytes), its cost (instructions)."""
     P = pkg
     S, D, G = tables.n_steps, tables.every, tables.gain_every
     full = table_bytes(S, tables.nx, 1)
