@@ -36,7 +36,7 @@ from pathlib import Path
 import casadi as ca
 import numpy as np
 
-from . import export_cost, export_firmware, export_lqr, propulsion
+from . import export_cost, export_firmware, export_lqr, export_track, propulsion
 from .codegen.embedded import ArgDoc, EmbeddedPackage, ExportedFunction, Guard, export_package
 from .attitude import attitude_kind
 from .dynamics import Model, build_model
@@ -149,7 +149,8 @@ def _with_names(f: ca.Function, name: str, in_names, out_names) -> ca.Function:
 
 
 def default_control_law(model: Model, control_model: Model) -> ca.Function:
-    """The default `control_law(x, x_ref, u_ref) -> u`: the feed-forward pass-through u = u_ref."""
+    """The default `control_law(x, x_ref, u_ref) -> u`: the feed-forward pass-through u = u_ref, in the
+    control model's input kind (wrench: N, N·m, body FRD; thrust: N per rotor)."""
     x, x_ref = ca.SX.sym("x", model.nx), ca.SX.sym("x_ref", model.nx)
     u_ref = ca.SX.sym("u_ref", control_model.nu)
     return ca.Function("control_law", [x, x_ref, u_ref], [u_ref], ["x", "x_ref", "u_ref"], ["u"])
@@ -231,7 +232,8 @@ def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4",
                     control_law=None, control_input: str = "wrench", h_max: float = H_MAX_S,
                     parameters: str = "baked", package_name: str | None = None) -> list:
     """The ExportedFunctions of `export_model` (rhs, <method>_step, mixer, pwm_to_thrust, control_law),
-    each with its Guard (statuses and safe output, see quadopt.codegen.embedded.STATUS)."""
+    each with its Guard (statuses and safe output, see quadopt.codegen.embedded.STATUS). States in the
+    model order and SI units (NED position, body FRD velocity and rates), steps in s (at most `h_max`)."""
     if control_input not in CONTROL_INPUTS:
         raise QuadoptError(f"unknown control input {control_input!r}; valid: {', '.join(CONTROL_INPUTS)}")
     if attitude not in ATTITUDES:
@@ -246,8 +248,9 @@ def model_functions(vehicle: Vehicle, *, substeps: int = 1, method: str = "rk4",
     control_model = model if control_input == "thrust" else build_model(vehicle, attitude, "wrench")
     nx, n_rot = model.nx, vehicle.n_rotors
     frames = "NED inertial frame, body frame front-right-down (FRD), thrust along -z_body"
-    singular = attitude == "euler123"
-    theta = model.index("theta") if singular else None
+    kind = attitude_kind(attitude)
+    singular = kind.sequence == "123"  # the guard tests |cos theta|, the divisor of Euler 123's rates
+    theta = model.index(kind.singularity.angle) if singular else None
     sing_doc = (f" Status SINGULAR when |cos(theta)| < {SINGULAR_COS:g} (theta within "
                 f"{90 - np.degrees(np.arccos(SINGULAR_COS)):.2f} deg of +-90 deg), where the Euler rates blow up."
                 if singular else "")
@@ -429,7 +432,8 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
                  substeps: int = 1, control_law=None, control_input: str = "wrench", method: str = "rk4",
                  attitude: str = "euler123", package_name: str | None = None, h_max: float = H_MAX_S,
                  parameters: str = "baked", measure_cost: bool | None = None, controller: str | None = None,
-                 controller_rate_hz: float = export_lqr.DEFAULT_RATE_HZ) -> EmbeddedPackage:
+                 controller_rate_hz: float = export_lqr.DEFAULT_RATE_HZ, track=None,
+                 track_every: int | None = None, track_gain_every: int | None = None) -> EmbeddedPackage:
     """Write the C99 export of `vehicle` (a Vehicle, or a name/path for load_vehicle) into out_dir.
 
     target: "stm32f4" (Cortex-M4F) or "host"; precision: "float" or "double" (default float for
@@ -444,6 +448,10 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
     export where qemu-system-arm and the cross compiler are installed.
     controller: None, or "lqr" to add `<pkg>_lqr_hover` (quadopt.export_lqr: the hover LQR designed at
     controller_rate_hz, through prioritised desaturation to pwm).
+    track: a planned flight (a quadopt.lqr.tvlqr Plan, a quadopt.ocp Solution or a `quadopt solve`
+    result folder) on this vehicle and attitude, to add `<pkg>_track_step` (quadopt.export_track: the
+    TVLQR schedule at controller_rate_hz as const tables: x*, u* every `track_every` control steps and K
+    every `track_gain_every`, default export_track.auto_spacing); the example firmware then flies it.
     Returns the EmbeddedPackage (its symbols hold the exact functions that were generated).
     """
     if not isinstance(vehicle, Vehicle):
@@ -470,6 +478,16 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
             vehicle, attitude, lambda what: _state_docs(smodel, what), _wrench_docs(),
             lambda pattern, unit, meaning: _rotor_docs(vehicle, pattern, unit, meaning), controller_rate_hz)
         functions.append(law)
+    tables, glue = None, {}
+    if track is not None:
+        plan = export_track.plan_for(track, vehicle, attitude)
+        tables = export_track.track_tables(plan, controller_rate_hz, track_every, track_gain_every)
+        smodel = build_model(vehicle, attitude, "thrust")
+        law, glue = export_track.track_functions(
+            pkg, tables, plan.name, lambda what: _state_docs(smodel, what), _wrench_docs(),
+            lambda pattern, unit, meaning: _rotor_docs(vehicle, pattern, unit, meaning),
+            "float" if precision == "float" else "double")
+        functions.append(law)
     model = build_model(vehicle, attitude, "thrust")
     control_model = model if control_input == "thrust" else build_model(vehicle, attitude, "wrench")
     real = "float" if precision == "float" else "double"
@@ -480,8 +498,8 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
                              readme_extra=_readme_extra(vehicle, model, control_model, method, int(substeps), pkg)
                              + (_FIRMWARE_README.format(pkg=pkg) if firmware else ""),
                              example_source=example,
-                             extra_files=export_firmware.firmware_files(pkg, model, control_model, par)
-                             if firmware else None,
+                             extra_files={**glue, **(export_firmware.firmware_files(pkg, model, control_model, par,
+                                                                                     tables) if firmware else {})},
                              makefile_extra=export_firmware.MAKE_RULES if firmware else "")
     if target == "stm32f4" and precision == "float":
         costs = None
@@ -497,4 +515,11 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
                 cost = export_lqr.lqr_cost(package, vehicle, attitude, tmp)
         readme = package.out_dir / "README.md"
         readme.write_text(readme.read_text() + "\n" + export_lqr.readme_section(pkg, lqr, cost))
+    if tables is not None:
+        cost = None
+        if target == "stm32f4" and precision == "float" and measure_cost is not False:
+            with tempfile.TemporaryDirectory(prefix="quadopt-cost-") as tmp:
+                cost = export_track.track_cost(package, tables, vehicle, tmp)
+        readme = package.out_dir / "README.md"
+        readme.write_text(readme.read_text() + "\n" + export_track.readme_section(pkg, tables, plan.name, cost))
     return package

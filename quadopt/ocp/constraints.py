@@ -30,6 +30,8 @@ from .spec import attitude_states
 
 
 def rotor_limits(tr, spec) -> None:
+    """Bound the inputs of every interval by `reserved_input_bounds` (the rotor thrust range (N) less
+    the spec's `thrust_reserve` at each end, in the model's input kind and units)."""
     lb, ub = reserved_input_bounds(tr.model, spec.thrust_reserve)
     tr.lbw[tr.layout.U] = lb[:, None]
     tr.ubw[tr.layout.U] = ub[:, None]
@@ -37,8 +39,8 @@ def rotor_limits(tr, spec) -> None:
 
 def reserved_input_bounds(model, reserve: float):
     """Input bounds with `reserve` of the per-rotor thrust range kept free at each end (for a
-    tracking controller): rotor thrust in [lo + r (hi - lo), hi - r (hi - lo)], in the model's input
-    kind (for wrench inputs, the box of those thrusts)."""
+    tracking controller): rotor thrust in [lo + r (hi - lo), hi - r (hi - lo)] (N), in the model's input
+    kind and units (for wrench inputs, the box of those thrusts: N and N·m)."""
     if reserve == 0:
         return model.u_lb, model.u_ub
     from ..dynamics import _thrust_to_input, _wrench_box
@@ -62,6 +64,9 @@ def _node(which: str, N: int) -> int:
 
 
 def boundary_conditions(tr, spec) -> None:
+    """Fix the initial (node 0) and final (node N) states the spec gives: position (m, NED), hover
+    (zero body velocity and rates), body velocity u, v, w (m/s, body FRD), attitude (rad or quaternion)
+    and named states; rest to rest is refused when thrust-to-weight is below 1."""
     m, N = tr.model, tr.N
     check_rest_to_rest(m.vehicle, spec)
     for which, b in (("initial", spec.initial), ("final", spec.final)):
@@ -131,6 +136,8 @@ def _attitude_condition(tr, spec, which, b, k) -> None:
 
 
 def state_bounds(tr, spec) -> None:
+    """Bound named states at nodes 1..N to the spec's [lo, hi] (SI: m, m/s, rad, rad/s); rate bounds
+    (rad/s, body) shrink by `thrust_reserve`, left to a tracking controller."""
     for n, lo, hi in spec.bounds:
         if n in RATES:  # the thrust reserve keeps the same share of the rate bounds for the tracker
             lo, hi = lo * (1 - spec.thrust_reserve), hi * (1 - spec.thrust_reserve)
@@ -138,6 +145,7 @@ def state_bounds(tr, spec) -> None:
 
 
 def speed_limit(tr, spec) -> None:
+    """Keep the speed |(u, v, w)| (m/s, body velocity) at nodes 1..N at most `speed_max_m_s`, when set."""
     if spec.speed_max_m_s is None:
         return
     V = tr.X[3:6, 1:]
@@ -156,7 +164,8 @@ def total_rotation(tr, spec) -> None:
 
 
 def obstacles(tr, spec) -> None:
-    """Keep every node outside each sphere / vertical cylinder (radius + margin)."""
+    """Keep every node's NED position outside each sphere / vertical cylinder (about the down axis) of
+    radius + margin (m)."""
     for i, ob in enumerate(spec.obstacles):
         r = ob.radius_m + ob.margin_m
         if ob.kind == "sphere":
@@ -169,6 +178,12 @@ def obstacles(tr, spec) -> None:
 PASS_MARGIN_M = 0.02  # NLP tolerance = tol - margin: absorbs a re-simulation error up to 2 cm
 
 
+def planning_margin_m(spec) -> float:
+    """How far inside its tolerance (m) each waypoint is planned: PASS_MARGIN_M plus the problem's
+    `gate_margin_m` (room left for a tracking controller; acceptance is judged at the tolerance)."""
+    return PASS_MARGIN_M + float(getattr(spec, "gate_margin_m", 0.0))
+
+
 def waypoint_arrays(spec) -> tuple[np.ndarray, np.ndarray]:
     """Waypoint positions (M, 3) (m, NED) and tolerances (M,) (m) of a spec."""
     W = np.array([w.position_m for w in spec.waypoints], float).reshape(-1, 3)
@@ -179,8 +194,8 @@ def waypoint_arrays(spec) -> tuple[np.ndarray, np.ndarray]:
 def waypoints(tr, spec) -> None:
     """Ordered waypoints with free passing times: waypoint j at the end node of grid segment j
     (`tr.grid.segment_ends`; a segmented grid gives every segment its own free duration, see
-    `quadopt.ocp.waypoints`), inside the margin-reduced ball ||p - w_j|| <= tol_j - PASS_MARGIN_M.
-    A grid with fewer segments than waypoints cannot hold them and is refused."""
+    `quadopt.ocp.waypoints`), inside the margin-reduced ball ||p - w_j|| <= tol_j - planning_margin_m(spec)
+    (m, NED positions). A grid with fewer segments than waypoints cannot hold them and is refused."""
     if not spec.waypoints:
         return
     W, tol = waypoint_arrays(spec)
@@ -190,7 +205,7 @@ def waypoints(tr, spec) -> None:
                            "segment per waypoint (build them with quadopt.ocp.solve.build_problem)")
     for j, k in enumerate(ends[:len(W)]):  # a final segment, if any, ends at [final]
         d = tr.X[0:3, int(k)] - ca.DM(W[j])
-        tr.add_constraint(f"waypoint_{j}", ca.sumsqr(d) / (tol[j] - PASS_MARGIN_M) ** 2, -np.inf, 1.0)
+        tr.add_constraint(f"waypoint_{j}", ca.sumsqr(d) / (tol[j] - planning_margin_m(spec)) ** 2, -np.inf, 1.0)
 
 
 BUILDERS = [rotor_limits, boundary_conditions, state_bounds, speed_limit, total_rotation, obstacles,

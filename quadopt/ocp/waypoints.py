@@ -52,7 +52,7 @@ import numpy as np
 
 from .. import interrupt, rotations
 from ..errors import ProblemError
-from .constraints import PASS_MARGIN_M, waypoint_arrays
+from .constraints import planning_margin_m, waypoint_arrays
 from .grid import SegmentedGrid
 from .pointmass import PointMassResult, allocate_nodes, solve_point_mass
 from .spec import ProblemSpec, attitude_states
@@ -138,8 +138,9 @@ def _check_spec(spec: ProblemSpec) -> None:
     if spec.initial.position_m is None or any(v is None for v in spec.initial.position_m):
         raise ProblemError(f"{spec.path}: key 'initial.position_m': waypoint problems need a full start position")
     for w in spec.waypoints:
-        if w.tolerance_m <= PASS_MARGIN_M:
-            raise ProblemError(f"{spec.path}: key 'waypoints.tolerance_m': expected > {PASS_MARGIN_M} m")
+        if w.tolerance_m <= planning_margin_m(spec):
+            raise ProblemError(f"{spec.path}: key 'waypoints.tolerance_m': expected > {planning_margin_m(spec):g} m "
+                               f"(2 cm for the re-simulation plus gate_margin_m)")
     N = spec.intervals
     M = len(spec.waypoints) + (final_point(spec) is not None)  # segments
     if N < M * MIN_INTERVALS_PER_SEGMENT:
@@ -149,12 +150,13 @@ def _check_spec(spec: ProblemSpec) -> None:
 
 
 def max_thrust_acceleration(model) -> float:
+    """The largest thrust acceleration (m/s^2) of the vehicle: all rotors at thrust_max_N over mass_kg."""
     veh = model.vehicle
     return veh.n_rotors * veh.thrust_max_N / veh.mass_kg
 
 
 def final_point(spec: ProblemSpec) -> np.ndarray | None:
-    """The fixed final position (3,) of a waypoint spec, or None when the end is free.
+    """The fixed final position (3,) (m, NED) of a waypoint spec, or None when the end is free.
 
     With a final position the flight gets one more segment, from the last waypoint to it: the last
     node is then the final point's, not the last waypoint's (the two conditions would otherwise
@@ -170,9 +172,9 @@ def final_point(spec: ProblemSpec) -> np.ndarray | None:
 
 def point_mass_for(spec: ProblemSpec, model, N: int) -> PointMassResult:
     """The point-mass minimum-time flight of a waypoint spec (same start, waypoints, tolerances),
-    ending exactly at the final position if the spec fixes one."""
+    ending exactly at the final position if the spec fixes one; positions in m, NED, times in s."""
     W, tol = waypoint_arrays(spec)
-    tol = tol - PASS_MARGIN_M
+    tol = tol - planning_margin_m(spec)
     pf = final_point(spec)
     if pf is not None:
         W, tol = np.vstack([W, pf]), np.append(tol, 0.0)
@@ -216,6 +218,7 @@ class WaypointPlan:
 
     @property
     def segment_nodes(self) -> np.ndarray:
+        """Intervals per segment (integers) of the plan's grid."""
         return self.grid.segment_nodes
 
 
