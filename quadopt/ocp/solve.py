@@ -78,12 +78,12 @@ class Problem:
         return make_solution(self, self.backend.run(self.tr.w0 if w0 is None else w0))
 
     def on_grid(self, grid) -> "Problem":
-        """This problem on another time grid (`problem_on_grid`; interval lengths in s)."""
+        """This problem on another time grid (`problem_on_grid`), its interval lengths (s) the grid's."""
         return problem_on_grid(self, grid)
 
     def with_intervals(self, N: int) -> "Problem":
-        """This problem built anew with N intervals, same solver and options (a waypoint problem gets
-        its own plan: point mass, allocation, guess); not cached."""
+        """This problem built anew with N intervals, same solver and options, same total-time bounds
+        (s); a waypoint problem gets its own plan (point mass, allocation, guess). Not cached."""
         o = self.options
         return build_problem(self.spec, intervals=N, solver=o["solver"], progress=o["progress"],
                              ipopt_options=o["ipopt_options"], fatrop_options=o["fatrop_options"],
@@ -201,8 +201,8 @@ def solve(spec: ProblemSpec | str, **kwargs) -> Solution:
 
 
 def problem_on_grid(prob: Problem, grid) -> Problem:
-    """The same problem (spec, solver, options) on another time grid (`quadopt.ocp.grid`, interval
-    lengths in s), N = grid.N; its guess is the straight-line one: warm-start it (`refined_problem`,
+    """The same problem (spec, solver, options) on another time grid (`quadopt.ocp.grid`: interval
+    lengths (s)), N = grid.N; its guess is the straight-line one: warm-start it (`refined_problem`,
     `quadopt.ocp.strategy`)."""
     return _assemble(prob.spec.with_changes(intervals=grid.N), prob.tr.compiled, grid, prob.options)
 

@@ -62,7 +62,7 @@ class Stage:
     note: str = ""
 
     def as_dict(self) -> dict:
-        """The stage as a JSON-ready dict (times in s), as listed under `stages` in summary.json."""
+        """The stage as a JSON-ready dict, times (s), as listed under `stages` in summary.json."""
         return dataclasses.asdict(self)
 
     def line(self) -> str:

@@ -28,7 +28,7 @@ def node_times(durations, segment_nodes) -> np.ndarray:
 
 
 def onto_grid(sol, old_grid, new_grid, model) -> tuple:
-    """(states (N'+1, nx), inputs (N', nu), interval lengths (N',) s) of `sol` (a Solution on
+    """(states (N'+1, nx), inputs (N', nu), interval lengths (s, (N',))) of `sol` (a Solution on
     `old_grid`, with its node-restarted re-simulation) on `new_grid` (as many segments)."""
     if old_grid.n_vars != new_grid.n_vars:
         raise ValueError("a warm start needs the same segments on both grids")
