@@ -7,7 +7,9 @@ flight only after 1,138 iterations and 143 s. A solve that converges does neithe
 back within 10x its best after at most ~20 iterations away, the time far from its bound). Made to
 wander here: the circuit from its guess squeezed into 5 % of its time, which found the flight
 (8.76 s) at iteration ~280, then left it at infeasibility 3e2 and took 580 iterations in all;
-watched, it stops at iteration 357. `Watch` stops the solve when, after `GRACE` iterations,
+watched, it stops at iteration 357, and the continuation (N = 150 from its own point mass, then
+300) solves in 115 more: 8.7569 s, 22 s CPU in all. `Watch` stops the solve when, after `GRACE`
+iterations,
 
 - the total time has been within `BOUND_SHARE` of its upper bound for `STUCK_ITERATIONS`
   consecutive iterations while infeasible (above `FEASIBLE`); or
