@@ -5,12 +5,14 @@ signal arrives. IPOPT then aborts with `NonIpopt_Exception_Thrown` (reported as 
 failure), and fatrop treats the failed evaluation as a bad trial step and carries on to a different,
 "solved" result. So around each solver call `deferred()` replaces the handler: the first Ctrl-C only
 sets a flag (`requested()`). The IPOPT iteration callback reads the flag and asks IPOPT to stop
-after the current iteration; fatrop has no callback and runs to its end (its solves take well under
-a second on the shipped problems except the circuit). The solver code then marks the result with
-`INTERRUPTED_STATUS`, builds the Solution at the last iterate and raises `SolveInterrupted` (a
-KeyboardInterrupt carrying it). A second Ctrl-C within the block raises KeyboardInterrupt at once,
-as Python would; inside fatrop, where a raised KeyboardInterrupt would only fail one evaluation,
-it ends the process with exit code 130 (`second="exit"`; nothing is written then).
+after the current iteration. Fatrop has no callback: it runs in a forked child process that the
+waiting parent kills when the flag is set (`quadopt.ocp.fatrop_run`); fatrop exposes no iterate
+mid-solve, so the result is then the start guess, marked `INTERRUPTED_GUESS_STATUS`. The solver
+code otherwise marks the result with `INTERRUPTED_STATUS`, builds the Solution at the last iterate
+and raises `SolveInterrupted` (a KeyboardInterrupt carrying it). A second Ctrl-C within the block
+raises KeyboardInterrupt at once, as Python would; inside an in-process fatrop solve (no fork: see
+fatrop_run), where a raised KeyboardInterrupt would only fail one evaluation, it ends the process
+with exit code 130 (`second="exit"`; nothing is written then).
 """
 
 from __future__ import annotations
@@ -21,12 +23,15 @@ import sys
 import threading
 from contextlib import contextmanager
 
-INTERRUPTED_STATUS = "Interrupted_By_User"
+INTERRUPTED_STATUS = "Interrupted_By_User"  # the point is the solver's last iterate
+INTERRUPTED_GUESS_STATUS = "Interrupted_By_User_Start_Guess"  # no iterate was available: the start guess
+INTERRUPTED_STATUSES = (INTERRUPTED_STATUS, INTERRUPTED_GUESS_STATUS)
 
 
 class SolveInterrupted(KeyboardInterrupt):
     """Ctrl-C stopped a solve. `solution`: the Solution at the solver's last iterate (status
-    `INTERRUPTED_STATUS`, not a success), or None when none was available."""
+    `INTERRUPTED_STATUS`, not a success), at its start guess when the solver exposed no iterate
+    (`INTERRUPTED_GUESS_STATUS`), or None when there is nothing to save."""
 
     def __init__(self, solution=None):
         super().__init__("interrupted")
@@ -85,7 +90,7 @@ def mark(stats: dict) -> dict:
 
 
 def raise_if_interrupted(solution):
-    """`solution` unchanged, or SolveInterrupted(solution) if its status is `INTERRUPTED_STATUS`."""
-    if getattr(solution, "return_status", None) == INTERRUPTED_STATUS:
+    """`solution` unchanged, or SolveInterrupted(solution) if its status is one of `INTERRUPTED_STATUSES`."""
+    if getattr(solution, "return_status", None) in INTERRUPTED_STATUSES:
         raise SolveInterrupted(solution)
     return solution

@@ -192,6 +192,7 @@ def _plot(sol, folder, args) -> list:
 def _save_interrupted(sol, out: Path, source: str) -> None:
     """The solve Ctrl-C stopped, saved as its own set in OUT/interrupted/; OUT's own set is kept."""
     from ..fileio import MARKER, atomic_write, read_marker, result_set
+    from ..interrupt import INTERRUPTED_GUESS_STATUS
 
     where = out / INTERRUPTED_DIR
     out.mkdir(parents=True, exist_ok=True)
@@ -201,5 +202,9 @@ def _save_interrupted(sol, out: Path, source: str) -> None:
                      (json.dumps({"command": "solve", "source": source, "complete": False}) + "\n").encode())
     with result_set(where, source=source, command="solve", complete=False) as tmp:
         sol.save(tmp, as_dir=where)
-    print(f"interrupted: the last iterate ({sol.iterations} iterations, {sol.return_status}) is saved in "
-          f"{where}/; any earlier result in {out}/ is unchanged", file=sys.stderr, flush=True)
+    if sol.return_status == INTERRUPTED_GUESS_STATUS:
+        what = (f"{sol.solver} exposes no iterate mid-solve (it had run {sol.iterations} iterations), so the "
+                f"start guess, not an iterate, is saved in")
+    else:
+        what = f"the last iterate ({sol.iterations} iterations, {sol.return_status}) is saved in"
+    print(f"interrupted: {what} {where}/; any earlier result in {out}/ is unchanged", file=sys.stderr, flush=True)

@@ -44,9 +44,10 @@ by its source, ~5-10 s to compile once) and the oracle is `casadi.external("nlp"
 oracle hands out the library's functions instead of differentiating. Without a C compiler the plain
 SX NLP is used (`expand`, correct but about 10x slower).
 
-Fatrop options (`FATROP_OPTIONS`): tol = constr_viol_tol = 1e-8 (as for IPOPT), max_iter 3000,
-print_level 0. Fatrop has no iteration callback here, so there is no progress line and no
-per-iteration history.
+Fatrop options (`FATROP_OPTIONS`): tol = constr_viol_tol = 1e-8 (as for IPOPT), max_iter 3000.
+Fatrop has no iteration callback, so the solve runs through `quadopt.ocp.fatrop_run` (in a forked
+child where it can: Ctrl-C ends it within a second); its printed iteration table (print level
+`fatrop_run.PRINT_LEVEL`) gives the progress line. There is no per-iteration history.
 """
 
 from __future__ import annotations
@@ -59,7 +60,7 @@ import numpy as np
 from ..errors import ProblemError
 from .. import interrupt
 from ..naming import c_identifier
-from . import objectives
+from . import fatrop_run, objectives
 from .backend import RawResult
 from .transcription import _Scatter, scatter_step_hessian, scatter_step_jacobian, step_functions
 
@@ -364,11 +365,12 @@ class FatropBackend:
 
     name = "fatrop"
 
-    def __init__(self, tr, spec, options: dict | None = None):
-        self.tr, self.spec = tr, spec
+    def __init__(self, tr, spec, options: dict | None = None, progress: bool = False):
+        self.tr, self.spec, self.show_progress = tr, spec, progress
         self.stage = Stagewise(tr, spec)
         opts = {"structure_detection": "manual", **self.stage.structure,
-                "fatrop": {**FATROP_OPTIONS, **(options or {})}, "print_time": False,
+                "fatrop": {**FATROP_OPTIONS, "print_level": fatrop_run.PRINT_LEVEL, **(options or {})},
+                "print_time": False,
                 "error_on_fail": False}
         nlp = self._compiled_oracle() if tr.compiled else None
         if nlp is None:
@@ -398,21 +400,26 @@ class FatropBackend:
             return None
 
     def run(self, w0) -> RawResult:
-        """One fatrop solve from a Transcription vector w0; the result in the Transcription's w."""
+        """One fatrop solve from a Transcription vector w0; the result in the Transcription's w. A
+        Ctrl-C ends it within a second where it runs in a child process (`quadopt.ocp.fatrop_run`):
+        fatrop exposes no iterate mid-solve, so the result is then the start guess w0, with status
+        `interrupt.INTERRUPTED_GUESS_STATUS`."""
         st = self.stage
         z0 = st.from_transcription(w0)
+        progress = fatrop_run.Progress(after_s=fatrop_run.PROGRESS_AFTER_S if self.show_progress else float("inf"))
         t0 = time.perf_counter()
-        # fatrop has no iteration callback: a Ctrl-C is noted and honoured when it returns (quadopt.interrupt)
-        with interrupt.deferred("interrupt: fatrop cannot stop mid-solve; stopping when it returns "
-                                "(Ctrl-C again to exit at once)", second="exit"):
-            r = self.solver(x0=z0, lbx=st.lbw, ubx=st.ubw, lbg=st.lbg, ubg=st.ubg)
+        out = fatrop_run.run(self.solver, dict(x0=z0, lbx=st.lbw, ubx=st.ubw, lbg=st.lbg, ubg=st.ubg), progress)
         secs = time.perf_counter() - t0
-        raw = self.solver.stats()
+        if out.x is None:  # killed mid-solve: the start guess is all there is
+            f = float(ca.Function("f", [st.w], [st.f])(z0))
+            return RawResult(w=np.asarray(w0, float).ravel().copy(), f=f, status=interrupt.INTERRUPTED_GUESS_STATUS,
+                             success=False, iterations=out.iterations, solve_time_s=secs, solver=self.name)
+        raw = out.stats
         flag = raw.get("fatrop", {}).get("return_flag", "?")
         ok = bool(raw.get("success"))
         status = SOLVED_STATUS if ok else f"fatrop_{raw.get('unified_return_status', 'failed')}_flag_{flag}"
-        if interrupt.requested():
+        if out.interrupted:
             status, ok = interrupt.INTERRUPTED_STATUS, False
-        return RawResult(w=st.to_transcription(np.asarray(r["x"]).ravel()), f=float(r["f"]), status=status,
+        return RawResult(w=st.to_transcription(out.x), f=out.f, status=status,
                          success=ok, iterations=int(raw.get("iter_count", 0)), solve_time_s=secs,
                          solver=self.name)

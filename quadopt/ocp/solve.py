@@ -80,8 +80,8 @@ def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehi
                   solver: str = "ipopt", progress: bool = False, ipopt_options: dict | None = None,
                   fatrop_options: dict | None = None, compiled: bool = True, cache: bool = True) -> Problem:
     """Model + transcription + backend for a spec (a ProblemSpec, a problem name or a file).
-    Problems that do not fit fatrop's stage structure raise ProblemError with `solver="fatrop"`
-    (which has no progress line)."""
+    Problems that do not fit fatrop's stage structure raise ProblemError with `solver="fatrop"`.
+    `progress`: print a progress line to stderr once a solve takes over 2 s."""
     if not isinstance(spec, ProblemSpec):
         spec = load_problem(spec)
     if solver not in SOLVERS:
@@ -117,7 +117,7 @@ def _assemble(spec: ProblemSpec, compiled: bool, grid, options: dict) -> Problem
     t0 = time.perf_counter()
     model, tr, plan = transcribe(spec, compiled, grid)
     if options["solver"] == "fatrop":
-        backend = FatropBackend(tr, spec, options["fatrop_options"])
+        backend = FatropBackend(tr, spec, options["fatrop_options"], options["progress"])
     else:
         ipopt = {**(WAYPOINT_OVERRIDES if tr.grid.segmented else {}), **(options["ipopt_options"] or {})}
         backend = IpoptBackend(tr, spec.name, ipopt, options["progress"])
