@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from quadopt.interrupt import INTERRUPTED_STATUS
+from quadopt.interrupt import INTERRUPTED_GUESS_STATUS, INTERRUPTED_STATUS
 
 EXIT_WITHIN_S = 5.0  # the issue asks for "a second or two"; the margin is for a loaded CI machine
 
@@ -69,11 +69,11 @@ def _prepared(previous, tmp_path):
     return out, _tree(out)
 
 
-def _check_interrupted_iterate(out, problem):
+def _check_interrupted_iterate(out, problem, status=INTERRUPTED_STATUS):
     where = out / "interrupted"
     summary = json.loads((where / "summary.json").read_text())
     assert summary["problem"] == problem and summary["status"] == "failed"
-    assert summary["return_status"] == INTERRUPTED_STATUS
+    assert summary["return_status"] == status
     assert summary["output_dir"] == str(where)
     with np.load(where / "solution.npz") as z:
         N = summary["intervals"]
@@ -81,12 +81,22 @@ def _check_interrupted_iterate(out, problem):
     return summary
 
 
+def _start_guess_X(problem):
+    """The nodes of the problem's initial guess (quadopt.ocp.guess), built without compiling."""
+    from quadopt.ocp.solve import build_transcription
+    from quadopt.ocp.spec import load_problem
+
+    _, tr = build_transcription(load_problem(problem), compiled=False)
+    return tr.layout.unpack(tr.w0)[0].T
+
+
 @pytest.mark.parametrize("solver,notice", [("ipopt", "stopping after the current iteration"),
-                                           ("fatrop", "fatrop cannot stop mid-solve")])
+                                           ("fatrop", "stopping fatrop now")])
 def test_ctrl_c_while_solving_exits_130_keeps_previous_result_and_saves_the_iterate(
         solver, notice, previous, tmp_path):
     """Before: IPOPT reported `failed (NonIpopt_Exception_Thrown)`, exit 1, and overwrote the result;
-    fatrop printed KeyboardInterrupt, ignored it and reported `solved`."""
+    fatrop printed KeyboardInterrupt, ignored it and reported `solved`. Fatrop (in its child process,
+    quadopt.ocp.fatrop_run) exposes no iterate mid-solve: what is saved is the start guess, and says so."""
     out, before = _prepared(previous, tmp_path)
     # the flip: its solves are long (255 IPOPT iterations), and test_ocp_* compile it anyway
     _quadopt("solve", "flip", "--solver", solver, "--out", str(tmp_path / "warm"))  # compile outside the timing
@@ -98,7 +108,13 @@ def test_ctrl_c_while_solving_exits_130_keeps_previous_result_and_saves_the_iter
     assert secs < EXIT_WITHIN_S
     after = _tree(out)
     assert {k: v for k, v in after.items() if not k.startswith("interrupted/")} == before
-    _check_interrupted_iterate(out, "flip")
+    if solver == "ipopt":
+        _check_interrupted_iterate(out, "flip")
+    else:
+        _check_interrupted_iterate(out, "flip", INTERRUPTED_GUESS_STATUS)
+        assert "start guess, not an iterate" in err
+        with np.load(out / "interrupted" / "solution.npz") as z:
+            assert np.array_equal(z["X"], _start_guess_X("flip"))
 
 
 def test_ctrl_c_while_plotting_discards_the_set_and_keeps_the_data_aside(previous, tmp_path):
@@ -113,15 +129,68 @@ def test_ctrl_c_while_plotting_discards_the_set_and_keeps_the_data_aside(previou
     assert not any(k.endswith(".png") for k in after)
 
 
-def test_ctrl_c_while_compiling_the_circuit_exits_130_and_writes_nothing(previous, tmp_path):
-    """A cold cache: the circuit's step functions are being compiled (about 40 s) when Ctrl-C comes."""
+# `quadopt solve circuit` interrupted in each phase, with both solvers. The compile phase needs a
+# cold cache and costs seconds (the default run keeps the IPOPT one); the solve phase needs the
+# circuit compiled (minutes for fatrop's NLP on a cold cache), so it is opt-in (`-m slow`).
+# fatrop's solve phase is caught after its first progress line (so there is one); IPOPT's circuit
+# solve may end before its progress line starts (2 s), so it is caught 0.5 s into the solve.
+CIRCUIT_PHASES = [
+    pytest.param("ipopt", "compiling", "compiling", 0.0, id="ipopt-compiling"),
+    pytest.param("fatrop", "compiling", "compiling", 0.0, id="fatrop-compiling", marks=pytest.mark.slow),
+    pytest.param("ipopt", "solving", "solving circuit", 0.5, id="ipopt-solving", marks=pytest.mark.slow),
+    pytest.param("fatrop", "solving", "  iter ", 0.0, id="fatrop-solving", marks=pytest.mark.slow),
+]
+
+
+@pytest.mark.parametrize("solver,phase,marker,delay_s", CIRCUIT_PHASES)
+def test_ctrl_c_in_each_phase_of_the_circuit_exits_130_and_keeps_the_previous_result(
+        solver, phase, marker, delay_s, previous, tmp_path):
+    """Compiling (a cold cache: nothing to save, nothing written) and solving (IPOPT's last iterate,
+    or fatrop's start guess, in interrupted/). A previous result in the folder stays byte-identical."""
     out, before = _prepared(previous, tmp_path)
-    env = {**os.environ, "QUADOPT_CACHE_DIR": str(tmp_path / "cold-cache")}
-    rc, err, secs = _interrupt_at(["solve", "circuit", "--out", str(out), "--force"], "compiling", env=env)
+    env = None
+    if phase == "compiling":
+        env = {**os.environ, "QUADOPT_CACHE_DIR": str(tmp_path / "cold-cache")}
+    args = ["solve", "circuit", "--solver", solver, "--out", str(out), "--force"]
+    rc, err, secs = _interrupt_at(args, marker, delay_s, env=env, timeout=3600)
     assert rc == 130, err
     assert "Traceback" not in err and secs < EXIT_WITHIN_S
-    assert _tree(out) == before  # no iterate yet: nothing written at all
+    after = _tree(out)
+    assert {k: v for k, v in after.items() if not k.startswith("interrupted/")} == before
     assert [p.name for p in out.parent.iterdir() if ".tmp-" in p.name] == []
+    if phase == "compiling":
+        assert after == before  # no iterate yet: nothing written at all
+    else:
+        status = INTERRUPTED_STATUS if solver == "ipopt" else INTERRUPTED_GUESS_STATUS
+        summary = _check_interrupted_iterate(out, "circuit", status)
+        assert summary["iterations"] > 0 and summary["solver"] == solver
+        if solver == "fatrop":
+            with np.load(out / "interrupted" / "solution.npz") as z:
+                assert np.array_equal(z["X"], _start_guess_X("circuit"))
+
+
+def test_ctrl_c_during_the_re_simulation_saves_the_unchecked_point(previous, tmp_path, capsys, monkeypatch):
+    """Ctrl-C arriving in the acceptance check (the re-simulation after the solve; it lasts a fraction
+    of a second, too short to aim a signal at, so the check raises KeyboardInterrupt as the signal
+    would): exit 130, the solver's point saved in interrupted/ as not checked, the previous result kept."""
+    from cli_inprocess import run_cli
+    from quadopt.ocp import acceptance
+
+    out, before = _prepared(previous, tmp_path)
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(acceptance, "check", interrupted)
+    r = run_cli(capsys, "solve", "hop", "--out", out, "--force")
+    assert r.returncode == 130, r.stderr
+    after = _tree(out)
+    assert {k: v for k, v in after.items() if not k.startswith("interrupted/")} == before
+    summary = _check_interrupted_iterate(out, "hop")
+    assert summary["max_resimulation_error_m"] != summary["max_resimulation_error_m"]  # NaN: not checked
+    monkeypatch.undo()
+    with np.load(previous / "solution.npz") as done, np.load(out / "interrupted" / "solution.npz") as z:
+        assert np.array_equal(z["X"], done["X"])  # the solver had finished: its optimum is what is kept
 
 
 def test_a_complete_rerun_replaces_the_set_and_drops_stale_files(previous, tmp_path):

@@ -11,7 +11,7 @@ from ..errors import QuadoptError
 from ..dynamics import build_model
 from ..export import ATTITUDES, DEFAULT_PRECISION, PARAMETERS, export_model
 from ..export_lqr import CONTROLLERS, DEFAULT_RATE_HZ
-from ..fileio import output_dir
+from ..fileio import MARKER, check_result_dir, result_set
 from ..integrators import discretise
 from ..limits import fmt_bytes
 from ..vehicle import load_vehicle
@@ -32,7 +32,10 @@ def register(sub) -> None:
     p.add_argument("--model", required=True, help="vehicle name (see `quadopt models`) or path to a .toml file")
     p.add_argument("--target", choices=tuple(DEFAULT_PRECISION), default="stm32f4",
                    help="stm32f4 (Cortex-M4F, arm-none-eabi-gcc) or host (gcc); default stm32f4")
-    p.add_argument("--out", required=True, help="output folder (created; files in it are overwritten)")
+    p.add_argument("--out", required=True, help="output folder, written as one set: a previous export in it is "
+                                                "replaced whole (build products included)")
+    p.add_argument("--force", action="store_true",
+                   help="replace an export in the output folder made from another vehicle file")
     p.add_argument("--precision", choices=("float", "double"), default=None,
                    help="default: float for stm32f4, double for host")
     p.add_argument("--substeps", type=int, default=1, help="RK4 substeps per step call (default 1)")
@@ -58,6 +61,8 @@ def register(sub) -> None:
 # (arm-none-eabi-size), 6.7 bytes per instruction, so 150,000 instructions fill the 1 MB flash of an
 # STM32F405/407; gcc's time also grows faster than linearly with a function's size.
 MAX_STEP_INSTRUCTIONS = 150_000
+# What an export folder may hold without a `.quadopt-result.json` (written by an older quadopt, maybe built).
+EXPORT_FILES = ("Makefile", "README.md", "include", "src", "example", "firmware", "lib*.a")
 
 
 def _run(args) -> int:
@@ -72,14 +77,16 @@ def _run(args) -> int:
                            f"instructions (~{fmt_bytes(6.7 * one * args.substeps)} of Cortex-M4F code), more than "
                            f"the limit of {MAX_STEP_INSTRUCTIONS} (1 MB of STM32F4 flash): at most "
                            f"{MAX_STEP_INSTRUCTIONS // one} substeps; call the step more often instead")
-    out = output_dir(args.out)
-    pkg = export_model(args.model, out, target=args.target, precision=args.precision, substeps=args.substeps,
-                       attitude=args.attitude, parameters=args.parameters,
-                       measure_cost=False if args.no_cost else None, controller=args.controller,
-                       controller_rate_hz=args.rate)
-    built = (".o", ".a", ".su", ".elf")  # left by an earlier build in the same folder
-    files = sorted(p.relative_to(out) for p in out.rglob("*")
-                   if p.is_file() and p.suffix not in built and p != out / "example" / "main")
+    # the package is written as one set (quadopt.fileio.result_set): a rerun leaves nothing of the
+    # previous export (nor its build products) beside it, an interrupted one leaves the previous whole
+    out, source = Path(args.out), str(Path(vehicle.path).resolve())
+    check_result_dir(out, source=source, force=args.force, known=EXPORT_FILES)
+    with result_set(out, source=source, command="export-c") as tmp:
+        pkg = export_model(args.model, tmp, target=args.target, precision=args.precision, substeps=args.substeps,
+                           attitude=args.attitude, parameters=args.parameters,
+                           measure_cost=False if args.no_cost else None, controller=args.controller,
+                           controller_rate_hz=args.rate)
+        files = sorted(p.relative_to(tmp) for p in tmp.rglob("*") if p.is_file() and p.name != MARKER)
     print(f"wrote {pkg.package_name} ({args.attitude}, {pkg.precision} precision, target {pkg.target}) to {out}/:")
     for f in files:
         print(f"  {f}")

@@ -9,10 +9,11 @@ import sys
 
 from ..vehicle import list_vehicles, load_vehicle
 from ..vehicle_report import vehicle_report
+from .listing import each_loaded
 
 
 def register(sub) -> None:
-    p = sub.add_parser("models", help="list the vehicle files",
+    p = sub.add_parser("models", help="list the vehicle files (a broken file is reported on stderr and skipped)",
                        epilog="examples:\n"
                               "  quadopt models                   name and file of every vehicle\n"
                               "  quadopt models --json            the same as a JSON object",
@@ -39,8 +40,8 @@ def _list(args) -> int:
     if args.json:
         print(json.dumps({name: str(path) for name, path in found.items()}, indent=2))
         return 0
-    for name, path in found.items():
-        print(f"{name:12s} {load_vehicle(path).description}  ({path})")
+    for name, path, vehicle in each_loaded(found, load_vehicle, "vehicle"):
+        print(f"{name:12s} {vehicle.description}  ({path})")
     return 0
 
 

@@ -10,6 +10,7 @@ from pathlib import Path
 from ..fileio import check_result_dir, result_set
 from ..scenario import list_scenarios, load_scenario
 from ..simulation import simulate
+from .listing import each_loaded
 
 
 def register(sub) -> None:
@@ -23,7 +24,7 @@ def register(sub) -> None:
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", nargs="?", default="loop",
                    help="scenario name or .toml path (default: loop); `--list` shows the names")
-    p.add_argument("--list", action="store_true", help="list the scenarios and exit")
+    p.add_argument("--list", action="store_true", help="list the scenarios and exit (a broken file is reported on stderr and skipped)")
     p.add_argument("--out", default=None, help="output folder (default: results/simulate/STEM, STEM the scenario "
                                                "file's name without .toml)")
     p.add_argument("--force", action="store_true",
@@ -41,8 +42,8 @@ def _run(args) -> int:
         from .recover import run_controller
         return run_controller(args)
     if args.list:
-        for name, path in list_scenarios().items():
-            print(f"{name:14s} {load_scenario(path).description}")
+        for name, _, scenario in each_loaded(list_scenarios(), load_scenario, "scenario"):
+            print(f"{name:14s} {scenario.description}")
         return 0
     scenario = load_scenario(args.scenario)
     model = scenario.model()

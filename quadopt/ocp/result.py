@@ -4,7 +4,9 @@
 and model, runs the acceptance check (`quadopt.ocp.acceptance.check`: node-restarted
 re-simulation, waypoint passes, open-loop drift) and sets the status: solved means the solver
 succeeded *and* the check accepts the flight; otherwise the solver's status, or the check's
-(`RESIM_FAILED_STATUS`, `MISSED_STATUS`).
+(`RESIM_FAILED_STATUS`, `MISSED_STATUS`). A Ctrl-C (during the solve, or during the check, which
+is then skipped) raises `quadopt.interrupt.SolveInterrupted` carrying the Solution at the solver's
+point, status `interrupt.INTERRUPTED_STATUS` (or `INTERRUPTED_GUESS_STATUS`: the start guess).
 """
 
 from __future__ import annotations
@@ -29,8 +31,14 @@ def make_solution(prob, raw: RawResult) -> Solution:
     out = out if isinstance(out, (list, tuple)) else [out]
     terms = {o[0]: float(val) for o, val in zip(tr.objectives, out)}
     pass_nodes = tr.grid.segment_ends[:len(spec.waypoints)] if spec.waypoints else None
-    acc = acceptance.check(spec, model, X, U, h, pass_nodes=pass_nodes)
     status, success = raw.status, raw.success
+    try:
+        acc = acceptance.check(spec, model, X, U, h, pass_nodes=pass_nodes)
+    except KeyboardInterrupt:  # Ctrl-C during the re-simulation: the solver's point, unchecked, is kept
+        acc = acceptance.Acceptance(None, None, np.full(len(U), np.nan), None, None, float("nan"))  # not checked
+        if status not in interrupt.INTERRUPTED_STATUSES:
+            status = interrupt.INTERRUPTED_STATUS
+        success = False
     if success and acc.failure is not None:
         status, success = acc.failure, False
     pre = plan.point_mass_time_s if plan is not None else 0.0  # the point-mass solve is the guess

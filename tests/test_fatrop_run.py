@@ -1,0 +1,86 @@
+"""quadopt.ocp.fatrop_run: a fatrop solve in a forked child gives the in-process result bit for bit,
+its printed iteration table is read for the progress line, and the child is killed on Ctrl-C."""
+
+import io
+import os
+import signal
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from quadopt.ocp import fatrop_run
+from quadopt.ocp.solve import build_problem
+
+# Two rows of fatrop 1.1.8's iteration table (print level 5) as it printed them for the hop
+ROWS = ["iter    objective   inf_pr   inf_du lg(mu)    ||d||   lg(rg)   alpha_du   alpha_pr ls",
+        "   0  2.00000000e+00 5.00e+00 3.75e-03   -1.0 0.00e+00      -  0.00e+00   0.00e+00x  1",
+        "  12  1.36967568e+00 2.49e-01 1.13e-03   -3.8 2.92e+00   -5.0  1.00e+00   1.00e+00h  1"]
+
+
+def test_progress_reads_the_iteration_rows_and_prints_only_after_the_delay():
+    quiet = fatrop_run.Progress(stream=io.StringIO(), after_s=float("inf"))
+    for r in ROWS:
+        quiet.line(r)
+    assert quiet.iterations == 12 and quiet.stream.getvalue() == ""
+    loud = fatrop_run.Progress(stream=io.StringIO(), after_s=0.0, every_s=0.0)
+    for r in ROWS + ["total                                   0.495519", "eval hessian  0.106460"]:
+        loud.line(r)
+    lines = loud.stream.getvalue().splitlines()
+    assert len(lines) == 2  # the header and the timing table are not iterations
+    assert lines[1].split()[:6] == ["iter", "12", "objective", "1.369676e+00", "infeasibility", "2.49e-01"]
+
+
+@pytest.fixture(scope="module")
+def hop_fatrop():
+    prob = build_problem("hop", solver="fatrop")
+    st = prob.backend.stage
+    args = dict(x0=st.from_transcription(prob.tr.w0), lbx=st.lbw, ubx=st.ubw, lbg=st.lbg, ubg=st.ubg)
+    return prob, args
+
+
+def test_the_solve_in_a_child_equals_the_solve_in_process_bit_for_bit(hop_fatrop):
+    prob, args = hop_fatrop
+    assert fatrop_run.can_fork()  # the test runs in the main thread, alone
+    inproc = fatrop_run.run(prob.backend.solver, args, child=False)
+    child = fatrop_run.run(prob.backend.solver, args, child=True)
+    assert child.in_child and not inproc.in_child and not child.interrupted
+    assert np.array_equal(child.x, inproc.x) and child.f == inproc.f
+    assert child.stats["iter_count"] == inproc.stats["iter_count"] > 10
+    # the progress reader saw every iteration fatrop counted (the table starts at iteration 0)
+    assert child.iterations == inproc.iterations == child.stats["iter_count"]
+    assert child.stats["success"] and child.stats["return_status"] == inproc.stats["return_status"]
+
+
+def test_the_problem_solves_to_the_same_point_through_the_child(hop_fatrop):
+    """Problem.solve goes through the child; its Solution equals one from the in-process call."""
+    prob, args = hop_fatrop
+    sol = prob.solve()
+    inproc = fatrop_run.run(prob.backend.solver, args, child=False)
+    assert np.array_equal(prob.tr.layout.unpack(prob.backend.stage.to_transcription(inproc.x))[0].T, sol.X)
+    assert sol.success
+
+
+def test_ctrl_c_kills_the_child_at_once_and_returns_no_iterate(hop_fatrop):
+    """A SIGINT to this process while the child solves: the wait ends within a poll, the child is
+    reaped, and there is no iterate (fatrop exposes none). The hop with an unreachable tolerance runs
+    to its 3000 iterations (seconds), so the signal surely comes mid-solve."""
+    _, args = hop_fatrop
+    endless = build_problem("hop", solver="fatrop", fatrop_options={"tol": 1e-300, "constr_viol_tol": 1e-300})
+    sent = {}
+
+    def interrupt_soon():
+        time.sleep(0.5)
+        sent["t"] = time.perf_counter()
+        os.kill(os.getpid(), signal.SIGINT)
+
+    threading.Thread(target=interrupt_soon, daemon=True).start()
+    t0 = time.perf_counter()
+    out = fatrop_run.run(endless.backend.solver, args, child=True)
+    took = time.perf_counter() - sent["t"]
+    assert out.interrupted and out.x is None and out.f is None and out.in_child
+    assert took < 1.0, took
+    assert time.perf_counter() - t0 < 5.0
+    with pytest.raises(ChildProcessError):
+        os.waitpid(-1, os.WNOHANG)  # no child left behind
