@@ -75,3 +75,29 @@ def test_version(capsys):
     out = capsys.readouterr().out
     version = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["version"]
     assert re.fullmatch(rf"quadopt {re.escape(version)} \(casadi [0-9.]+\S*, python [0-9.]+\S*\)\n", out), out
+
+
+@pytest.mark.parametrize("command,subdir,shipped_dir", [
+    (["models"], "models", ROOT / "models"),
+    (["simulate", "--list"], "problems/simulate", ROOT / "problems" / "simulate"),
+])
+def test_models_and_scenario_lists_report_broken_files_and_go_on(command, subdir, shipped_dir, tmp_path,
+                                                                 monkeypatch, capsys):
+    """Before: one broken file in ./models (./problems/simulate) made `quadopt models` (`simulate
+    --list`) fail with that file's error and list nothing."""
+    d = tmp_path / subdir
+    d.mkdir(parents=True)
+    (d / "broken.toml").write_text("schema_version = 1\nname = [oops\n")
+    (d / "binary.toml").write_bytes(b"\xff\xfe\x00garbage")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.delenv("QUADOPT_MODELS", raising=False)
+    monkeypatch.delenv("QUADOPT_SCENARIOS", raising=False)
+    assert main(command) == 0
+    out, err = capsys.readouterr()
+    listed = {line.split()[0] for line in out.splitlines()}
+    assert {p.stem for p in shipped_dir.glob("*.toml")} <= listed and not {"broken", "binary"} & listed
+    warnings = err.strip().splitlines()
+    assert len(warnings) == 2 and "Traceback" not in err
+    for name in ("broken", "binary"):
+        line, = (w for w in warnings if f"'{name}'" in w)
+        assert line.startswith("warning: ") and "skipped" in line and str(d / f"{name}.toml") in line, line
