@@ -79,8 +79,26 @@ def test_ctrl_c_kills_the_child_at_once_and_returns_no_iterate(hop_fatrop):
     t0 = time.perf_counter()
     out = fatrop_run.run(endless.backend.solver, args, child=True)
     took = time.perf_counter() - sent["t"]
-    assert out.interrupted and out.x is None and out.f is None and out.in_child
+    assert out.interrupted and out.x is None and out.f is None and out.pid is not None
     assert took < 1.0, took
     assert time.perf_counter() - t0 < 5.0
-    with pytest.raises(ChildProcessError):
-        os.waitpid(-1, os.WNOHANG)  # no child left behind
+    with pytest.raises(ProcessLookupError):
+        os.kill(out.pid, 0)  # the worker is gone (killed and reaped)
+    assert fatrop_run._WORKER is None
+
+
+def test_a_worker_serves_the_next_solves_of_its_solver_and_only_the_last_one_is_kept(hop_fatrop):
+    prob, args = hop_fatrop
+    first = fatrop_run.run(prob.backend.solver, args, child=True)
+    second = fatrop_run.run(prob.backend.solver, args, child=True)
+    assert first.pid == second.pid and np.array_equal(first.x, second.x)
+    climb = build_problem("climb", solver="fatrop")
+    st = climb.backend.stage
+    other = fatrop_run.run(climb.backend.solver, dict(x0=st.from_transcription(climb.tr.w0), lbx=st.lbw,
+                                                      ubx=st.ubw, lbg=st.lbg, ubg=st.ubg), child=True)
+    assert other.pid != first.pid and other.stats["success"]
+    with pytest.raises(ProcessLookupError):
+        os.kill(first.pid, 0)  # the hop's worker was ended when the climb's started
+    fatrop_run.close()
+    with pytest.raises(ProcessLookupError):
+        os.kill(other.pid, 0)

@@ -4,14 +4,16 @@ Fatrop (casadi's 'fatrop' nlpsol plugin) has no iteration callback and cannot be
 (meco-group/fatrop#28). A KeyboardInterrupt raised inside one of its evaluations only fails that
 evaluation: measured on the circuit, a SIGINT every 2 ms kept it going for 6.7 s more before the call
 gave up with a RuntimeError and no iterate. So, on POSIX, from the main thread with no other thread
-running, the solve runs in a fork()ed copy of this process: the same solver object in the same memory
-(copy-on-write), so the same arithmetic and the same result bit for bit. The child ignores SIGINT
-(a terminal's Ctrl-C reaches the whole process group), writes fatrop's output (`PRINT_LEVEL`, which
-casadi routes through `sys.stdout`) into a pipe, and sends back x, f and the solver's stats, pickled;
-it dies with its parent (PR_SET_PDEATHSIG). The parent waits on the pipes: fatrop's iteration lines
-become the progress line, and a Ctrl-C (`quadopt.interrupt.requested()`) kills the child at once.
+running, the solve runs in a worker: a fork()ed copy of this process, made at the solver's first
+solve and kept for its next ones (at most one worker, the last solver's). It has the same solver
+object in the same memory (copy-on-write), so the same arithmetic and the same result bit for bit.
+It ignores SIGINT (a terminal's Ctrl-C reaches the whole process group), writes fatrop's output
+(`PRINT_LEVEL`, which casadi routes through `sys.stdout`) into a pipe, and sends back x, f and the
+solver's stats, pickled; it dies with its parent (PR_SET_PDEATHSIG). The parent waits on the pipes:
+fatrop's iteration lines become the progress line, and a Ctrl-C (`quadopt.interrupt.requested()`)
+kills the worker at once (the next solve forks a new one).
 
-Fatrop exposes no iterate mid-solve, to the child either: an interrupted run has no point but the
+Fatrop exposes no iterate mid-solve, to the worker either: an interrupted run has no point but the
 start guess (`Outcome.interrupted`, `x` None). Elsewhere (another thread running, no `fork`, fork
 failing) the solve runs in this process as before: fatrop's lines are still parsed for the progress
 line, and a Ctrl-C is honoured when it returns (its final point is then a true last iterate).
@@ -19,6 +21,7 @@ line, and a Ctrl-C is honoured when it returns (its final point is then a true l
 
 from __future__ import annotations
 
+import atexit
 import contextlib
 import ctypes
 import io
@@ -49,14 +52,18 @@ class Outcome:
     """What one fatrop run gave: `x` (the solver's decision vector) and `f`, or None when
     `interrupted` (the child was killed; fatrop exposes no iterate mid-solve). `stats`: the solver's
     stats() of that run ({} when interrupted). `iterations`: the last iteration number fatrop printed.
-    `in_child`: whether it ran in a forked child."""
+    `pid`: the worker process that solved, None in this process."""
 
     x: np.ndarray | None
     f: float | None
     stats: dict = field(default_factory=dict)
     interrupted: bool = False
     iterations: int = 0
-    in_child: bool = False
+    pid: int | None = None
+
+    @property
+    def in_child(self) -> bool:
+        return self.pid is not None
 
 
 class Progress:
@@ -98,22 +105,25 @@ class _LineSink(io.TextIOBase):
 
 
 def can_fork() -> bool:
-    """True where `run` uses a child process: POSIX fork, the main thread, no other thread."""
+    """True where `run` can start a child process: POSIX fork, the main thread, no other thread."""
     return (hasattr(os, "fork") and threading.current_thread() is threading.main_thread()
             and threading.active_count() == 1)
 
 
 def run(solver, args: dict, progress: Progress | None = None, child: bool | None = None) -> Outcome:
-    """Call the fatrop nlpsol `solver` with `args` (x0, lbx, ubx, lbg, ubg); in a forked child when
-    `child` (default: `can_fork()`), else in this process. `progress` receives fatrop's lines."""
+    """Call the fatrop nlpsol `solver` with `args` (x0, lbx, ubx, lbg, ubg); in its worker, a forked
+    child, when `child` (default: a worker for `solver` exists, or `can_fork()`; True forks even
+    with other threads running), else in this process. `progress` receives fatrop's lines."""
     progress = progress or Progress(after_s=float("inf"))
     if child is None:
-        child = can_fork()
+        child = (_WORKER is not None and _WORKER.solver is solver) or can_fork()
     if child:
         try:
-            return _in_child(solver, args, progress)
+            worker = _worker_for(solver) if hasattr(os, "fork") else None
         except OSError:  # fork or pipe refused (memory, process limits): as before, in this process
-            pass
+            worker = None
+        if worker is not None:
+            return worker.solve(args, progress)
     return _in_process(solver, args, progress)
 
 
@@ -127,88 +137,166 @@ def _in_process(solver, args: dict, progress: Progress) -> Outcome:
                    progress.iterations)
 
 
-def _in_child(solver, args: dict, progress: Progress) -> Outcome:
-    out_r, out_w = os.pipe()
-    try:
-        res_r, res_w = os.pipe()
-    except OSError:
-        os.close(out_r)
-        os.close(out_w)
-        raise
-    parent = os.getpid()
-    sys.stdout.flush()
-    sys.stderr.flush()
-    pid = os.fork()
-    if pid == 0:  # the child: solve, send the result, never return into the caller's code
-        code = 1
-        try:
-            os.close(out_r)
-            os.close(res_r)
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-            _die_with_parent(parent)
-            sys.stdout = open(out_w, "w", buffering=1, closefd=False)
+# ---- the worker: one forked child serving the solves of one solver ------------------------------
+# Forking per solve cost about 25 ms of CPU (page tables, copy-on-write faults, teardown) on the hop's
+# 150 ms solve; a worker kept for the solver pays it once. At most one is kept (the last solver's), so
+# a sweep over many problems does not leave a process per problem; `close()` ends it.
+_WORKER = None
+_HEADER = 8  # bytes of the length prefix of each pickled message
+
+
+class _Worker:
+    def __init__(self, solver):
+        self.solver = solver  # the parent's reference keeps id(solver) from being reused
+        req_r, self.req_w = os.pipe()
+        self.out_r, out_w = os.pipe()
+        self.res_r, res_w = os.pipe()
+        parent = os.getpid()
+        sys.stdout.flush()
+        sys.stderr.flush()
+        self.pid = os.fork()
+        if self.pid == 0:  # the child: serve solves until the request pipe closes; never return
+            code = 1
             try:
-                r = solver(**args)
-                payload = ("ok", np.asarray(r["x"]).ravel(), float(r["f"]), solver.stats())
-            except Exception as e:  # reported in the parent, as an in-process call would raise it
-                payload = ("error", type(e).__name__, str(e))
-            sys.stdout.flush()
-            data = memoryview(pickle.dumps(payload, protocol=pickle.HIGHEST_PROTOCOL))
-            while data:
-                data = data[os.write(res_w, data):]
-            code = 0
-        finally:
-            os._exit(code)
-    os.close(out_w)
-    os.close(res_w)
-    with interrupt.deferred("interrupt: stopping fatrop now (it cannot stop mid-solve: its process is "
-                            "ended; Ctrl-C again to abort at once)"):
-        try:
-            result = _wait(pid, out_r, res_r, progress)
-        except BaseException:
-            _kill(pid)
-            raise
-        finally:
-            os.close(out_r)
-            os.close(res_r)
-    if result is None:
-        return Outcome(None, None, {}, True, progress.iterations, True)
-    if result[0] == "error":
-        raise RuntimeError(f"{result[1]}: {result[2]}")
-    _, x, f, stats = result
-    return Outcome(x, f, stats, False, progress.iterations, True)
+                for fd in (self.req_w, self.out_r, self.res_r):
+                    os.close(fd)
+                signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent decides; it kills us
+                _die_with_parent(parent)
+                sys.stdout = open(out_w, "w", buffering=1, closefd=False)
+                _serve(solver, req_r, res_w)
+                code = 0
+            finally:
+                os._exit(code)
+        for fd in (req_r, out_w, res_w):
+            os.close(fd)
+        os.set_blocking(self.out_r, False)
+        self.text = ""
 
+    def solve(self, args: dict, progress: Progress) -> Outcome:
+        with interrupt.deferred("interrupt: stopping fatrop now (it cannot stop mid-solve: its process is "
+                                "ended; Ctrl-C again to abort at once)"):
+            try:
+                _send(self.req_w, args)
+                result = self._wait(progress)
+            except BaseException:
+                self.close()
+                raise
+        pid = self.pid
+        if result is None:  # Ctrl-C: the worker is gone, with fatrop's iterate
+            self.close()
+            return Outcome(None, None, {}, True, progress.iterations, pid)
+        if result[0] == "error":
+            raise RuntimeError(f"{result[1]}: {result[2]}")
+        _, x, f, stats = result
+        return Outcome(x, f, stats, False, progress.iterations, pid)
 
-def _wait(pid: int, out_r: int, res_r: int, progress: Progress):
-    """Forward the child's lines to `progress` and collect its pickled result; None if Ctrl-C came."""
-    text, chunks, open_fds = "", [], {out_r, res_r}
-    while open_fds:
-        if interrupt.requested():
-            _kill(pid)
-            return None
-        ready, _, _ = select.select(list(open_fds), [], [], POLL_S)
-        for fd in ready:
-            data = os.read(fd, 1 << 16)
+    def _wait(self, progress: Progress):
+        """Forward the worker's lines to `progress` until its pickled result; None on Ctrl-C."""
+        buf = b""
+        while len(buf) < _HEADER or len(buf) < _HEADER + int.from_bytes(buf[:_HEADER], "little"):
+            if interrupt.requested():
+                return None
+            # woken by the result or every POLL_S, not by each of fatrop's lines (which would cost
+            # a context switch per line); the lines wait in the pipe (about 100 bytes per iteration)
+            ready, _, _ = select.select([self.res_r], [], [], POLL_S)
+            self._lines(progress)
+            if ready:
+                data = os.read(self.res_r, 1 << 20)
+                if not data:
+                    raise RuntimeError(f"fatrop's solve process ended without a result ({self._ended()})")
+                buf += data
+        self._lines(progress)  # the worker flushed its output before the result: all of it is here
+        return pickle.loads(buf[_HEADER:])
+
+    def _lines(self, progress: Progress) -> None:
+        while True:
+            try:
+                data = os.read(self.out_r, 1 << 16)
+            except BlockingIOError:
+                return
             if not data:
-                open_fds.discard(fd)
-            elif fd == out_r:
-                text += data.decode(errors="replace")
-                *lines, text = text.split("\n")
-                for ln in lines:
-                    progress.line(ln)
-            else:
-                chunks.append(data)
-    _, status = os.waitpid(pid, 0)
-    if not chunks:
-        why = (f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else f"exit code {os.WEXITSTATUS(status)}")
-        raise RuntimeError(f"fatrop's solve process ended without a result ({why})")
-    return pickle.loads(b"".join(chunks))
+                return
+            self.text += data.decode(errors="replace")
+            *lines, self.text = self.text.split("\n")
+            for ln in lines:
+                progress.line(ln)
+
+    def _ended(self) -> str:
+        _, status = os.waitpid(self.pid, 0)
+        self.pid = None
+        return f"signal {os.WTERMSIG(status)}" if os.WIFSIGNALED(status) else f"exit code {os.WEXITSTATUS(status)}"
+
+    def close(self) -> None:
+        global _WORKER
+        if self.pid is not None:
+            with contextlib.suppress(ProcessLookupError, ChildProcessError):
+                os.kill(self.pid, signal.SIGKILL)
+                os.waitpid(self.pid, 0)
+            self.pid = None
+        for fd in (self.req_w, self.out_r, self.res_r):
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        self.req_w = self.out_r = self.res_r = -1
+        if _WORKER is self:
+            _WORKER = None
 
 
-def _kill(pid: int) -> None:
-    with contextlib.suppress(ProcessLookupError, ChildProcessError):
-        os.kill(pid, signal.SIGKILL)
-        os.waitpid(pid, 0)
+def _worker_for(solver) -> _Worker:
+    global _WORKER
+    if _WORKER is not None and _WORKER.solver is solver and _WORKER.pid is not None:
+        return _WORKER
+    close()
+    _WORKER = _Worker(solver)
+    return _WORKER
+
+
+def close() -> None:
+    """End the worker process, if any (also done at exit, and by a solve of another solver)."""
+    if _WORKER is not None:
+        _WORKER.close()
+
+
+atexit.register(close)
+
+
+def _serve(solver, req_r: int, res_w: int) -> None:
+    """The worker's loop: read args, solve, flush fatrop's output, send the result."""
+    while True:
+        args = _receive(req_r)
+        if args is None:
+            return
+        try:
+            r = solver(**args)
+            payload = ("ok", np.asarray(r["x"]).ravel(), float(r["f"]), solver.stats())
+        except Exception as e:  # reported in the parent, as an in-process call would raise it
+            payload = ("error", type(e).__name__, str(e))
+        sys.stdout.flush()
+        _send(res_w, payload)
+
+
+def _send(fd: int, obj) -> None:
+    data = pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL)
+    view = memoryview(len(data).to_bytes(_HEADER, "little") + data)
+    while view:
+        view = view[os.write(fd, view):]
+
+
+def _read_exactly(fd: int, n: int) -> bytes | None:
+    buf = b""
+    while len(buf) < n:
+        data = os.read(fd, n - len(buf))
+        if not data:
+            return None
+        buf += data
+    return buf
+
+
+def _receive(fd: int):
+    head = _read_exactly(fd, _HEADER)
+    if head is None:
+        return None
+    body = _read_exactly(fd, int.from_bytes(head, "little"))
+    return None if body is None else pickle.loads(body)
 
 
 def _die_with_parent(parent: int) -> None:
