@@ -13,6 +13,7 @@ from .listing import each_loaded
 
 
 def register(sub) -> None:
+    """Add `quadopt models` and `quadopt model show` to the subcommands `sub`."""
     p = sub.add_parser("models", help="list the vehicle files (a broken file is reported on stderr and skipped)",
                        epilog="examples:\n"
                               "  quadopt models                   name and file of every vehicle\n"

@@ -14,6 +14,8 @@ from .listing import each_loaded
 
 
 def register(sub) -> None:
+    """Add `quadopt simulate` (with the closed-loop options of `quadopt.cli.recover`) to the
+    subcommands `sub`."""
     p = sub.add_parser("simulate", help="simulate a named scenario or a scenario file",
                        epilog="examples:\n"
                               "  quadopt simulate --list                        the scenarios\n"
