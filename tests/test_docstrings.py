@@ -50,6 +50,7 @@ NON_PHYSICAL_MODULES = {
     "quadopt.errors": "exception classes",
     "quadopt.fileio": "atomic writes and result folders",
     "quadopt.interrupt": "Ctrl-C handling",
+    "quadopt.ocp.fatrop_run": "runs a fatrop solve in a worker process: pipes, signals, progress lines",
     "quadopt.naming": "names and C identifiers",
     "quadopt.schema": "the generic TOML key checker; each Field carries its unit",
 }

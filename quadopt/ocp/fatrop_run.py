@@ -63,6 +63,7 @@ class Outcome:
 
     @property
     def in_child(self) -> bool:
+        """True when a worker process solved (`pid` set)."""
         return self.pid is not None
 
 
@@ -76,6 +77,7 @@ class Progress:
         self.t0, self.last_print, self.iterations = time.perf_counter(), -float("inf"), 0
 
     def line(self, text: str) -> None:
+        """One line of fatrop's output; an iteration row updates `iterations` (and may print)."""
         m = _ITER_LINE.match(text)
         if m is None:
             return
