@@ -29,8 +29,11 @@ def _quadopt(*args, env=None, timeout=600):
 def _interrupt_at(args, marker, delay_s=0.0, env=None, timeout=600):
     """Run `quadopt ARGS`, send SIGINT to its group `delay_s` after a stderr line containing `marker`.
     Returns (exit code, stderr, seconds from the signal to the exit)."""
+    # SIGINT at its default in the child, as in a terminal: a test run started in the background
+    # (`pytest &` in a script) inherits SIGINT ignored, and Python keeps an ignored SIGINT ignored
     p = subprocess.Popen([sys.executable, "-m", "quadopt", *args], stdout=subprocess.PIPE,
-                         stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+                         stderr=subprocess.PIPE, text=True, env=env, start_new_session=True,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     lines, t_sig, t_end = [], None, time.monotonic() + timeout
     try:
         for line in p.stderr:
