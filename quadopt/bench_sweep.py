@@ -1,10 +1,18 @@
 """Sweep benchmarks: `BENCHMARKS[name]() -> list of {name, value, unit, note}`.
 
-- `sweep`: the 20-point grid of problems/sweeps/hop-mass-tw.toml (hop, N = 30, mass x
-  thrust-to-weight) on a loopback LocalCluster with 1 and then 2 worker processes, in this run;
-  throughput in solves per minute (from the first submission to the last row stored; the cluster's
-  start, with each worker's first import of casadi and quadopt.ocp, is reported apart), the 2/1 ratio, and the per-task overhead against the same 20 tasks
-  solved directly in this process, one after the other (build + solve, no Dask, no files).
+- `sweep`: the 20-point grid of problems/sweeps/hop-mass-tw.toml (hop, N = 50, mass x
+  thrust-to-weight) solved three ways in this run: directly in this process, one task after the
+  other (`quadopt.sweep.task.run_task`, the function a worker runs: the same build and solve, no
+  Dask, no files), then on a loopback LocalCluster with 1 and with 2 worker processes. Throughput in
+  solves per minute (from the first submission to the last row stored; the cluster's start, with
+  each worker's first import of casadi, quadopt.ocp and the IPOPT plugin, is reported apart, and so
+  is the table gathered once at the end: this process pays the same warm-up before its direct
+  solves, and writes no table), the 2/1 ratio, and the per-task overhead
+  of 1 worker against the direct solves twice: as a throughput ratio, and as median seconds per task
+  (wall time of a task inside the worker against the same task solved directly; plus Dask's share,
+  the sweep's wall time per task minus the tasks' own). The CPU seconds per task (the task thread's)
+  are printed too: they hardly change when other processes load the machine, wall times do. Every
+  figure notes the load average (1 min) when it was measured.
 - `sweep-warm`: the same grid on 2 workers with and without warm starts: summed IPOPT iterations and
   solve time, and whether the optima differ (a warm start may land in another local optimum).
 
@@ -14,8 +22,11 @@ processes running at the same time lower the 2-worker figure most.
 
 from __future__ import annotations
 
+import os
+import statistics
 import tempfile
 import time
+from pathlib import Path
 
 GRID = "hop-mass-tw"
 
@@ -25,9 +36,18 @@ def _sweep():
     return load_sweep(GRID)
 
 
-def _import_solver():
+def _warm_up():
+    """A process's one-time costs before its first task: imports and the IPOPT plugin's loading."""
+    import casadi as ca
+
     import quadopt.ocp  # noqa: F401
     import quadopt.sweep.task  # noqa: F401
+    x = ca.SX.sym("x")
+    ca.nlpsol("warm_up", "ipopt", {"x": x, "f": x ** 2}, {"print_time": False, "ipopt.print_level": 0})
+
+
+def _load() -> str:
+    return f"load {os.getloadavg()[0]:.2f}"
 
 
 def _timed_run(sweep, n_workers, **overrides):
@@ -40,37 +60,58 @@ def _timed_run(sweep, n_workers, **overrides):
     t0 = time.perf_counter()
     with local_cluster(n_workers) as cluster, Client(cluster) as c:
         c.wait_for_workers(n_workers)
-        c.run(_import_solver)  # a worker's first import of casadi + quadopt.ocp belongs to its start
+        c.run(_warm_up)
         start = time.perf_counter() - t0
         with tempfile.TemporaryDirectory() as out:
-            t1 = time.perf_counter()
+            t1 = time.time()
             df = run(sweep, c, out=out, plot=False)
-            return time.perf_counter() - t1, start, df
+            end = time.time()
+            # to the last row stored: the table written once at the end (the first run imports pandas
+            # and pyarrow for it) is no task's; it is reported apart
+            last = max(p.stat().st_mtime for p in Path(out, "tasks").glob("*.json"))
+            return last - t1, start, df, end - last
+
+
+def _median(values) -> float:
+    return float(statistics.median(values))
 
 
 def bench_sweep() -> list[dict]:
-    """20-point hop grid: solves/min with 1 and 2 workers, ratio, per-task overhead vs direct solves."""
+    """20-point hop grid: solves/min direct, with 1 and 2 workers; ratio; per-task overhead (ratio and s)."""
     from .sweep.task import run_task
     sweep = _sweep()
     tasks = sweep.tasks()
+    n = len(tasks)
+    _warm_up()
+    load_d = _load()
     t0 = time.perf_counter()
     direct = [run_task(t) for t in tasks]
     t_direct = time.perf_counter() - t0
-    t1, s1, df1 = _timed_run(sweep, 1)
-    t2, s2, df2 = _timed_run(sweep, 2)
-    n = len(tasks)
-    same = all(a["objective"] == b for a, b in zip(direct, df1["objective"])) and \
-        df1["objective"].tolist() == df2["objective"].tolist()
+    t1, s1, df1, e1 = _timed_run(sweep, 1)
+    load_1 = _load()
+    t2, s2, df2, e2 = _timed_run(sweep, 2)
+    load_2 = _load()
+    same = [r["objective"] for r in direct] == df1["objective"].tolist() == df2["objective"].tolist()
+    wall_d, wall_1 = _median(r["wall_time_s"] for r in direct), _median(df1["wall_time_s"])
+    cpu_d, cpu_1 = _median(r["cpu_time_s"] for r in direct), _median(df1["cpu_time_s"])
+    dask_share = t1 / n - float(df1["wall_time_s"].mean())
     return [
         {"name": "direct solves (this process)", "value": 60 * n / t_direct, "unit": "solves/min",
-         "note": f"{n} tasks in {t_direct:.1f} s"},
+         "note": f"{n} tasks in {t_direct:.1f} s; {load_d}"},
         {"name": "sweep, 1 worker", "value": 60 * n / t1, "unit": "solves/min",
-         "note": f"{t1:.1f} s; cluster start {s1:.1f} s"},
+         "note": f"{t1:.1f} s; cluster start {s1:.1f} s, table {e1:.1f} s; {load_1}"},
         {"name": "sweep, 2 workers", "value": 60 * n / t2, "unit": "solves/min",
-         "note": f"{t2:.1f} s; cluster start {s2:.1f} s"},
+         "note": f"{t2:.1f} s; cluster start {s2:.1f} s, table {e2:.1f} s; {load_2}"},
         {"name": "ratio 2 workers / 1 worker", "value": t1 / t2, "unit": "x", "note": "goal >= 1.7"},
-        {"name": "per-task overhead, 1 worker vs direct", "value": 100 * (t1 - t_direct) / t_direct, "unit": "%",
-         "note": "goal <= 5 %"},
+        {"name": "per-task overhead, 1 worker vs direct: throughput", "value": 100 * (t1 - t_direct) / t_direct,
+         "unit": "%", "note": "direct solves/min over 1-worker solves/min, minus 1; goal <= 5 %"},
+        {"name": "per-task overhead, 1 worker vs direct: median task", "value": 100 * (wall_1 - wall_d) / wall_d,
+         "unit": "%", "note": f"median wall per task {wall_1:.3f} s in the worker, {wall_d:.3f} s direct "
+                              f"({wall_1 - wall_d:+.3f} s); goal <= 5 %"},
+        {"name": "Dask's share per task, 1 worker", "value": dask_share, "unit": "s",
+         "note": "sweep wall time / tasks - mean task wall time (scheduling, transfer, storing rows)"},
+        {"name": "CPU per task, 1 worker vs direct", "value": 100 * (cpu_1 - cpu_d) / cpu_d, "unit": "%",
+         "note": f"median CPU per task {cpu_1:.3f} s in the worker, {cpu_d:.3f} s direct"},
         {"name": "objectives identical (direct, 1, 2 workers)", "value": str(same), "unit": "", "note": ""},
     ]
 
@@ -78,8 +119,8 @@ def bench_sweep() -> list[dict]:
 def bench_sweep_warm() -> list[dict]:
     """The same grid on 2 workers, warm starts off vs on: iterations, solve time, optima."""
     sweep = _sweep()
-    tc, _, cold = _timed_run(sweep, 2, warm_start=False)
-    tw, _, warm = _timed_run(sweep, 2, warm_start=True)
+    tc, _, cold, _ = _timed_run(sweep, 2, warm_start=False)
+    tw, _, warm, _ = _timed_run(sweep, 2, warm_start=True)
     differ = int((abs(cold["objective"] - warm["objective"]) > 1e-6 * abs(cold["objective"])).sum())
     return [
         {"name": "cold: iterations, solve time", "value": int(cold["iterations"].sum()), "unit": "iterations",

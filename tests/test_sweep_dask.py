@@ -71,6 +71,16 @@ def test_local_cluster_listens_on_loopback_only(client):
         assert hosts == {"127.0.0.1"}, hosts
 
 
+def test_local_workers_run_without_two_dask_defaults_that_slow_solves(client):
+    # Dask's MALLOC_TRIM_THRESHOLD_ (pre-spawn environment) and its statistical profiler
+    # (quadopt.sweep.runner.WORKER_CONFIG): the worker's environment is this process's, as for a direct solve
+    def seen():
+        import dask
+        return os.environ.get("MALLOC_TRIM_THRESHOLD_"), dask.config.get("distributed.worker.profile.enabled")
+    expected = (os.environ.get("MALLOC_TRIM_THRESHOLD_"), False)
+    assert list(client.run(seen).values()) == [expected, expected]
+
+
 def test_warm_start_passes_the_neighbours_solution(tmp_path, client):
     warm = run(load_sweep(_sweep_file(tmp_path, "warm_start = true\n", "warm.toml", masses="0.30")), client,
                out=tmp_path / "warm", plot=False)

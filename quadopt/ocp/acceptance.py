@@ -25,6 +25,7 @@ import numpy as np
 from ..integrators import discretise
 from ..simulation import simulate
 from .constraints import waypoint_arrays
+from .transcription import MODEL_CACHE_SIZE
 
 RESIM_SUBSTEPS = 16  # RK4 substeps per shooting interval in the re-simulation
 RESIM_TOL_M = 0.01  # largest per-interval position error (m) of an accepted flight
@@ -82,6 +83,8 @@ def _restart_function(model, substeps: int, N: int) -> ca.Function:
         return hit[1]
     fn = discretise(model.f, "rk4", 1).mapaccum(substeps).map(N)
     _RESTART_CACHE[key] = (model.f, fn)
+    while len(_RESTART_CACHE) > MODEL_CACHE_SIZE:
+        del _RESTART_CACHE[next(iter(_RESTART_CACHE))]
     return fn
 
 

@@ -140,6 +140,8 @@ def step_functions(model, integrator: str, substeps: int, compiled: bool = True)
         fns["hess_parts"] = [done[("hess_parts", i)] for i in range(len(fns["hess_parts"]))]
         fns["jac"], fns["step"] = done[("jac",)], done[("step",)]
     _STEP_CACHE[key] = (model.f, fns)
+    while len(_STEP_CACHE) > MODEL_CACHE_SIZE:  # the oldest go: a sweep builds a new model per task
+        del _STEP_CACHE[next(iter(_STEP_CACHE))]
     return fns
 
 
@@ -166,6 +168,7 @@ def _split_outputs(f: ca.Function, max_instructions: int) -> list:
 
 
 _STEP_CACHE: dict = {}
+MODEL_CACHE_SIZE = 16  # models kept by the per-model caches here and in acceptance (~1.7 MB each)
 
 
 class _Scatter:

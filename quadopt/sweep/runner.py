@@ -30,13 +30,27 @@ from .task import run_task
 RETRIES = 2  # on top of the first try: a worker killed twice under a task still leaves one
 
 
+# Two of Dask's defaults for the workers it spawns, turned off on the local cluster (an external
+# cluster keeps its own configuration). Measured with `quadopt bench sweep`:
+# - MALLOC_TRIM_THRESHOLD_=65536 (Dask's pre-spawn default, so workers hand freed memory back to the
+#   OS): glibc then unmaps what IPOPT frees every iteration and faults it in again, about 11x the
+#   minor page faults of the same solve in a plain process and ~5 % more CPU per task. Unset, the
+#   worker's malloc behaves as in the direct solve (glibc's adaptive threshold).
+# - the statistical profiler (the dashboard's Profile page) wakes every 10 ms to walk every thread's
+#   stack under the GIL: CPU taken from the solves, which use both cores with 2 workers.
+WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
+                 "distributed.worker.profile.enabled": False}
+
+
 def local_cluster(workers: int | None = None):
     """A LocalCluster bound to the loopback interface: `workers` processes (default: one per core),
-    one thread each (IPOPT and the compiled functions are single-threaded)."""
+    one thread each (IPOPT and the compiled functions are single-threaded), with WORKER_CONFIG."""
+    import dask
     from dask.distributed import LocalCluster
     n = workers or os.cpu_count() or 1
-    return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                        dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0")
+    with dask.config.set(WORKER_CONFIG):  # read when each nanny is made; kept when it restarts its worker
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                            dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0")
 
 
 def dashboard(client) -> str | None:

@@ -4,7 +4,9 @@
 A row is a flat JSON-able dict: `key`, the sample's parameters (dotted names), `status` ("solved",
 "failed": the solver did not converge, "error": the task raised), the outputs, `return_status`,
 `error` (the message, "" when solved), `warm_from` (the key whose solution was the initial guess),
-`worker` (host:pid), `wall_time_s` (the whole task, build included) and, when asked for warm starts,
+`worker` (host:pid), `wall_time_s` (s, the whole task, build included), `cpu_time_s` (s, CPU time of
+the task's thread over the same span: below `wall_time_s` when the machine is oversubscribed) and,
+when asked for warm starts,
 `w` (the solution vector, kept in the per-task file only).
 """
 
@@ -23,7 +25,7 @@ def run_task(task: dict) -> dict:
     if task.get("tracking") is not None:
         from .tracking import run_tracking_task
         return run_tracking_task(task)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     row = {"key": task["key"], **task["params"], "status": "error", "return_status": "", "error": "",
            "warm_from": task.get("warm_from", ""), "worker": f"{socket.gethostname()}:{os.getpid()}"}
     for name in task["outputs"]:
@@ -49,6 +51,7 @@ def run_task(task: dict) -> dict:
     except Exception as e:  # a failed task is a row, not a crash of the sweep
         row["error"] = f"{type(e).__name__}: {e}".splitlines()[0]
     row["wall_time_s"] = time.perf_counter() - t0
+    row["cpu_time_s"] = time.thread_time() - c0
     return row
 
 

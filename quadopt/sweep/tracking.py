@@ -129,7 +129,7 @@ def to_plan(data: dict):
 def run_tracking_task(task: dict) -> dict:
     """Fly one sample. Never raises: a diverged loop is a "failed" row, anything else an "error" row."""
     import numpy as np
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     row = {"key": task["key"], **task["params"], "status": "error", "return_status": "", "error": "",
            "warm_from": "", "worker": f"{socket.gethostname()}:{os.getpid()}"}
     for name in task["outputs"]:
@@ -155,4 +155,5 @@ def run_tracking_task(task: dict) -> dict:
     except Exception as e:  # a failed task is a row, not a crash of the sweep
         row["error"] = f"{type(e).__name__}: {e}".splitlines()[0]
     row["wall_time_s"] = time.perf_counter() - t0
+    row["cpu_time_s"] = time.thread_time() - c0
     return row
