@@ -3,16 +3,16 @@
 - `sweep`: the 20-point grid of problems/sweeps/hop-mass-tw.toml (hop, N = 50, mass x
   thrust-to-weight) solved three ways in this run: directly in this process, one task after the
   other (`quadopt.sweep.task.run_task`, the function a worker runs: the same build and solve, no
-  Dask, no files), then on a loopback LocalCluster with 1 and with 2 worker processes. Throughput in
-  solves per minute (from the first submission to the last row stored; the cluster's start, with
-  each worker's first import of casadi, quadopt.ocp and the IPOPT plugin, is reported apart, and so
-  is the table gathered once at the end: this process pays the same warm-up before its direct
-  solves, and writes no table), the 2/1 ratio, and the per-task overhead
-  of 1 worker against the direct solves twice: as a throughput ratio, and as median seconds per task
-  (wall time of a task inside the worker against the same task solved directly; plus Dask's share,
-  the sweep's wall time per task minus the tasks' own). The CPU seconds per task (the task thread's)
-  are printed too: they hardly change when other processes load the machine, wall times do. Every
-  figure notes the load average (1 min) when it was measured.
+  Dask, no rows stored), then on a loopback LocalCluster with 1 and with 2 worker processes.
+  Throughput in solves per minute, from the first submission to the last row stored. Reported apart:
+  the cluster's start (with each worker's first import of casadi, quadopt.ocp and the IPOPT plugin;
+  this process pays the same warm-up before its direct solves) and the table gathered once at the
+  end. Then the 2/1 ratio, and the per-task overhead of 1 worker against the direct solves twice: as
+  a throughput ratio, and as median seconds per task (a task's wall time inside the worker against
+  the same task solved directly; plus Dask's share, the sweep's wall time per task minus the tasks'
+  own). The CPU seconds per task (the task thread's) are printed too: they hardly change when other
+  processes load the machine, wall times do. The throughput figures note the load average (1 min)
+  after each run.
 - `sweep-warm`: the same grid on 2 workers with and without warm starts: summed IPOPT iterations and
   solve time, and whether the optima differ (a warm start may land in another local optimum).
 
