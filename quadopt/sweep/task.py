@@ -6,8 +6,7 @@ A row is a flat JSON-able dict: `key`, the sample's parameters (dotted names), `
 `error` (the message, "" when solved), `warm_from` (the key whose solution was the initial guess),
 `worker` (host:pid), `wall_time_s` (s, the whole task, build included), `cpu_time_s` (s, CPU time of
 the task's thread over the same span: below `wall_time_s` when the machine is oversubscribed) and,
-when asked for warm starts,
-`w` (the solution vector, kept in the per-task file only).
+when asked for warm starts, `w` (the solution vector, kept in the per-task file only).
 """
 
 from __future__ import annotations
