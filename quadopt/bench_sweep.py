@@ -13,10 +13,12 @@
   own). The CPU seconds per task (the task thread's) are printed too: they hardly change when other
   processes load the machine, wall times do. The throughput figures note the load average (1 min)
   after each run.
+- `sweep-settings`: the same grid on 1 worker with quadopt's settings for local workers
+  (`quadopt.sweep.runner.WORKER_CONFIG`) and with Dask's defaults, in this run.
 - `sweep-warm`: the same grid on 2 workers with and without warm starts: summed IPOPT iterations and
   solve time, and whether the optima differ (a warm start may land in another local optimum).
 
-Reproduce: `quadopt bench sweep sweep-warm` (needs the `sweep` extra). The machine has 2 cores; other
+Reproduce: `quadopt bench sweep sweep-settings sweep-warm` (needs the `sweep` extra). The machine has 2 cores; other
 processes running at the same time lower the 2-worker figure most.
 """
 
@@ -50,7 +52,7 @@ def _load() -> str:
     return f"load {os.getloadavg()[0]:.2f}"
 
 
-def _timed_run(sweep, n_workers, **overrides):
+def _timed_run(sweep, n_workers, config=None, **overrides):
     from dask.distributed import Client
     from .sweep import run
     from .sweep.runner import local_cluster
@@ -58,7 +60,7 @@ def _timed_run(sweep, n_workers, **overrides):
         import dataclasses
         sweep = dataclasses.replace(sweep, **overrides)
     t0 = time.perf_counter()
-    with local_cluster(n_workers) as cluster, Client(cluster) as c:
+    with local_cluster(n_workers, config) as cluster, Client(cluster) as c:
         c.wait_for_workers(n_workers)
         c.run(_warm_up)
         start = time.perf_counter() - t0
@@ -116,6 +118,23 @@ def bench_sweep() -> list[dict]:
     ]
 
 
+def bench_sweep_settings() -> list[dict]:
+    """1 worker with quadopt's worker settings (runner.WORKER_CONFIG) vs Dask's defaults: solves/min, CPU/task."""
+    sweep = _sweep()
+    figures = []
+    for label, config in (("quadopt's worker settings", None), ("Dask's defaults", {})):
+        saved = dict(os.environ)
+        try:
+            t, _, df, _ = _timed_run(sweep, 1, config)
+        finally:  # each nanny writes its pre-spawn variables into this process's environment
+            os.environ.clear()
+            os.environ.update(saved)
+        figures.append({"name": f"1 worker, {label}", "value": 60 * len(df) / t, "unit": "solves/min",
+                        "note": f"median task {_median(df['wall_time_s']):.3f} s wall, "
+                                f"{_median(df['cpu_time_s']):.3f} s CPU; {_load()}"})
+    return figures
+
+
 def bench_sweep_warm() -> list[dict]:
     """The same grid on 2 workers, warm starts off vs on: iterations, solve time, optima."""
     sweep = _sweep()
@@ -133,7 +152,7 @@ def bench_sweep_warm() -> list[dict]:
     ]
 
 
-BENCHMARKS = {"sweep": bench_sweep, "sweep-warm": bench_sweep_warm}
+BENCHMARKS = {"sweep": bench_sweep, "sweep-settings": bench_sweep_settings, "sweep-warm": bench_sweep_warm}
 
 if __name__ == "__main__":
     import sys

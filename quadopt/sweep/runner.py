@@ -42,13 +42,14 @@ WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": N
                  "distributed.worker.profile.enabled": False}
 
 
-def local_cluster(workers: int | None = None):
+def local_cluster(workers: int | None = None, config: dict | None = None):
     """A LocalCluster bound to the loopback interface: `workers` processes (default: one per core),
-    one thread each (IPOPT and the compiled functions are single-threaded), with WORKER_CONFIG."""
+    one thread each (IPOPT and the compiled functions are single-threaded), with `config` (Dask
+    settings; default WORKER_CONFIG)."""
     import dask
     from dask.distributed import LocalCluster
     n = workers or os.cpu_count() or 1
-    with dask.config.set(WORKER_CONFIG):  # read when each nanny is made; kept when it restarts its worker
+    with dask.config.set(WORKER_CONFIG if config is None else config):  # read when each nanny is made; kept when it restarts its worker
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                             dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0")
 
