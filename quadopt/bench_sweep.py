@@ -79,7 +79,8 @@ def _median(values) -> float:
 
 
 def bench_sweep() -> list[dict]:
-    """20-point hop grid: solves/min direct, with 1 and 2 workers; ratio; per-task overhead (ratio and s)."""
+    """20-point hop grid: solves/min direct and with 1 and 2 workers, the 2/1 ratio, the per-task
+    overhead of 1 worker vs direct solves (% of throughput, and median seconds per task)."""
     from .sweep.task import run_task
     sweep = _sweep()
     tasks = sweep.tasks()
@@ -119,7 +120,8 @@ def bench_sweep() -> list[dict]:
 
 
 def bench_sweep_settings() -> list[dict]:
-    """1 worker with quadopt's worker settings (runner.WORKER_CONFIG) vs Dask's defaults: solves/min, CPU/task."""
+    """1 worker with quadopt's worker settings (runner.WORKER_CONFIG) vs Dask's defaults: solves/min,
+    median wall and CPU seconds per task."""
     sweep = _sweep()
     figures = []
     for label, config in (("quadopt's worker settings", None), ("Dask's defaults", {})):
@@ -136,7 +138,7 @@ def bench_sweep_settings() -> list[dict]:
 
 
 def bench_sweep_warm() -> list[dict]:
-    """The same grid on 2 workers, warm starts off vs on: iterations, solve time, optima."""
+    """The same grid on 2 workers, warm starts off vs on: iterations, solve time (seconds), optima."""
     sweep = _sweep()
     tc, _, cold, _ = _timed_run(sweep, 2, warm_start=False)
     tw, _, warm, _ = _timed_run(sweep, 2, warm_start=True)

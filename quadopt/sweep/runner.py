@@ -31,11 +31,12 @@ RETRIES = 2  # on top of the first try: a worker killed twice under a task still
 
 
 # Two of Dask's defaults for the workers it spawns, turned off on the local cluster (an external
-# cluster keeps its own configuration). Measured with `quadopt bench sweep`:
+# cluster keeps its own configuration). Measured on the hop grid (`quadopt bench sweep-settings`):
 # - MALLOC_TRIM_THRESHOLD_=65536 (Dask's pre-spawn default, so workers hand freed memory back to the
-#   OS): glibc then unmaps what IPOPT frees every iteration and faults it in again, about 11x the
-#   minor page faults of the same solve in a plain process and ~5 % more CPU per task. Unset, the
-#   worker's malloc behaves as in the direct solve (glibc's adaptive threshold).
+#   OS): glibc then unmaps what IPOPT frees every iteration and faults it in again, about 5x the
+#   minor page faults of the same solve in a plain process (7,900 against 1,300-1,800 per task) and
+#   2-10 % more CPU in the task. Unset, the worker's malloc behaves as in the direct solve (glibc's
+#   adaptive threshold).
 # - the statistical profiler (the dashboard's Profile page) wakes every 10 ms to walk every thread's
 #   stack under the GIL: CPU taken from the solves, which use both cores with 2 workers.
 WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
@@ -49,7 +50,8 @@ def local_cluster(workers: int | None = None, config: dict | None = None):
     import dask
     from dask.distributed import LocalCluster
     n = workers or os.cpu_count() or 1
-    with dask.config.set(WORKER_CONFIG if config is None else config):  # read when each nanny is made; kept when it restarts its worker
+    # read when each nanny is made, and kept when it restarts its worker
+    with dask.config.set(WORKER_CONFIG if config is None else config):
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
                             dashboard_address="127.0.0.1:0", worker_dashboard_address="127.0.0.1:0")
 
