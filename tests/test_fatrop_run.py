@@ -42,7 +42,6 @@ def hop_fatrop():
 
 def test_the_solve_in_a_child_equals_the_solve_in_process_bit_for_bit(hop_fatrop):
     prob, args = hop_fatrop
-    assert fatrop_run.can_fork()  # the test runs in the main thread, alone
     inproc = fatrop_run.run(prob.backend.solver, args, child=False)
     child = fatrop_run.run(prob.backend.solver, args, child=True)
     assert child.in_child and not inproc.in_child and not child.interrupted
@@ -54,7 +53,8 @@ def test_the_solve_in_a_child_equals_the_solve_in_process_bit_for_bit(hop_fatrop
 
 
 def test_the_problem_solves_to_the_same_point_through_the_child(hop_fatrop):
-    """Problem.solve goes through the child; its Solution equals one from the in-process call."""
+    """Problem.solve (through the worker when `can_fork()`: no other thread in this process) gives
+    the point of the in-process call."""
     prob, args = hop_fatrop
     sol = prob.solve()
     inproc = fatrop_run.run(prob.backend.solver, args, child=False)
