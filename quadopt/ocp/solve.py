@@ -5,7 +5,8 @@ problems, segmented for waypoint flights, whose grid and guess come from `quadop
 and a backend below it (`quadopt.ocp.ipopt.IpoptBackend`, `quadopt.ocp.fatrop.FatropBackend`, each
 `run(w0) -> RawResult`); `Problem.solve` turns the raw result into the `Solution` with the one
 function that does it for every problem family (`quadopt.ocp.result.make_solution`). Nothing in
-the package imports this module; it imports everything it assembles.
+the package imports this module; it imports everything it assembles (the waypoint strategy,
+`quadopt.ocp.strategy`, changes grids through `Problem.on_grid` and `Problem.with_intervals`).
 """
 
 from __future__ import annotations
@@ -76,6 +77,18 @@ class Problem:
         times in s, states (NED position, body velocity, attitude, body rates) and inputs in SI."""
         return make_solution(self, self.backend.run(self.tr.w0 if w0 is None else w0))
 
+    def on_grid(self, grid) -> "Problem":
+        """This problem on another time grid (`problem_on_grid`), its interval lengths (s) the grid's."""
+        return problem_on_grid(self, grid)
+
+    def with_intervals(self, N: int) -> "Problem":
+        """This problem built anew with N intervals, same solver and options, same total-time bounds
+        (s); a waypoint problem gets its own plan (point mass, allocation, guess). Not cached."""
+        o = self.options
+        return build_problem(self.spec, intervals=N, solver=o["solver"], progress=o["progress"],
+                             ipopt_options=o["ipopt_options"], fatrop_options=o["fatrop_options"],
+                             compiled=self.tr.compiled, cache=False)
+
 
 _PROBLEM_CACHE: dict = {}
 _OPTIMUM_CACHE: dict = {}
@@ -85,8 +98,8 @@ def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehi
                   solver: str = "ipopt", progress: bool = False, ipopt_options: dict | None = None,
                   fatrop_options: dict | None = None, compiled: bool = True, cache: bool = True) -> Problem:
     """Model + transcription + backend for a spec (a ProblemSpec, a problem name or a file).
-    Problems that do not fit fatrop's stage structure raise ProblemError with `solver="fatrop"`
-    (which has no progress line)."""
+    Problems that do not fit fatrop's stage structure raise ProblemError with `solver="fatrop"`.
+    `progress`: print a progress line to stderr once a solve takes over 2 s."""
     if not isinstance(spec, ProblemSpec):
         spec = load_problem(spec)
     if solver not in SOLVERS:
@@ -122,7 +135,7 @@ def _assemble(spec: ProblemSpec, compiled: bool, grid, options: dict) -> Problem
     t0 = time.perf_counter()
     model, tr, plan = transcribe(spec, compiled, grid)
     if options["solver"] == "fatrop":
-        backend = FatropBackend(tr, spec, options["fatrop_options"])
+        backend = FatropBackend(tr, spec, options["fatrop_options"], options["progress"])
     else:
         ipopt = {**(WAYPOINT_OVERRIDES if tr.grid.segmented else {}), **(options["ipopt_options"] or {})}
         backend = IpoptBackend(tr, spec.name, ipopt, options["progress"])
@@ -187,6 +200,13 @@ def solve(spec: ProblemSpec | str, **kwargs) -> Solution:
     return build_problem(spec, **kwargs).solve()
 
 
+def problem_on_grid(prob: Problem, grid) -> Problem:
+    """The same problem (spec, solver, options) on another time grid (`quadopt.ocp.grid`: interval
+    lengths (s)), N = grid.N; its guess is the straight-line one: warm-start it (`refined_problem`,
+    `quadopt.ocp.strategy`)."""
+    return _assemble(prob.spec.with_changes(intervals=grid.N), prob.tr.compiled, grid, prob.options)
+
+
 # ---- refinement ---------------------------------------------------------------------------------
 def refined_problem(prob: Problem, sol: Solution, factor: int = REFINE_FACTOR) -> tuple:
     """(the problem on a grid `factor` times finer, its warm start from `sol`). Every interval is
@@ -195,9 +215,7 @@ def refined_problem(prob: Problem, sol: Solution, factor: int = REFINE_FACTOR) -
     under the same inputs), the inputs repeated, the interval lengths (s) divided."""
     if RESIM_SUBSTEPS % factor:
         raise ValueError(f"the refinement factor must divide {RESIM_SUBSTEPS}")
-    grid = prob.tr.grid.refined(factor)
-    spec = prob.spec.with_changes(intervals=grid.N)
-    new = _assemble(spec, prob.tr.compiled, grid, prob.options)
+    new = problem_on_grid(prob, prob.tr.grid.refined(factor))
     N, M = len(sol.U), RESIM_SUBSTEPS
     path = np.asarray(sol.resim_X)[:N * (M + 1)].reshape(N, M + 1, -1)
     X = np.vstack([path[:, 0:M:M // factor].reshape(N * factor, -1), sol.X[-1:]])

@@ -47,6 +47,8 @@ The file format (units in key names, SI unless the key ends in `_deg`)::
 
     thrust_reserve = 0.15       # optional (top level), in [0, 0.5): share of the rotor thrust range kept
                                 # free for a tracking controller at each end, and of each body-rate bound
+    gate_margin_m = 0.05        # optional (top level), m >= 0: waypoints are planned within tolerance_m -
+                                # gate_margin_m (room for a tracker), accepted at tolerance_m
 
 Every key, its type, unit, bounds and default is declared once below (`quadopt.schema.Field`).
 A mistake raises `ProblemError` naming the file, the key and what was expected.
@@ -60,7 +62,10 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from .. import datafiles, naming
+from ..attitude import attitude_kind
 from ..errors import ProblemError, QuadoptError
 from ..schema import Checker, Field, defaults
 
@@ -85,6 +90,8 @@ _TOP = (
     Field("obstacles", "array", default=[], what="an array of tables [[obstacles]]"),
     Field("thrust_reserve", "number", default=0.0, lo=0, hi=0.5, hi_open=True,
           what="a number in [0, 0.5): the share of the thrust range kept for the tracker"),
+    Field("gate_margin_m", "number", default=0.0, lo=0, unit="m",
+          what="a distance >= 0 (m): waypoints are planned this much inside their tolerance"),
 )
 _GRID = (
     Field("intervals", "integer", default=100, lo=2),
@@ -200,6 +207,7 @@ class ProblemSpec:
     waypoints: tuple = ()
     obstacles: tuple = ()
     thrust_reserve: float = _D["thrust_reserve"]  # share of the thrust range (each end) and rate bounds left to a tracker
+    gate_margin_m: float = _D["gate_margin_m"]  # m: waypoints planned within tolerance_m - this, judged at tolerance_m
 
     @property
     def model(self) -> str:
@@ -417,7 +425,7 @@ def parse_problem(data: dict, path: str = "<dict>") -> ProblemSpec:
         substeps=grid["substeps"], **time, objective=weights, initial=initial, final=final,
         bounds=bounds, speed_max_m_s=speed, rotation_rad=rotation, guess_roll_turns=guess["roll_turns"],
         guess_pitch_turns=guess["pitch_turns"], waypoints=tuple(waypoints), obstacles=tuple(obstacles),
-        thrust_reserve=top["thrust_reserve"])
+        thrust_reserve=top["thrust_reserve"], gate_margin_m=top["gate_margin_m"])
     _check_states(c, spec)
     if data.get("schema_version") == 1:
         _notify_version_1(path)
@@ -437,25 +445,38 @@ def _known_bound_names(model: str) -> set:
 def _check_states(c: Checker, spec: ProblemSpec) -> None:
     """State names in boundary conditions must exist in the chosen model; initial must be complete
     enough and consistent with the bounds."""
-    from ..dynamics import ATTITUDE_STATES, POSITION, RATES, VELOCITY
-    names = POSITION + VELOCITY + ATTITUDE_STATES[spec.attitude] + RATES
+    from ..dynamics import POSITION, RATES, VELOCITY
+    kind = attitude_kind(spec.attitude)
+    names = POSITION + VELOCITY + kind.state_names + RATES
     for which, b in (("initial", spec.initial), ("final", spec.final)):
         for n, _ in b.states:
             if n not in names:
                 raise c.fail(f"{which}.states.{n}", f"a state of the {spec.attitude} model: {', '.join(names)}")
-        if spec.attitude != "quaternion" and b.quaternion is not None:
+        if not kind.unit_norm and b.quaternion is not None:
             raise c.fail(f"{which}.quaternion", 'attitude = "quaternion" (or give roll/pitch/yaw_deg)')
     bounds = {n: (lo, hi) for n, lo, hi in spec.bounds}
     for which, b in (("initial", spec.initial), ("final", spec.final)):
         values = dict(b.states)
         if b.position_m:
             values.update({n: v for n, v in zip(POSITION, b.position_m) if v is not None})
-        if b.euler_rad and spec.attitude == "euler123":
-            values.update({n: v for n, v in zip(ATTITUDE_STATES["euler123"], b.euler_rad) if v is not None})
+        att = attitude_states(kind, b.euler_rad) if b.euler_rad and not kind.unit_norm else None
+        if att is not None:  # angle states (a quaternion's components are not bounded by name)
+            values.update({n: float(v) for n, v in zip(kind.state_names, att) if math.isfinite(v)})
         for n, v in values.items():
             if n in bounds and not bounds[n][0] <= v <= bounds[n][1]:
                 raise c.fail(f"{which}", f"conditions inside [bounds]: {n} = {v:.6g} is outside "
                              f"[{bounds[n][0]:.6g}, {bounds[n][1]:.6g}] (inconsistent bounds)")
+
+
+def attitude_states(kind, euler_rad):
+    """A boundary attitude (roll, pitch, yaw) rad, None = free, in the states of attitude kind `kind`
+    (`quadopt.attitude`), as an array with NaN where free; None when a free angle leaves no state
+    free on its own (the quaternion, or euler121, whose angles all depend on the yaw)."""
+    e = np.array([np.nan if v is None else v for v in euler_rad], float)
+    a = np.asarray(kind.from_euler123(e), float).ravel()
+    if np.isnan(e).any() and not np.array_equal(np.isnan(a), np.isnan(e)):
+        return None
+    return a
 
 
 def _check_reference(c: Checker, other: str) -> None:

@@ -1,0 +1,293 @@
+"""The staged waypoint solve (quadopt.ocp.strategy), the warm start onto another grid
+(quadopt.ocp.warmstart) and the wandering watch (quadopt.ocp.wandering).
+
+The cheap tests use a 4-gate flight in the casadi VM (no compile); the slow ones the shipped
+`circuit` and `race` (issue 14: convergence in N, looser bounds never slower, free start yaw)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+
+from quadopt.ocp.grid import SegmentedGrid
+from quadopt.ocp.solve import build_problem, problem_on_grid
+from quadopt.ocp.spec import load_problem, parse_problem
+from quadopt.ocp.strategy import solve_flight
+from quadopt.ocp.wandering import WANDERING_STATUS, Watch
+from quadopt.ocp.warmstart import node_times, onto_grid, segment_durations
+
+GATES = {
+    "schema_version": 2, "name": "gates", "description": "four gates at varied heights",
+    "vehicle": "fpv250", "attitude": "quaternion", "inputs": "thrust",
+    "grid": {"intervals": 48, "integrator": "rk4", "substeps": 2},
+    "time": {"free": True, "guess_s": 3.0, "min_s": 0.2, "max_s": 30.0},
+    "objective": {"time": 1.0},
+    "initial": {"hover": True, "position_m": [0.0, 0.0, -1.0], "yaw_deg": 0.0},
+    "bounds": {"p_deg": [-600.0, 600.0], "q_deg": [-600.0, 600.0], "r_deg": [-200.0, 200.0]},
+    "waypoints": [{"position_m": [4.0, 1.0, -2.0], "tolerance_m": 0.3},
+                  {"position_m": [6.0, 4.0, -1.0], "tolerance_m": 0.3},
+                  {"position_m": [2.0, 6.0, -2.5], "tolerance_m": 0.3},
+                  {"position_m": [-1.0, 3.0, -1.5], "tolerance_m": 0.3}],
+}
+REL = 1e-6  # "no slower": the solver's own tolerance on the time (tol 1e-8) with room to spare
+
+
+def _spec(**changes):
+    raw = {**GATES, **changes}
+    return parse_problem(raw, "<test gates>")
+
+
+@pytest.fixture(scope="module")
+def gates():
+    prob = build_problem(_spec(), compiled=False, cache=False)
+    return prob, prob.solve()
+
+
+# ---- warm start ---------------------------------------------------------------------------------
+def test_node_times_of_a_segmented_grid():
+    np.testing.assert_allclose(node_times([1.0, 3.0], [2, 3]), [0.0, 0.5, 1.0, 2.0, 3.0, 4.0])
+
+
+def test_warm_start_on_the_same_grid_is_the_solution(gates):
+    prob, sol = gates
+    assert sol.success, sol.return_status
+    X, U, h = onto_grid(sol, prob.tr.grid, prob.tr.grid, prob.model)
+    np.testing.assert_allclose(X, sol.X, atol=1e-9)
+    np.testing.assert_allclose(U, sol.U)
+    np.testing.assert_allclose(h, np.diff(sol.t), rtol=1e-12)
+
+
+def test_warm_start_on_another_allocation_keeps_waypoints_and_durations(gates):
+    """Moved nodes: every segment keeps its duration and its end node (the waypoint's), the new
+    nodes lie on the re-simulated path (within its chord between fine samples), and the dynamics
+    defects of the warm start are far below those of the point-mass guess."""
+    prob, sol = gates
+    old = prob.tr.grid
+    nodes = old.segment_nodes + np.array([3, -3, 2, -2])
+    new = SegmentedGrid(nodes, old.T_min, old.T_max)
+    X, U, h = onto_grid(sol, old, new, prob.model)
+    np.testing.assert_allclose(new.values_from_h(h), segment_durations(sol, old), rtol=1e-12)
+    np.testing.assert_allclose(X[np.cumsum(nodes)], sol.X[np.cumsum(old.segment_nodes)])
+    q = X[:, prob.model.layout.attitude]
+    np.testing.assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    moved = problem_on_grid(prob, new)
+    F = moved.tr.nlp_functions()["nlp"]
+    import casadi as ca
+    g = ca.Function("g", [F["x"]], [F["g"]])
+    n_dyn = prob.model.nx * new.N
+
+    def defect(w):
+        return float(np.max(np.abs(np.asarray(g(w)).ravel()[:n_dyn])))
+
+    warm = defect(moved.tr.pack(X, U, h))
+    cold = defect(prob.tr.pack(*prob.plan.guess))
+    assert warm < 0.05 * cold, (warm, cold)
+
+
+# ---- the staged solve ---------------------------------------------------------------------------
+def test_staged_solve_reports_every_stage_and_keeps_the_best(gates, tmp_path):
+    prob, first = gates
+    sol = solve_flight(prob, reallocate=2)
+    names = [s["name"] for s in sol.stages]
+    assert names[:2] == ["point mass", "first solve"]
+    assert all(n.startswith("re-allocation") for n in names[2:])
+    assert sol.success and sol.all_passed
+    assert sol.final_time_s <= first.final_time_s * (1 + REL)  # a stage never makes it worse
+    assert sol.final_time_s >= sol.stages[0]["final_time_s"]  # the point mass is a lower bound
+    summary = json.loads((sol.save(tmp_path) / "summary.json").read_text())
+    assert [s["name"] for s in summary["stages"]] == names
+    assert {"intervals", "status", "final_time_s", "lap_s", "iterations", "time_s"} <= set(summary["stages"][0])
+
+
+def test_several_starts_keep_the_best_accepted(gates):
+    prob, first = gates
+    sol = solve_flight(prob, reallocate=0, starts=2)
+    assert [s["name"].split(":")[0] for s in sol.stages] == ["point mass", "first solve", "start 2"]
+    accepted = [s["final_time_s"] for s in sol.stages[1:] if s["status"] == "solved"]
+    assert sol.success and sol.final_time_s == pytest.approx(min(accepted), rel=1e-12)
+
+
+def test_free_start_yaw_is_no_slower_than_yaw_0_and_starts_level(gates):
+    _, fixed = gates
+    initial = {k: v for k, v in GATES["initial"].items() if k != "yaw_deg"}
+    free = build_problem(_spec(initial={**initial, "yaw_free": True}), compiled=False, cache=False).solve()
+    assert free.success, free.return_status
+    assert free.final_time_s <= fixed.final_time_s * (1 + REL)
+    q0 = free.X[0, 6:10]
+    assert np.linalg.norm(q0) == pytest.approx(1.0, abs=1e-8)
+    np.testing.assert_allclose(q0[1:3], 0.0, atol=1e-12)  # level: a rotation about z only
+
+
+def test_free_end_yaw_is_no_slower_than_a_fixed_one_and_ends_level():
+    """Ending at rest: with yaw_free the end is level at any heading; fixed at 0 deg or at 90 deg
+    (the last leg's rough heading) it can only be slower or as fast."""
+    end = lambda **k: _spec(final={"hover": True, **k})
+    fixed = [build_problem(end(yaw_deg=y), compiled=False, cache=False).solve() for y in (0.0, 90.0)]
+    free = build_problem(end(yaw_free=True), compiled=False, cache=False).solve()
+    assert free.success and all(f.success for f in fixed), [f.return_status for f in (free, *fixed)]
+    assert free.final_time_s <= min(f.final_time_s for f in fixed) * (1 + REL)
+    qN = free.X[-1, 6:10]
+    assert np.linalg.norm(qN) == pytest.approx(1.0, abs=1e-8)
+    np.testing.assert_allclose(qN[1:3], 0.0, atol=1e-6)
+
+
+def test_a_rate_bound_loosened_tenfold_is_no_slower(gates):
+    _, tight = gates
+    loose_bounds = {k: [10 * v[0], 10 * v[1]] for k, v in GATES["bounds"].items()}
+    loose = build_problem(_spec(bounds=loose_bounds), compiled=False, cache=False).solve()
+    assert loose.success, loose.return_status
+    assert loose.final_time_s <= tight.final_time_s * (1 + REL)
+
+
+# ---- wandering ----------------------------------------------------------------------------------
+def _watch(T_max=10.0, **kw):
+    return Watch(lambda x: x[0], T_max, np.zeros(1), np.zeros(1), **kw)
+
+
+def test_watch_lets_a_converging_solve_run():
+    w = _watch()
+    for k in range(500):
+        assert w(k, np.array([5.0]), np.array([10.0 * 0.97**k])) is None
+
+
+def test_watch_stops_a_time_stuck_at_its_bound_while_infeasible():
+    w = _watch(grace=30, stuck=60)
+    reasons = [w(k, np.array([10.0]), np.array([3.0])) for k in range(200)]
+    first = next(k for k, r in enumerate(reasons) if r)
+    assert first == 59 and "bound" in reasons[first] and "\n" not in reasons[first]
+    # at the bound but feasible (a flight that needs all the time it may take) is not wandering
+    w = _watch()
+    assert all(w(k, np.array([10.0]), np.array([1e-6])) is None for k in range(200))
+
+
+def test_watch_stops_an_infeasibility_that_stays_far_above_its_best():
+    w = _watch(grace=30, stuck=60)
+    inf = [1.0] * 10 + [50.0] * 200
+    reasons = [w(k, np.array([1.0]), np.array([v])) for k, v in enumerate(inf)]
+    first = next(k for k, r in enumerate(reasons) if r)
+    assert first == 10 + 59 and "infeasibility" in reasons[first]
+
+
+def test_a_wandering_solve_stops_early_with_a_one_line_reason_and_falls_back(monkeypatch):
+    """A watch that calls every iteration wandering (as one would after 60): the first solve stops
+    at once, says why in one line, and the continuation from N/4 takes over and solves."""
+    import quadopt.ocp.wandering as wandering
+    monkeypatch.setattr(wandering, "GRACE", 0)
+    monkeypatch.setattr(wandering, "STUCK_ITERATIONS", 1)
+    monkeypatch.setattr(wandering, "FEASIBLE", -1.0)  # everything counts as infeasible
+    monkeypatch.setattr(wandering, "BOUND_SHARE", 0.0)  # and at the bound
+    prob = build_problem(_spec(), compiled=False, cache=False)
+    lines = []
+    sol = solve_flight(prob, reallocate=0, watch=True, report=lambda s: lines.append(s.line()))
+    first = sol.stages[1]
+    assert first["status"] == WANDERING_STATUS and first["iterations"] <= 2
+    assert "wandering" in first["note"] and "\n" not in first["note"]
+    assert [s["name"] for s in sol.stages[2:]] == ["continuation"]  # stopped as well: no solve left
+
+
+def test_quadopt_solve_prints_the_stages_and_writes_them(tmp_path, capsys):
+    """`quadopt solve FILE --reallocate 1` on a waypoint problem (the euler123 hop through a gate,
+    compiled like the hop): a line per stage on stderr, the same stages in summary.json."""
+    from quadopt.cli import main
+    f = tmp_path / "hop-gate.toml"
+    f.write_text("""schema_version = 2
+name = "hop-gate"
+description = "the hop through a gate"
+vehicle = "fpv250"
+attitude = "euler123"
+[grid]
+intervals = 60
+[time]
+free = true
+guess_s = 2.0
+min_s = 0.1
+max_s = 20.0
+[initial]
+hover = true
+position_m = [0.0, 0.0, 0.0]
+yaw_deg = 0.0
+[final]
+hover = true
+position_m = [10.0, 0.0, 0.0]
+[bounds]
+phi = [-1.3, 1.3]
+theta = [-1.3, 1.3]
+[[waypoints]]
+position_m = [5.0, 2.0, -1.0]
+tolerance_m = 0.3
+""")
+    out = tmp_path / "out"
+    assert main(["solve", str(f), "--reallocate", "1", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    stage_lines = [line for line in err.splitlines() if line.startswith("stage ")]
+    stages = json.loads((out / "summary.json").read_text())["stages"]
+    assert len(stage_lines) == len(stages) >= 2
+    assert stage_lines[0].startswith("stage point mass") and stage_lines[1].startswith("stage first solve")
+    assert main(["solve", str(f), "--starts", "0", "--out", str(out)]) == 2
+
+
+# ---- the shipped long waypoint problems (slow: N up to 1200) -------------------------------------
+HOLD = 1e-4  # "holds" as N grows: within 0.01 %, the spread of this problem's nearby local optima
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["circuit", "race"])
+def test_lap_converges_with_the_grid(name):
+    """The lap at N = 300, 600, 1200 agrees within 0.2 % and decreases or holds as N grows."""
+    laps, times = [], []
+    for N in (300, 600, 1200):
+        sol = solve_flight(build_problem(name, intervals=N, cache=False))
+        assert sol.success and sol.all_passed, (N, sol.return_status)
+        laps.append(sol.lap_times_s[-1])
+        times.append(sol.final_time_s)
+    assert max(laps) <= 1.002 * min(laps), laps
+    for coarse, fine in zip(laps[:-1], laps[1:]):
+        assert fine <= coarse * (1 + HOLD), laps
+
+
+@pytest.fixture(scope="module")
+def circuit_300():
+    return solve_flight(build_problem("circuit", cache=False))
+
+
+@pytest.mark.slow
+def test_circuit_with_rate_bounds_loosened_tenfold_is_no_slower(circuit_300):
+    spec = load_problem("circuit")
+    loose = spec.with_changes(bounds=tuple((n, 10 * lo, 10 * hi) for n, lo, hi in spec.bounds))
+    sol = solve_flight(build_problem(loose, cache=False))
+    assert sol.success and circuit_300.success
+    assert sol.final_time_s <= circuit_300.final_time_s * (1 + REL)
+
+
+@pytest.mark.slow
+def test_circuit_with_a_free_start_yaw_is_no_slower_than_yaw_0():
+    spec = load_problem("circuit")
+    at = lambda **k: spec.with_changes(initial=dataclasses.replace(spec.initial, **k))
+    yaw0 = solve_flight(build_problem(at(euler_rad=(0.0, 0.0, 0.0)), cache=False))
+    free = solve_flight(build_problem(at(euler_rad=(0.0, 0.0, None), yaw_free=True), cache=False))
+    assert yaw0.success and free.success, (yaw0.return_status, free.return_status)
+    assert free.final_time_s <= yaw0.final_time_s * (1 + REL)
+
+
+@pytest.mark.slow
+def test_circuit_from_a_far_too_short_time_guess_solves_or_stops_early():
+    """The point-mass guess squeezed into 5 % of its time (0.43 s for a 8.8 s flight): without the
+    watch IPOPT needed 580 iterations, wandering at infeasibility 3e2 after it had found the flight.
+    Now: solved in a few hundred iterations in all, or failed with one-line reasons."""
+    prob = build_problem("circuit", cache=False)
+    X, U, h = prob.plan.guess
+    c = 0.05
+    X = X.copy()
+    X[:, prob.model.layout.velocity] /= c
+    X[:, prob.model.layout.rates] /= c
+    prob.tr.w0 = prob.tr.pack(X, U, h * c)
+    sol = solve_flight(prob)
+    assert all("\n" not in s["note"] for s in sol.stages)
+    total = sum(s["iterations"] for s in sol.stages[1:])
+    if sol.success:
+        assert total <= 700 and sol.all_passed, sol.stages
+    else:
+        assert sol.stages[1]["status"] == WANDERING_STATUS and sol.stages[1]["iterations"] <= 400
