@@ -17,6 +17,8 @@ _STATUS_HELP = {
     "Search_Direction_Becomes_Too_Small": "IPOPT stopped making progress",
     "Invalid_Number_Detected": "a function returned NaN or Inf",
     "User_Requested_Stop": "the solve was interrupted",
+    "Stopped_Wandering": "IPOPT was stopped wandering (the stage lines say why) and the continuation from a "
+                         "coarser grid did not solve either",
     "Waypoint_Missed_On_Resimulation": "the solver solved, but the path re-simulated from every node misses "
                                        "a waypoint (passes in summary.json): raise --intervals",
     "Resimulation_Error_Above_Tolerance": "the solver solved, but re-simulated from its node some interval "
@@ -59,6 +61,13 @@ def register(sub) -> None:
                         "from the interpolated solution) until it passes or --refine-rounds is reached")
     p.add_argument("--refine-rounds", type=int, default=3, metavar="R",
                    help="the most refinement rounds with --refine (default 3)")
+    p.add_argument("--reallocate", type=int, default=None, metavar="R",
+                   help="waypoint flights: the most rounds of re-allocating the nodes to the segments in "
+                        "proportion to their solved durations, each re-solved warm-started (default "
+                        "%(default)s: the strategy's own, quadopt.ocp.strategy.REALLOCATE_ROUNDS; 0 for none)")
+    p.add_argument("--starts", type=int, default=1, metavar="K",
+                   help="waypoint flights: solve from K guesses (headings turned by 90 deg, K <= 4) and keep the "
+                        "best accepted flight (default 1)")
     p.set_defaults(handler=_solve)
 
     p = sub.add_parser("list", help="list the optimal-control problems",
@@ -111,6 +120,13 @@ def _report_round(r, prob, sol) -> None:
           file=sys.stderr, flush=True)
 
 
+def _solve_flight(prob, args, progress: bool):
+    from ..ocp.strategy import REALLOCATE_ROUNDS, solve_flight
+    rounds = REALLOCATE_ROUNDS if args.reallocate is None else args.reallocate
+    report = (lambda stage: print(stage.line(), file=sys.stderr, flush=True)) if progress else None
+    return solve_flight(prob, reallocate=rounds, starts=args.starts, report=report)
+
+
 def _solve(args) -> int:
     from ..errors import ProblemError
     from ..fileio import check_result_dir, result_set
@@ -121,6 +137,10 @@ def _solve(args) -> int:
 
     if args.refine_rounds < 0:
         raise ProblemError(f"--refine-rounds: expected an integer >= 0, got {args.refine_rounds}")
+    if args.reallocate is not None and args.reallocate < 0:
+        raise ProblemError(f"--reallocate: expected an integer >= 0, got {args.reallocate}")
+    if not 1 <= args.starts <= 4:
+        raise ProblemError(f"--starts: expected an integer from 1 to 4, got {args.starts}")
     spec = load_problem(args.problem)
     source = str(Path(spec.path).resolve())
     progress = not args.json
@@ -133,7 +153,12 @@ def _solve(args) -> int:
         print(f"solving {prob.spec.name}: N = {prob.spec.intervals}, {prob.spec.model} model, "
               f"{prob.tr.layout.n_w} variables, {prob.solver_name}", file=sys.stderr, flush=True)
     try:
-        sol = solve_refined(prob, args.refine_rounds, _report_round) if args.refine else prob.solve()
+        if args.refine:
+            sol = solve_refined(prob, args.refine_rounds, _report_round)
+        elif prob.plan is not None:  # a waypoint flight: the staged strategy
+            sol = _solve_flight(prob, args, progress)
+        else:
+            sol = prob.solve()
     except SolveInterrupted as e:
         if e.solution is not None:
             _save_interrupted(e.solution, out, source)
@@ -196,6 +221,7 @@ def _plot(sol, folder, args) -> list:
 def _save_interrupted(sol, out: Path, source: str) -> None:
     """The solve Ctrl-C stopped, saved as its own set in OUT/interrupted/; OUT's own set is kept."""
     from ..fileio import MARKER, atomic_write, read_marker, result_set
+    from ..interrupt import INTERRUPTED_GUESS_STATUS
 
     where = out / INTERRUPTED_DIR
     out.mkdir(parents=True, exist_ok=True)
@@ -205,5 +231,9 @@ def _save_interrupted(sol, out: Path, source: str) -> None:
                      (json.dumps({"command": "solve", "source": source, "complete": False}) + "\n").encode())
     with result_set(where, source=source, command="solve", complete=False) as tmp:
         sol.save(tmp, as_dir=where)
-    print(f"interrupted: the last iterate ({sol.iterations} iterations, {sol.return_status}) is saved in "
-          f"{where}/; any earlier result in {out}/ is unchanged", file=sys.stderr, flush=True)
+    if sol.return_status == INTERRUPTED_GUESS_STATUS:
+        what = (f"{sol.solver} exposes no iterate mid-solve (it had run {sol.iterations} iterations), so the "
+                f"start guess, not an iterate, is saved in")
+    else:
+        what = f"the last iterate ({sol.iterations} iterations, {sol.return_status}) is saved in"
+    print(f"interrupted: {what} {where}/; any earlier result in {out}/ is unchanged", file=sys.stderr, flush=True)

@@ -86,6 +86,7 @@ def _renormalised(x, model):
 
 
 _STEP_CACHE: dict = {}
+MODEL_CACHE_SIZE = 16  # models kept by the per-model caches here and in acceptance (~1.7 MB each)
 _LIBRARIES: dict = {}  # compiled Function name -> its shared library
 
 
@@ -130,6 +131,8 @@ def step_functions(model, integrator: str, substeps: int, compiled: bool = True)
             if path is not None:
                 _LIBRARIES[f.name()] = path
     _STEP_CACHE[key] = (model.f, fns)
+    while len(_STEP_CACHE) > MODEL_CACHE_SIZE:  # the oldest go: a sweep builds a new model per task
+        del _STEP_CACHE[next(iter(_STEP_CACHE))]
     return fns
 
 

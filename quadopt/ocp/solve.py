@@ -5,7 +5,8 @@ problems, segmented for waypoint flights, whose grid and guess come from `quadop
 and a backend below it (`quadopt.ocp.ipopt.IpoptBackend`, `quadopt.ocp.fatrop.FatropBackend`, each
 `run(w0) -> RawResult`); `Problem.solve` turns the raw result into the `Solution` with the one
 function that does it for every problem family (`quadopt.ocp.result.make_solution`). Nothing in
-the package imports this module; it imports everything it assembles.
+the package imports this module; it imports everything it assembles (the waypoint strategy,
+`quadopt.ocp.strategy`, changes grids through `Problem.on_grid` and `Problem.with_intervals`).
 """
 
 from __future__ import annotations
@@ -98,6 +99,18 @@ class Problem:
             raw = self._fallback.run(w0)
         return make_solution(self, raw)
 
+    def on_grid(self, grid) -> "Problem":
+        """This problem on another time grid (`problem_on_grid`), its interval lengths (s) the grid's."""
+        return problem_on_grid(self, grid)
+
+    def with_intervals(self, N: int) -> "Problem":
+        """This problem built anew with N intervals, same solver and options, same total-time bounds
+        (s); a waypoint problem gets its own plan (point mass, allocation, guess). Not cached."""
+        o = self.options
+        return build_problem(self.spec, intervals=N, solver=o["solver"], progress=o["progress"],
+                             ipopt_options=o["ipopt_options"], fatrop_options=o["fatrop_options"],
+                             compiled=self.tr.compiled, cache=False)
+
 
 _PROBLEM_CACHE: dict = {}
 _OPTIMUM_CACHE: dict = {}
@@ -109,8 +122,8 @@ def build_problem(spec: ProblemSpec | str, *, intervals: int | None = None, vehi
     """Model + transcription + backend for a spec (a ProblemSpec, a problem name or a file).
     `solver`: "auto" (the default: fatrop on a uniform grid, IPOPT for waypoint flights and for
     problems fatrop cannot take, see `DEFAULT_SOLVER`), "ipopt" or "fatrop". Problems that do not
-    fit fatrop's stage structure raise ProblemError with `solver="fatrop"` (which has no progress
-    line)."""
+    fit fatrop's stage structure raise ProblemError with `solver="fatrop"`.
+    `progress`: print a progress line to stderr once a solve takes over 2 s."""
     if not isinstance(spec, ProblemSpec):
         spec = load_problem(spec)
     if solver not in SOLVERS:
@@ -151,7 +164,7 @@ def _assemble(spec: ProblemSpec, compiled: bool, grid, options: dict) -> Problem
     backend = None
     if solver == "fatrop":
         try:
-            backend = FatropBackend(tr, spec, options["fatrop_options"])
+            backend = FatropBackend(tr, spec, options["fatrop_options"], options["progress"])
         except ProblemError:
             if options["solver"] != "auto":
                 raise
@@ -223,6 +236,13 @@ def solve(spec: ProblemSpec | str, **kwargs) -> Solution:
     return build_problem(spec, **kwargs).solve()
 
 
+def problem_on_grid(prob: Problem, grid) -> Problem:
+    """The same problem (spec, solver, options) on another time grid (`quadopt.ocp.grid`: interval
+    lengths (s)), N = grid.N; its guess is the straight-line one: warm-start it (`refined_problem`,
+    `quadopt.ocp.strategy`)."""
+    return _assemble(prob.spec.with_changes(intervals=grid.N), prob.tr.compiled, grid, prob.options)
+
+
 # ---- refinement ---------------------------------------------------------------------------------
 def refined_problem(prob: Problem, sol: Solution, factor: int = REFINE_FACTOR) -> tuple:
     """(the problem on a grid `factor` times finer, its warm start from `sol`). Every interval is
@@ -231,9 +251,7 @@ def refined_problem(prob: Problem, sol: Solution, factor: int = REFINE_FACTOR) -
     under the same inputs), the inputs repeated, the interval lengths (s) divided."""
     if RESIM_SUBSTEPS % factor:
         raise ValueError(f"the refinement factor must divide {RESIM_SUBSTEPS}")
-    grid = prob.tr.grid.refined(factor)
-    spec = prob.spec.with_changes(intervals=grid.N)
-    new = _assemble(spec, prob.tr.compiled, grid, prob.options)
+    new = problem_on_grid(prob, prob.tr.grid.refined(factor))
     N, M = len(sol.U), RESIM_SUBSTEPS
     path = np.asarray(sol.resim_X)[:N * (M + 1)].reshape(N, M + 1, -1)
     X = np.vstack([path[:, 0:M:M // factor].reshape(N * factor, -1), sol.X[-1:]])

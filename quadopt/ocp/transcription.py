@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .interval import compile_functions, step_functions
+from .interval import MODEL_CACHE_SIZE, compile_functions, step_functions  # noqa: F401 (re-exported)
 
 # The NLP's building blocks (step Functions, the scatter) are shared with quadopt.ocp.fatrop only.
 __all__ = ["Layout", "Transcription"]
