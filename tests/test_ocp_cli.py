@@ -24,7 +24,7 @@ def test_solve_json_and_plots(tmp_path, capsys):
     for f in ("solution.npz", "states.csv", "inputs.csv", "summary.json", "path.png", "states.png",
               "rotors.png", "convergence.png", "resimulation.png", "animation.gif"):
         assert (out / f).stat().st_size > 0
-    assert json.loads((out / "summary.json").read_text())["solver"] == "fatrop"  # the default on a uniform grid
+    assert json.loads((out / "summary.json").read_text())["solver"] == "ipopt"  # the default
 
 
 def test_bad_input_exits_2(tmp_path, capsys):

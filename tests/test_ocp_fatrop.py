@@ -179,15 +179,15 @@ def test_default_solver_is_fatrop_on_uniform_grids_and_ipopt_otherwise(monkeypat
     solve_mod = importlib.import_module("quadopt.ocp.solve")  # the module (quadopt.ocp.solve is also a function)
     from test_ocp_waypoints import SHORT
     from quadopt.ocp.spec import parse_problem
-    assert build_problem("climb", intervals=10).solver_name == "fatrop"
-    assert build_problem("climb", intervals=10, compiled=False).solver_name == "ipopt"
+    assert build_problem("climb", intervals=10, solver="auto").solver_name == "fatrop"
+    assert build_problem("climb", intervals=10, compiled=False, solver="auto").solver_name == "ipopt"
     gates = parse_problem({**SHORT, "grid": {**SHORT["grid"], "intervals": 24, "substeps": 1}}, "<test gates>")
-    assert build_problem(gates, compiled=False).solver_name == "ipopt"
+    assert build_problem(gates, compiled=False, solver="auto").solver_name == "ipopt"
 
     def refuse(*args, **kwargs):
         raise ProblemError("p.toml: --solver fatrop cannot solve this problem: test")
     monkeypatch.setattr(solve_mod, "FatropBackend", refuse)
-    assert build_problem("climb", intervals=12, cache=False).solver_name == "ipopt"
+    assert build_problem("climb", intervals=12, cache=False, solver="auto").solver_name == "ipopt"
     with pytest.raises(ProblemError, match="cannot solve this problem"):
         build_problem("climb", intervals=12, solver="fatrop", cache=False)
 
@@ -197,7 +197,7 @@ def test_default_solver_falls_back_to_ipopt_and_says_so(capsys):
     solved again by IPOPT from the same guess, stderr names both, and the Solution is IPOPT's, at
     the optimum `--solver ipopt` finds. With `--solver fatrop` the failure is kept."""
     limited = {"max_iter": 3}
-    sol = build_problem("climb", intervals=20, fatrop_options=limited).solve()
+    sol = build_problem("climb", intervals=20, solver="auto", fatrop_options=limited).solve()
     err = capsys.readouterr().err
     assert "fatrop did not solve climb" in err and "solving it again with ipopt" in err
     assert sol.success and sol.solver == "ipopt"

@@ -44,8 +44,8 @@ def register(sub) -> None:
     p.add_argument("--intervals", type=int, default=None,
                    help="number of shooting intervals N (default: the problem file's grid.intervals)")
     p.add_argument("--model", default=None, help="vehicle file (or name) replacing the problem's")
-    p.add_argument("--solver", default="auto", choices=["auto", "ipopt", "fatrop"],
-                   help="NLP solver; auto (the default): fatrop, or ipopt for waypoint flights and problems "
+    p.add_argument("--solver", default="ipopt", choices=["auto", "ipopt", "fatrop"],
+                   help="NLP solver (default ipopt); auto: fatrop, or ipopt for waypoint flights and problems "
                         "fatrop cannot take; a fatrop failure is solved again by ipopt, with a notice "
                         "(README, Solvers)")
     p.add_argument("--out", default=None, help="output folder (default: results/solve/STEM, STEM the problem "

@@ -38,7 +38,9 @@ SOLVERS = ("auto", "ipopt", "fatrop")
 # rows, extra variables) goes to IPOPT, and so does one built without compiled code (`compiled=False`:
 # fatrop's fallback is its expanded SX NLP, slower than IPOPT in the VM); a fatrop failure is solved
 # again by IPOPT, with a notice.
-DEFAULT_SOLVER = "auto"
+# NOT the default yet: fatrop hangs on the hop at N = 50 (no return within minutes, before and after
+# this change; max_iter does not stop it), so "auto" is opt-in and IPOPT stays the default.
+DEFAULT_SOLVER = "ipopt"
 REFINE_FACTOR = 2  # each refinement round splits every interval in two
 REFINE_ROUNDS = 3  # default limit of `solve_refined`
 REFINABLE = (RESIM_FAILED_STATUS, MISSED_STATUS)  # failures a finer grid can mend
