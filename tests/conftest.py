@@ -1,6 +1,7 @@
 """Shared pytest fixtures, and the hypothesis profile of mutation runs."""
 
 import os
+import signal
 
 import pytest
 from hypothesis import settings
@@ -11,6 +12,12 @@ from hypothesis import settings
 settings.register_profile("mutation", max_examples=20, derandomize=True, database=None, deadline=None)
 if os.environ.get("QUADOPT_HYPOTHESIS_PROFILE"):
     settings.load_profile(os.environ["QUADOPT_HYPOTHESIS_PROFILE"])
+
+# A test run started in the background (`pytest &`, nohup, some CI runners) inherits SIGINT ignored,
+# and every quadopt child would then ignore the Ctrl-C the interrupt tests send. The tests stand for a
+# user at a terminal: give this process Python's own handler, so children start with the default.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 
 @pytest.fixture(scope="session", autouse=True)
