@@ -102,3 +102,20 @@ def test_a_worker_serves_the_next_solves_of_its_solver_and_only_the_last_one_is_
     fatrop_run.close()
     with pytest.raises(ProcessLookupError):
         os.kill(other.pid, 0)
+
+
+def _silent_forever(**args):
+    print("   0  1.0000000e+00 1.00e+00 1.00e+00  -1.0 0.00e+00    -  0.00e+00 0.00e+00   0", flush=True)
+    time.sleep(60)  # a solver that stops printing and never returns: fatrop's hang
+
+
+def test_a_worker_silent_past_the_stall_limit_is_ended_and_reported_stalled(monkeypatch):
+    monkeypatch.setattr(fatrop_run, "STALL_S", 0.5)
+    t0 = time.monotonic()
+    out = fatrop_run.run(_silent_forever, {}, child=True)
+    waited = time.monotonic() - t0
+    assert out.stalled and out.x is None and not out.interrupted
+    assert 0.5 <= waited < 5, waited  # ended soon after the limit, not after the solver's minute
+    with pytest.raises(ProcessLookupError):
+        os.kill(out.pid, 0)  # the worker process is gone
+    assert fatrop_run._WORKER is None

@@ -17,6 +17,8 @@ _STATUS_HELP = {
     "Search_Direction_Becomes_Too_Small": "IPOPT stopped making progress",
     "Invalid_Number_Detected": "a function returned NaN or Inf",
     "User_Requested_Stop": "the solve was interrupted",
+    "fatrop_stalled": "fatrop printed no iteration for 30 s and was ended (fatrop can hang inside an "
+                      "iteration); the saved point is the start guess: try --solver ipopt",
     "Stopped_Wandering": "IPOPT was stopped wandering (the stage lines say why) and the continuation from a "
                          "coarser grid did not solve either",
     "Waypoint_Missed_On_Resimulation": "the solver solved, but the path re-simulated from every node misses "

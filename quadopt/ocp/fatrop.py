@@ -409,16 +409,19 @@ class FatropBackend:
         """One fatrop solve from a Transcription vector w0; the result in the Transcription's w, with
         solve_time_s (s) the wall time of the solver call. A Ctrl-C ends it within a second where it
         runs in a worker process (`quadopt.ocp.fatrop_run`): fatrop exposes no iterate mid-solve, so
-        the result is then the start guess w0, with status `interrupt.INTERRUPTED_GUESS_STATUS`."""
+        the result is then the start guess w0, with status `interrupt.INTERRUPTED_GUESS_STATUS`; a
+        worker silent for `fatrop_run.STALL_S` s (a fatrop hang) is ended the same way, and the run
+        fails with status `fatrop_run.STALLED_STATUS`."""
         st = self.stage
         z0 = st.from_transcription(w0)
         progress = fatrop_run.Progress(after_s=fatrop_run.PROGRESS_AFTER_S if self.show_progress else float("inf"))
         t0 = time.perf_counter()
         out = fatrop_run.run(self.solver, dict(x0=z0, lbx=st.lbw, ubx=st.ubw, lbg=st.lbg, ubg=st.ubg), progress)
         secs = time.perf_counter() - t0
-        if out.x is None:  # killed mid-solve: the start guess is all there is
+        if out.x is None:  # killed mid-solve (Ctrl-C, or stalled): the start guess is all there is
             f = float(ca.Function("f", [st.w], [st.f])(z0))
-            return RawResult(w=np.asarray(w0, float).ravel().copy(), f=f, status=interrupt.INTERRUPTED_GUESS_STATUS,
+            status = fatrop_run.STALLED_STATUS if out.stalled else interrupt.INTERRUPTED_GUESS_STATUS
+            return RawResult(w=np.asarray(w0, float).ravel().copy(), f=f, status=status,
                              success=False, iterations=out.iterations, solve_time_s=secs, solver=self.name)
         raw = out.stats
         flag = raw.get("fatrop", {}).get("return_flag", "?")

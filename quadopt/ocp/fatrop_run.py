@@ -43,6 +43,12 @@ PRINT_LEVEL = 5  # fatrop prints its iteration table only at print level 5
 PROGRESS_AFTER_S = 2.0  # as IPOPT's progress line (quadopt.ocp.ipopt)
 PROGRESS_EVERY_S = 0.5
 POLL_S = 0.05  # how often the parent looks at the Ctrl-C flag while it waits
+# Fatrop 1.1.8 can loop inside one iteration and never return, max_iter or not (the hop at N = 50).
+# At print level 5 it writes a row per iteration (milliseconds apart, about a second for the first on
+# the largest shipped problems), so a worker silent this long (s) is stalled: it is ended and the solve
+# reported as failed, with the start guess.
+STALL_S = 30.0
+STALLED_STATUS = "fatrop_stalled"
 # "iter objective inf_pr inf_du lg(mu) ..." rows of fatrop's table (an `r` marks restoration)
 _ITER_LINE = re.compile(r"^\s*(\d+)r?\s+([-+]?\d\.\d+e[-+]\d+)\s+(\d\.\d+e[-+]\d+)\s+(\d\.\d+e[-+]\d+)\s")
 
@@ -60,6 +66,7 @@ class Outcome:
     interrupted: bool = False
     iterations: int = 0
     pid: int | None = None
+    stalled: bool = False  # the worker printed nothing for STALL_S seconds and was ended
 
     @property
     def in_child(self) -> bool:
@@ -187,21 +194,29 @@ class _Worker:
         if result is None:  # Ctrl-C: the worker is gone, with fatrop's iterate
             self.close()
             return Outcome(None, None, {}, True, progress.iterations, pid)
+        if result == "stalled":
+            self.close()
+            return Outcome(None, None, {}, False, progress.iterations, pid, stalled=True)
         if result[0] == "error":
             raise RuntimeError(f"{result[1]}: {result[2]}")
         _, x, f, stats = result
         return Outcome(x, f, stats, False, progress.iterations, pid)
 
     def _wait(self, progress: Progress):
-        """Forward the worker's lines to `progress` until its pickled result; None on Ctrl-C."""
+        """Forward the worker's lines to `progress` until its pickled result; None on Ctrl-C,
+        "stalled" when the worker wrote nothing for STALL_S seconds."""
         buf = b""
+        heard = time.monotonic()
         while len(buf) < _HEADER or len(buf) < _HEADER + int.from_bytes(buf[:_HEADER], "little"):
             if interrupt.requested():
                 return None
+            if time.monotonic() - heard > STALL_S:
+                return "stalled"
             # woken by the result or every POLL_S, not by each of fatrop's lines (which would cost
             # a context switch per line); the lines wait in the pipe (about 100 bytes per iteration)
             ready, _, _ = select.select([self.res_r], [], [], POLL_S)
-            self._lines(progress)
+            if self._lines(progress) or ready:
+                heard = time.monotonic()
             if ready:
                 data = os.read(self.res_r, 1 << 20)
                 if not data:
@@ -210,14 +225,16 @@ class _Worker:
         self._lines(progress)  # the worker flushed its output before the result: all of it is here
         return pickle.loads(buf[_HEADER:])
 
-    def _lines(self, progress: Progress) -> None:
+    def _lines(self, progress: Progress) -> bool:
+        got = False
         while True:
             try:
                 data = os.read(self.out_r, 1 << 16)
             except BlockingIOError:
-                return
+                return got
             if not data:
-                return
+                return got
+            got = True
             self.text += data.decode(errors="replace")
             *lines, self.text = self.text.split("\n")
             for ln in lines:
