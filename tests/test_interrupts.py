@@ -132,16 +132,16 @@ def test_ctrl_c_while_plotting_discards_the_set_and_keeps_the_data_aside(previou
     assert not any(k.endswith(".png") for k in after)
 
 
-# `quadopt solve circuit` interrupted in each phase, with both solvers. The compile phase needs a
-# cold cache and costs seconds (the default run keeps the IPOPT one); the solve phase needs the
-# circuit compiled (minutes for fatrop's NLP on a cold cache), so it is opt-in (`-m slow`).
+# `quadopt solve circuit` interrupted in each phase, with both solvers, all in the default run: fatrop's
+# per-problem library is now only glue linked against the shared per-interval libraries (seconds, not
+# minutes, on a cold cache), so the four cases cost about half a minute together.
 # fatrop's solve phase is caught after its first progress line (so there is one); IPOPT's circuit
 # solve may end before its progress line starts (2 s), so it is caught 0.5 s into the solve.
 CIRCUIT_PHASES = [
     pytest.param("ipopt", "compiling", "compiling", 0.0, id="ipopt-compiling"),
-    pytest.param("fatrop", "compiling", "compiling", 0.0, id="fatrop-compiling", marks=pytest.mark.slow),
-    pytest.param("ipopt", "solving", "solving circuit", 0.5, id="ipopt-solving", marks=pytest.mark.slow),
-    pytest.param("fatrop", "solving", "  iter ", 0.0, id="fatrop-solving", marks=pytest.mark.slow),
+    pytest.param("fatrop", "compiling", "compiling", 0.0, id="fatrop-compiling"),
+    pytest.param("ipopt", "solving", "solving circuit", 0.5, id="ipopt-solving"),
+    pytest.param("fatrop", "solving", "  iter ", 0.0, id="fatrop-solving"),
 ]
 
 
