@@ -124,7 +124,7 @@ def test_ctrl_c_while_plotting_discards_the_set_and_keeps_the_data_aside(previou
     out, before = _prepared(previous, tmp_path)
     rc, err, secs = _interrupt_at(["solve", "climb", "--plot", "--out", str(out), "--force"], "plotting climb")
     assert rc == 130, err
-    assert "Traceback" not in err and secs < EXIT_WITHIN_S
+    assert "Traceback" not in err and secs < EXIT_WITHIN_S, (secs, err[-2000:])
     after = _tree(out)
     assert {k: v for k, v in after.items() if not k.startswith("interrupted/")} == before
     summary = json.loads((out / "interrupted" / "summary.json").read_text())
@@ -157,7 +157,7 @@ def test_ctrl_c_in_each_phase_of_the_circuit_exits_130_and_keeps_the_previous_re
     args = ["solve", "circuit", "--solver", solver, "--out", str(out), "--force"]
     rc, err, secs = _interrupt_at(args, marker, delay_s, env=env, timeout=3600)
     assert rc == 130, err
-    assert "Traceback" not in err and secs < EXIT_WITHIN_S
+    assert "Traceback" not in err and secs < EXIT_WITHIN_S, (secs, err[-2000:])
     after = _tree(out)
     assert {k: v for k, v in after.items() if not k.startswith("interrupted/")} == before
     assert [p.name for p in out.parent.iterdir() if ".tmp-" in p.name] == []

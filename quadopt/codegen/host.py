@@ -62,6 +62,7 @@ from typing import Hashable, Sequence
 import casadi
 
 from .cache import CompilerError, build_library, warn_unavailable
+from .compiler import POLL_SECONDS
 
 __all__ = [
     "DERIVATIVE_LEVELS",
@@ -169,6 +170,11 @@ def compile_functions(
     futures = {k: pool.submit(compile_function, f, derivatives=d, opt_level=opt_level, cache_dir=cache_dir,
                               cancel=cancel, with_path=with_path) for k, (f, d) in jobs.items()}
     try:
+        # wait in short slices: a Ctrl-C the kernel hands to a build thread, not the main one, does not
+        # wake a plain lock wait, and would be honoured only when every build had finished
+        pending = set(futures.values())
+        while pending:
+            _, pending = concurrent.futures.wait(pending, timeout=POLL_SECONDS)
         out = {k: fut.result() for k, fut in futures.items()}
     except BaseException:
         cancel.set()
