@@ -41,6 +41,42 @@ def _lit(v) -> str:
     return "0.0f" if v == 0 else repr(v) + "f"
 
 
+def _text_output(size: int) -> str:
+    """C of the firmware's report writer: put/put_str/put_int/put_fixed into a `size`-byte line,
+    flush() hands it to loop_write (no printf: it would pull in newlib's stdio)."""
+    return _TEXT_OUTPUT.replace("@SIZE@", str(size))
+
+
+_TEXT_OUTPUT = """static char text[@SIZE@];
+static int pos;
+static void put(char c) { if (pos < (int)sizeof text - 1) text[pos++] = c; }
+static void put_str(const char *s) { while (*s) put(*s++); }
+static void flush(void) { text[pos] = 0; loop_write(text); pos = 0; }
+static void put_int(long v) {
+  char d[20];
+  int n = 0;
+  unsigned long a = v < 0 ? 0ul - (unsigned long)v : (unsigned long)v;
+  if (v < 0) put('-');
+  do { d[n++] = (char)('0' + (int)(a % 10ul)); a /= 10ul; } while (a);
+  while (n) put(d[--n]);
+}
+/* v with 6 decimals (|v| < 2e3), without printf */
+static void put_fixed(float v) {
+  long micro;
+  if (v > 2000.0f) v = 2000.0f;
+  if (v < -2000.0f) v = -2000.0f;
+  micro = (long)(v * 1e6f + (v < 0.0f ? -0.5f : 0.5f));
+  if (micro < 0) { put('-'); micro = -micro; }
+  put_int(micro / 1000000l);
+  put('.');
+  {
+    long frac = micro % 1000000l, scale = 100000l;
+    for (; scale > 0; scale /= 10l) put((char)('0' + (int)((frac / scale) % 10l)));
+  }
+}
+
+"""
+
 def _main(pkg: str, model, control_model, par: str = "") -> str:
     P = pkg.upper()
     x0 = ", ".join(_lit(v) for v in model.x_hover())
@@ -61,35 +97,7 @@ static {pkg}_control_law_work_t law_work;
 static {pkg}_mixer_work_t mixer_work;
 static {pkg}_rk4_step_work_t step_work;
 
-static char text[96];
-static int pos;
-static void put(char c) {{ if (pos < (int)sizeof text - 1) text[pos++] = c; }}
-static void put_str(const char *s) {{ while (*s) put(*s++); }}
-static void flush(void) {{ text[pos] = 0; loop_write(text); pos = 0; }}
-static void put_int(long v) {{
-  char d[20];
-  int n = 0;
-  unsigned long a = v < 0 ? 0ul - (unsigned long)v : (unsigned long)v;
-  if (v < 0) put('-');
-  do {{ d[n++] = (char)('0' + (int)(a % 10ul)); a /= 10ul; }} while (a);
-  while (n) put(d[--n]);
-}}
-/* v with 6 decimals (|v| < 2e3), without printf */
-static void put_fixed(float v) {{
-  long micro;
-  if (v > 2000.0f) v = 2000.0f;
-  if (v < -2000.0f) v = -2000.0f;
-  micro = (long)(v * 1e6f + (v < 0.0f ? -0.5f : 0.5f));
-  if (micro < 0) {{ put('-'); micro = -micro; }}
-  put_int(micro / 1000000l);
-  put('.');
-  {{
-    long frac = micro % 1000000l, scale = 100000l;
-    for (; scale > 0; scale /= 10l) put((char)('0' + (int)((frac / scale) % 10l)));
-  }}
-}}
-
-int main(void) {{
+{_text_output(96)}int main(void) {{
   float x[{P}_RK4_STEP_X_SIZE] = {{{x0}}};
   const float x_ref[{P}_CONTROL_LAW_X_REF_SIZE] = {{{x0}}};
   const float u_ref[{P}_CONTROL_LAW_U_REF_SIZE] = {{{u_ref}}}; /* hover {control_model.inputs} */
@@ -144,35 +152,7 @@ def _track_main(pkg: str, x0, n_steps: int, rate_hz: float, substeps: int, par: 
 static {pkg}_track_step_work_t track_work;
 static {pkg}_rk4_step_work_t step_work;
 
-static char text[160];
-static int pos;
-static void put(char c) {{ if (pos < (int)sizeof text - 1) text[pos++] = c; }}
-static void put_str(const char *s) {{ while (*s) put(*s++); }}
-static void flush(void) {{ text[pos] = 0; loop_write(text); pos = 0; }}
-static void put_int(long v) {{
-  char d[20];
-  int n = 0;
-  unsigned long a = v < 0 ? 0ul - (unsigned long)v : (unsigned long)v;
-  if (v < 0) put('-');
-  do {{ d[n++] = (char)('0' + (int)(a % 10ul)); a /= 10ul; }} while (a);
-  while (n) put(d[--n]);
-}}
-/* v with 6 decimals (|v| < 2e3), without printf */
-static void put_fixed(float v) {{
-  long micro;
-  if (v > 2000.0f) v = 2000.0f;
-  if (v < -2000.0f) v = -2000.0f;
-  micro = (long)(v * 1e6f + (v < 0.0f ? -0.5f : 0.5f));
-  if (micro < 0) {{ put('-'); micro = -micro; }}
-  put_int(micro / 1000000l);
-  put('.');
-  {{
-    long frac = micro % 1000000l, scale = 100000l;
-    for (; scale > 0; scale /= 10l) put((char)('0' + (int)((frac / scale) % 10l)));
-  }}
-}}
-
-int main(void) {{
+{_text_output(160)}int main(void) {{
   float x[{P}_RK4_STEP_X_SIZE] = {{{x0}}};
   float x_next[{P}_RK4_STEP_X_NEXT_SIZE], pwm[{P}_TRACK_STEP_PWM_US_SIZE], thrust[{P}_TRACK_STEP_THRUST_N_SIZE];
   const float h = 1.0f / ((float)RATE_HZ * (float)SUBSTEPS);
