@@ -12,6 +12,7 @@ import json
 import numpy as np
 import pytest
 
+from four_gates import FOUR_GATES
 from quadopt.ocp.grid import SegmentedGrid
 from quadopt.ocp.solve import build_problem, problem_on_grid
 from quadopt.ocp.spec import load_problem, parse_problem
@@ -19,19 +20,7 @@ from quadopt.ocp.strategy import solve_flight
 from quadopt.ocp.wandering import WANDERING_STATUS, Watch
 from quadopt.ocp.warmstart import node_times, onto_grid, segment_durations
 
-GATES = {
-    "schema_version": 2, "name": "gates", "description": "four gates at varied heights",
-    "vehicle": "fpv250", "attitude": "quaternion", "inputs": "thrust",
-    "grid": {"intervals": 48, "integrator": "rk4", "substeps": 2},
-    "time": {"free": True, "guess_s": 3.0, "min_s": 0.2, "max_s": 30.0},
-    "objective": {"time": 1.0},
-    "initial": {"hover": True, "position_m": [0.0, 0.0, -1.0], "yaw_deg": 0.0},
-    "bounds": {"p_deg": [-600.0, 600.0], "q_deg": [-600.0, 600.0], "r_deg": [-200.0, 200.0]},
-    "waypoints": [{"position_m": [4.0, 1.0, -2.0], "tolerance_m": 0.3},
-                  {"position_m": [6.0, 4.0, -1.0], "tolerance_m": 0.3},
-                  {"position_m": [2.0, 6.0, -2.5], "tolerance_m": 0.3},
-                  {"position_m": [-1.0, 3.0, -1.5], "tolerance_m": 0.3}],
-}
+GATES = FOUR_GATES
 REL = 1e-6  # "no slower": the solver's own tolerance on the time (tol 1e-8) with room to spare
 
 

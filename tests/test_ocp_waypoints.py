@@ -8,6 +8,7 @@ import re
 import numpy as np
 import pytest
 
+from four_gates import FOUR_GATES
 from quadopt.errors import ProblemError
 from quadopt.ocp.pointmass import allocate_nodes, bang_bang_time, solve_point_mass
 from quadopt.vehicle import load_vehicle
@@ -94,19 +95,9 @@ def test_waypoint_section_errors_name_file_and_key():
 
 
 # ---- full model -----------------------------------------------------------------------------------
-SHORT = {
-    "schema_version": 1, "name": "gates", "description": "four gates at varied heights",
-    "vehicle": "fpv250", "model": "quaternion", "inputs": "thrust",
-    "grid": {"intervals": 60, "integrator": "rk4", "substeps": 2},
-    "time": {"free": True, "guess_s": 3.0, "min_s": 0.2, "max_s": 30.0},
-    "objective": {"time": 1.0},
-    "initial": {"hover": True, "position_m": [0.0, 0.0, -1.0], "yaw_deg": 0.0},
-    "bounds": {"p_deg": [-600.0, 600.0], "q_deg": [-600.0, 600.0], "r_deg": [-200.0, 200.0]},
-    "waypoints": [{"position_m": [4.0, 1.0, -2.0], "tolerance_m": 0.3},
-                  {"position_m": [6.0, 4.0, -1.0], "tolerance_m": 0.3},
-                  {"position_m": [2.0, 6.0, -2.5], "tolerance_m": 0.3},
-                  {"position_m": [-1.0, 3.0, -1.5], "tolerance_m": 0.3}],
-}
+# the shared four-gate flight, as a version-1 file (the `model` key) on a 60-interval grid
+SHORT = {**{k: v for k, v in FOUR_GATES.items() if k != "attitude"}, "schema_version": 1, "model": "quaternion",
+         "grid": {**FOUR_GATES["grid"], "intervals": 60}}
 
 
 @pytest.fixture(scope="module")
