@@ -19,6 +19,9 @@ _ARTICLE = {"number": "a finite number", "integer": "an integer", "string": "a n
             "bool": "true or false", "table": "a table", "array": "an array of tables"}
 
 
+_PLAIN_KINDS = {"bool": bool, "table": dict, "array": list}
+
+
 @dataclass(frozen=True)
 class Field:
     """One key. `kind`: number | integer | string | bool | table | array | vector (a list of
@@ -131,16 +134,8 @@ class Checker:
             if not isinstance(v, str) or not v or (f.choices is not None and v not in f.choices):
                 raise bad
             return v
-        if f.kind == "bool":
-            if not isinstance(v, bool):
-                raise bad
-            return v
-        if f.kind == "table":
-            if not isinstance(v, dict):
-                raise bad
-            return v
-        if f.kind == "array":
-            if not isinstance(v, list):
+        if f.kind in _PLAIN_KINDS:  # taken as given once the TOML type is right
+            if not isinstance(v, _PLAIN_KINDS[f.kind]):
                 raise bad
             return v
         if f.kind == "vector":
