@@ -75,3 +75,57 @@ def test_pbh_accepts_controllable_pairs_however_weakly_reached():
     check_controllable(np.diag([1.0, 2.0, 3.0]), np.ones((3, 1)))  # distinct eigenvalues, one input
     with pytest.raises(QuadoptError, match="eigenvalue 0"):
         check_controllable(double, np.array([[1.0], [0.0]]))  # pushes the position only: velocity stuck
+
+
+def test_pbh_verdict_holds_at_every_scale_of_the_matrices():
+    """Controllability is unchanged by scaling A and B (units: per s vs per ms, N vs mN): a pair
+    with a mode no input reaches is refused at any scale, though rounding leaves that mode's
+    singular value at eps times the largest matrix, far above 1e-9 once A or B is large."""
+    rng = np.random.default_rng(1)
+    T, _ = np.linalg.qr(rng.normal(size=(3, 3)))  # eigenvectors in no axis: every entry rounds
+    A = T @ np.diag([1.0, 2.0, 3.0]) @ T.T
+    misses_3 = T @ np.array([[1.0], [1.0], [0.0]])  # reaches the modes 1 and 2 only
+    reaches_all = T @ np.array([[1.0], [1.0], [1.0]])
+    for c, d in ((1.0, 1.0), (1e9, 1e2), (1.0, 1e9), (1e9, 1e9), (1e-3, 1e-3)):
+        with pytest.raises(QuadoptError, match="uncontrollable"):
+            check_controllable(c * A, d * misses_3, names=("a", "b", "c"))
+    for c in (1e-3, 1.0, 1e3, 1e9):
+        check_controllable(c * A, c * reaches_all)
+        msg = _pbh_message(c * A, c * misses_3, names=("a", "b", "c"))
+        assert f"eigenvalue {3 * c:.4g} " in msg
+
+
+def test_the_casadi_functions_are_named_for_code_generation():
+    """Function names become C symbols in the export; inputs and outputs are named as documented."""
+    from quadopt import build_model, load_vehicle
+    from quadopt.lqr.linearise import discrete_error_dynamics, error_dynamics
+    x, u = ca.SX.sym("x", 2), ca.SX.sym("u", 1)
+    J = jacobians(SimpleNamespace(nx=2, nu=1, f=ca.Function("f", [x, u], [ca.vertcat(x[1], u)])))
+    assert J.name() == "jacobians"
+    m = build_model(load_vehicle("fpv250"), "euler123", "wrench")
+    E = error_dynamics(m)
+    assert (E.name(), E.name_in(), E.name_out()) == ("error_dynamics", ["x_ref", "u_ref"], ["A", "B"])
+    D = discrete_error_dynamics(m, 0.004)
+    assert (D.name(), D.name_in(), D.name_out()) == ("discrete_error_dynamics", ["x_ref", "u_ref"], ["Ad", "Bd"])
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_discrete_linearisation_along_a_spinning_reference_converges_at_fourth_order(attitude):
+    """Along a yawing, moving hover (the reference turns within the period, so RK4 is not exact) the
+    error of the RK4 step's Jacobians falls 2^4 = 16-fold per halving of the substep; the default
+    is the signature's 4 substeps."""
+    from quadopt import build_model, load_vehicle
+    from quadopt.lqr.linearise import discrete_error_dynamics
+    V = load_vehicle("fpv250")
+    m = build_model(V, attitude, "wrench")
+    x = m.x_hover()
+    x[3], x[-3], x[-1] = 2.0, 0.5, 3.0  # 2 m/s forward, rolling at 0.5 rad/s, yawing at 3 rad/s
+    u = [V.weight_N, 0.0, 0.0, 0.0]
+    dt = 0.1
+    steps = {s: [np.array(M) for M in discrete_error_dynamics(m, dt, s)(x, u)] for s in (1, 2, 4, 8)}
+    # differences of successive halvings (Richardson): C (1 - 2^-4) h^4 each, 16-fold smaller per halving
+    diff = np.array([[np.abs(a - b).max() for a, b in zip(steps[s], steps[2 * s])] for s in (1, 2, 4)])
+    assert np.all(diff[0] > 1e-5)  # the coarse step is really inexact
+    assert np.all((diff[:-1] / diff[1:] > 14) & (diff[:-1] / diff[1:] < 19))
+    default = [np.array(M) for M in discrete_error_dynamics(m, dt)(x, u)]
+    assert all(np.array_equal(a, b) for a, b in zip(default, steps[4]))

@@ -247,3 +247,75 @@ def test_more_than_five_bad_samples_are_counted_not_listed(tmp_path):
     msg = str(err.value)
     assert msg.startswith(f"{p}: [grid]: 7 of 8 samples are invalid: sample 0 vehicle.mass_kg=-1; ")
     assert "sample 4 vehicle.mass_kg=-5 (and 2 more); first reason: " in msg and "sample 5" not in msg
+
+
+def test_a_task_carries_everything_a_worker_reads(tmp_path):
+    """The task dict is the contract with quadopt.sweep.task (and the Dask workers): the problem and
+    vehicle as paths and data, the grid, solver, compile choice, outputs, the sample and its key."""
+    s = load_sweep(_write(tmp_path, 'problem = "hop"\nintervals = 12\nsolver = "fatrop"\noutputs = ["energy_J"]\n'
+                                    '[grid]\nvehicle.mass_kg = [0.3, 0.32]\n'))
+    problem_data = tomllib.loads(open(s.problem_path).read())
+    vehicle_data = tomllib.loads(open(s.vehicle_path).read())
+    assert s.problem_data == problem_data and s.vehicle_data == vehicle_data
+    for task, mass in zip(s.tasks(), (0.3, 0.32)):
+        assert task == {"problem_path": s.problem_path, "vehicle_path": s.vehicle_path,
+                        "problem_data": problem_data, "vehicle_data": vehicle_data, "intervals": 12,
+                        "solver": "fatrop", "compiled": False, "outputs": ["energy_J"],
+                        "params": {"vehicle.mass_kg": mass}, "key": task["key"]}
+    assert s.vehicle_path == str(load_vehicle("fpv250").path)
+
+
+def _reordered(value):
+    """The same TOML content with every table's keys in reverse order."""
+    if isinstance(value, dict):
+        return {k: _reordered(value[k]) for k in reversed(list(value))}
+    return [_reordered(v) for v in value] if isinstance(value, list) else value
+
+
+def test_task_keys_depend_on_the_content_and_on_everything_that_changes_a_result(tmp_path):
+    from quadopt.ocp.spec import resolve_problem_path
+    hop = tomllib.loads(open(resolve_problem_path("hop")).read())
+    (tmp_path / "a.toml").write_text(toml_writer.dumps(hop))
+    (tmp_path / "b.toml").write_text(toml_writer.dumps(_reordered(hop)))
+    assert list(_reordered(hop)) != list(hop)
+
+    def keys(text, name):
+        return [t["key"] for t in load_sweep(_write(tmp_path, text, name)).tasks()]
+    grid = '[grid]\nvehicle.mass_kg = [0.3, 0.32]\n'
+    base = keys('problem = "a.toml"\n' + grid, "s1.toml")
+    # the same content in another key order, another file, another sweep name or description: the same tasks
+    assert keys('problem = "b.toml"\nname = "other"\ndescription = "d"\n' + grid, "s2.toml") == base
+    assert keys('problem = "a.toml"\ncompiled = true\n' + grid, "s3.toml") == base  # C or VM: the same result
+    # what changes a result changes the key
+    for text in ('problem = "a.toml"\nintervals = 40\n' + grid, 'problem = "a.toml"\nsolver = "fatrop"\n' + grid,
+                 'problem = "a.toml"\n[grid]\nvehicle.mass_kg = [0.31, 0.33]\n', 'problem = "hop-energy"\n' + grid):
+        assert not set(keys(text, "s4.toml")) & set(base), text
+    heavy = dict(hop, vehicle=str(tmp_path / "v.toml"))
+    vehicle = tomllib.loads(open(load_vehicle("fpv250").path).read())
+    vehicle["body"]["gravity_m_s2"]["value"] = 9.81
+    (tmp_path / "v.toml").write_text(toml_writer.dumps(vehicle))
+    (tmp_path / "c.toml").write_text(toml_writer.dumps(heavy))
+    assert not set(keys('problem = "c.toml"\n' + grid, "s5.toml")) & set(base)  # another vehicle file content
+    # a tracking study: its settings determine the flights
+    track = '[grid]\nmismatch.mass_scale = [1.1]\n'
+    k1 = keys('problem = "a.toml"\n[tracking]\nrate_hz = 100.0\n' + track, "t1.toml")
+    k2 = keys('problem = "a.toml"\n[tracking]\nrate_hz = 200.0\n' + track, "t2.toml")
+    assert k1 != k2 and k1 == keys('problem = "b.toml"\n[tracking]\nrate_hz = 100.0\n' + track, "t3.toml")
+
+
+def test_invalid_samples_in_full(tmp_path):
+    """Each bad sample with all its values, the count, and the first loader message (naming its file)."""
+    p = _write(tmp_path, 'problem = "hop"\n[grid]\nvehicle.mass_kg = [0.3, -1.0]\nvehicle.inertia_scale = [1.0, 2.0]\n')
+    with pytest.raises(SweepError) as err:
+        load_sweep(p)
+    vehicle_path = str(load_vehicle("fpv250").path)
+    msg = str(err.value)
+    head = (f"{p}: [grid]: 2 of 4 samples are invalid: sample 2 vehicle.mass_kg=-1, vehicle.inertia_scale=1; "
+            f"sample 3 vehicle.mass_kg=-1, vehicle.inertia_scale=2; first reason: {vehicle_path}: key 'body.mass_kg")
+    assert msg.startswith(head) and "more)" not in msg and msg.count("\n") == 0
+    p = _write(tmp_path, 'problem = "hop-energy"\n[grid]\nproblem.time_fixed_s = [2.0, -1.0]\n')
+    with pytest.raises(SweepError) as err:
+        load_sweep(p)
+    from quadopt.ocp.spec import resolve_problem_path
+    assert str(err.value).startswith(f"{p}: [grid]: 1 of 2 samples are invalid: sample 1 problem.time_fixed_s=-1; "
+                                     f"first reason: {resolve_problem_path('hop-energy')}: key 'time.")
