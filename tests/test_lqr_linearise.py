@@ -129,3 +129,39 @@ def test_discrete_linearisation_along_a_spinning_reference_converges_at_fourth_o
     assert np.all((diff[:-1] / diff[1:] > 14) & (diff[:-1] / diff[1:] < 19))
     default = [np.array(M) for M in discrete_error_dynamics(m, dt)(x, u)]
     assert all(np.array_equal(a, b) for a, b in zip(default, steps[4]))
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_continuous_error_dynamics_are_the_limit_of_the_one_period_step(attitude):
+    """Along a reference that is not a trim (moving, rolling and yawing, so the error coordinates turn
+    with it) Ad = I + A dt + O(dt^2) and Bd = B dt + O(dt^2): two independent linearisations (the
+    casadi chain rule along both flows, and the Jacobian of the integrated step) agree to first order."""
+    from quadopt import build_model, load_vehicle
+    from quadopt.lqr.linearise import discrete_error_dynamics, error_dynamics
+    V = load_vehicle("fpv250")
+    m = build_model(V, attitude, "wrench")
+    x = m.x_hover()
+    x[3], x[-3], x[-1] = 2.0, 0.5, 3.0
+    u = [V.weight_N, 0.01, 0.0, 0.0]
+    A, B = (np.array(M) for M in error_dynamics(m)(x, u))
+    err = []
+    for dt in (1e-3, 1e-4):
+        Ad, Bd = (np.array(M) for M in discrete_error_dynamics(m, dt, 1)(x, u))
+        err.append([np.abs((Ad - np.eye(12)) / dt - A).max(), np.abs(Bd / dt - B).max() / np.abs(B).max()])
+    err = np.array(err)
+    assert np.all(err[0] / err[1] > 9) and np.all(err[0] / err[1] < 11)  # first order in dt
+    assert err[1, 0] < 0.01 and err[1, 1] < 1e-3
+
+
+def _pbh_names_of_a_left_null_vector(w):
+    """A = 0 (4 states) and three inputs spanning the complement of w: w' [A - 0 I, B] = 0."""
+    w = np.asarray(w, float)
+    basis = np.linalg.svd(w[None, :])[2][1:].T  # 4 x 3, orthogonal to w
+    return _pbh_message(np.zeros((4, 4)), basis, names=("a", "b", "c", "d"))
+
+
+def test_pbh_names_at_most_three_states_each_carrying_a_tenth_of_the_largest_weight():
+    assert "(states a, b, c)" in _pbh_names_of_a_left_null_vector([4.0, 3.0, 2.0, 1.0])  # the three largest
+    assert "(states a, b, c)" in _pbh_names_of_a_left_null_vector([1.0, 0.5, 0.12, 0.0])
+    assert "(states a, b)" in _pbh_names_of_a_left_null_vector([1.0, 0.5, 0.09, 0.0])  # below a tenth
+    assert "(states d, a)" in _pbh_names_of_a_left_null_vector([-0.5, 0.0, 0.0, 1.0])  # by magnitude

@@ -319,3 +319,60 @@ def test_invalid_samples_in_full(tmp_path):
     from quadopt.ocp.spec import resolve_problem_path
     assert str(err.value).startswith(f"{p}: [grid]: 1 of 2 samples are invalid: sample 1 problem.time_fixed_s=-1; "
                                      f"first reason: {resolve_problem_path('hop-energy')}: key 'time.")
+
+
+def test_a_sweep_by_name_and_the_unknown_names_listed(tmp_path):
+    by_name = load_sweep("hop-mass-tw")  # problems/sweeps/hop-mass-tw.toml
+    assert by_name.path.endswith("sweeps/hop-mass-tw.toml") and by_name.name == "hop-mass-tw"
+    with pytest.raises(SweepError) as err:
+        load_sweep("no-such-sweep")
+    assert str(err.value) == "unknown sweep 'no-such-sweep'; known: hop-mass-tw, hop-monte-carlo, hop-tracking-monte-carlo"
+    with pytest.raises(SweepError, match="sweep file not found"):
+        load_sweep(tmp_path / "missing.toml")
+    with pytest.raises(SweepError, match="^" + re.escape(str(tmp_path / "bad.toml"))):
+        load_sweep(_write(tmp_path, 'problem = "hop\n', "bad.toml"))  # not TOML
+
+
+def test_every_loader_message_of_the_top_table_in_full(tmp_path):
+    top = ("compiled, description, grid, intervals, name, outputs, problem, random, schema_version, solver, "
+           "tracking, warm_start")
+    _sweep_fails(tmp_path, 'problem = "hop"\nzcolour = 1\nacolour = 2\n' + GRID, "acolour", f"one of {top}")
+    _sweep_fails(tmp_path, 'problem = "hop"\n[grid]\n', "grid", "at least one parameter with a list of values")
+    _sweep_fails(tmp_path, 'problem = "hop"\n[random]\nseed = 1\nvehicle.mass_kg = { uniform = [0.3, 0.4] }\n',
+                 "random.samples", "an integer >= 1")
+    _sweep_fails(tmp_path, 'problem = "hop"\n[random]\nseed = 1\nsamples = 2\nvehicle.mass_kg = 0.3\n',
+                 "random.vehicle.mass_kg", "{ uniform = [low, high] } or { normal = [mean, std] }")
+    # an unknown name does not end the dotted path, so its distribution table is read as more of it
+    _sweep_fails(tmp_path, 'problem = "hop"\n[random]\nseed = 1\nsamples = 2\nvehicle.mass = { uniform = [0.3, 0.4] }\n',
+                 "random.vehicle.mass.uniform", "a parameter among vehicle.mass_kg, vehicle.thrust_max_N, vehicle.torque_to_thrust_m, "
+                 "vehicle.inertia_scale, vehicle.arm_length_m, vehicle.thrust_to_weight, problem.time_fixed_s, "
+                 "problem.waypoint_tolerance_m")
+    one = load_sweep(_write(tmp_path, 'problem = "hop"\n[random]\nseed = 1\nsamples = 1\n'
+                                      'vehicle.mass_kg = { uniform = [0.3, 0.4] }\n'))
+    assert len(one.samples) == 1  # one sample is a sweep
+
+
+def test_the_problems_vehicle_relative_to_the_problem_file_and_its_mistakes(tmp_path):
+    from quadopt.ocp.spec import resolve_problem_path
+    hop = tomllib.loads(open(resolve_problem_path("hop")).read())
+    vehicle_text = open(load_vehicle("fpv250").path).read()
+    (tmp_path / "p").mkdir()
+    (tmp_path / "p" / "mine.toml").write_text(vehicle_text)
+    (tmp_path / "p" / "hop.toml").write_text(toml_writer.dumps(dict(hop, vehicle="mine.toml")))
+    s = load_sweep(_write(tmp_path, 'problem = "p/hop.toml"\n' + GRID))
+    assert s.vehicle_path == str(tmp_path / "p" / "mine.toml")  # beside the problem, not the sweep
+    (tmp_path / "mine.toml").write_text(vehicle_text.replace("0.340", "0.5"))  # a decoy beside the sweep
+    assert load_sweep(_write(tmp_path, 'problem = "p/hop.toml"\n' + GRID)).vehicle_data["body"]["mass_kg"]["value"] == 0.340
+
+    def fails(problem, start):
+        (tmp_path / "p" / "q.toml").write_text(problem)
+        p = _write(tmp_path, 'problem = "p/q.toml"\n' + GRID)
+        with pytest.raises(SweepError) as err:
+            load_sweep(p)
+        assert str(err.value).startswith(start.format(p=p, q=tmp_path / "p" / "q.toml")), str(err.value)
+    no_vehicle = dict(hop)
+    del no_vehicle["vehicle"]
+    fails(toml_writer.dumps(no_vehicle), "{p}: the problem's vehicle: unknown vehicle ''")
+    fails(toml_writer.dumps(dict(hop, vehicle="nope.toml")), "{p}: the problem's vehicle: " + str(tmp_path / "p" / "nope.toml"))
+    fails(toml_writer.dumps(dict(hop, vehicle=3)), "{p}: the problem's vehicle: ")
+    fails('name = "q\n', "{q}: ")  # the problem file is not TOML
