@@ -50,7 +50,8 @@ def test_boundary_mismatch_values_are_accepted():
 def test_without_mismatch_the_plant_is_the_model(attitude):
     m = build_model(V, attitude, "thrust")
     p = plant_model(m)
-    assert p.nx == m.nx and p.state_names == m.state_names and p.f.name_in() == ["x", "u"]
+    assert p.nx == m.nx and p.state_names == m.state_names
+    assert p.f.name_in() == ["x", "u"] and p.f.name_out() == ["xdot"]  # the Model convention of f
     rng = np.random.default_rng(5)
     for _ in range(4):
         x = m.x_hover() + rng.uniform(-1, 1, m.nx)
@@ -59,6 +60,8 @@ def test_without_mismatch_the_plant_is_the_model(attitude):
         u = rng.uniform(0.1, 0.9, m.nu) * V.thrust_max_N
         assert np.array_equal(_f(p, x, u), _f(m, x, u))
     assert np.array_equal(plant_state(m, p, m.x_hover()[:, None]), m.x_hover())
+    ints = [1, 2, -3] + [0] * (m.nx - 3)  # a state typed as integers is still a float state
+    assert plant_state(m, p, ints).dtype == np.float64
 
 
 @pytest.mark.parametrize("mass_scale", [0.8, 1.25])
@@ -98,6 +101,10 @@ def test_wind_from_the_north_pushes_an_east_facing_body_to_its_left():
             expected_w = G - V.weight_N / mass + Fd / mass
             assert xdot[3:6] == pytest.approx([Fe / mass, -Fn / mass, expected_w], rel=1e-12, abs=1e-15)
             assert np.abs(xdot[:3]).max() == 0 and np.abs(xdot[6:]).max() < 1e-11
+    # a wind of 1 N along each axis, at heading 0 (body axes = NED): a = F / m along each
+    p = plant_model(build_model(V, "euler123", "thrust"), Mismatch(wind_N=(1.0, 1.0, 1.0)))
+    xdot = _f(p, p.x_hover(), p.u_hover)
+    assert xdot[3:6] == pytest.approx(np.full(3, 1.0 / V.mass_kg), rel=1e-12, abs=1e-11)
     # one component alone is enough to count as wind
     p = plant_model(build_model(V, "euler123", "thrust"), Mismatch(wind_N=(0.0, 0.0, -0.5)))
     assert _f(p, p.x_hover(), p.u_hover)[5] == pytest.approx(-0.5 / V.mass_kg, rel=1e-12)
