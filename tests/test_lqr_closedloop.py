@@ -9,6 +9,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from quadopt import build_model, load_vehicle, propulsion, rotations
+from quadopt.errors import QuadoptError
 from quadopt.lqr import Mismatch, closed_loop, desaturation_function, hover_law, hover_lqr
 
 V = load_vehicle("fpv250")
@@ -119,3 +120,38 @@ def test_the_hover_law_plugs_into_the_c_export_unchanged(tmp_path):
         x = m.x_hover() + rng.uniform(-0.5, 0.5, 12)
         args = (x, m.x_hover(), m.u_hover)
         assert np.allclose(np.array(exported(*args)), np.array(law(*args)), rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("rate", [0.0, -250.0, math.inf, math.nan])
+def test_the_control_rate_must_be_positive_and_finite(rate):
+    m = build_model(V, "euler123", "thrust")
+    with pytest.raises(QuadoptError) as err:
+        closed_loop(m, hover_law(m, np.zeros((4, 12))), m.x_hover(), 1.0, rate)
+    assert str(err.value) == f"the control rate must be > 0 Hz, got {rate}"
+
+
+def test_a_held_reference_given_once_or_per_step_flies_the_same_with_a_motor_lag():
+    """The law sees the vehicle's states (not the lag's) and rows [x_ref, u_ref, K] per step; a
+    constant schedule of the hover gain is the hover law, and no reference is the controller's hover."""
+    from quadopt.lqr import scheduled_law
+    from quadopt.lqr.law import flatten_gains
+
+    m = build_model(V, "quaternion", "thrust")
+    K = hover_lqr(V, 100.0, attitude="quaternion")[0].K
+    x0 = m.x_hover((0.3, -0.2, 0.1))
+    lag = Mismatch(motor_tau_s=0.03, mass_scale=1.1)
+    steps = 40
+    fly = lambda law, ref: closed_loop(m, law, x0, steps / 100.0, 100.0, ref, lag, compiled=False)
+    hover = fly(hover_law(m, K), None)
+    assert hover.x.shape == (steps + 1, m.nx) and hover.state_names == m.state_names
+    assert hover.u.shape == (steps, 4)
+    once = fly(hover_law(m, K), np.concatenate([m.x_hover(), m.u_hover]))
+    rows = np.tile(np.concatenate([m.x_hover(), m.u_hover, flatten_gains(K[None])[0]]), (steps, 1))
+    scheduled = fly(scheduled_law(m), rows)
+    for traj in (once, scheduled):
+        assert np.allclose(traj.x, hover.x, rtol=0, atol=1e-12) and np.allclose(traj.u, hover.u, rtol=0, atol=1e-12)
+    # the lag is there: the first command jumps, the applied thrust (hence the climb) follows later
+    no_lag = closed_loop(m, hover_law(m, K), x0, steps / 100.0, 100.0, mismatch=Mismatch(mass_scale=1.1), compiled=False)
+    assert np.allclose(no_lag.u[0], hover.u[0], atol=1e-12) and not np.allclose(no_lag.x[5], hover.x[5], atol=1e-6)
+    # and it returns towards the reference from the 0.4 m offset
+    assert np.linalg.norm(hover.x[-1, :3]) < np.linalg.norm(x0[:3])
