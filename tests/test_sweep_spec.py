@@ -376,3 +376,31 @@ def test_the_problems_vehicle_relative_to_the_problem_file_and_its_mistakes(tmp_
     fails(toml_writer.dumps(dict(hop, vehicle="nope.toml")), "{p}: the problem's vehicle: " + str(tmp_path / "p" / "nope.toml"))
     fails(toml_writer.dumps(dict(hop, vehicle=3)), "{p}: the problem's vehicle: ")
     fails('name = "q\n', "{q}: ")  # the problem file is not TOML
+
+
+def test_loader_boundaries_and_the_files_it_reads(tmp_path):
+    assert load_sweep(_write(tmp_path, 'problem = "hop"\nintervals = 2\n' + GRID)).intervals == 2  # the least grid
+    _sweep_fails(tmp_path, 'problem = "hop"\n[tracking]\nrate_hz = 0\n[grid]\nmismatch.mass_scale = [1.1]\n',
+                 "tracking.rate_hz", "a control rate > 0 Hz")
+    # the problem's vehicle file is not TOML: named as such
+    from quadopt.ocp.spec import resolve_problem_path
+    hop = tomllib.loads(open(resolve_problem_path("hop")).read())
+    (tmp_path / "v.toml").write_text('name = "v\n')
+    (tmp_path / "p.toml").write_text(toml_writer.dumps(dict(hop, vehicle="v.toml")))
+    with pytest.raises(SweepError, match="^" + re.escape(str(tmp_path / "v.toml"))):
+        load_sweep(_write(tmp_path, 'problem = "p.toml"\n' + GRID))
+
+
+def test_exactly_five_bad_samples_are_all_listed_and_the_first_reason_is_the_first_samples(tmp_path):
+    p = _write(tmp_path, 'problem = "hop"\n[grid]\nvehicle.thrust_max_N = [-1.0, -2, -3, -4, -5]\n')
+    with pytest.raises(SweepError) as err:
+        load_sweep(p)
+    msg = str(err.value)
+    assert "5 of 5 samples are invalid" in msg and "sample 4 vehicle.thrust_max_N=-5; first reason: " in msg
+    assert "more)" not in msg
+    p = _write(tmp_path, 'problem = "hop"\n[grid]\nvehicle.mass_kg = [0.3, -1.0]\nvehicle.thrust_max_N = [-1.0, 2.0]\n')
+    with pytest.raises(SweepError) as err:
+        load_sweep(p)
+    msg = str(err.value)  # samples 0 (thrust), 2 (both: the mass is read first), 3 (mass) are bad
+    assert "3 of 4 samples are invalid" in msg and msg.split("first reason: ")[1].startswith(
+        f"{load_vehicle('fpv250').path}: key 'motor.thrust_max_N")
