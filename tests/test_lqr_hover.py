@@ -103,6 +103,14 @@ def test_a_control_rate_must_be_positive_and_finite(rate):
     assert str(err.value) == f"the control rate must be > 0 Hz, got {rate}"
 
 
+@pytest.mark.parametrize("rate", [0.5, 1.0])
+def test_slow_control_rates_are_designs_too(rate):
+    """Any positive rate is a discrete design: the double integrator at 0.5 Hz and 1 Hz."""
+    A, B = np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]])
+    res = design(A, B, np.eye(2), np.eye(1), rate)
+    assert res.discrete and res.rate_hz == rate and np.all(np.abs(res.closed_loop_eigenvalues) < 1)
+
+
 def test_an_oscillator_sampled_at_its_own_period_is_not_controllable():
     """x'' = -w^2 x sampled every 2 pi / w: Ad = I, so one input moves a single direction per step
     (pathological sampling), though the continuous pair is controllable."""
