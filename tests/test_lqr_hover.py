@@ -47,6 +47,13 @@ def test_forward_flight_trim_flies_the_heading_at_the_altitude(attitude):
         assert np.linalg.norm(tr.x[6:10]) == pytest.approx(1.0, abs=1e-12)  # on the unit sphere
 
 
+def test_the_default_trims_are_level_at_the_origin_heading_north():
+    m = build_model(V, "euler123", "thrust")
+    assert hover_trim(m).x == pytest.approx(m.x_hover(), abs=1e-12)  # origin, yaw 0
+    tr = forward_flight_trim(m, 3.0)
+    assert tr.x[:3] == pytest.approx([0.0, 0.0, 0.0], abs=1e-12) and tr.x[3:9] == pytest.approx([3, 0, 0, 0, 0, 0], abs=1e-9)
+
+
 def test_an_unknown_state_is_named():
     m = build_model(V, "euler123", "thrust")
     with pytest.raises(QuadoptError, match="^unknown state 'zz'; valid: x, y, z, u, v, w, "):
