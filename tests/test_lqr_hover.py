@@ -54,6 +54,19 @@ def test_the_default_trims_are_level_at_the_origin_heading_north():
     assert tr.x[:3] == pytest.approx([0.0, 0.0, 0.0], abs=1e-12) and tr.x[3:9] == pytest.approx([3, 0, 0, 0, 0, 0], abs=1e-9)
 
 
+def test_a_quaternion_trim_against_a_head_wind_stays_on_the_unit_sphere():
+    """The attitude must tilt (the thrust holds weight and wind): |q| = 1 and the thrust axis leans
+    north by atan(F / W); the heading about that axis is free, so only the axis is checked."""
+    F = 0.8
+    m = plant_model(build_model(V, "quaternion", "thrust"), Mismatch(wind_N=(-F, 0.0, 0.0)))
+    tr = forward_flight_trim(m, 5.0)
+    assert np.linalg.norm(tr.x[6:10]) == pytest.approx(1.0, abs=1e-12) and tr.residual < 1e-9
+    z_body_ned = np.array(m.attitude_dcm(tr.x)).T @ [0.0, 0.0, 1.0]
+    assert math.acos(z_body_ned[2]) == pytest.approx(math.atan(F / V.weight_N), rel=1e-9)
+    assert -z_body_ned[0] > 0 and abs(z_body_ned[1]) < 1e-9  # the thrust leans north, into the wind
+    assert tr.u.sum() == pytest.approx(math.hypot(F, V.weight_N), rel=1e-9)
+
+
 def test_an_unknown_state_is_named():
     m = build_model(V, "euler123", "thrust")
     with pytest.raises(QuadoptError, match="^unknown state 'zz'; valid: x, y, z, u, v, w, "):
