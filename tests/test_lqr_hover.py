@@ -2,6 +2,7 @@
 [v_ned, 0]), a vehicle too heavy to hover refused, and the hover design's defaults, rates and the
 pathological sampling of an oscillator at its own period. Cheap."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -60,7 +61,8 @@ def test_a_quaternion_trim_against_a_head_wind_stays_on_the_unit_sphere():
     F = 0.8
     m = plant_model(build_model(V, "quaternion", "thrust"), Mismatch(wind_N=(-F, 0.0, 0.0)))
     tr = forward_flight_trim(m, 5.0)
-    assert np.linalg.norm(tr.x[6:10]) == pytest.approx(1.0, abs=1e-12) and tr.residual < 1e-9
+    assert np.linalg.norm(tr.x[6:10]) == pytest.approx(1.0, abs=1e-12)
+    assert tr.residual < 1e-12  # a regular system: Gauss-Newton solves it to rounding
     z_body_ned = np.array(m.attitude_dcm(tr.x)).T @ [0.0, 0.0, 1.0]
     assert math.acos(z_body_ned[2]) == pytest.approx(math.atan(F / V.weight_N), rel=1e-9)
     assert -z_body_ned[0] > 0 and abs(z_body_ned[1]) < 1e-9  # the thrust leans north, into the wind
@@ -84,6 +86,11 @@ def test_no_trim_for_a_vehicle_too_heavy_to_hover_or_a_fixed_tilt():
     with pytest.raises(QuadoptError, match=r"no trim of 'fpv250'.*'phi': 0.5.* at velocity \[1.0, 0.0, 0.0\] m/s"):
         trim(m, {"x": 0.0, "y": 0.0, "z": 0.0, "phi": 0.5, "p": 0.0, "q": 0.0, "r": 0.0}, (1.0, 0.0, 0.0))
     ok = trim(m, {"phi": 0.0}, (1.0, 0.0, 0.0), tol=1e-10)  # the same flight level is a trim
+    # rotors that cannot idle below 0.9 N each (the hover share is W / 4 = 0.83 N) cannot hover either
+    idle = build_model(dataclasses.replace(V, thrust_min_N=0.9), "euler123", "thrust")
+    assert V.weight_N / 4 < 0.9
+    with pytest.raises(QuadoptError, match=r"^no trim of 'fpv250' within the input limits"):
+        hover_trim(idle)
     assert ok.residual < 1e-10
 
 
