@@ -130,6 +130,33 @@ def test_the_control_rate_must_be_positive_and_finite(rate):
     assert str(err.value) == f"the control rate must be > 0 Hz, got {rate}"
 
 
+def test_slow_rates_fly_and_the_euler_model_does_not_switch_sequences():
+    """Any positive rate is a control rate (1 Hz here); the Euler-123 plant keeps its own angles, so a
+    start within 1 deg of theta = 90 deg is refused (it would be NaN), not flown in the 121 sequence."""
+    m = build_model(V, "euler123", "thrust")
+    law = hover_law(m, np.zeros((4, 12)))
+    slow = closed_loop(m, law, m.x_hover(), 2.0, 1.0, compiled=False)
+    assert len(slow.t) == 3 and np.allclose(slow.x, m.x_hover(), atol=1e-9)  # at rest on the hover thrust
+    x0 = m.x_hover()
+    x0[7] = math.radians(89.5)
+    with pytest.raises(QuadoptError, match="within 1 deg of the euler123 singularity"):
+        closed_loop(m, law, x0, 0.1, 100.0, compiled=False)
+
+
+def test_the_plant_is_integrated_with_rk4_substeps_at_fourth_order():
+    """Halving the RK4 substep shrinks the change of the flight 16-fold (Richardson); the default is
+    the signature's 4 substeps."""
+    m = build_model(V, "euler123", "thrust")
+    res, *_ = hover_lqr(V, 50.0)
+    law = hover_law(m, res.K)
+    x0 = _tilted_start(m, 20.0, (0.5, 0.0, 0.0))
+    fly = lambda **kw: closed_loop(m, law, x0, 0.4, 50.0, compiled=False, **kw).x
+    runs = {s: fly(substeps=s) for s in (1, 2, 4, 8)}
+    d = [np.abs(runs[s] - runs[2 * s]).max() for s in (1, 2, 4)]
+    assert d[0] > 1e-6 and 13 < d[0] / d[1] < 19 and 13 < d[1] / d[2] < 19
+    assert np.array_equal(fly(), runs[4])
+
+
 def test_a_held_reference_given_once_or_per_step_flies_the_same_with_a_motor_lag():
     """The law sees the vehicle's states (not the lag's) and rows [x_ref, u_ref, K] per step; a
     constant schedule of the hover gain is the hover law, and no reference is the controller's hover."""
