@@ -8,7 +8,7 @@ key name (SI unless the suffix says `_in`, `_us` or `_deg`). The body frame is f
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 import numpy as np
@@ -75,9 +75,11 @@ class Rotor:
         return 1 if self.spin == "ccw" else -1
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Vehicle:
-    """Validated vehicle parameters (SI units; body frame FRD; rotors in file order)."""
+    """Validated vehicle parameters (SI units; body frame FRD; rotors in file order). Two vehicles are
+    equal when every parameter is (the inertia matrix elementwise; the provenance texts are not
+    compared); a Vehicle is not hashable, as it holds an array."""
 
     name: str
     description: str
@@ -108,6 +110,16 @@ class Vehicle:
     def weight_N(self) -> float:
         """Weight m g (N)."""
         return self.mass_kg * self.gravity_m_s2
+
+    def __eq__(self, other: object) -> bool:
+        # the generated __eq__ compares field tuples, which raises on the inertia ndarray
+        if not isinstance(other, Vehicle):
+            return NotImplemented
+        def same(a, b) -> bool:
+            return np.array_equal(a, b) if isinstance(a, np.ndarray) else a == b
+        return all(same(getattr(self, f.name), getattr(other, f.name)) for f in fields(self) if f.compare)
+
+    __hash__ = None
 
     def __reduce__(self):  # picklable for process pools: reload from the file
         return (load_vehicle, (self.path,))

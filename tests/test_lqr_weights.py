@@ -105,3 +105,12 @@ def test_two_axis_limits_and_a_vehicle_without_a_file():
     v = parse_vehicle(tomllib.loads((MODELS / "fpv250.toml").read_text()))  # no file behind it: "<dict>"
     with pytest.raises(VehicleError, match="^<dict>: "):
         bryson_from_vehicle(v)
+
+
+def test_a_vehicle_parsed_from_a_table_has_no_file_to_read_the_control_table_from():
+    data = tomllib.loads((MODELS / "fpv250.toml").read_text())
+    v = parse_vehicle(data)  # path "<dict>"
+    with pytest.raises(VehicleError) as err:
+        bryson_from_vehicle(v)
+    assert str(err.value) == ("<dict>: key 'control': expected a vehicle file with a [control] table "
+                              "(or give Q and R explicitly)")

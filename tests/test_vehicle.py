@@ -424,3 +424,21 @@ def test_a_table_without_a_file_is_named_dict():
     assert parse_vehicle(_fpv250()).path == "<dict>"
     with pytest.raises(VehicleError, match=r"^<dict>: key 'schema_version': expected the integer 1, got 2$"):
         parse_vehicle(_mutate(("schema_version",), 2))
+
+
+def test_vehicles_compare_by_value_inertia_included():
+    """Two loads of one file are equal; a changed mass or inertia entry makes them differ (the
+    generated dataclass equality raised on the inertia array)."""
+    import dataclasses
+
+    a, b = load_vehicle("fpv250"), load_vehicle("fpv250")
+    assert a == b and not (a != b)
+    heavier = dataclasses.replace(a, mass_kg=a.mass_kg * 1.01)
+    inertia = a.inertia_kg_m2.copy()
+    inertia[2, 2] *= 1.01
+    other_inertia = dataclasses.replace(a, inertia_kg_m2=inertia)
+    assert a != heavier and a != other_inertia
+    assert a != load_vehicle(sorted(set(list_vehicles()) - {"fpv250"})[0])
+    assert a != "fpv250"
+    with pytest.raises(TypeError):
+        hash(a)

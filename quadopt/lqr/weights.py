@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -57,11 +58,10 @@ def bryson_from_vehicle(vehicle: Vehicle, purpose: str = "hover") -> Bryson:
     (VehicleError naming the file and key if absent or
     bad); purpose "tracking" applies the `[control.tracking]` overrides (TVLQR along a plan)."""
     path = vehicle.path
-    try:
-        data = datafiles.read_toml(path, VehicleError)
-    except FileNotFoundError:
+    if not Path(path).is_file():  # a vehicle parsed from a table, or a file gone since it was loaded
         raise VehicleError(f"{path}: key 'control': expected a vehicle file with a [control] table "
-                           "(or give Q and R explicitly)") from None
+                           "(or give Q and R explicitly)")
+    data = datafiles.read_toml(path, VehicleError)
     table = data.get("control")
     if not isinstance(table, dict):
         raise VehicleError(f"{path}: key 'control': expected a table [control] with the Bryson's-rule "

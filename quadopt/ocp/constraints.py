@@ -18,8 +18,6 @@ variables). Quaternion end attitudes are general constraints that accept q and -
 
 from __future__ import annotations
 
-import math
-
 import casadi as ca
 import numpy as np
 
