@@ -42,6 +42,8 @@ def test_a_plan_from_a_solution_rebuilds_its_model_from_the_names(inputs):
     assert plan.model is m and np.array_equal(plan.x, sol.X + 1.0) and np.array_equal(plan.u, sol.U * 0.5)
     assert plan.pass_times_s is None
     bare = plan_from_solution(SimpleNamespace(t=t, X=sol.X, U=sol.U), model=m)
+    ints = plan_from_solution(SimpleNamespace(t=[0, 1, 2], X=np.zeros((3, m.nx), int), U=np.ones((2, m.nu), int)), model=m)
+    assert ints.t.dtype == ints.x.dtype == ints.u.dtype == np.float64  # SI values, whatever the caller's types
     assert (bare.waypoints, bare.name, bare.pass_times_s) == ((), "plan", None)
 
 
@@ -71,6 +73,8 @@ def test_a_result_folder_reads_back_as_the_plan(tmp_path):
     assert (got.model.attitude, got.model.inputs, got.name) == ("quaternion", "pwm", "mine")
     assert np.array_equal(got.t, plan.t) and np.array_equal(got.x, plan.x) and np.array_equal(got.u, plan.u)
     assert (got.waypoints, got.pass_times_s) == ((), None)
+    one = load_plan(_folder(tmp_path / "one", _plan(n=1)))  # a single interval is a plan
+    assert len(one.t) == 2 and one.u.shape == (1, 4)
     nameless = load_plan(_folder(tmp_path / "nameless", plan, {"model": str(V.path), "attitude": "quaternion"}))
     assert nameless.name == "nameless"  # the folder's name when the summary has none
 
@@ -199,7 +203,12 @@ def test_tracking_weights_default_to_the_vehicle_files_tracking_table():
     b = bryson_from_vehicle(V, "tracking")
     default = gain_schedule(plan, 100.0)
     assert np.allclose(default.K, gain_schedule(plan, 100.0, b.Q, b.R).K, rtol=1e-12, atol=0)
-    assert np.allclose(gain_schedule(plan, 100.0, Q=b.Q).K, default.K, rtol=1e-12, atol=0)
-    assert np.allclose(gain_schedule(plan, 100.0, R=b.R).K, default.K, rtol=1e-12, atol=0)
+    # one weight given, the other Bryson's: the given one is used
+    Q2, R2 = 4.0 * b.Q, 4.0 * b.R
+    assert np.allclose(gain_schedule(plan, 100.0, Q=Q2).K, gain_schedule(plan, 100.0, Q2, b.R).K, rtol=1e-12, atol=0)
+    assert np.allclose(gain_schedule(plan, 100.0, R=R2).K, gain_schedule(plan, 100.0, b.Q, R2).K, rtol=1e-12, atol=0)
+    assert not np.allclose(gain_schedule(plan, 100.0, Q=Q2).K, default.K, rtol=1e-3)
+    assert not np.allclose(gain_schedule(plan, 100.0, R=R2).K, default.K, rtol=1e-3)
+    assert gain_schedule(plan).rate_hz == 250.0  # the signature's default rate
     with pytest.raises(QuadoptError):
         gain_schedule(plan, 100.0, Q_final=-np.eye(12))
