@@ -167,6 +167,37 @@ def test_the_resampled_grid_covers_the_plan_without_a_period_of_rounding():
     assert str(err.value) == "the control rate 250.0 Hz gives no step within the 1e-12 s plan"
 
 
+def test_the_grid_starts_at_the_plans_start_and_slow_rates_have_steps():
+    m = build_model(V, "euler123", "thrust")
+    late = Plan(np.array([1.0, 1.01, 1.02]), np.tile(m.x_hover(), (3, 1)), np.tile(m.u_hover, (2, 1)), m)
+    tk, _, _ = resample(late, 200.0)  # 0.02 s from t = 1 s: 4 steps from t = 1 s
+    assert tk == pytest.approx([1.0, 1.005, 1.01, 1.015], abs=1e-15)
+    assert len(resample(late, 50.0)[0]) == 1  # one period covers the plan
+    assert len(resample(late, 0.5)[0]) == 1  # a rate below 1 Hz is a rate
+
+
+def test_a_last_period_of_rounding_length_holds_the_last_input():
+    """At 10 kHz a plan 2e-13 s longer than 200 periods has a 201st period of 2e-13 s: its input is
+    the plan's last one, not a 0/0 average."""
+    m = build_model(V, "euler123", "thrust")
+    t = np.array([0.0, 0.01, 0.02 + 2e-13])
+    plan = Plan(t, np.tile(m.x_hover(), (3, 1)), np.array([[1.0] * 4, [2.0] * 4]), m)
+    tk, _, uk = resample(plan, 1e4)
+    assert len(tk) == 201 and t[-1] - tk[-1] < 1e-12
+    assert np.array_equal(uk[-1], plan.u[-1])
+
+
+def test_resampled_states_integrate_with_the_substeps_asked_for():
+    """Along a turning flight RK4 is not exact, so the substeps show; the default is 4."""
+    m = build_model(V, "euler123", "thrust")
+    x = m.x_hover()
+    x[3], x[-1] = 2.0, 3.0  # forward at 2 m/s, yawing at 3 rad/s: a circle
+    plan = Plan(np.array([0.0, 0.2]), np.vstack([x, x]), m.u_hover[None, :], m)
+    xs = {s: resample(plan, 10.0, substeps=s)[1] for s in (1, 4, 16)}
+    assert np.abs(xs[1] - xs[16]).max() > 1e-6 and np.abs(xs[4] - xs[16]).max() < np.abs(xs[1] - xs[16]).max() / 50
+    assert np.array_equal(resample(plan, 10.0)[1], xs[4])
+
+
 def test_inputs_are_averaged_over_each_control_period():
     """Inputs 1.0 over [0, 3 ms) then 2.0 over [3, 10 ms), sampled every 2 ms: the averages are 1,
     (1 + 2) / 2 = 1.5, 2, 2, 2 (the last period reaches the end)."""
