@@ -196,6 +196,10 @@ def test_resampled_states_integrate_with_the_substeps_asked_for():
     xs = {s: resample(plan, 10.0, substeps=s)[1] for s in (1, 4, 16)}
     assert np.abs(xs[1] - xs[16]).max() > 1e-6 and np.abs(xs[4] - xs[16]).max() < np.abs(xs[1] - xs[16]).max() / 50
     assert np.array_equal(resample(plan, 10.0)[1], xs[4])
+    at = [0.05, 0.15]
+    ps = {s: plan_states(plan, at, substeps=s) for s in (1, 4, 16)}
+    assert np.abs(ps[1] - ps[16]).max() > 1e-6 and np.abs(ps[4] - ps[16]).max() < np.abs(ps[1] - ps[16]).max() / 50
+    assert np.array_equal(plan_states(plan, at), ps[4])
 
 
 def test_inputs_are_averaged_over_each_control_period():
