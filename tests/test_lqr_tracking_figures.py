@@ -114,3 +114,50 @@ def test_summary_counts_the_passes_within_each_tolerance():
     assert out["closed_loop"] == {"max_deviation_m": 0.3, "final_deviation_m": 0.2, "waypoint_passes_m": [0.1, 0.25, 0.0],
                                   "waypoints_passed": 2, "waypoints": 3}  # 0.1 <= 0.1 counts as passed
     assert out["open_loop"]["waypoints_passed"] == 1 and out["open_loop"]["max_deviation_m"] == 0.5
+
+
+def _line(n=5, dt=0.02):
+    """Level flight north at 2 m/s from (1, -2, -3) on the hover thrust: x(t) = x0 + v t exactly."""
+    m = build_model(V, "euler123", "thrust")
+    t = np.arange(n + 1) * dt
+    x = np.tile(m.x_hover((1.0, -2.0, -3.0)), (n + 1, 1))
+    x[:, 3] = 2.0
+    x[:, 0] += 2.0 * t
+    return Plan(t, x, np.tile(m.u_hover, (n, 1)), m, (), "line")
+
+
+def test_deviation_is_measured_against_the_plan_at_each_control_instant_and_one_period_after():
+    from quadopt.lqr.tvlqr import gain_schedule, plan_states
+    plan = _line()
+    s = gain_schedule(plan, 100.0)
+    t = np.append(s.t, s.t[-1] + 0.01)  # the flight's samples: each control instant and the end
+    on_plan = Trajectory(t, plan_states(plan, t), np.zeros((len(s.t), 4)), M.state_names, M.input_names)
+    dev, passes = deviation_and_passes(on_plan, s, plan)
+    assert np.abs(dev).max() < 1e-12 and passes.shape == (0,)
+    shifted = Trajectory(t, plan_states(plan, t) + np.array([0.0, 0.3, 0.4] + [0.0] * 9), on_plan.u, M.state_names, M.input_names)
+    assert deviation_and_passes(shifted, s, plan)[0] == pytest.approx(np.full(len(t), 0.5), abs=1e-12)
+
+
+def test_a_heavier_vehicle_flying_a_straight_line_falls_below_it_open_loop():
+    """On the line flight the plan's hover thrust holds 1 / s of the heavier weight: open loop the
+    vehicle falls a t^2 / 2 below the line, from the plan's first node; the tracker gets the Q, R given."""
+    from quadopt.lqr.tvlqr import gain_schedule
+    plan = _line()
+    s = 1.25
+    a = V.gravity_m_s2 * (1 - 1 / s)
+    Q, R = 2.0 * np.eye(12), 3.0 * np.eye(4)
+    res = track(plan, 250.0, Mismatch(mass_scale=s), Q=Q, R=R, compiled=False)
+    assert res.open_deviation_m == pytest.approx(0.5 * a * plan.t**2, rel=1e-9, abs=1e-15)
+    assert res.open.x[0] == pytest.approx(plan.x[0], abs=0) and res.closed.x[0] == pytest.approx(plan.x[0], abs=0)
+    assert len(res.open.t) == 5 * OPEN_LOOP_SUBSTEPS + 1
+    assert np.allclose(res.schedule.K, gain_schedule(plan, 250.0, Q, R).K, rtol=1e-12, atol=0)
+
+
+def test_the_open_loop_replays_an_euler_plan_in_its_own_angles():
+    """No 123 <-> 121 switching: a plan starting within 1 deg of theta = 90 deg is refused (it would be NaN)."""
+    from quadopt.errors import QuadoptError
+    plan = _line()
+    x = plan.x.copy()
+    x[:, 7] = math.radians(89.5)
+    with pytest.raises(QuadoptError, match="within 1 deg of the euler123 singularity"):
+        open_loop(Plan(plan.t, x, plan.u, plan.model), compiled=False)
