@@ -161,3 +161,31 @@ def test_the_open_loop_replays_an_euler_plan_in_its_own_angles():
     x[:, 7] = math.radians(89.5)
     with pytest.raises(QuadoptError, match="within 1 deg of the euler123 singularity"):
         open_loop(Plan(plan.t, x, plan.u, plan.model), compiled=False)
+
+
+def _on_x(xs, dt=0.1):
+    t = np.arange(len(xs)) * dt
+    return t, np.column_stack([xs, np.zeros(len(xs)), np.zeros(len(xs))])
+
+
+def test_a_visit_starts_at_the_tolerance_and_ends_where_the_plan_leaves_it():
+    gate = [((1.0, 0.0, 0.0), 0.5)]
+    # a node exactly 0.5 m away is inside: the visit is node 1 (the plan then leaves it)
+    assert _plan_pass_times(_plan(*_on_x([0.0, 0.5, 0.0, 1.0]), gate)) == pytest.approx([0.1])
+    # a node exactly 0.5 m away does not end the visit: its closest node is node 3
+    assert _plan_pass_times(_plan(*_on_x([0.0, 0.9, 0.5, 1.0]), gate)) == pytest.approx([0.3])
+    # the first visit (nodes 0, 1) is judged, not the closer second one (node 3)
+    assert _plan_pass_times(_plan(*_on_x([0.9, 1.05, 1.3, 1.0]), [((1.0, 0.0, 0.0), 0.15)])) == pytest.approx([0.1])
+    # a gate at the start is passed at t = 0
+    assert _plan_pass_times(_plan(*_on_x([0.0, 1.0, 2.0]), [((0.0, 0.0, 0.0), 0.1)])) == pytest.approx([0.0])
+
+
+def test_three_passes_of_one_gate_each_judged_between_the_midpoints():
+    """Planned passes at 2, 5 and 8 s: the parts of the flight are t <= 3.5, 3.5..6.5 and >= 6.5 s
+    (and the segments reaching into them); the flight's distance to the gate at each sample is y."""
+    t = np.arange(11.0)
+    y = np.array([1, 1, 1, 0.6, 1, 0.4, 1, 1, 0.5, 1, 1])
+    flown = np.column_stack([np.zeros(11), y, np.zeros(11)])
+    gate = ((0.0, 0.0, 0.0), 0.1)
+    plan = _plan(t, np.zeros((11, 3)), [gate] * 3, (2.0, 5.0, 8.0))
+    assert _passes(_traj(t, flown), plan) == pytest.approx([0.6, 0.4, 0.5], abs=1e-12)
