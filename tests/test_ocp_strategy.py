@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -131,6 +133,67 @@ def test_a_rate_bound_loosened_tenfold_is_no_slower(gates):
     assert loose.final_time_s <= tight.final_time_s * (1 + REL)
 
 
+# ---- loosening a bound never slows the flight -----------------------------------------------------
+# Every bound a waypoint problem offers (quadopt.ocp.spec): the rate boxes, the waypoint tolerance,
+# the total-time bounds, and, added to the problem just tight enough to bind (from where its flight
+# goes), a speed bound, a tracker's thrust reserve, a gate margin, attitude (qx, qy) boxes, an
+# altitude box and a lower rotor thrust limit. (tighter, looser) differ in that one bound.
+LOOSENABLE = ("rates", "tolerance", "time", "speed", "thrust_reserve", "gate_margin", "attitude", "altitude",
+              "rotor_thrust")
+
+
+def _tighter_and_looser(bound, spec, flight, folder):
+    """(tighter spec, looser spec) differing in `bound` only; one of them is `spec`, whose solved
+    `flight` shows where an added bound binds; `folder` takes a changed vehicle file."""
+    speed = float(np.max(np.linalg.norm(flight.X[:, 3:6], axis=1)))  # |body velocity| (m/s)
+    q = np.max(np.abs(flight.X[:, 7:9]), axis=0)  # largest |qx|, |qy|
+    z = [w.position_m[2] for w in spec.waypoints]  # m, NED (down)
+    if bound == "rates":
+        return spec, spec.with_changes(bounds=tuple((n, 10 * lo, 10 * hi) for n, lo, hi in spec.bounds))
+    if bound == "tolerance":
+        wider = tuple(dataclasses.replace(w, tolerance_m=w.tolerance_m + 0.1) for w in spec.waypoints)
+        return spec, spec.with_changes(waypoints=wider)
+    if bound == "time":
+        return spec, spec.with_changes(time_min_s=spec.time_min_s / 5, time_max_s=2 * spec.time_max_s)
+    if bound == "speed":
+        tight = spec.with_changes(speed_max_m_s=0.95 * speed)
+    elif bound == "thrust_reserve":
+        tight = spec.with_changes(thrust_reserve=spec.thrust_reserve + 0.1)
+    elif bound == "gate_margin":
+        tight = spec.with_changes(gate_margin_m=spec.gate_margin_m + 0.05)
+    elif bound == "attitude":
+        tight = spec.with_changes(bounds=spec.bounds + (("qx", -0.9 * q[0], 0.9 * q[0]), ("qy", -0.9 * q[1], 0.9 * q[1])))
+    elif bound == "altitude":  # no higher than the highest gate, no lower than the lowest, 5 cm spare
+        tight = spec.with_changes(bounds=spec.bounds + (("z", min(z) - 0.05, max(z) + 0.05),))
+    elif bound == "rotor_thrust":  # the same vehicle with 10 % less thrust per rotor
+        text = Path(spec.vehicle).read_text()
+        key = re.compile(r"(thrust_max_N = \{ value = )([0-9.eE+-]+)")
+        old = float(key.search(text).group(2))
+        weaker = folder / "weaker.toml"
+        weaker.write_text(key.sub(lambda m: m.group(1) + repr(0.9 * old), text, count=1))
+        tight = spec.with_changes(vehicle=str(weaker))
+    return tight, spec
+
+
+def _check_looser_is_no_slower(bound, spec, flight, folder, solve, rel):
+    tight, loose = _tighter_and_looser(bound, spec, flight, folder)
+    sols = [flight if s is spec else solve(s) for s in (tight, loose)]
+    assert all(s.success and s.all_passed for s in sols), [s.return_status for s in sols]
+    assert sols[1].objective <= sols[0].objective * (1 + rel), (bound, [s.objective for s in sols])
+
+
+# In the default run three of them (~3 s each); the rates are test_a_rate_bound_loosened_tenfold_is_no_slower's.
+CHEAP = ("tolerance", "attitude", "rotor_thrust")
+
+
+@pytest.mark.parametrize("bound", [b if b in CHEAP else pytest.param(b, marks=pytest.mark.slow)
+                                   for b in LOOSENABLE[1:]])
+def test_four_gates_with_a_bound_loosened_are_no_slower(bound, gates, tmp_path):
+    _, flight = gates
+    _check_looser_is_no_slower(bound, _spec(), flight, tmp_path,
+                               lambda s: build_problem(s, compiled=False, cache=False).solve(), REL)
+
+
 # ---- wandering ----------------------------------------------------------------------------------
 def _watch(T_max=10.0, **kw):
     return Watch(lambda x: x[0], T_max, np.zeros(1), np.zeros(1), **kw)
@@ -220,6 +283,14 @@ tolerance_m = 0.3
 
 # ---- the shipped long waypoint problems (slow: N up to 1200) -------------------------------------
 HOLD = 1e-4  # "holds" as N grows: within 0.01 %, the spread of this problem's nearby local optima
+TWICE = 1e-3  # issue 14: N against 2N within 0.1 % for N >= 400
+LOOSER = 5e-4  # issue 14: loosening a bound never slows the flight by more than 0.05 %
+PROBLEMS = Path(__file__).resolve().parent.parent / "problems"
+WAYPOINT_PROBLEMS = sorted(p.stem for p in PROBLEMS.glob("*.toml") if load_problem(p).waypoints)
+
+
+def test_the_shipped_waypoint_problems_are_found():
+    assert {"circuit", "circuit-energy", "race"} <= set(WAYPOINT_PROBLEMS)
 
 
 @pytest.mark.slow
@@ -235,6 +306,20 @@ def test_lap_converges_with_the_grid(name):
     assert max(laps) <= 1.002 * min(laps), laps
     for coarse, fine in zip(laps[:-1], laps[1:]):
         assert fine <= coarse * (1 + HOLD), laps
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", WAYPOINT_PROBLEMS)
+def test_objective_and_lap_at_n_and_2n_agree_within_0_1_percent(name):
+    """Every shipped waypoint problem at N = 400 and 800: the objective (the time, or the energy of
+    circuit-energy, whose time is fixed at 1.15 x the circuit's optimum on the same grid) and the
+    last lap agree within 0.1 %."""
+    sols = [solve_flight(build_problem(name, intervals=N, cache=False)) for N in (400, 800)]
+    assert all(s.success and s.all_passed for s in sols), [s.return_status for s in sols]
+    objectives = [s.objective for s in sols]
+    laps = [s.lap_times_s[-1] for s in sols]
+    assert abs(objectives[1] - objectives[0]) <= TWICE * objectives[1], objectives
+    assert abs(laps[1] - laps[0]) <= TWICE * laps[1], laps
 
 
 @pytest.fixture(scope="module")
