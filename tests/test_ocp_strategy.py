@@ -339,7 +339,9 @@ def test_a_shipped_flight_with_a_bound_loosened_is_no_slower(name, bound, tmp_pa
     """Measured (circuit, N = 300, load ~8): 8.7612 s shipped; looser rates 8.7441, tolerance 8.6043,
     time bounds 8.7612; tighter speed 8.7617, reserve 9.3173, margin 8.8392, attitude 8.7638,
     rotor thrust 9.3131, altitude 8.7582: the shipped flight is 0.034 % slower than this tighter one
-    (another local optimum), inside the issue's 0.05 %."""
+    (another local optimum), inside the issue's 0.05 %. race: 12.1303 s shipped; looser 12.1184,
+    11.8230, 12.1295; tighter 12.1292 (speed: 0.009 % faster than the shipped), 12.9022, 12.2779,
+    12.1336, 12.1724, 12.8980."""
     _check_looser_is_no_slower(bound, load_problem(name), _shipped(name), tmp_path,
                                lambda s: solve_flight(build_problem(s, cache=False)), LOOSER)
 

@@ -41,7 +41,14 @@ SETTLED = 1e-4  # relative objective change below which re-allocation stops (0.0
 REALLOCATE_ROUNDS = 0
 # Guess headings tried with starts > 1 (deg, relative to the initial yaw; at most these 4). Measured
 # on the circuit, N = 300 (`quadopt solve circuit --starts 4`): final times 8.7612 / 8.7591 /
-# 8.7685 / 8.7562 s (laps 4.2227 / 4.2217 / 4.2226 / 4.2211 s), 15.6 s CPU against 5.2 s for one.
+# 8.7685 / 8.7562 s (laps 4.2227 / 4.2217 / 4.2226 / 4.2211 s), 15.6 s CPU against 5.2 s for one;
+# race, N = 300: 12.1303 / 12.1253 / 12.1339 / 12.1262 s. Measured and not used: a start from the
+# point mass re-solved through its passing points mirrored inside their tolerance balls (w - d for
+# a pass at w + d; every |d| was 0.28 m, the planning tolerance): circuit 8.7578 s (-0.040 %, 129
+# iterations against 74), race 12.1364 s (+0.051 %); through the ball centres: circuit stopped
+# as wandering at iteration 66 (infeasibility 1.6e5), race 12.1308 s (+0.004 %). The +90 deg
+# heading does better as a second start on average (circuit -0.024 %, race -0.041 %), and no
+# mirrored start beats the best of the four headings (circuit 8.7562 s, race 12.1253 s).
 START_YAWS_DEG = (0.0, 90.0, 180.0, -90.0)
 CONTINUATION = (4, 2)  # coarse grids N/4, N/2, then N
 
