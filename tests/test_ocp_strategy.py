@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from four_gates import FOUR_GATES
+from quadopt.ocp.acceptance import RESIM_FAILED_STATUS
 from quadopt.ocp.grid import SegmentedGrid
 from quadopt.ocp.solve import build_problem, problem_on_grid
 from quadopt.ocp.spec import load_problem, parse_problem
@@ -240,6 +241,28 @@ def test_a_wandering_solve_stops_early_with_a_one_line_reason_and_falls_back(mon
     assert [s["name"] for s in sol.stages[2:]] == ["continuation"]  # stopped as well: no solve left
 
 
+def test_the_continuation_goes_on_from_a_coarse_flight_that_failed_only_its_acceptance_check(monkeypatch):
+    """The 4-gate flight with one RK4 step per interval: at N = 48 it passes the re-simulation
+    check, at 24 it does not (RK4 too coarse). The first solve made to stop as wandering, the
+    continuation still goes 24 -> 48, the coarse flight a warm start, and solves."""
+    import quadopt.ocp.strategy as strategy
+    real, calls = strategy.watch_for, []
+
+    def first_stops(prob):
+        calls.append(prob.tr.N)
+        return (lambda i, x, g: "wandering: made to stop") if len(calls) == 1 else real(prob)
+
+    monkeypatch.setattr(strategy, "watch_for", first_stops)
+    prob = build_problem(_spec(grid={"intervals": 48, "integrator": "rk4", "substeps": 1}), compiled=False,
+                         cache=False)
+    sol = solve_flight(prob)
+    st = sol.stages
+    assert st[1]["status"] == WANDERING_STATUS and st[1]["note"] == "wandering: made to stop"
+    assert [(s["name"], s["intervals"]) for s in st[2:]] == [("continuation", 24), ("continuation", 48)]
+    assert st[2]["status"] == RESIM_FAILED_STATUS and "warm start only" in st[2]["note"], st
+    assert sol.success and sol.all_passed and len(sol.U) == 48
+
+
 def test_quadopt_solve_prints_the_stages_and_writes_them(tmp_path, capsys):
     """`quadopt solve FILE --reallocate 1` on a waypoint problem (the euler123 hop through a gate,
     compiled like the hop): a line per stage on stderr, the same stages in summary.json."""
@@ -356,18 +379,22 @@ def test_circuit_with_a_free_start_yaw_is_no_slower_than_yaw_0():
     assert free.final_time_s <= yaw0.final_time_s * (1 + REL)
 
 
+def _guess_in_time(prob, c):
+    """Fly the point-mass guess in c x its time: lengths x c, velocities and rates / c."""
+    X, U, h = prob.plan.guess
+    X = X.copy()
+    X[:, prob.model.layout.velocity] /= c
+    X[:, prob.model.layout.rates] /= c
+    prob.tr.w0 = prob.tr.pack(X, U, h * c)
+
+
 @pytest.mark.slow
 def test_circuit_from_a_far_too_short_time_guess_solves_or_stops_early():
     """The point-mass guess squeezed into 5 % of its time (0.43 s for a 8.8 s flight): without the
     watch IPOPT needed 580 iterations, wandering at infeasibility 3e2 after it had found the flight.
     Now: solved in a few hundred iterations in all, or failed with one-line reasons."""
     prob = build_problem("circuit", cache=False)
-    X, U, h = prob.plan.guess
-    c = 0.05
-    X = X.copy()
-    X[:, prob.model.layout.velocity] /= c
-    X[:, prob.model.layout.rates] /= c
-    prob.tr.w0 = prob.tr.pack(X, U, h * c)
+    _guess_in_time(prob, 0.05)
     sol = solve_flight(prob)
     assert all("\n" not in s["note"] for s in sol.stages)
     total = sum(s["iterations"] for s in sol.stages[1:])
@@ -375,3 +402,27 @@ def test_circuit_from_a_far_too_short_time_guess_solves_or_stops_early():
         assert total <= 700 and sol.all_passed, sol.stages
     else:
         assert sol.stages[1]["status"] == WANDERING_STATUS and sol.stages[1]["iterations"] <= 400
+
+
+@pytest.mark.slow
+def test_race_on_a_finer_grid_from_a_far_too_long_time_guess_stops_early_and_falls_back():
+    """Issue 14's recipe for wandering: a finer grid (N = 800, one RK4 step per interval) and the
+    guess stretched to 10 x its time (120 s, the time bound). Measured (load 11): the first solve
+    crept with the time at 89 s (the flight takes 12.1 s) and infeasibility 0.8-1.0 for 110
+    iterations, then lost it (infeasibility 5e5 to 2e7); the watch stopped it after 172 iterations (844 s
+    at that load) with one line. The continuation's N = 200 flight then converged (12.1460 s) but
+    failed the re-simulation check (one RK4 step per interval), and the fallback gave up there; now
+    a coarse flight is a warm start all the same (`strategy.WARM_START_ONLY`), and N = 400, 800 solve. Unwatched, it was still iterating after 10
+    minutes (3 min CPU), when it was stopped. (The same recipe on the circuit, guesses in 0.05,
+    0.3, 3 and 10 x the time, solved in 118-369 iterations without a stop.)"""
+    prob = build_problem(load_problem("race").with_changes(intervals=800, substeps=1), cache=False)
+    _guess_in_time(prob, 10.0)
+    sol = solve_flight(prob)
+    first = sol.stages[1]
+    assert all("\n" not in s["note"] for s in sol.stages)
+    assert sol.success and sol.all_passed, sol.stages
+    if first["status"] == WANDERING_STATUS:
+        assert first["iterations"] <= 300 and first["note"].startswith("wandering"), first
+        assert [s["name"] for s in sol.stages[2:]] == ["continuation"] * 3
+    else:
+        assert first["iterations"] <= 400, first

@@ -10,7 +10,8 @@
    free start yaw started level at those headings); the best accepted one is kept;
 3. **continuation**, only when the first solve failed (wandered, or did not converge): the same
    problem at N/4, then N/2, then N, each grid allocated from the previous solve's segment
-   durations and warm-started from it (`quadopt.ocp.warmstart`);
+   durations and warm-started from it (`quadopt.ocp.warmstart`); a coarse flight whose NLP
+   converged but which failed the acceptance check is still the next grid's warm start;
 4. **re-allocation** (`reallocate` rounds at most): the N intervals re-allocated to the segments in
    proportion to their solved durations (what the point mass only guessed), warm-started from the
    interpolated solution and re-solved, until the objective changes by less than `SETTLED` (0.01 %)
@@ -27,6 +28,7 @@ import time
 
 import numpy as np
 
+from .acceptance import MISSED_STATUS, RESIM_FAILED_STATUS
 from .grid import SegmentedGrid
 from .pointmass import MIN_PER_SEGMENT, allocate_nodes
 from .wandering import WANDERING_STATUS, watch_for
@@ -51,6 +53,11 @@ REALLOCATE_ROUNDS = 0
 # mirrored start beats the best of the four headings (circuit 8.7562 s, race 12.1253 s).
 START_YAWS_DEG = (0.0, 90.0, 180.0, -90.0)
 CONTINUATION = (4, 2)  # coarse grids N/4, N/2, then N
+# A coarse grid of the continuation is only a warm start: its NLP converged but its flight failed
+# the acceptance check (RK4 too coarse for the re-simulation, or a pass missed between nodes) is
+# still carried on to the next grid. Seen on race at N = 800 with one RK4 step per interval: the
+# N = 200 stage converged (12.1460 s) but failed the re-simulation check, and the fallback stopped.
+WARM_START_ONLY = (RESIM_FAILED_STATUS, MISSED_STATUS)
 
 
 @dataclasses.dataclass
@@ -188,15 +195,23 @@ def _continuation(prob, failed, watch: bool, done):
     t0 = time.perf_counter()
     cur = prob.with_intervals(sizes[0])
     sol, reason = _solve_watched(cur, None, watch)
-    done(_stage("continuation", sol, time.perf_counter() - t0, reason or "coarse grid from its own point mass"))
+    done(_stage("continuation", sol, time.perf_counter() - t0, _note(reason, sol, "coarse grid from its own point mass")))
     for n in sizes[1:]:
-        if not sol.success:
+        if not (sol.success or sol.return_status in WARM_START_ONLY):
             break
         t0 = time.perf_counter()
         cur, w0 = _reallocated(cur, sol, n)
         sol, reason = _solve_watched(cur, w0, watch)
-        done(_stage("continuation", sol, time.perf_counter() - t0, reason or "allocated from the coarser solve"))
+        done(_stage("continuation", sol, time.perf_counter() - t0, _note(reason, sol, "allocated from the coarser solve")))
     if sol.success and len(sol.U) == N:
         return sol, cur
     return failed, prob
 
+
+def _note(reason, sol, what: str) -> str:
+    """A continuation stage's one-line note: the wandering reason, or what the grid came from (and,
+    for a coarse flight that failed only its acceptance check, that it is used as a warm start)."""
+    if reason:
+        return reason
+    return what + ("; failed its acceptance check, used as a warm start only" if sol.return_status in WARM_START_ONLY
+                   else "")
