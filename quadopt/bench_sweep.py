@@ -1,18 +1,19 @@
 """Sweep benchmarks: `BENCHMARKS[name]() -> list of {name, value, unit, note}`.
 
 - `sweep`: the 20-point grid of problems/sweeps/hop-mass-tw.toml (hop, N = 50, mass x
-  thrust-to-weight) solved three ways in this run: directly in this process, one task after the
-  other (`quadopt.sweep.task.run_task`, the function a worker runs: the same build and solve, no
-  Dask, no rows stored), then on a loopback LocalCluster with 1 and with 2 worker processes.
-  Throughput in solves per minute, from the first submission to the last row stored. Reported apart:
-  the cluster's start (with each worker's first import of casadi, quadopt.ocp and the IPOPT plugin;
-  this process pays the same warm-up before its direct solves) and the table gathered once at the
-  end. Then the 2/1 ratio, and the per-task overhead of 1 worker against the direct solves twice: as
-  a throughput ratio, and as median seconds per task (a task's wall time inside the worker against
-  the same task solved directly; plus Dask's share, the sweep's wall time per task minus the tasks'
-  own). The CPU seconds per task (the task thread's) are printed too: they hardly change when other
-  processes load the machine, wall times do. The throughput figures note the load average (1 min)
-  after each run.
+  thrust-to-weight) run three ways, in `ROUNDS` rounds whose order rotates (drift and other
+  processes' load fall on each way alike): directly, one task after the other in this process
+  (`quadopt.sweep.task.run_task`, the function a worker runs, and each row stored as the sweep
+  stores it: the same work without Dask), then on a loopback LocalCluster with 1 and with 2 worker
+  processes (`quadopt.sweep.run`). Throughput in solves per minute, from the first task to the last
+  row stored; the medians over the rounds. Reported apart: the cluster's start (with each worker's
+  first import of casadi, quadopt.ocp and the IPOPT plugin; this process pays the same warm-up
+  before its direct solves) and the table gathered once at the end. Then the 2/1 ratio, and the
+  per-task overhead of 1 worker against the direct solves: the median over rounds of each round's
+  throughput ratio, the median task wall and CPU time (the task thread's, which hardly changes when
+  other processes load the machine) over every round's tasks, and Dask's share per task (the
+  sweep's wall time per task minus the tasks' own, less the direct run's same difference). The
+  figures note the load average (1 min) at the end.
 - `sweep-settings`: the same grid on 1 worker with quadopt's settings for local workers
   (`quadopt.sweep.runner.WORKER_CONFIG`) and with Dask's defaults, in this run.
 - `sweep-warm`: the same grid on 2 workers with and without warm starts: summed IPOPT iterations and
@@ -31,6 +32,7 @@ import time
 from pathlib import Path
 
 GRID = "hop-mass-tw"
+ROUNDS = 3  # rounds of direct / 1 worker / 2 workers, in rotated order
 
 
 def _sweep():
@@ -52,7 +54,13 @@ def _load() -> str:
     return f"load {os.getloadavg()[0]:.2f}"
 
 
+def _last_row(out) -> float:
+    """The time (time.time(), s) the last row of a sweep folder was stored."""
+    return max(p.stat().st_mtime for p in Path(out, "tasks").glob("*.json"))
+
+
 def _timed_run(sweep, n_workers, config=None, **overrides):
+    """(seconds to the last row stored, cluster start s, table, seconds writing the table) of one sweep."""
     from dask.distributed import Client
     from .sweep import run
     from .sweep.runner import local_cluster
@@ -70,8 +78,23 @@ def _timed_run(sweep, n_workers, config=None, **overrides):
             end = time.time()
             # to the last row stored: the table written once at the end (the first run imports pandas
             # and pyarrow for it) is no task's; it is reported apart
-            last = max(p.stat().st_mtime for p in Path(out, "tasks").glob("*.json"))
+            last = _last_row(out)
             return last - t1, start, df, end - last
+
+
+def _direct_run(sweep):
+    """(seconds, rows) of the sweep's tasks run one after the other in this process, each row stored
+    as the sweep stores it (`ResultStore.write`): a sweep's work without Dask."""
+    from .sweep.store import ResultStore
+    from .sweep.task import run_task
+    with tempfile.TemporaryDirectory() as out:
+        store = ResultStore(out)
+        t0 = time.time()
+        rows = []
+        for task in sweep.tasks():
+            rows.append(run_task(task))
+            store.write(rows[-1])
+        return _last_row(out) - t0, rows
 
 
 def _median(values) -> float:
@@ -79,43 +102,54 @@ def _median(values) -> float:
 
 
 def bench_sweep() -> list[dict]:
-    """20-point hop grid: solves/min direct and with 1 and 2 workers, the 2/1 ratio, the per-task
-    overhead of 1 worker vs direct solves (% of throughput, and median seconds per task)."""
-    from .sweep.task import run_task
+    """20-point hop grid in `ROUNDS` rotated rounds: solves/min direct and with 1 and 2 workers, the
+    2/1 ratio, the per-task overhead of 1 worker vs direct solves (% of throughput, median seconds
+    and CPU seconds per task, Dask's share)."""
     sweep = _sweep()
-    tasks = sweep.tasks()
-    n = len(tasks)
+    n = len(sweep.tasks())
     _warm_up()
-    load_d = _load()
-    t0 = time.perf_counter()
-    direct = [run_task(t) for t in tasks]
-    t_direct = time.perf_counter() - t0
-    t1, s1, df1, e1 = _timed_run(sweep, 1)
-    load_1 = _load()
-    t2, s2, df2, e2 = _timed_run(sweep, 2)
-    load_2 = _load()
-    same = [r["objective"] for r in direct] == df1["objective"].tolist() == df2["objective"].tolist()
-    wall_d, wall_1 = _median(r["wall_time_s"] for r in direct), _median(df1["wall_time_s"])
-    cpu_d, cpu_1 = _median(r["cpu_time_s"] for r in direct), _median(df1["cpu_time_s"])
-    dask_share = t1 / n - float(df1["wall_time_s"].mean())
+    ways = ("direct", "1 worker", "2 workers")
+    secs = {w: [] for w in ways}
+    rows = {w: [] for w in ways}
+    starts = {w: [] for w in ways}
+    objectives = set()
+    for r in range(ROUNDS):
+        for way in ways[r % 3:] + ways[:r % 3]:
+            if way == "direct":
+                t, got = _direct_run(sweep)
+            else:
+                t, s, df, _ = _timed_run(sweep, 1 if way == "1 worker" else 2)
+                got = df.to_dict("records")
+                starts[way].append(s)
+            secs[way].append(t)
+            rows[way] += got
+            objectives.add(tuple(row["objective"] for row in got))
+    load = _load()
+    t_d, t_1, t_2 = (_median(secs[w]) for w in ways)
+    over = _median(100 * (a - b) / b for a, b in zip(secs["1 worker"], secs["direct"]))
+    wall = {w: _median(row["wall_time_s"] for row in rows[w]) for w in ways}
+    cpu = {w: _median(row["cpu_time_s"] for row in rows[w]) for w in ways}
+    mean_wall = {w: statistics.fmean(row["wall_time_s"] for row in rows[w]) for w in ways}
+    dask_share = (t_1 / n - mean_wall["1 worker"]) - (t_d / n - mean_wall["direct"])
+    spread = {w: f"{min(secs[w]):.1f}-{max(secs[w]):.1f} s" for w in ways}
     return [
-        {"name": "direct solves (this process)", "value": 60 * n / t_direct, "unit": "solves/min",
-         "note": f"{n} tasks in {t_direct:.1f} s; {load_d}"},
-        {"name": "sweep, 1 worker", "value": 60 * n / t1, "unit": "solves/min",
-         "note": f"{t1:.1f} s; cluster start {s1:.1f} s, table {e1:.1f} s; {load_1}"},
-        {"name": "sweep, 2 workers", "value": 60 * n / t2, "unit": "solves/min",
-         "note": f"{t2:.1f} s; cluster start {s2:.1f} s, table {e2:.1f} s; {load_2}"},
-        {"name": "ratio 2 workers / 1 worker", "value": t1 / t2, "unit": "x", "note": "goal >= 1.7"},
-        {"name": "per-task overhead, 1 worker vs direct: throughput", "value": 100 * (t1 - t_direct) / t_direct,
-         "unit": "%", "note": "direct solves/min over 1-worker solves/min, minus 1; goal <= 5 %"},
-        {"name": "per-task overhead, 1 worker vs direct: median task", "value": 100 * (wall_1 - wall_d) / wall_d,
-         "unit": "%", "note": f"median wall per task {wall_1:.3f} s in the worker, {wall_d:.3f} s direct "
-                              f"({wall_1 - wall_d:+.3f} s); goal <= 5 %"},
+        {"name": "direct solves (this process)", "value": 60 * n / t_d, "unit": "solves/min",
+         "note": f"{n} tasks, median of {ROUNDS} rounds {t_d:.1f} s ({spread['direct']}); {load}"},
+        {"name": "sweep, 1 worker", "value": 60 * n / t_1, "unit": "solves/min",
+         "note": f"{t_1:.1f} s ({spread['1 worker']}); cluster start {_median(starts['1 worker']):.1f} s"},
+        {"name": "sweep, 2 workers", "value": 60 * n / t_2, "unit": "solves/min",
+         "note": f"{t_2:.1f} s ({spread['2 workers']}); cluster start {_median(starts['2 workers']):.1f} s"},
+        {"name": "ratio 2 workers / 1 worker", "value": t_1 / t_2, "unit": "x", "note": "goal >= 1.7"},
+        {"name": "per-task overhead, 1 worker vs direct: throughput", "value": over, "unit": "%",
+         "note": "median over rounds of (direct solves/min) / (1-worker solves/min) - 1; goal <= 5 %"},
+        {"name": "per-task overhead, 1 worker vs direct: median task", "value": 100 * (wall["1 worker"] - wall["direct"]) / wall["direct"],
+         "unit": "%", "note": f"median wall per task {wall['1 worker']:.3f} s in the worker, {wall['direct']:.3f} s direct; goal <= 5 %"},
+        {"name": "CPU per task, 1 worker vs direct", "value": 100 * (cpu["1 worker"] - cpu["direct"]) / cpu["direct"], "unit": "%",
+         "note": f"median CPU per task {cpu['1 worker']:.3f} s in the worker, {cpu['direct']:.3f} s direct"},
         {"name": "Dask's share per task, 1 worker", "value": dask_share, "unit": "s",
-         "note": "sweep wall time / tasks - mean task wall time (scheduling, transfer, storing rows)"},
-        {"name": "CPU per task, 1 worker vs direct", "value": 100 * (cpu_1 - cpu_d) / cpu_d, "unit": "%",
-         "note": f"median CPU per task {cpu_1:.3f} s in the worker, {cpu_d:.3f} s direct"},
-        {"name": "objectives identical (direct, 1, 2 workers)", "value": str(same), "unit": "", "note": ""},
+         "note": "(sweep wall time / tasks - mean task wall time), less the same for the direct run: "
+                 "scheduling, transfer"},
+        {"name": "objectives identical (every way and round)", "value": str(len(objectives) == 1), "unit": "", "note": ""},
     ]
 
 

@@ -50,6 +50,13 @@ def test_grid_on_two_workers_equals_six_direct_solves(tmp_path, client):
         row = df[df["key"] == task["key"]].iloc[0]
         assert row["objective"] == sol.objective and row["final_time_s"] == sol.final_time_s
         assert row["energy_J"] == sol.energy_J
+    # the vehicle values are runtime inputs of the compiled step: each worker built it once at most
+    def builds():
+        from quadopt.ocp import interval
+        return interval.BUILDS["runtime"]
+    assert sweep.compiled == "vehicle-parameters"
+    per_worker = client.run(builds)
+    assert all(n <= 1 for n in per_worker.values()) and sum(per_worker.values()) >= 1, per_worker
     assert (out / "results.parquet").is_file() and (out / "objective.png").is_file()
     import pandas as pd
     assert pd.read_parquet(out / "results.parquet")["objective"].tolist() == df["objective"].tolist()

@@ -61,7 +61,7 @@ def test_grid_is_every_combination_once(tmp_path):
     combos = {(t["params"]["vehicle.mass_kg"], t["params"]["vehicle.thrust_to_weight"]) for t in s.tasks()}
     assert len(s.tasks()) == 6 and combos == {(m, r) for m in (0.3, 0.35, 0.4) for r in (2.0, 3.0)}
     assert len({t["key"] for t in s.tasks()}) == 6
-    assert s.compiled is False  # "auto": a vehicle value is swept
+    assert s.compiled == "vehicle-parameters"  # "auto": mass and thrust limit are runtime inputs of the C code
 
 
 def test_random_samples_are_reproducible_and_in_range(tmp_path):
@@ -247,3 +247,20 @@ def test_more_than_five_bad_samples_are_counted_not_listed(tmp_path):
     msg = str(err.value)
     assert msg.startswith(f"{p}: [grid]: 7 of 8 samples are invalid: sample 0 vehicle.mass_kg=-1; ")
     assert "sample 4 vehicle.mass_kg=-5 (and 2 more); first reason: " in msg and "sample 5" not in msg
+
+
+@pytest.mark.parametrize("inputs, grid, expected", [
+    ("thrust", "vehicle.mass_kg = [0.3]\nvehicle.thrust_to_weight = [2.0]", "vehicle-parameters"),
+    ("thrust", "vehicle.inertia_scale = [0.9]\nvehicle.torque_to_thrust_m = [0.01]", "vehicle-parameters"),
+    ("thrust", "vehicle.mass_kg = [0.3]\nvehicle.arm_length_m = [0.12]", False),  # the rotor layout is code
+    ("thrust", "problem.time_fixed_s = [2.0]", True),  # one vehicle: its numbers compiled in
+    ("pwm", "vehicle.mass_kg = [0.3]", "vehicle-parameters"),
+    ("pwm", "vehicle.thrust_to_weight = [2.0]", False),  # with rpm inputs the thrust limit sets the rpm range
+])
+def test_auto_compiles_with_runtime_vehicle_values_when_only_those_are_swept(tmp_path, inputs, grid, expected):
+    from quadopt.ocp.spec import resolve_problem_path
+    text = resolve_problem_path("hop-energy").read_text()
+    assert 'inputs = "thrust"' in text
+    (tmp_path / "p.toml").write_text(text.replace('inputs = "thrust"', f'inputs = "{inputs}"'))
+    s = load_sweep(_write(tmp_path, f'problem = "p.toml"\n[grid]\n{grid}\n'))
+    assert s.compiled == expected

@@ -40,3 +40,28 @@ def test_a_row_says_its_wall_and_cpu_time(tmp_path):
     # one thread's CPU time cannot exceed the wall time it ran in (both clocks resolve well below 1 ms)
     assert 0 < row["cpu_time_s"] <= row["wall_time_s"] + 1e-3
     assert row["solve_time_s"] < row["wall_time_s"]
+
+
+def test_a_vehicle_sweep_runs_compiled_with_the_vehicle_values_at_run_time(tmp_path):
+    # mass and thrust limit are runtime inputs of the C code (quadopt.ocp.interval): every task gives
+    # the optimum of a VM solve with that vehicle's own numbers, and the step is built once for all
+    from quadopt.ocp import build_problem, interval
+    from quadopt.sweep import load_sweep, overlay
+    from quadopt.sweep.task import run_task
+    p = tmp_path / "g.toml"
+    p.write_text('problem = "hop"\nintervals = 50\noutputs = ["objective"]\n'
+                 '[grid]\nvehicle.mass_kg = [0.30, 0.40]\nvehicle.thrust_to_weight = [2.2, 3.0]\n')
+    sweep = load_sweep(p)
+    assert sweep.compiled == interval.RUNTIME_PARAMETERS
+    builds = interval.BUILDS["runtime"]
+    objectives = set()
+    for task in sweep.tasks():
+        row = run_task(task)
+        spec, _ = overlay.materialise(sweep.vehicle_data, sweep.vehicle_path, sweep.problem_data,
+                                      sweep.problem_path, task["params"], folder=tmp_path)
+        direct = build_problem(spec, intervals=50, compiled=False, cache=False).solve()
+        assert row["status"] == "solved" and direct.success
+        assert row["objective"] == pytest.approx(direct.objective, rel=1e-9)
+        objectives.add(row["objective"])
+    assert len(objectives) == 4  # four different vehicles, four different optima
+    assert interval.BUILDS["runtime"] - builds <= 1  # 0 when an earlier test built it

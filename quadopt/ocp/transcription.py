@@ -49,7 +49,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from .interval import MODEL_CACHE_SIZE, compile_functions, step_functions  # noqa: F401 (re-exported)
+from .interval import MODEL_CACHE_SIZE, compile_functions, mapped, step_functions  # noqa: F401 (re-exported)
 
 # The NLP's building blocks (step Functions, the scatter) are shared with quadopt.ocp.fatrop only.
 __all__ = ["Layout", "Transcription"]
@@ -354,8 +354,8 @@ class Transcription:
         hm = self.h_mx(W)
         # compiled here, not in __init__ (a transcription for fatrop without a compiler uses the plain step)
         fns = step_functions(model, self.integrator, self.substeps, self.compiled)
-        step_map = fns["step"].map(N)
-        jac_map = fns["jac"].map(N)
+        step_map = mapped(fns, "step", N)
+        jac_map = mapped(fns, "jac", N)
 
         # oracle (f, g) -- also what nlpsol differentiates once for the final multipliers
         f_mx, g_rest_mx = rest_g(W)
@@ -380,7 +380,7 @@ class Transcription:
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_g)
         Hs = _Scatter(n_w, n_w)
         lam_dyn = ca.reshape(lam_g[:nx * N], nx, N)
-        hnz = fns["hess"].map(N)(Xm[:, :N], Um, hm, lam_dyn)[1]
+        hnz = mapped(fns, "hess", N)(Xm[:, :N], Um, hm, lam_dyn)[1]
         scatter_step_hessian(Hs, hnz, fns["hess_sp"], zmap, hscale, 1.0, symmetric=False)
         hrr, hrc = H_rest.sparsity().get_triplet()
         if len(hrr):

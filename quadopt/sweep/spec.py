@@ -6,7 +6,8 @@
     problem = "hop"              # a problem name or a .toml path (relative to the sweep file)
     intervals = 30               # optional: the problem's grid otherwise
     solver = "ipopt"             # or "fatrop"
-    compiled = "auto"            # true | false | "auto": C code unless a vehicle value is swept
+    compiled = "auto"            # true | false | "auto": C code, the vehicle's values as runtime
+                                 # inputs when only those are swept (mass, inertia scale, thrust, torque ratio)
     outputs = ["final_time_s", "energy_J"]   # the first is the main output (plotted)
     warm_start = false           # start each task from its nearest finished neighbour
 
@@ -39,8 +40,9 @@ import numpy as np
 
 from .. import datafiles
 from ..errors import QuadoptError
+from ..ocp.interval import RUNTIME_PARAMETERS
 from ..ocp.spec import problems_dirs, resolve_problem_path
-from ..vehicle import resolve_vehicle_path
+from ..vehicle import parse_vehicle, resolve_vehicle_path
 from . import overlay, tracking
 
 SCHEMA_VERSION = 1
@@ -49,6 +51,9 @@ _TOP = {"schema_version", "name", "description", "problem", "intervals", "solver
         "warm_start", "grid", "random", "tracking"}
 _DISTRIBUTIONS = ("uniform", "normal")
 MAX_BAD_SHOWN = 5
+# swept vehicle values the compiled step takes at run time (quadopt.ocp.interval): mass, diagonal
+# inertia, torque/thrust ratio and thrust coefficient are its inputs, the thrust limit only bounds u
+RUNTIME_VEHICLE_PARAMETERS = ("mass_kg", "inertia_scale", "torque_to_thrust_m", "thrust_max_N", "thrust_to_weight")
 
 
 class SweepError(QuadoptError):
@@ -68,7 +73,7 @@ class Sweep:
     vehicle_data: dict
     intervals: int | None
     solver: str
-    compiled: bool
+    compiled: bool | str  # True, False or RUNTIME_PARAMETERS (C code taking the vehicle values at run time)
     outputs: tuple
     warm_start: bool
     kind: str  # "grid" | "random"
@@ -90,6 +95,24 @@ class Sweep:
         if self.tracking is not None:  # the plan's arrays are added by the runner, once for all tasks
             base.update(tracking=dict(self.tracking), plan=None)
         return [{**base, "params": dict(s), "key": task_key(self, s)} for s in self.samples]
+
+
+def _auto_compiled(parameters: tuple, vehicle_data: dict, vehicle_path, inputs: str) -> bool | str:
+    """C code with the vehicle's values as runtime inputs (one compile per worker) when every swept
+    vehicle value is one of them; the VM when another is (the rotor layout: one compile per
+    distinct vehicle costs more than the VM's slower solves on a small problem, measured 11 s
+    against 0.55 s saved); plain C code when no vehicle value is swept."""
+    swept = {p.split(".", 1)[1] for p in parameters if p.startswith("vehicle.")}
+    if not swept:
+        return True
+    runtime = set(RUNTIME_VEHICLE_PARAMETERS)
+    if inputs not in ("thrust", "wrench"):  # rotor-speed inputs: the thrust limit sets the rpm range in code
+        runtime -= {"thrust_max_N", "thrust_to_weight"}
+    if "inertia_scale" in swept:  # the runtime inputs are the diagonal; off-diagonal terms are code
+        J = np.asarray(parse_vehicle(vehicle_data, str(vehicle_path)).inertia_kg_m2, float)
+        if np.any(J != np.diag(np.diag(J))):
+            runtime.discard("inertia_scale")
+    return RUNTIME_PARAMETERS if swept <= runtime else False
 
 
 def task_key(sweep: Sweep, params: dict) -> str:
@@ -187,12 +210,10 @@ def parse_sweep(data: dict, path: Path) -> Sweep:
         # than the VM's slower closed loop
         compiled = False
     elif compiled == "auto":
-        # vehicle numbers are compiled into the C code: one compile per distinct vehicle costs more
-        # than the VM's slower solves on a small problem (measured: 11 s compile vs 0.55 s saved)
-        compiled = not any(p.startswith("vehicle.") for p in parameters)
+        compiled = _auto_compiled(parameters, vehicle_data, vehicle_path, problem_data.get("inputs", "thrust"))
     sweep = Sweep(name=str(data.get("name", path.stem)), description=str(data.get("description", "")), path=str(path),
                   problem_path=str(problem_path), vehicle_path=str(vehicle_path), problem_data=problem_data,
-                  vehicle_data=vehicle_data, intervals=intervals, solver=solver, compiled=bool(compiled),
+                  vehicle_data=vehicle_data, intervals=intervals, solver=solver, compiled=compiled,
                   outputs=tuple(outputs), warm_start=warm, kind=kind, parameters=parameters, samples=samples,
                   tracking=track)
     _check_samples(sweep)
