@@ -166,7 +166,9 @@ class Transcription:
     `compile_rest=False` keeps the non-dynamics terms in the VM: on segmented grids (waypoint
     flights) they are sparse and cheap, but their compiled size grows with N and so does gcc's time
     (measured: nlp_grad_f alone took 8 s to compile at N = 300, the N = 1200 terms minutes, for no
-    gain in IPOPT time); the per-interval step Functions (independent of N) are compiled anyway."""
+    gain in IPOPT time); the per-interval step Functions (independent of N) are compiled anyway.
+    `compiled=interval.RUNTIME_PARAMETERS`: those take the vehicle values at run time (one compile
+    for every vehicle differing only in them; the NLP is the same)."""
 
     def __init__(self, model, grid, integrator: str = "rk4", substeps: int = 1, compiled: bool = True,
                  compile_rest: bool = True):
