@@ -7,15 +7,20 @@
   stores it: the same work without Dask), then on a loopback LocalCluster with 1 and with 2 worker
   processes (`quadopt.sweep.run`). Throughput in solves per minute, from the first task to the last
   row stored; the medians over the rounds. Reported apart: the cluster's start (with each worker's
-  first import of casadi, quadopt.ocp and the IPOPT plugin; this process pays the same warm-up
-  before its direct solves) and the table gathered once at the end. Then the 2/1 ratio, and the
-  per-task overhead of 1 worker against the direct solves: the median over rounds of each round's
-  throughput ratio, the median task wall and CPU time (the task thread's, which hardly changes when
-  other processes load the machine) over every round's tasks, and Dask's share per task (the
-  sweep's wall time per task minus the tasks' own, less the direct run's same difference). The
-  figures note the load average (1 min) at the end.
+  first import of casadi, quadopt.ocp and the IPOPT plugin, and its one-time build of the compiled
+  step: one untimed task; this process pays the same before its direct solves) and the table
+  gathered once at the end. Then the 2/1 ratio, and the per-task overhead of 1 worker against the
+  direct solves: the median over rounds of each round's throughput ratio; the CPU of every process
+  per task (scheduler, nannies, client and workers against this process alone: what the sweep costs
+  once the cores are busy, and little changed by other processes' load); the median task wall and
+  CPU time (the task thread's) over every round's tasks; and Dask's share per task (the sweep's wall
+  time per task minus the tasks' own, less the direct run's same difference). Wall-time figures
+  need a quiet machine: each login session gets an equal share of the CPU (Linux autogroups,
+  whatever the nice values inside), which a cluster's several processes split among themselves.
+  The figures note the load average (1 min) at the end.
 - `sweep-settings`: the same grid on 1 worker with quadopt's settings for local workers
-  (`quadopt.sweep.runner.WORKER_CONFIG`) and with Dask's defaults, in this run.
+  (`quadopt.sweep.runner.WORKER_CONFIG`) and with Dask's defaults, in this run: solves/min, the
+  task's wall and CPU time, and the CPU of every process (this one included) per task.
 - `sweep-warm`: the same grid on 2 workers with and without warm starts: summed IPOPT iterations and
   solve time, and whether the optima differ (a warm start may land in another local optimum).
 
@@ -59,8 +64,23 @@ def _last_row(out) -> float:
     return max(p.stat().st_mtime for p in Path(out, "tasks").glob("*.json"))
 
 
-def _timed_run(sweep, n_workers, config=None, **overrides):
-    """(seconds to the last row stored, cluster start s, table, seconds writing the table) of one sweep."""
+def _cpu(processes) -> float:
+    """CPU seconds (user + system, every thread) used so far by these psutil processes."""
+    return sum(sum(p.cpu_times()[:2]) for p in processes)
+
+
+def _first_task(sweep):
+    """Each process's one-time build for the sweep's tasks (the compiled step with runtime vehicle
+    values is built once per process), done before timing: run its first task."""
+    from .sweep.task import run_task
+    run_task(sweep.tasks()[0])
+
+
+def _timed_run(sweep, n_workers, config=None, warm=True, **overrides):
+    """(seconds to the last row stored, cluster start s, table, seconds writing the table, CPU
+    seconds of every process of the cluster and this one during the sweep) of one sweep. `warm`:
+    each worker does its one-time build (`_first_task`) during the start."""
+    import psutil
     from dask.distributed import Client
     from .sweep import run
     from .sweep.runner import local_cluster
@@ -71,30 +91,34 @@ def _timed_run(sweep, n_workers, config=None, **overrides):
     with local_cluster(n_workers, config) as cluster, Client(cluster) as c:
         c.wait_for_workers(n_workers)
         c.run(_warm_up)
+        if warm:
+            c.gather([c.submit(_first_task, sweep, workers=[w], pure=False) for w in c.scheduler_info()["workers"]])
+        procs = [psutil.Process(), *(psutil.Process(pid) for pid in c.run(os.getpid).values())]
         start = time.perf_counter() - t0
         with tempfile.TemporaryDirectory() as out:
-            t1 = time.time()
+            cpu0, t1 = _cpu(procs), time.time()
             df = run(sweep, c, out=out, plot=False)
-            end = time.time()
+            cpu, end = _cpu(procs) - cpu0, time.time()
             # to the last row stored: the table written once at the end (the first run imports pandas
             # and pyarrow for it) is no task's; it is reported apart
             last = _last_row(out)
-            return last - t1, start, df, end - last
+            return last - t1, start, df, end - last, cpu
 
 
 def _direct_run(sweep):
-    """(seconds, rows) of the sweep's tasks run one after the other in this process, each row stored
-    as the sweep stores it (`ResultStore.write`): a sweep's work without Dask."""
+    """(seconds, rows, CPU seconds of this process) of the sweep's tasks run one after the other in
+    this process, each row stored as the sweep stores it (`ResultStore.write`): a sweep's work
+    without Dask."""
     from .sweep.store import ResultStore
     from .sweep.task import run_task
     with tempfile.TemporaryDirectory() as out:
         store = ResultStore(out)
-        t0 = time.time()
+        c0, t0 = time.process_time(), time.time()
         rows = []
         for task in sweep.tasks():
             rows.append(run_task(task))
             store.write(rows[-1])
-        return _last_row(out) - t0, rows
+        return _last_row(out) - t0, rows, time.process_time() - c0
 
 
 def _median(values) -> float:
@@ -108,25 +132,29 @@ def bench_sweep() -> list[dict]:
     sweep = _sweep()
     n = len(sweep.tasks())
     _warm_up()
+    _first_task(sweep)
     ways = ("direct", "1 worker", "2 workers")
     secs = {w: [] for w in ways}
+    cpus = {w: [] for w in ways}
     rows = {w: [] for w in ways}
     starts = {w: [] for w in ways}
     objectives = set()
     for r in range(ROUNDS):
         for way in ways[r % 3:] + ways[:r % 3]:
             if way == "direct":
-                t, got = _direct_run(sweep)
+                t, got, cpu = _direct_run(sweep)
             else:
-                t, s, df, _ = _timed_run(sweep, 1 if way == "1 worker" else 2)
+                t, s, df, _, cpu = _timed_run(sweep, 1 if way == "1 worker" else 2)
                 got = df.to_dict("records")
                 starts[way].append(s)
             secs[way].append(t)
+            cpus[way].append(cpu)
             rows[way] += got
             objectives.add(tuple(row["objective"] for row in got))
     load = _load()
     t_d, t_1, t_2 = (_median(secs[w]) for w in ways)
     over = _median(100 * (a - b) / b for a, b in zip(secs["1 worker"], secs["direct"]))
+    cpu_over = {w: _median(100 * (a - b) / b for a, b in zip(cpus[w], cpus["direct"])) for w in ways[1:]}
     wall = {w: _median(row["wall_time_s"] for row in rows[w]) for w in ways}
     cpu = {w: _median(row["cpu_time_s"] for row in rows[w]) for w in ways}
     mean_wall = {w: statistics.fmean(row["wall_time_s"] for row in rows[w]) for w in ways}
@@ -146,6 +174,10 @@ def bench_sweep() -> list[dict]:
          "unit": "%", "note": f"median wall per task {wall['1 worker']:.3f} s in the worker, {wall['direct']:.3f} s direct; goal <= 5 %"},
         {"name": "CPU per task, 1 worker vs direct", "value": 100 * (cpu["1 worker"] - cpu["direct"]) / cpu["direct"], "unit": "%",
          "note": f"median CPU per task {cpu['1 worker']:.3f} s in the worker, {cpu['direct']:.3f} s direct"},
+        {"name": "per-task overhead, 1 worker vs direct: all CPU", "value": cpu_over["1 worker"], "unit": "%",
+         "note": f"CPU of every process per task (scheduler, nanny, client and worker against this process "
+                 f"alone): {_median(cpus['1 worker']) / n:.3f} s against {_median(cpus['direct']) / n:.3f} s; "
+                 f"2 workers {cpu_over['2 workers']:+.1f} %; goal <= 5 %"},
         {"name": "Dask's share per task, 1 worker", "value": dask_share, "unit": "s",
          "note": "(sweep wall time / tasks - mean task wall time), less the same for the direct run: "
                  "scheduling, transfer"},
@@ -161,21 +193,22 @@ def bench_sweep_settings() -> list[dict]:
     for label, config in (("quadopt's worker settings", None), ("Dask's defaults", {})):
         saved = dict(os.environ)
         try:
-            t, _, df, _ = _timed_run(sweep, 1, config)
+            t, _, df, _, cpu = _timed_run(sweep, 1, config)
         finally:  # each nanny writes its pre-spawn variables into this process's environment
             os.environ.clear()
             os.environ.update(saved)
         figures.append({"name": f"1 worker, {label}", "value": 60 * len(df) / t, "unit": "solves/min",
                         "note": f"median task {_median(df['wall_time_s']):.3f} s wall, "
-                                f"{_median(df['cpu_time_s']):.3f} s CPU; {_load()}"})
+                                f"{_median(df['cpu_time_s']):.3f} s CPU; every process's CPU per task "
+                                f"{cpu / len(df):.3f} s; {_load()}"})
     return figures
 
 
 def bench_sweep_warm() -> list[dict]:
     """The same grid on 2 workers, warm starts off vs on: iterations, solve time (seconds), optima."""
     sweep = _sweep()
-    tc, _, cold, _ = _timed_run(sweep, 2, warm_start=False)
-    tw, _, warm, _ = _timed_run(sweep, 2, warm_start=True)
+    tc, _, cold, _, _ = _timed_run(sweep, 2, warm_start=False)
+    tw, _, warm, _, _ = _timed_run(sweep, 2, warm_start=True)
     differ = int((abs(cold["objective"] - warm["objective"]) > 1e-6 * abs(cold["objective"])).sum())
     return [
         {"name": "cold: iterations, solve time", "value": int(cold["iterations"].sum()), "unit": "iterations",

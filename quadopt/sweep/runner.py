@@ -30,8 +30,8 @@ from .task import run_task
 RETRIES = 2  # on top of the first try: a worker killed twice under a task still leaves one
 
 
-# Two of Dask's defaults for the workers it spawns, turned off on the local cluster (an external
-# cluster keeps its own configuration). Measured on the hop grid (`quadopt bench sweep-settings`):
+# Dask defaults changed on the local cluster (an external cluster keeps its own configuration).
+# Measured on the hop grid (`quadopt bench sweep-settings`):
 # - MALLOC_TRIM_THRESHOLD_=65536 (Dask's pre-spawn default, so workers hand freed memory back to the
 #   OS): glibc then unmaps what IPOPT frees every iteration and faults it in again, about 5x the
 #   minor page faults of the same solve in a plain process (7,900 against 1,300-1,800 per task) and
@@ -39,8 +39,15 @@ RETRIES = 2  # on top of the first try: a worker killed twice under a task still
 #   adaptive threshold).
 # - the statistical profiler (the dashboard's Profile page) wakes every 10 ms to walk every thread's
 #   stack under the GIL: CPU taken from the solves, which use both cores with 2 workers.
+# - the event-loop health check every 20 ms (`admin.tick`: it only logs a loop blocked for over 3 s)
+#   in the scheduler, each nanny and each worker, and the system monitor every 500 ms (the
+#   dashboard's CPU, memory and network plots): an idle 1-worker cluster burned 73-76 ms of CPU
+#   per second in its processes (7 % of a core, which a sweep loses once both cores are busy),
+#   24-26 ms with the tick at 1 s and the monitor at 5 s (psutil process CPU over 10 s).
 WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
-                 "distributed.worker.profile.enabled": False}
+                 "distributed.worker.profile.enabled": False,
+                 "distributed.admin.tick.interval": "1s",
+                 "distributed.admin.system-monitor.interval": "5s"}
 
 
 def local_cluster(workers: int | None = None, config: dict | None = None):
