@@ -249,18 +249,19 @@ def test_more_than_five_bad_samples_are_counted_not_listed(tmp_path):
     assert "sample 4 vehicle.mass_kg=-5 (and 2 more); first reason: " in msg and "sample 5" not in msg
 
 
-@pytest.mark.parametrize("inputs, grid, expected", [
-    ("thrust", "vehicle.mass_kg = [0.3]\nvehicle.thrust_to_weight = [2.0]", "vehicle-parameters"),
-    ("thrust", "vehicle.inertia_scale = [0.9]\nvehicle.torque_to_thrust_m = [0.01]", "vehicle-parameters"),
-    ("thrust", "vehicle.mass_kg = [0.3]\nvehicle.arm_length_m = [0.12]", False),  # the rotor layout is code
-    ("thrust", "problem.time_fixed_s = [2.0]", True),  # one vehicle: its numbers compiled in
-    ("pwm", "vehicle.mass_kg = [0.3]", "vehicle-parameters"),
-    ("pwm", "vehicle.thrust_to_weight = [2.0]", False),  # with rpm inputs the thrust limit sets the rpm range
+@pytest.mark.parametrize("inputs, solver, grid, expected", [
+    ("thrust", "ipopt", "vehicle.mass_kg = [0.3]\nvehicle.thrust_to_weight = [2.0]", "vehicle-parameters"),
+    ("thrust", "ipopt", "vehicle.inertia_scale = [0.9]\nvehicle.torque_to_thrust_m = [0.01]", "vehicle-parameters"),
+    ("thrust", "ipopt", "vehicle.mass_kg = [0.3]\nvehicle.arm_length_m = [0.12]", False),  # the rotor layout is code
+    ("thrust", "ipopt", "problem.time_fixed_s = [2.0]", True),  # one vehicle: its numbers compiled in
+    ("pwm", "ipopt", "vehicle.mass_kg = [0.3]", "vehicle-parameters"),
+    ("pwm", "ipopt", "vehicle.thrust_to_weight = [2.0]", False),  # with rpm inputs the thrust limit sets the rpm range
+    ("thrust", "fatrop", "vehicle.mass_kg = [0.3]", False),  # fatrop's own library holds the vehicle's numbers
 ])
-def test_auto_compiles_with_runtime_vehicle_values_when_only_those_are_swept(tmp_path, inputs, grid, expected):
+def test_auto_compiles_with_runtime_vehicle_values_when_only_those_are_swept(tmp_path, inputs, solver, grid, expected):
     from quadopt.ocp.spec import resolve_problem_path
     text = resolve_problem_path("hop-energy").read_text()
     assert 'inputs = "thrust"' in text
     (tmp_path / "p.toml").write_text(text.replace('inputs = "thrust"', f'inputs = "{inputs}"'))
-    s = load_sweep(_write(tmp_path, f'problem = "p.toml"\n[grid]\n{grid}\n'))
+    s = load_sweep(_write(tmp_path, f'problem = "p.toml"\nsolver = "{solver}"\n[grid]\n{grid}\n'))
     assert s.compiled == expected

@@ -97,14 +97,17 @@ class Sweep:
         return [{**base, "params": dict(s), "key": task_key(self, s)} for s in self.samples]
 
 
-def _auto_compiled(parameters: tuple, vehicle_data: dict, vehicle_path, inputs: str) -> bool | str:
+def _auto_compiled(parameters: tuple, vehicle_data: dict, vehicle_path, inputs: str, solver: str) -> bool | str:
     """C code with the vehicle's values as runtime inputs (one compile per worker) when every swept
     vehicle value is one of them; the VM when another is (the rotor layout: one compile per
     distinct vehicle costs more than the VM's slower solves on a small problem, measured 11 s
-    against 0.55 s saved); plain C code when no vehicle value is swept."""
+    against 0.55 s saved, and fatrop's oracle library holds the vehicle's numbers); plain C code
+    when no vehicle value is swept."""
     swept = {p.split(".", 1)[1] for p in parameters if p.startswith("vehicle.")}
     if not swept:
         return True
+    if solver == "fatrop":
+        return False
     runtime = set(RUNTIME_VEHICLE_PARAMETERS)
     if inputs not in ("thrust", "wrench"):  # rotor-speed inputs: the thrust limit sets the rpm range in code
         runtime -= {"thrust_max_N", "thrust_to_weight"}
@@ -210,7 +213,7 @@ def parse_sweep(data: dict, path: Path) -> Sweep:
         # than the VM's slower closed loop
         compiled = False
     elif compiled == "auto":
-        compiled = _auto_compiled(parameters, vehicle_data, vehicle_path, problem_data.get("inputs", "thrust"))
+        compiled = _auto_compiled(parameters, vehicle_data, vehicle_path, problem_data.get("inputs", "thrust"), solver)
     sweep = Sweep(name=str(data.get("name", path.stem)), description=str(data.get("description", "")), path=str(path),
                   problem_path=str(problem_path), vehicle_path=str(vehicle_path), problem_data=problem_data,
                   vehicle_data=vehicle_data, intervals=intervals, solver=solver, compiled=compiled,
