@@ -119,3 +119,90 @@ def test_a_worker_silent_past_the_stall_limit_is_ended_and_reported_stalled(monk
     with pytest.raises(ProcessLookupError):
         os.kill(out.pid, 0)  # the worker process is gone
     assert fatrop_run._WORKER is None
+
+
+class _Clock:
+    """A settable clock (s) for StallWatch: wall and CPU advance only when told."""
+
+    def __init__(self):
+        self.t = 0.0
+
+    def __call__(self):
+        return self.t
+
+
+def test_the_stall_limit_is_the_first_row_allowance_then_a_multiple_of_the_longest_iteration(monkeypatch):
+    monkeypatch.setattr(fatrop_run, "STALL_FLOOR_S", 0.5)
+    monkeypatch.setattr(fatrop_run, "STALL_FACTOR", 50.0)
+    monkeypatch.setattr(fatrop_run, "STALL_FIRST_S", 5.0)
+    monkeypatch.setattr(fatrop_run, "STALL_S", 1e9)
+    cpu, wall = _Clock(), _Clock()
+    w = fatrop_run.StallWatch(cpu, clock=wall)
+    cpu.t = 4.9  # initialisation: no row yet, 5 s of CPU allowed
+    assert not w.stalled()
+    cpu.t = 5.01
+    assert w.stalled()
+    w.heard(1)  # row 0 arrives at 5.01 s
+    assert w.limit() == 0.5  # one row: no iteration measured yet, the floor
+    cpu.t += 0.004
+    w.heard(2)  # one iteration of 4 ms: 50 x 4 ms = 0.2 s < the floor
+    assert w.limit() == 0.5
+    cpu.t += 0.3
+    w.heard(5)  # three rows in one poll, 0.1 s each: the longest is 0.1 s
+    assert abs(w.limit() - 5.0) < 1e-9
+    cpu.t += 4.99
+    assert not w.stalled()
+    cpu.t += 0.02
+    assert w.stalled()
+
+
+def test_a_loaded_machine_does_not_stall_a_worker_that_gets_no_cpu(monkeypatch):
+    """Silence in wall time with the worker's CPU time standing still (descheduled) is not a stall
+    until the wall-time backstop STALL_S."""
+    monkeypatch.setattr(fatrop_run, "STALL_S", 30.0)
+    cpu, wall = _Clock(), _Clock()
+    w = fatrop_run.StallWatch(cpu, clock=wall)
+    w.heard(1)
+    wall.t = 29.0
+    assert not w.stalled()
+    wall.t = 30.5
+    assert w.stalled()
+
+
+def test_without_a_cpu_clock_only_the_wall_time_backstop_applies(monkeypatch):
+    monkeypatch.setattr(fatrop_run, "STALL_S", 2.0)
+    wall = _Clock()
+    w = fatrop_run.StallWatch(lambda: None, clock=wall)
+    wall.t = 1.9
+    assert not w.stalled()
+    wall.t = 2.1
+    assert w.stalled()
+
+
+def test_the_cpu_clock_of_a_process_counts_its_cpu_time():
+    spent0 = fatrop_run.cpu_seconds(os.getpid())
+    t0 = time.process_time()
+    while time.process_time() - t0 < 0.2:
+        pass
+    spent = fatrop_run.cpu_seconds(os.getpid()) - spent0
+    assert 0.1 <= spent <= 0.5, spent  # /proc counts in clock ticks (10 ms)
+    assert fatrop_run.cpu_seconds(None) is None
+
+
+def _rows_then_spin(**args):
+    for k in range(3):
+        print(f"{k:4d}  1.0000000e+00 1.00e+00 1.00e+00  -1.0 0.00e+00    -  0.00e+00 0.00e+00   0", flush=True)
+    while True:  # fatrop's hang: a loop inside one iteration, busy, printing nothing
+        pass
+
+
+def test_a_busy_silent_worker_is_ended_after_the_cpu_limit_long_before_the_wall_backstop(monkeypatch):
+    monkeypatch.setattr(fatrop_run, "STALL_FLOOR_S", 0.3)
+    monkeypatch.setattr(fatrop_run, "STALL_S", 60.0)
+    t0 = time.monotonic()
+    out = fatrop_run.run(_rows_then_spin, {}, child=True)
+    waited = time.monotonic() - t0
+    assert out.stalled and out.x is None and out.iterations == 2
+    assert waited < 30, waited  # 0.3 s of the worker's CPU, however loaded the machine
+    with pytest.raises(ProcessLookupError):
+        os.kill(out.pid, 0)

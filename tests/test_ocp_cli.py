@@ -2,6 +2,8 @@
 
 import json
 
+import numpy as np
+
 from quadopt.cli import main
 
 KEYS = {"problem", "model", "status", "objective", "final_time_s", "energy_J", "iterations", "solve_time_s",
@@ -24,7 +26,18 @@ def test_solve_json_and_plots(tmp_path, capsys):
     for f in ("solution.npz", "states.csv", "inputs.csv", "summary.json", "path.png", "states.png",
               "rotors.png", "convergence.png", "resimulation.png", "animation.gif"):
         assert (out / f).stat().st_size > 0
-    assert json.loads((out / "summary.json").read_text())["solver"] == "ipopt"  # the default
+    details = json.loads((out / "summary.json").read_text())
+    assert details["solver"] == "fatrop" and "fallback" not in details  # the default on a uniform grid
+    # the convergence plot's data: fatrop's per-iteration rows, one per iteration and iteration 0
+    with np.load(out / "solution.npz") as z:
+        assert len(z["history_obj"]) == len(z["history_mu"]) == details["iterations"] + 1
+
+
+def test_the_cli_default_solver_is_the_library_default():
+    from quadopt.cli import build_parser
+    from quadopt.ocp.solve import DEFAULT_SOLVER
+
+    assert build_parser().parse_args(["solve", "hop"]).solver == DEFAULT_SOLVER == "auto"
 
 
 def test_bad_input_exits_2(tmp_path, capsys):

@@ -201,7 +201,27 @@ def test_default_solver_falls_back_to_ipopt_and_says_so(capsys):
     err = capsys.readouterr().err
     assert "fatrop did not solve climb" in err and "solving it again with ipopt" in err
     assert sol.success and sol.solver == "ipopt"
+    # summary.json says so too: the failed solve it replaces, whose time counts in solve_time_s
+    fb = sol.details()["fallback"]
+    assert fb["from"] == "fatrop" and fb["status"].startswith("fatrop_") and fb["iterations"] >= 3
+    assert sol.solve_time_s > fb["solve_time_s"] > 0
     ref = build_problem("climb", intervals=20, solver="ipopt").solve()
     assert sol.objective == pytest.approx(ref.objective, rel=1e-9)
     kept = build_problem("climb", intervals=20, solver="fatrop", fatrop_options=limited).solve()
     assert not kept.success and kept.solver == "fatrop" and "ipopt" not in capsys.readouterr().err
+    assert "fallback" not in kept.details() and "fallback" not in ref.details()
+
+
+def test_the_hop_at_50_intervals_stalls_fatrop_and_the_retry_with_a_larger_pivot_threshold_solves_it(capsys):
+    """Fatrop 1.1.8 with its own LU pivot threshold loops for ever in the hop's second iteration at
+    N = 50 (an endless inertia correction). The worker is ended after a fraction of a second of CPU,
+    and the solve run again with `STALL_RETRY_OPTIONS`: it solves, to IPOPT's optimum at N = 50."""
+    from quadopt.ocp.fatrop import STALL_RETRY_OPTIONS
+    sol = build_problem("hop", intervals=50, solver="fatrop").solve()
+    err = capsys.readouterr().err
+    assert "fatrop stalled in iteration" in err and "linsol_lu_fact_tol" in err
+    assert sol.success and sol.solver == "fatrop"
+    fb = sol.details()["fallback"]
+    assert fb["status"] == "fatrop_stalled" and fb["retry_options"] == STALL_RETRY_OPTIONS
+    ref = build_problem("hop", intervals=50, solver="ipopt").solve()
+    assert sol.objective == pytest.approx(ref.objective, rel=1e-6)

@@ -17,8 +17,9 @@ _STATUS_HELP = {
     "Search_Direction_Becomes_Too_Small": "IPOPT stopped making progress",
     "Invalid_Number_Detected": "a function returned NaN or Inf",
     "User_Requested_Stop": "the solve was interrupted",
-    "fatrop_stalled": "fatrop printed no iteration for 30 s and was ended (fatrop can hang inside an "
-                      "iteration); the saved point is the start guess: try --solver ipopt",
+    "fatrop_stalled": "fatrop stopped printing iterations (it can loop inside one iteration) and was ended; "
+                      "the saved point is the start guess: try --solver ipopt (the default solver does this "
+                      "by itself)",
     "Stopped_Wandering": "IPOPT was stopped wandering (the stage lines say why) and the continuation from a "
                          "coarser grid did not solve either",
     "Waypoint_Missed_On_Resimulation": "the solver solved, but the path re-simulated from every node misses "
@@ -46,10 +47,10 @@ def register(sub) -> None:
     p.add_argument("--intervals", type=int, default=None,
                    help="number of shooting intervals N (default: the problem file's grid.intervals)")
     p.add_argument("--model", default=None, help="vehicle file (or name) replacing the problem's")
-    p.add_argument("--solver", default="ipopt", choices=["auto", "ipopt", "fatrop"],
-                   help="NLP solver (default ipopt); auto: fatrop, or ipopt for waypoint flights and problems "
-                        "fatrop cannot take; a fatrop failure is solved again by ipopt, with a notice "
-                        "(README, Solvers)")
+    # "auto" is quadopt.ocp.solve.DEFAULT_SOLVER (not imported here: --help stays fast; a test checks)
+    p.add_argument("--solver", default="auto", choices=["auto", "ipopt", "fatrop"],
+                   help="NLP solver (default auto: fatrop, or ipopt for waypoint flights and problems fatrop "
+                        "cannot take; a fatrop failure is solved again by ipopt, with a notice; README, Solvers)")
     p.add_argument("--out", default=None, help="output folder (default: results/solve/STEM, STEM the problem "
                                                "file's name without .toml)")
     p.add_argument("--force", action="store_true",

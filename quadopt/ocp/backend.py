@@ -16,7 +16,8 @@ import numpy as np
 @dataclass
 class RawResult:
     """A solver's last iterate `w` (the transcription's decision vector), objective `f`, its own
-    status and success flag, iterations, `solve_time_s` (s, wall time of the solver call) and history."""
+    status and success flag, iterations, `solve_time_s` (s, wall time of the solver call), history and
+    `fallback`."""
     w: np.ndarray  # the transcription's decision vector at the solver's last iterate
     f: float  # objective
     status: str  # the solver's own return status
@@ -25,3 +26,6 @@ class RawResult:
     solve_time_s: float  # wall time of the solver call
     solver: str
     history: dict = field(default_factory=dict)  # per-iteration obj, inf_pr, inf_du, mu (IPOPT)
+    # set when this result replaces a failed solve (the default's fallback to IPOPT, or fatrop's retry
+    # after a stall): {"from": solver, "status", "iterations", "solve_time_s" (s) of the failed solve}
+    fallback: dict | None = None

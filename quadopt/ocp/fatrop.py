@@ -49,14 +49,19 @@ the SX rest (measured: hop 1.7 MB of C, 1.5 s of gcc; circuit 6.3 MB, 3.7 s at -
 cached on disk by its source and the linked libraries' paths (which are named by their own source).
 Without a C compiler the plain SX NLP is used (`expand`, correct but about 10x slower).
 
-Fatrop options (`FATROP_OPTIONS`): tol = constr_viol_tol = 1e-8 (as for IPOPT), max_iter 3000.
+Fatrop options (`FATROP_OPTIONS`): tol = constr_viol_tol = 1e-8 (as for IPOPT), max_iter 3000. A
+solve that stalls (fatrop's endless inertia correction, ended by `quadopt.ocp.fatrop_run`) is run
+once more with the LU pivot threshold `linsol_lu_fact_tol` = 1e-4 (`STALL_RETRY_OPTIONS`), which
+removes the loop on the hop at N = 40-60.
 Fatrop has no iteration callback, so the solve runs through `quadopt.ocp.fatrop_run` (in a forked
 child where it can: Ctrl-C ends it within a second); its printed iteration table (print level
-`fatrop_run.PRINT_LEVEL`) gives the progress line. There is no per-iteration history.
+`fatrop_run.PRINT_LEVEL`) gives the progress line and the per-iteration history (objective, inf_pr,
+inf_du, mu of every row, as IPOPT's).
 """
 
 from __future__ import annotations
 
+import sys
 import time
 
 import casadi as ca
@@ -71,6 +76,17 @@ from .interval import OPT_FLAGS, library_path, step_functions
 from .transcription import _Scatter, scatter_step_hessian, scatter_step_jacobian
 
 FATROP_OPTIONS = {"tol": 1e-8, "constr_viol_tol": 1e-8, "max_iter": 3000, "print_level": 0}
+# After a stall, the solve is run once more with these options. `linsol_lu_fact_tol` (fatrop's default
+# 1e-5) is the absolute pivot threshold of the rank-revealing LU with which fatrop's Riccati recursion
+# eliminates equality rows (here the fixed final state) backwards through the controls. With the
+# default, fatrop 1.1.8 looped for ever early in the hop at N = 40, 50, 60 and hop-energy at N = 30:
+# the factorization reported an indefinite reduced Hessian at every inertia correction delta_w = 1e-4,
+# 1e-2, ..., 1e300, inf (read with gdb), and fatrop puts no upper limit on delta_w. 1e-7 made the hop
+# loop at N = 100 too; 1e-4 and 1e-3 solved it at every N from 30 to 200. It is not the first choice:
+# on the flip 1e-4 needs 322 iterations at N = 100 against 127 (48 against 120 at N = 30). My
+# explanation, not proven: a pivot just above the threshold (an input's effect on the final position a
+# few intervals later, O(h^3)) makes the null-space basis so large that rounding swamps delta_w.
+STALL_RETRY_OPTIONS = {"linsol_lu_fact_tol": 1e-4}
 SOLVED_STATUS = "Solve_Succeeded"
 # The per-problem library (the scatter of the per-interval nonzeros, whose compiled step it calls,
 # and the SX terms of the rest) is compiled at -O1 up to this size, at -O0 above. Measured (gcc CPU
@@ -375,13 +391,28 @@ class FatropBackend:
         nlp = self._compiled_oracle() if tr.compiled else None
         if nlp is None:
             nlp, opts["expand"] = self.stage.sx_nlp(), True
+        self._name = c_identifier(f"ocp_fatrop_{spec.name}")
         try:
-            self.solver = ca.nlpsol(c_identifier(f"ocp_fatrop_{spec.name}"), "fatrop", nlp, opts)
+            self.solver = ca.nlpsol(self._name, "fatrop", nlp, opts)
         except RuntimeError as e:
             raise ProblemError(f"{spec.path}: --solver fatrop: the NLP does not fit fatrop's stage structure "
                                f"({str(e).strip().splitlines()[-1][:300]}); use ipopt") from None
+        # the solver for a second try after a stall, built on first use (same oracle); none when the
+        # caller chose these options already
+        self._nlp, self._opts, self._retry = nlp, opts, None
+        self.can_retry = any(opts["fatrop"].get(k) != v for k, v in STALL_RETRY_OPTIONS.items())
         self.progress = None
         self.lbg, self.ubg = self.stage.lbg, self.stage.ubg
+
+    def _run(self, solver, args) -> tuple:
+        progress = fatrop_run.Progress(after_s=fatrop_run.PROGRESS_AFTER_S if self.show_progress else float("inf"))
+        return fatrop_run.run(solver, args, progress), progress
+
+    def _retry_solver(self):
+        if self._retry is None:
+            opts = {**self._opts, "fatrop": {**self._opts["fatrop"], **STALL_RETRY_OPTIONS}}
+            self._retry = ca.nlpsol(self._name + "_retry", "fatrop", self._nlp, opts)
+        return self._retry
 
     def _compiled_oracle(self):
         """All NLP functions generated into one C library (cached on disk by its source): casadi's
@@ -409,20 +440,31 @@ class FatropBackend:
         """One fatrop solve from a Transcription vector w0; the result in the Transcription's w, with
         solve_time_s (s) the wall time of the solver call. A Ctrl-C ends it within a second where it
         runs in a worker process (`quadopt.ocp.fatrop_run`): fatrop exposes no iterate mid-solve, so
-        the result is then the start guess w0, with status `interrupt.INTERRUPTED_GUESS_STATUS`; a
-        worker silent for `fatrop_run.STALL_S` s (a fatrop hang) is ended the same way, and the run
-        fails with status `fatrop_run.STALLED_STATUS`."""
+        the result is then the start guess w0, with status `interrupt.INTERRUPTED_GUESS_STATUS`. A
+        stalled worker (a fatrop hang, `fatrop_run.StallWatch`) is ended the same way and the solve run
+        once more with `STALL_RETRY_OPTIONS` (said on stderr); a second stall fails with status
+        `fatrop_run.STALLED_STATUS`."""
         st = self.stage
         z0 = st.from_transcription(w0)
-        progress = fatrop_run.Progress(after_s=fatrop_run.PROGRESS_AFTER_S if self.show_progress else float("inf"))
+        args = dict(x0=z0, lbx=st.lbw, ubx=st.ubw, lbg=st.lbg, ubg=st.ubg)
         t0 = time.perf_counter()
-        out = fatrop_run.run(self.solver, dict(x0=z0, lbx=st.lbw, ubx=st.ubw, lbg=st.lbg, ubg=st.ubg), progress)
+        out, progress = self._run(self.solver, args)
+        if out.stalled and self.can_retry:
+            told = ", ".join(f"{k} = {v:g}" for k, v in STALL_RETRY_OPTIONS.items())
+            print(f"quadopt: fatrop stalled in iteration {out.iterations} of {self.spec.name} (its inertia "
+                  f"correction loops); solving it again with {told}", file=sys.stderr, flush=True)
+            first = {"from": self.name, "status": fatrop_run.STALLED_STATUS, "iterations": out.iterations,
+                     "solve_time_s": time.perf_counter() - t0, "retry_options": dict(STALL_RETRY_OPTIONS)}
+            out, progress = self._run(self._retry_solver(), args)
+        else:
+            first = None
         secs = time.perf_counter() - t0
         if out.x is None:  # killed mid-solve (Ctrl-C, or stalled): the start guess is all there is
             f = float(ca.Function("f", [st.w], [st.f])(z0))
             status = fatrop_run.STALLED_STATUS if out.stalled else interrupt.INTERRUPTED_GUESS_STATUS
             return RawResult(w=np.asarray(w0, float).ravel().copy(), f=f, status=status,
-                             success=False, iterations=out.iterations, solve_time_s=secs, solver=self.name)
+                             success=False, iterations=out.iterations, solve_time_s=secs, solver=self.name,
+                             history=progress.history, fallback=first)
         raw = out.stats
         flag = raw.get("fatrop", {}).get("return_flag", "?")
         ok = bool(raw.get("success"))
@@ -431,4 +473,4 @@ class FatropBackend:
             status, ok = interrupt.INTERRUPTED_STATUS, False
         return RawResult(w=st.to_transcription(out.x), f=out.f, status=status,
                          success=ok, iterations=int(raw.get("iter_count", 0)), solve_time_s=secs,
-                         solver=self.name)
+                         solver=self.name, history=progress.history, fallback=first)

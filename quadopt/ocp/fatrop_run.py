@@ -43,14 +43,24 @@ PRINT_LEVEL = 5  # fatrop prints its iteration table only at print level 5
 PROGRESS_AFTER_S = 2.0  # as IPOPT's progress line (quadopt.ocp.ipopt)
 PROGRESS_EVERY_S = 0.5
 POLL_S = 0.05  # how often the parent looks at the Ctrl-C flag while it waits
-# Fatrop 1.1.8 can loop inside one iteration and never return, max_iter or not (the hop at N = 50).
-# At print level 5 it writes a row per iteration (milliseconds apart, about a second for the first on
-# the largest shipped problems), so a worker silent this long (s) is stalled: it is ended and the solve
-# reported as failed, with the start guess.
+# Fatrop 1.1.8 can loop inside one iteration and never return, max_iter or not: its inertia correction
+# (IpSearchDirImpl::compute_search_dir) raises delta_w without bound (1e-4, 1e-2, ... inf) while the
+# Riccati factorization keeps reporting an indefinite reduced Hessian (see quadopt/ocp/fatrop.py,
+# `linsol_lu_fact_tol`). At print level 5 fatrop writes a row per iteration, so a worker that stays
+# silent is stalled: it is ended and the solve reported as failed, with the start guess. Silence is
+# measured in the worker's CPU time (Linux /proc), which a loaded machine does not stretch: the limit
+# is the larger of STALL_FLOOR_S and STALL_FACTOR times the longest CPU time per iteration seen so far
+# in this solve (before the first row: STALL_FIRST_S). Measured on the shipped uniform-grid problems:
+# 4-10 ms of CPU per iteration, the longest at most 2x the median, the first row after about 5 ms.
+STALL_FLOOR_S = 0.5  # s of worker CPU time
+STALL_FACTOR = 50.0
+STALL_FIRST_S = 5.0  # s of worker CPU time before the first iteration row (initialisation)
+# Wall-time backstop (s), and the only rule where the worker's CPU time cannot be read.
 STALL_S = 30.0
 STALLED_STATUS = "fatrop_stalled"
 # "iter objective inf_pr inf_du lg(mu) ..." rows of fatrop's table (an `r` marks restoration)
-_ITER_LINE = re.compile(r"^\s*(\d+)r?\s+([-+]?\d\.\d+e[-+]\d+)\s+(\d\.\d+e[-+]\d+)\s+(\d\.\d+e[-+]\d+)\s")
+_ITER_LINE = re.compile(r"^\s*(\d+)r?\s+([-+]?\d\.\d+e[-+]\d+)\s+(\d\.\d+e[-+]\d+)\s+(\d\.\d+e[-+]\d+)"
+                        r"\s+([-+]?\d+\.\d+)\s")
 
 
 @dataclass
@@ -66,7 +76,7 @@ class Outcome:
     interrupted: bool = False
     iterations: int = 0
     pid: int | None = None
-    stalled: bool = False  # the worker printed nothing for STALL_S seconds and was ended
+    stalled: bool = False  # the worker stayed silent past its StallWatch limit and was ended
 
     @property
     def in_child(self) -> bool:
@@ -76,24 +86,77 @@ class Outcome:
 
 class Progress:
     """Reads fatrop's printed lines; prints `iter objective infeasibility` to `stream` every
-    `every_s` once the solve is `after_s` long (as IPOPT's progress line). inf_pr is fatrop's
-    largest constraint violation."""
+    `every_s` once the solve is `after_s` long (as IPOPT's progress line), and keeps each row's
+    objective, inf_pr (fatrop's largest constraint violation), inf_du and mu in `history`."""
 
     def __init__(self, stream=sys.stderr, after_s: float = PROGRESS_AFTER_S, every_s: float = PROGRESS_EVERY_S):
         self.stream, self.after_s, self.every_s = stream, after_s, every_s
         self.t0, self.last_print, self.iterations = time.perf_counter(), -float("inf"), 0
+        self.rows = 0  # iteration rows read (restoration rows included)
+        # per row: objective, inf_pr, inf_du, mu (from lg(mu)), as IPOPT's `RawResult.history`
+        self.history = {"obj": [], "inf_pr": [], "inf_du": [], "mu": []}
 
     def line(self, text: str) -> None:
         """One line of fatrop's output; an iteration row updates `iterations` (and may print)."""
         m = _ITER_LINE.match(text)
         if m is None:
             return
+        self.rows += 1
         self.iterations = int(m.group(1))
+        for key, text in zip(self.history, m.groups()[1:]):
+            self.history[key].append(10.0 ** float(text) if key == "mu" else float(text))
         now = time.perf_counter() - self.t0
         if now >= self.after_s and now - self.last_print >= self.every_s:
             print(f"  iter {self.iterations:5d}  objective {float(m.group(2)): .6e}  infeasibility "
                   f"{float(m.group(3)):.2e}  ({now:.1f} s, fatrop)", file=self.stream, flush=True)
             self.last_print = now
+
+
+class StallWatch:
+    """Decides when a silent worker is stalled (see STALL_FLOOR_S): `heard(rows)` after output arrived
+    (`rows` the iteration rows read so far), `stalled()` at each poll. `cpu()` gives the worker's CPU
+    time (s) or None (then only the wall-time backstop STALL_S applies)."""
+
+    def __init__(self, cpu, clock=time.monotonic):
+        self.cpu, self.clock = cpu, clock
+        self.rows, self.longest = 0, 0.0
+        self.wall, self.cpu_at = clock(), cpu()
+        self.row_cpu = self.cpu_at
+
+    def limit(self) -> float:
+        """CPU seconds of silence allowed now."""
+        if self.rows == 0:
+            return STALL_FIRST_S
+        return max(STALL_FLOOR_S, STALL_FACTOR * self.longest)
+
+    def heard(self, rows: int) -> None:
+        self.wall, self.cpu_at = self.clock(), self.cpu()
+        if rows > self.rows and self.cpu_at is not None and self.row_cpu is not None:
+            if self.rows > 0:  # rows read in one poll share its CPU time
+                self.longest = max(self.longest, (self.cpu_at - self.row_cpu) / (rows - self.rows))
+            self.row_cpu = self.cpu_at
+        self.rows = max(self.rows, rows)
+
+    def stalled(self) -> bool:
+        if self.clock() - self.wall > STALL_S:
+            return True
+        now = self.cpu()
+        return now is not None and self.cpu_at is not None and now - self.cpu_at > self.limit()
+
+
+_TICK_S = 1.0 / os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 0.01
+
+
+def cpu_seconds(pid: int | None) -> float | None:
+    """User + system CPU time (s) of process `pid` from /proc (Linux), or None."""
+    if pid is None:
+        return None
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            fields = f.read().rsplit(b")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) * _TICK_S
 
 
 class _LineSink(io.TextIOBase):
@@ -204,19 +267,19 @@ class _Worker:
 
     def _wait(self, progress: Progress):
         """Forward the worker's lines to `progress` until its pickled result; None on Ctrl-C,
-        "stalled" when the worker wrote nothing for STALL_S seconds."""
+        "stalled" when the worker stays silent past its `StallWatch` limit."""
         buf = b""
-        heard = time.monotonic()
+        watch = StallWatch(lambda: cpu_seconds(self.pid))
         while len(buf) < _HEADER or len(buf) < _HEADER + int.from_bytes(buf[:_HEADER], "little"):
             if interrupt.requested():
                 return None
-            if time.monotonic() - heard > STALL_S:
+            if watch.stalled():
                 return "stalled"
             # woken by the result or every POLL_S, not by each of fatrop's lines (which would cost
             # a context switch per line); the lines wait in the pipe (about 100 bytes per iteration)
             ready, _, _ = select.select([self.res_r], [], [], POLL_S)
             if self._lines(progress) or ready:
-                heard = time.monotonic()
+                watch.heard(progress.rows)
             if ready:
                 data = os.read(self.res_r, 1 << 20)
                 if not data:

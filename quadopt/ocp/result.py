@@ -51,7 +51,7 @@ def make_solution(prob, raw: RawResult) -> Solution:
         objective=raw.f, objective_terms=terms, energy_J=objectives.energy_J(model, U, h),
         success=success, return_status=status, iterations=raw.iterations,
         solve_time_s=pre + raw.solve_time_s, build_time_s=prob.build_time, history=raw.history,
-        solver=raw.solver, resim_t=acc.resim_t, resim_X=acc.resim_X,
+        solver=raw.solver, fallback=raw.fallback, resim_t=acc.resim_t, resim_X=acc.resim_X,
         max_resimulation_error_m=acc.max_resimulation_error_m, waypoints=spec.waypoints,
         obstacles=spec.obstacles, interval_error_m=acc.interval_error_m, open_loop_t=acc.open_loop_t,
         open_loop_X=acc.open_loop_X, open_loop_drift_m=acc.open_loop_drift_m, passes=acc.passes,

@@ -56,6 +56,7 @@ class Solution:
     build_time_s: float
     history: dict = field(default_factory=dict)  # IPOPT per-iteration obj, inf_pr, inf_du, mu
     solver: str = "ipopt"
+    fallback: dict | None = None  # the failed first solve this one replaces: {"from", "status", ...}
     resim_t: np.ndarray | None = None
     resim_X: np.ndarray | None = None
     max_resimulation_error_m: float = float("nan")
@@ -110,8 +111,8 @@ class Solution:
         }
 
     def details(self) -> dict:
-        """`summary()` plus solver, return status, attitude, intervals, objective terms, build_time_s (s)
-        and, for waypoint flights, the passes (closest_m, tolerance_m, time_s) and lap_times_s (s)."""
+        """`summary()` plus solver, return status, attitude, intervals, objective terms, build_time_s (s),
+        `fallback` (the failed solve of another solver this one replaced, if any) and, for waypoint flights, the passes (closest_m, tolerance_m, time_s) and lap_times_s (s)."""
         d = self.summary()
         d.update(solver=self.solver, return_status=self.return_status, attitude=self.attitude, intervals=len(self.U),
                  objective_terms={k: float(v) for k, v in self.objective_terms.items()},
@@ -122,6 +123,8 @@ class Solution:
                      segment_intervals=[int(n) for n in self.segment_nodes])
         if self.stages:
             d["stages"] = self.stages
+        if self.fallback:
+            d["fallback"] = self.fallback
         return d
 
     # ---- saving ---------------------------------------------------------------------------------

@@ -32,15 +32,14 @@ from .transcription import Transcription
 
 SOLVERS = ("auto", "ipopt", "fatrop")
 # The default, chosen from `quadopt bench solvers` (every shipped problem with both solvers: the
-# README's table): fatrop on uniform grids, where it is 1.2-2x faster at the same optimum; IPOPT on
-# waypoint flights (segmented grids), where fatrop needs more iterations and a per-problem library
-# whose compile alone would break the cold circuit's 20 s. A problem fatrop cannot take (coupled
-# rows, extra variables) goes to IPOPT, and so does one built without compiled code (`compiled=False`:
-# fatrop's fallback is its expanded SX NLP, slower than IPOPT in the VM); a fatrop failure is solved
-# again by IPOPT, with a notice.
-# NOT the default yet: fatrop hangs on the hop at N = 50 (no return within minutes, before and after
-# this change; max_iter does not stop it), so "auto" is opt-in and IPOPT stays the default.
-DEFAULT_SOLVER = "ipopt"
+# README's table): fatrop on uniform grids, where it is faster at the same optimum (the hop: over 10x
+# the plain-Opti baseline, IPOPT about 6x); IPOPT on waypoint flights (segmented grids), where fatrop
+# needs more iterations and a per-problem library whose compile alone would break the cold circuit's
+# 20 s. A problem fatrop cannot take (coupled rows, extra variables) goes to IPOPT, and so does one
+# built without compiled code (`compiled=False`: fatrop's fallback is its expanded SX NLP, slower than
+# IPOPT in the VM); a fatrop failure (a stall included: `quadopt.ocp.fatrop_run`) is solved again by
+# IPOPT from the same guess, with a notice on stderr and a `fallback` entry in the result.
+DEFAULT_SOLVER = "auto"
 REFINE_FACTOR = 2  # each refinement round splits every interval in two
 REFINE_ROUNDS = 3  # default limit of `solve_refined`
 REFINABLE = (RESIM_FAILED_STATUS, MISSED_STATUS)  # failures a finer grid can mend
@@ -92,13 +91,17 @@ class Problem:
         w0 = self.tr.w0 if w0 is None else w0
         raw = self.backend.run(w0)
         if self.options.get("solver") == "auto" and self.backend.name == "fatrop" and not raw.success \
-                and raw.status != interrupt.INTERRUPTED_STATUS:
-            print(f"quadopt: fatrop did not solve {self.spec.name} ({raw.status}); solving it again with ipopt "
-                  f"from the same guess (the default solver falls back; --solver fatrop keeps fatrop's result)",
-                  file=sys.stderr, flush=True)
+                and raw.status not in interrupt.INTERRUPTED_STATUSES:
+            print(f"quadopt: fatrop did not solve {self.spec.name} ({raw.status}, {raw.solve_time_s:.2f} s); "
+                  f"solving it again with ipopt from the same guess (the default solver falls back; "
+                  f"--solver fatrop keeps fatrop's result)", file=sys.stderr, flush=True)
             if self._fallback is None:
                 self._fallback = _ipopt_backend(self.tr, self.spec, self.options)
+            first = raw
             raw = self._fallback.run(w0)
+            raw.fallback = {"from": first.solver, "status": first.status, "iterations": first.iterations,
+                            "solve_time_s": first.solve_time_s}
+            raw.solve_time_s += first.solve_time_s  # the caller waited for both
         return make_solution(self, raw)
 
     def on_grid(self, grid) -> "Problem":

@@ -196,7 +196,8 @@ def plot_convergence(sol):
             a2.semilogy(it, np.maximum(vals, 1e-20), label=label)
     a2.set_xlabel("iteration")
     a2.set_ylabel("infeasibility, barrier (log)")
-    a2.legend(fontsize=8)
+    if a2.get_legend_handles_labels()[0]:  # nothing to label when the solver reported no history
+        a2.legend(fontsize=8)
     for a in (a1, a2):
         a.grid(alpha=0.3)
     return fig
