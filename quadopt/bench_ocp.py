@@ -1,19 +1,22 @@
 """OCP benchmarks: `BENCHMARKS[name]() -> list of {name, value, unit, note}`.
 
-- `hop`: the benchmark hop (10 m, hover to hover) (N = 100) solved with a warm compile cache (median of RUNS solves of the
-  same built problem, from the default guess), against the plain-Opti baseline built
-  and solved in the same process (median of 3), and their ratio. It also prints IPOPT's own time
-  (the solve minus every NLP function evaluation, from casadi's per-function timers) and baseline /
-  that time: the speedup that would remain if the functions cost nothing, i.e. the ceiling MUMPS
-  and the algorithm put on any transcription of this NLP.
-- `hop-fatrop`: the same hop solved by fatrop (`--solver fatrop`), against the same baseline (built
-  once per process and shared).
+- `hop`: the benchmark hop (10 m, hover to hover) (N = 100) solved by the default solver
+  (`quadopt.ocp.solve.DEFAULT_SOLVER`, "auto": fatrop on this uniform grid) with a warm compile cache
+  (median of RUNS solves of the same built problem, from the default guess), against the plain-Opti
+  baseline built and solved in the same process (median of 3), and their ratio.
+- `hop-ipopt`, `hop-fatrop`: the same hop with `--solver ipopt` and `--solver fatrop`, against the
+  same baseline (built once per process and shared). `hop-ipopt` also prints IPOPT's own time (the
+  solve minus every NLP function evaluation, from casadi's per-function timers) and baseline / that
+  time: the speedup that would remain if the functions cost nothing, i.e. the ceiling MUMPS and the
+  algorithm put on any transcription of this NLP.
+- `fatrop-grid`: fatrop on every shipped uniform-grid problem at N = 20, 30, ..., 200: how many
+  solve, stall (and are retried, `quadopt.ocp.fatrop.STALL_RETRY_OPTIONS`) or fail.
 - `hop-cold`, `circuit-cold`: the first solve in a fresh process with an empty compile cache
   (compilation included), with the default solver.
 - `solvers`: every shipped problem with both solvers (warm solve time, iterations, optimum): the
   table in the README from which the default solver is chosen.
 
-Reproduce: `python -m quadopt.bench_ocp [hop hop-fatrop hop-cold]` or `quadopt bench hop hop-fatrop`.
+Reproduce: `python -m quadopt.bench_ocp [hop hop-ipopt hop-fatrop hop-cold]` or `quadopt bench hop`.
 The machine has 2 cores: anything else running (a compile, a test run) inflates every figure, the
 baseline's too; the ratio is the more stable number.
 """
@@ -110,7 +113,7 @@ def _bench_hop(solver: str, key: str):
     t_own = statistics.median(own) if own else None
     rows = [
         {"name": f"ocp.{key}.solve", "value": t_ours, "unit": "s",
-         "note": f"{solver}: median of {RUNS} warm solves, N=100, {sol.iterations} iterations, "
+         "note": f"{solver} ({sol.solver}): median of {RUNS} warm solves, N=100, {sol.iterations} iterations, "
                  f"T*={sol.final_time_s:.5f} s, goal <= 0.25 s"},
         {"name": f"ocp.{key}.baseline_opti", "value": base["time"], "unit": "s",
          "note": f"plain Opti + IPOPT, same process, median of 3, {base['iterations']} iterations, "
@@ -135,9 +138,16 @@ def _function_time(prob) -> float:
 
 
 def bench_hop():
-    """hop N=100, IPOPT, warm compile cache, vs the plain-Opti baseline in the same process (median
-    solve times in seconds, speedup ratios)"""
-    return _bench_hop("ipopt", "hop")
+    """hop N=100, the default solver (auto: fatrop), warm compile cache, vs the plain-Opti baseline in
+    the same process (median solve times in seconds, speedup ratio)"""
+    from .ocp.solve import DEFAULT_SOLVER
+    return _bench_hop(DEFAULT_SOLVER, "hop")
+
+
+def bench_hop_ipopt():
+    """hop N=100, IPOPT, warm compile cache, vs the same plain-Opti baseline (median solve times in
+    seconds, speedup ratios, IPOPT's own time and the ratio it caps)"""
+    return _bench_hop("ipopt", "hop_ipopt")
 
 
 def bench_hop_fatrop():
@@ -246,8 +256,49 @@ def bench_solvers():
     return out
 
 
-BENCHMARKS = {"hop": bench_hop, "hop-fatrop": bench_hop_fatrop, "hop-cold": bench_hop_cold,
-              "circuit-cold": bench_circuit_cold, "solvers": bench_solvers}
+UNIFORM_PROBLEMS = ("hop", "hop-energy", "climb", "slalom", "flip", "recover")
+GRID_INTERVALS = tuple(range(20, 201, 10))
+
+
+def fatrop_grid(names=UNIFORM_PROBLEMS, intervals=GRID_INTERVALS) -> list[dict]:
+    """Fatrop (`--solver fatrop`) on each problem at each N: {problem, N, status, iterations,
+    objective, solve_time_s (s), retried (the first try stalled)}. A problem whose reference problem
+    does not solve at that N (hop-energy's time comes from the hop) is recorded with its error."""
+    from .errors import ProblemError
+    from .ocp import build_problem
+
+    rows = []
+    for name in names:
+        for N in intervals:
+            try:
+                sol = build_problem(name, intervals=N, solver="fatrop", cache=False).solve()
+            except ProblemError as e:
+                rows.append({"problem": name, "N": N, "status": "error", "error": str(e)})
+                continue
+            rows.append({"problem": name, "N": N, "status": sol.return_status, "iterations": sol.iterations,
+                         "objective": sol.objective, "solve_time_s": sol.solve_time_s,
+                         "retried": bool(sol.fallback)})
+    return rows
+
+
+def bench_fatrop_grid():
+    """fatrop on every shipped uniform-grid problem at N = 20..200 step 10: solved, stalled and retried,
+    failed (counts per problem; solve times in seconds; minutes in all: one build per N)"""
+    out = []
+    rows = fatrop_grid()
+    for name in UNIFORM_PROBLEMS:
+        mine = [r for r in rows if r["problem"] == name]
+        solved = [r["N"] for r in mine if r["status"] == "Solve_Succeeded"]
+        retried = [r["N"] for r in mine if r.get("retried")]
+        failed = [f"{r['N']} ({r['status']})" for r in mine if r["status"] != "Solve_Succeeded"]
+        out.append({"name": f"ocp.fatrop_grid.{name}.solved", "value": len(solved), "unit": f"of {len(mine)}",
+                    "note": f"stalled and retried at N = {retried or 'none'}; not solved: {', '.join(failed) or 'none'}"})
+    return out
+
+
+BENCHMARKS = {"hop": bench_hop, "hop-ipopt": bench_hop_ipopt, "hop-fatrop": bench_hop_fatrop,
+              "hop-cold": bench_hop_cold, "circuit-cold": bench_circuit_cold, "solvers": bench_solvers,
+              "fatrop-grid": bench_fatrop_grid}
 
 
 def run(names=None):

@@ -130,6 +130,8 @@ class StallWatch:
         return max(STALL_FLOOR_S, STALL_FACTOR * self.longest)
 
     def heard(self, rows: int) -> None:
+        """Output arrived: the silence restarts; `rows` (the count of iteration rows read so far)
+        updates the longest CPU time (s) per iteration."""
         self.wall, self.cpu_at = self.clock(), self.cpu()
         if rows > self.rows and self.cpu_at is not None and self.row_cpu is not None:
             if self.rows > 0:  # rows read in one poll share its CPU time
@@ -138,6 +140,8 @@ class StallWatch:
         self.rows = max(self.rows, rows)
 
     def stalled(self) -> bool:
+        """True when the worker has been silent longer than `limit()` s of its CPU time, or STALL_S s
+        of wall time."""
         if self.clock() - self.wall > STALL_S:
             return True
         now = self.cpu()
