@@ -24,6 +24,10 @@ def test_progress_reads_the_iteration_rows_and_prints_only_after_the_delay():
     for r in ROWS:
         quiet.line(r)
     assert quiet.iterations == 12 and quiet.stream.getvalue() == ""
+    # the rows' numbers are the history (as IPOPT's: obj, inf_pr, inf_du, mu = 10^lg(mu))
+    assert quiet.history["obj"] == [2.0, 1.36967568] and quiet.history["inf_pr"] == [5.0, 0.249]
+    assert quiet.history["inf_du"] == [3.75e-03, 1.13e-03]
+    assert quiet.history["mu"] == pytest.approx([0.1, 10 ** -3.8], rel=1e-12)
     loud = fatrop_run.Progress(stream=io.StringIO(), after_s=0.0, every_s=0.0)
     for r in ROWS + ["total                                   0.495519", "eval hessian  0.106460"]:
         loud.line(r)
