@@ -1,20 +1,26 @@
 """Sweep benchmarks: `BENCHMARKS[name]() -> list of {name, value, unit, note}`.
 
 - `sweep`: the 20-point grid of problems/sweeps/hop-mass-tw.toml (hop, N = 50, mass x
-  thrust-to-weight) solved three ways in this run: directly in this process, one task after the
-  other (`quadopt.sweep.task.run_task`, the function a worker runs: the same build and solve, no
-  Dask, no rows stored), then on a loopback LocalCluster with 1 and with 2 worker processes.
-  Throughput in solves per minute, from the first submission to the last row stored. Reported apart:
-  the cluster's start (with each worker's first import of casadi, quadopt.ocp and the IPOPT plugin;
-  this process pays the same warm-up before its direct solves) and the table gathered once at the
-  end. Then the 2/1 ratio, and the per-task overhead of 1 worker against the direct solves twice: as
-  a throughput ratio, and as median seconds per task (a task's wall time inside the worker against
-  the same task solved directly; plus Dask's share, the sweep's wall time per task minus the tasks'
-  own). The CPU seconds per task (the task thread's) are printed too: they hardly change when other
-  processes load the machine, wall times do. The throughput figures note the load average (1 min)
-  after each run.
+  thrust-to-weight) run three ways, in `ROUNDS` rounds whose order rotates (drift and other
+  processes' load fall on each way alike): directly, one task after the other in this process
+  (`quadopt.sweep.task.run_task`, the function a worker runs, and each row stored as the sweep
+  stores it: the same work without Dask), then on a loopback LocalCluster with 1 and with 2 worker
+  processes (`quadopt.sweep.run`). Throughput in solves per minute, from the first task to the last
+  row stored; the medians over the rounds. Reported apart: the cluster's start (with each worker's
+  first import of casadi, quadopt.ocp and the IPOPT plugin, and its one-time build of the compiled
+  step: one untimed task; this process pays the same before its direct solves) and the table
+  gathered once at the end. Then the 2/1 ratio, and the per-task overhead of 1 worker against the
+  direct solves: the median over rounds of each round's throughput ratio; the CPU of every process
+  per task (scheduler, nannies, client and workers against this process alone: what the sweep costs
+  once the cores are busy, and little changed by other processes' load); the median task wall and
+  CPU time (the task thread's) over every round's tasks; and Dask's share per task (the sweep's wall
+  time per task minus the tasks' own, less the direct run's same difference). Wall-time figures
+  need a quiet machine: each login session gets an equal share of the CPU (Linux autogroups,
+  whatever the nice values inside), which a cluster's several processes split among themselves.
+  The figures note the load average (1 min) at the end.
 - `sweep-settings`: the same grid on 1 worker with quadopt's settings for local workers
-  (`quadopt.sweep.runner.WORKER_CONFIG`) and with Dask's defaults, in this run.
+  (`quadopt.sweep.runner.WORKER_CONFIG`) and with Dask's defaults, in this run: solves/min, the
+  task's wall and CPU time, and the CPU of every process (this one included) per task.
 - `sweep-warm`: the same grid on 2 workers with and without warm starts: summed IPOPT iterations and
   solve time, and whether the optima differ (a warm start may land in another local optimum).
 
@@ -31,6 +37,7 @@ import time
 from pathlib import Path
 
 GRID = "hop-mass-tw"
+ROUNDS = 3  # rounds of direct / 1 worker / 2 workers, in rotated order
 
 
 def _sweep():
@@ -52,7 +59,28 @@ def _load() -> str:
     return f"load {os.getloadavg()[0]:.2f}"
 
 
-def _timed_run(sweep, n_workers, config=None, **overrides):
+def _last_row(out) -> float:
+    """The time (time.time(), s) the last row of a sweep folder was stored."""
+    return max(p.stat().st_mtime for p in Path(out, "tasks").glob("*.json"))
+
+
+def _cpu(processes) -> float:
+    """CPU seconds (user + system, every thread) used so far by these psutil processes."""
+    return sum(sum(p.cpu_times()[:2]) for p in processes)
+
+
+def _first_task(sweep):
+    """Each process's one-time build for the sweep's tasks (the compiled step with runtime vehicle
+    values is built once per process), done before timing: run its first task."""
+    from .sweep.task import run_task
+    run_task(sweep.tasks()[0])
+
+
+def _timed_run(sweep, n_workers, config=None, warm=True, **overrides):
+    """(seconds to the last row stored, cluster start s, table, seconds writing the table, CPU
+    seconds of every process of the cluster and this one during the sweep) of one sweep. `warm`:
+    each worker does its one-time build (`_first_task`) during the start."""
+    import psutil
     from dask.distributed import Client
     from .sweep import run
     from .sweep.runner import local_cluster
@@ -63,15 +91,34 @@ def _timed_run(sweep, n_workers, config=None, **overrides):
     with local_cluster(n_workers, config) as cluster, Client(cluster) as c:
         c.wait_for_workers(n_workers)
         c.run(_warm_up)
+        if warm:
+            c.gather([c.submit(_first_task, sweep, workers=[w], pure=False) for w in c.scheduler_info()["workers"]])
+        procs = [psutil.Process(), *(psutil.Process(pid) for pid in c.run(os.getpid).values())]
         start = time.perf_counter() - t0
         with tempfile.TemporaryDirectory() as out:
-            t1 = time.time()
+            cpu0, t1 = _cpu(procs), time.time()
             df = run(sweep, c, out=out, plot=False)
-            end = time.time()
+            cpu, end = _cpu(procs) - cpu0, time.time()
             # to the last row stored: the table written once at the end (the first run imports pandas
             # and pyarrow for it) is no task's; it is reported apart
-            last = max(p.stat().st_mtime for p in Path(out, "tasks").glob("*.json"))
-            return last - t1, start, df, end - last
+            last = _last_row(out)
+            return last - t1, start, df, end - last, cpu
+
+
+def _direct_run(sweep):
+    """(seconds, rows, CPU seconds of this process) of the sweep's tasks run one after the other in
+    this process, each row stored as the sweep stores it (`ResultStore.write`): a sweep's work
+    without Dask."""
+    from .sweep.store import ResultStore
+    from .sweep.task import run_task
+    with tempfile.TemporaryDirectory() as out:
+        store = ResultStore(out)
+        c0, t0 = time.process_time(), time.time()
+        rows = []
+        for task in sweep.tasks():
+            rows.append(run_task(task))
+            store.write(rows[-1])
+        return _last_row(out) - t0, rows, time.process_time() - c0
 
 
 def _median(values) -> float:
@@ -79,43 +126,62 @@ def _median(values) -> float:
 
 
 def bench_sweep() -> list[dict]:
-    """20-point hop grid: solves/min direct and with 1 and 2 workers, the 2/1 ratio, the per-task
-    overhead of 1 worker vs direct solves (% of throughput, and median seconds per task)."""
-    from .sweep.task import run_task
+    """20-point hop grid in `ROUNDS` rotated rounds: solves/min direct and with 1 and 2 workers, the
+    2/1 ratio, the per-task overhead of 1 worker vs direct solves (% of throughput, median seconds
+    and CPU seconds per task, Dask's share)."""
     sweep = _sweep()
-    tasks = sweep.tasks()
-    n = len(tasks)
+    n = len(sweep.tasks())
     _warm_up()
-    load_d = _load()
-    t0 = time.perf_counter()
-    direct = [run_task(t) for t in tasks]
-    t_direct = time.perf_counter() - t0
-    t1, s1, df1, e1 = _timed_run(sweep, 1)
-    load_1 = _load()
-    t2, s2, df2, e2 = _timed_run(sweep, 2)
-    load_2 = _load()
-    same = [r["objective"] for r in direct] == df1["objective"].tolist() == df2["objective"].tolist()
-    wall_d, wall_1 = _median(r["wall_time_s"] for r in direct), _median(df1["wall_time_s"])
-    cpu_d, cpu_1 = _median(r["cpu_time_s"] for r in direct), _median(df1["cpu_time_s"])
-    dask_share = t1 / n - float(df1["wall_time_s"].mean())
+    _first_task(sweep)
+    ways = ("direct", "1 worker", "2 workers")
+    secs = {w: [] for w in ways}
+    cpus = {w: [] for w in ways}
+    rows = {w: [] for w in ways}
+    starts = {w: [] for w in ways}
+    objectives = set()
+    for r in range(ROUNDS):
+        for way in ways[r % 3:] + ways[:r % 3]:
+            if way == "direct":
+                t, got, cpu = _direct_run(sweep)
+            else:
+                t, s, df, _, cpu = _timed_run(sweep, 1 if way == "1 worker" else 2)
+                got = df.to_dict("records")
+                starts[way].append(s)
+            secs[way].append(t)
+            cpus[way].append(cpu)
+            rows[way] += got
+            objectives.add(tuple(row["objective"] for row in got))
+    load = _load()
+    t_d, t_1, t_2 = (_median(secs[w]) for w in ways)
+    over = _median(100 * (a - b) / b for a, b in zip(secs["1 worker"], secs["direct"]))
+    cpu_over = {w: _median(100 * (a - b) / b for a, b in zip(cpus[w], cpus["direct"])) for w in ways[1:]}
+    wall = {w: _median(row["wall_time_s"] for row in rows[w]) for w in ways}
+    cpu = {w: _median(row["cpu_time_s"] for row in rows[w]) for w in ways}
+    mean_wall = {w: statistics.fmean(row["wall_time_s"] for row in rows[w]) for w in ways}
+    dask_share = (t_1 / n - mean_wall["1 worker"]) - (t_d / n - mean_wall["direct"])
+    spread = {w: f"{min(secs[w]):.1f}-{max(secs[w]):.1f} s" for w in ways}
     return [
-        {"name": "direct solves (this process)", "value": 60 * n / t_direct, "unit": "solves/min",
-         "note": f"{n} tasks in {t_direct:.1f} s; {load_d}"},
-        {"name": "sweep, 1 worker", "value": 60 * n / t1, "unit": "solves/min",
-         "note": f"{t1:.1f} s; cluster start {s1:.1f} s, table {e1:.1f} s; {load_1}"},
-        {"name": "sweep, 2 workers", "value": 60 * n / t2, "unit": "solves/min",
-         "note": f"{t2:.1f} s; cluster start {s2:.1f} s, table {e2:.1f} s; {load_2}"},
-        {"name": "ratio 2 workers / 1 worker", "value": t1 / t2, "unit": "x", "note": "goal >= 1.7"},
-        {"name": "per-task overhead, 1 worker vs direct: throughput", "value": 100 * (t1 - t_direct) / t_direct,
-         "unit": "%", "note": "direct solves/min over 1-worker solves/min, minus 1; goal <= 5 %"},
-        {"name": "per-task overhead, 1 worker vs direct: median task", "value": 100 * (wall_1 - wall_d) / wall_d,
-         "unit": "%", "note": f"median wall per task {wall_1:.3f} s in the worker, {wall_d:.3f} s direct "
-                              f"({wall_1 - wall_d:+.3f} s); goal <= 5 %"},
+        {"name": "direct solves (this process)", "value": 60 * n / t_d, "unit": "solves/min",
+         "note": f"{n} tasks, median of {ROUNDS} rounds {t_d:.1f} s ({spread['direct']}); {load}"},
+        {"name": "sweep, 1 worker", "value": 60 * n / t_1, "unit": "solves/min",
+         "note": f"{t_1:.1f} s ({spread['1 worker']}); cluster start {_median(starts['1 worker']):.1f} s"},
+        {"name": "sweep, 2 workers", "value": 60 * n / t_2, "unit": "solves/min",
+         "note": f"{t_2:.1f} s ({spread['2 workers']}); cluster start {_median(starts['2 workers']):.1f} s"},
+        {"name": "ratio 2 workers / 1 worker", "value": t_1 / t_2, "unit": "x", "note": "goal >= 1.7"},
+        {"name": "per-task overhead, 1 worker vs direct: throughput", "value": over, "unit": "%",
+         "note": "median over rounds of (direct solves/min) / (1-worker solves/min) - 1; goal <= 5 %"},
+        {"name": "per-task overhead, 1 worker vs direct: median task", "value": 100 * (wall["1 worker"] - wall["direct"]) / wall["direct"],
+         "unit": "%", "note": f"median wall per task {wall['1 worker']:.3f} s in the worker, {wall['direct']:.3f} s direct; goal <= 5 %"},
+        {"name": "CPU per task, 1 worker vs direct", "value": 100 * (cpu["1 worker"] - cpu["direct"]) / cpu["direct"], "unit": "%",
+         "note": f"median CPU per task {cpu['1 worker']:.3f} s in the worker, {cpu['direct']:.3f} s direct"},
+        {"name": "per-task overhead, 1 worker vs direct: all CPU", "value": cpu_over["1 worker"], "unit": "%",
+         "note": f"CPU of every process per task (scheduler, nanny, client and worker against this process "
+                 f"alone): {_median(cpus['1 worker']) / n:.3f} s against {_median(cpus['direct']) / n:.3f} s; "
+                 f"2 workers {cpu_over['2 workers']:+.1f} %; goal <= 5 %"},
         {"name": "Dask's share per task, 1 worker", "value": dask_share, "unit": "s",
-         "note": "sweep wall time / tasks - mean task wall time (scheduling, transfer, storing rows)"},
-        {"name": "CPU per task, 1 worker vs direct", "value": 100 * (cpu_1 - cpu_d) / cpu_d, "unit": "%",
-         "note": f"median CPU per task {cpu_1:.3f} s in the worker, {cpu_d:.3f} s direct"},
-        {"name": "objectives identical (direct, 1, 2 workers)", "value": str(same), "unit": "", "note": ""},
+         "note": "(sweep wall time / tasks - mean task wall time), less the same for the direct run: "
+                 "scheduling, transfer"},
+        {"name": "objectives identical (every way and round)", "value": str(len(objectives) == 1), "unit": "", "note": ""},
     ]
 
 
@@ -127,21 +193,22 @@ def bench_sweep_settings() -> list[dict]:
     for label, config in (("quadopt's worker settings", None), ("Dask's defaults", {})):
         saved = dict(os.environ)
         try:
-            t, _, df, _ = _timed_run(sweep, 1, config)
+            t, _, df, _, cpu = _timed_run(sweep, 1, config)
         finally:  # each nanny writes its pre-spawn variables into this process's environment
             os.environ.clear()
             os.environ.update(saved)
         figures.append({"name": f"1 worker, {label}", "value": 60 * len(df) / t, "unit": "solves/min",
                         "note": f"median task {_median(df['wall_time_s']):.3f} s wall, "
-                                f"{_median(df['cpu_time_s']):.3f} s CPU; {_load()}"})
+                                f"{_median(df['cpu_time_s']):.3f} s CPU; every process's CPU per task "
+                                f"{cpu / len(df):.3f} s; {_load()}"})
     return figures
 
 
 def bench_sweep_warm() -> list[dict]:
     """The same grid on 2 workers, warm starts off vs on: iterations, solve time (seconds), optima."""
     sweep = _sweep()
-    tc, _, cold, _ = _timed_run(sweep, 2, warm_start=False)
-    tw, _, warm, _ = _timed_run(sweep, 2, warm_start=True)
+    tc, _, cold, _, _ = _timed_run(sweep, 2, warm_start=False)
+    tw, _, warm, _, _ = _timed_run(sweep, 2, warm_start=True)
     differ = int((abs(cold["objective"] - warm["objective"]) > 1e-6 * abs(cold["objective"])).sum())
     return [
         {"name": "cold: iterations, solve time", "value": int(cold["iterations"].sum()), "unit": "iterations",
