@@ -373,9 +373,10 @@ def _example(pkg: str, model: Model, control_model: Model, method: str, real: st
     L += [f"    if ({step}(x, thrust, h{par}, x_next, &{method}_step_work) < 0) status = 1;",
           f"    for (i = 0; i < {P}_{method.upper()}_STEP_X_SIZE; i++) x[i] = x_next[i];",
           "  }"]
-    if target == "host":
-        L.append('  printf("after %d steps: x = %g m, y = %g m, z = %g m (NED); pwm1 = %g us\\n", '
-                 f"{n_steps}, (double)x[0], (double)x[1], (double)x[2], (double)pwm[0]);")
+    if target == "host":  # pwm is the mixer's output: with thrust control there is none to print
+        last = ("pwm1 = %g us", "pwm") if control_model.inputs == "wrench" else ("thrust1 = %g N", "thrust")
+        L.append(f'  printf("after %d steps: x = %g m, y = %g m, z = %g m (NED); {last[0]}\\n", '
+                 f"{n_steps}, (double)x[0], (double)x[1], (double)x[2], (double){last[1]}[0]);")
     else:
         L.append("  (void)pwm; /* on the target: write pwm[] to the ESC timers */")
     L += ["  return status;", "}", ""]
