@@ -399,3 +399,286 @@ def test_documented_work_struct_sizes_are_what_the_compiler_lays_out(tmp_path, t
     r = subprocess.run([cc, *flags, "-fsyntax-only", "-I", str(tmp_path / "pkg" / "include"),
                         "-I", str(tmp_path / "pkg" / "src"), str(src)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+# ------------------------------------------------------------------ the exported functions (no compiler needed)
+#
+# The C of each function is generated from the casadi Function of its ExportedFunction, so these
+# evaluate that Function against the library's model and the seed's rotor formulas, written out
+# here; the compiled code is checked against the same references above (host, QEMU).
+
+IDLE_RPM = 3000.0  # an ESC that idles (both shipped files idle at 0 rpm, where idle thrust is 0)
+
+
+def _idle_vehicle():
+    v = load_vehicle("fpv250")
+    k = propulsion.thrust_coeff_N_per_rpm2(v)
+    return dataclasses.replace(v, rpm_at_pwm_min=IDLE_RPM, thrust_min_N=k * IDLE_RPM**2)
+
+
+def _rotor_maps(v, k=None):
+    """The seed's rotor chain written out: T = k rpm^2 (eq. 2.38), rpm linear in pwm from the idle rpm
+    at pwm_min to the rpm of thrust_max at pwm_max, omega = rpm 2 pi / 60."""
+    k_file = propulsion.thrust_coeff_N_per_rpm2(v)
+    k = k_file if k is None else k
+    slope = (np.sqrt(v.thrust_max_N / k_file) - v.rpm_at_pwm_min) / (v.pwm_max_us - v.pwm_min_us)
+    rpm_of_pwm = lambda pwm: v.rpm_at_pwm_min + slope * (np.clip(pwm, v.pwm_min_us, v.pwm_max_us) - v.pwm_min_us)  # noqa: E731
+    pwm_of_thrust = lambda t: v.pwm_min_us + (np.sqrt(t / k) - v.rpm_at_pwm_min) / slope  # noqa: E731
+    omega_sq = lambda t: (np.sqrt(t / k) * 2 * np.pi / 60) ** 2  # noqa: E731
+    return rpm_of_pwm, pwm_of_thrust, omega_sq
+
+
+def _random_state(model, rng):
+    x = np.r_[rng.uniform(-3, 3, 3), rng.uniform(-2, 2, 3), np.zeros(model.nx - 9), rng.uniform(-2, 2, 3)]
+    if model.attitude == "quaternion":
+        q = rng.normal(size=4)
+        x[6:10] = q / np.linalg.norm(q)
+    else:
+        x[6:9] = rng.uniform(-1, 1, 3)
+    return x
+
+
+def _fns(vehicle, **kw):
+    from quadopt.export import model_functions
+    return {f.function.name(): f for f in model_functions(vehicle, **kw)}
+
+
+def _ev(fn, *args):
+    return [np.asarray(o, float).ravel() for o in fn(*args)] if fn.n_out() > 1 else np.asarray(fn(*args), float).ravel()
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_exported_functions_compute_the_model_and_the_rotor_chain(attitude):
+    v = _idle_vehicle()
+    fns = _fns(v, attitude=attitude, substeps=3)
+    assert list(fns) == ["rhs", "rk4_step", "mixer", "pwm_to_thrust", "control_law"]
+    model = build_model(v, attitude, "thrust")
+    rng = np.random.default_rng(3)
+    step_ref = discretise(model.f, "rk4", 3)
+    rpm_of_pwm, pwm_of_thrust, omega_sq = _rotor_maps(v)
+    k = propulsion.thrust_coeff_N_per_rpm2(v)
+    A = np.linalg.pinv(propulsion.mixer_matrix(v))
+    for _ in range(4):
+        x, u = _random_state(model, rng), rng.uniform(v.thrust_min_N, v.thrust_max_N, 4)
+        np.testing.assert_allclose(_ev(fns["rhs"].function, x, u), _ev(model.f, x, u), rtol=1e-12, atol=1e-12)
+        want = _ev(step_ref, x, u, 0.01)
+        if attitude == "quaternion":  # renormalised inside the step; a drifted input comes back unit too
+            want[6:10] /= np.linalg.norm(want[6:10])
+            x_long = x.copy()
+            x_long[6:10] *= 1.25
+            q = _ev(fns["rk4_step"].function, x_long, u, 0.01)[6:10]
+            assert abs(np.linalg.norm(q) - 1) < 1e-14
+        np.testing.assert_allclose(_ev(fns["rk4_step"].function, x, u, 0.01), want, rtol=1e-12, atol=1e-12)
+        # the mixer: pseudo-inverse of the mixer, clipped to the rotor limits, then omega^2 and pwm
+        w = np.r_[rng.uniform(0, 12), rng.uniform(-0.4, 0.4, 2), rng.uniform(-0.05, 0.05)]
+        thrust, om2, pwm = _ev(fns["mixer"].function, w)
+        t_want = np.clip(A @ w, v.thrust_min_N, v.thrust_max_N)
+        np.testing.assert_allclose(thrust, t_want, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(om2, omega_sq(t_want), rtol=1e-10)
+        np.testing.assert_allclose(pwm, pwm_of_thrust(t_want), rtol=1e-10)
+        # pwm -> thrust: the pulse clamped to the ESC range, then the rpm map and eq. 2.38
+        pulses = rng.uniform(v.pwm_min_us - 300, v.pwm_max_us + 300, 4)
+        np.testing.assert_allclose(_ev(fns["pwm_to_thrust"].function, pulses), k * rpm_of_pwm(pulses) ** 2, rtol=1e-12)
+        # the default law passes u_ref through, whatever x and x_ref
+        u_ref = rng.normal(size=4)
+        np.testing.assert_array_equal(_ev(fns["control_law"].function, x, x + 1, u_ref), u_ref)
+    saturating = np.array([40.0, 0.0, 0.0, 0.0])  # beyond 4 thrust_max: every rotor at its limit
+    assert np.allclose(_ev(fns["mixer"].function, saturating)[0], v.thrust_max_N, rtol=1e-14)
+    # the C signatures: argument names in the model's order
+    assert [fns[n].function.name_in() for n in fns] == [
+        ["x", "u"], ["x", "u", "h"], ["wrench"], ["pwm_us"], ["x", "x_ref", "u_ref"]]
+    assert [fns[n].function.name_out() for n in fns] == [
+        ["xdot"], ["x_next"], ["thrust_N", "omega_sq", "pwm_us"], ["thrust_N"], ["u"]]
+
+
+def test_thrust_control_input_makes_the_law_a_per_rotor_thrust():
+    v = load_vehicle("fpv250")
+    fns = _fns(v, control_input="thrust")
+    law = fns["control_law"]
+    assert [d.size for d in law.inputs] == [12, 12, 4] and law.outputs[0].size == 4
+    assert [e[0] for e in law.outputs[0].elements] == ["thrust1", "thrust2", "thrust3", "thrust4"]
+    assert all(e[1] == "N" for e in law.outputs[0].elements)
+    np.testing.assert_allclose(law.guard.safe["u"], [v.weight_N / 4] * 4, rtol=1e-12)
+    assert "per-rotor thrust" in law.doc and "0.833565" in law.doc  # 0.340 kg * g / 4 N
+    with pytest.raises(ValueError, match=r"u_ref\[4\]\) -> u\[4\] \(per-rotor thrust\)"):
+        y = ca.SX.sym("x", 12)
+        _fns(v, control_input="thrust", control_law=ca.Function("bad", [y], [y[:4]]))
+
+
+def test_runtime_parameters_are_those_of_the_retuned_vehicle():
+    """rhs, step, mixer and pwm_to_thrust with the params struct of another vehicle compute that
+    vehicle's model and rotor chain (mass, inertia, torque ratio and thrust coefficient), and its
+    default is the file's."""
+    v = _idle_vehicle()
+    fns = _fns(v, parameters="runtime", package_name="quad")
+    k = propulsion.thrust_coeff_N_per_rpm2(v)
+    new_I = np.diag([4e-4, 3.5e-4, 7e-4])
+    new = dataclasses.replace(v, mass_kg=0.42, inertia_kg_m2=new_I, torque_to_thrust_m=0.02,
+                              thrust_coeff_N_per_rpm2=1.3 * k)
+    p = np.array([0.42, 4e-4, 3.5e-4, 7e-4, 0.02, 1.3 * k])
+    par = fns["rhs"].inputs[-1]
+    assert (par.name, par.size, par.struct) == ("params", 6, "quad_params_t")
+    np.testing.assert_allclose(par.default, [v.mass_kg, *np.diag(v.inertia_kg_m2), v.torque_to_thrust_m, k], rtol=1e-15)
+    assert [e[0] for e in par.elements] == ["mass_kg", "Ixx_kg_m2", "Iyy_kg_m2", "Izz_kg_m2", "torque_to_thrust_m",
+                                            "thrust_coeff_N_per_rpm2"]
+    assert [e[1] for e in par.elements] == ["kg", "kg*m^2", "kg*m^2", "kg*m^2", "m", "N/rpm^2"]
+    for name in ("rhs", "rk4_step", "mixer", "pwm_to_thrust"):
+        assert fns[name].function.name_in()[-1] == "params" and fns[name].inputs[-1] is not None
+    assert fns["control_law"].function.name_in() == ["x", "x_ref", "u_ref"]
+    ref = build_model(new, "euler123", "thrust")
+    rng = np.random.default_rng(5)
+    x, u = _random_state(ref, rng), rng.uniform(0.5, 2.0, 4)
+    np.testing.assert_allclose(_ev(fns["rhs"].function, x, u, p), _ev(ref.f, x, u), rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(_ev(fns["rk4_step"].function, x, u, 0.01, p),
+                               _ev(discretise(ref.f, "rk4", 1), x, u, 0.01), rtol=1e-12, atol=1e-12)
+    # the mixer with the new torque ratio and thrust coefficient; the ESC's pwm -> rpm map stays the file's
+    w = np.array([3.0, 0.02, -0.03, 0.01])
+    thrust, om2, pwm = _ev(fns["mixer"].function, w, p)
+    t_want = np.clip(np.linalg.pinv(propulsion.mixer_matrix(new)) @ w, v.thrust_min_N, v.thrust_max_N)
+    rpm_of_pwm, _, omega_sq = _rotor_maps(v, 1.3 * k)
+    np.testing.assert_allclose(thrust, t_want, rtol=1e-12)
+    np.testing.assert_allclose(om2, omega_sq(t_want), rtol=1e-10)
+    np.testing.assert_allclose(rpm_of_pwm(pwm), np.sqrt(t_want / (1.3 * k)), rtol=1e-10)
+    pulses = np.array([900.0, 1200.0, 1700.0, 2100.0])
+    np.testing.assert_allclose(_ev(fns["pwm_to_thrust"].function, pulses, p), 1.3 * k * rpm_of_pwm(pulses) ** 2,
+                               rtol=1e-12)
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_guards_give_the_physical_safe_outputs(attitude):
+    """The safe output of each function: the trim for the step, every motor at pwm_min for the
+    mixer (the idle thrust T = k rpm_idle^2 and its omega^2), the hover command for the law."""
+    from quadopt.export import SINGULAR_COS
+    v = _idle_vehicle()
+    fns = _fns(v, attitude=attitude, h_max=0.02)
+    model = build_model(v, attitude, "thrust")
+    k = propulsion.thrust_coeff_N_per_rpm2(v)
+    idle = k * IDLE_RPM**2
+    theta = (("x", 7),) if attitude == "euler123" else ()
+    rhs, step, mixer, p2t, law = (fns[n].guard for n in fns)
+    assert rhs.singular == theta and rhs.singular_margin == SINGULAR_COS and rhs.safe == {}
+    assert step.singular == ((theta + (("x_next", 7),)) if theta else ())
+    assert step.step == ("h", 0.02) and step.hold == {"x_next": "x"}
+    np.testing.assert_array_equal(step.safe["x_next"], model.x_hover())
+    assert mixer.saturation == ("thrust_N", v.thrust_min_N, v.thrust_max_N)
+    np.testing.assert_allclose(mixer.safe["thrust_N"], [idle] * 4, rtol=1e-12)
+    np.testing.assert_allclose(mixer.safe["omega_sq"], [(IDLE_RPM * 2 * np.pi / 60) ** 2] * 4, rtol=1e-12)
+    assert mixer.safe["pwm_us"] == [v.pwm_min_us] * 4
+    np.testing.assert_allclose(p2t.safe["thrust_N"], [idle] * 4, rtol=1e-12)
+    assert law.hold == {"u": "u_ref"} and law.safe["u"][0] == pytest.approx(v.weight_N, rel=1e-12)
+    assert law.safe["u"][1:] == [0.0, 0.0, 0.0]  # the pseudo-inverse's 1e-17 N*m of hover moment, cleaned
+    assert f"{idle:.6g} N" in mixer.doc and f"{v.pwm_min_us:g} us" in mixer.doc and f"{idle:.6g} N" in p2t.doc
+    sing = "Status SINGULAR when |cos(theta)| < 0.01 (theta within 0.57 deg of +-90 deg)"
+    assert (sing in fns["rhs"].doc) == (sing in fns["rk4_step"].doc) == (attitude == "euler123")
+    assert ("renormalised" in fns["rk4_step"].doc) == (attitude == "quaternion")
+
+
+def test_element_docs_name_units_and_frames():
+    v = load_vehicle("fpv250")
+    fns = _fns(v, substeps=2, h_max=0.025)
+    rhs, step, mixer, p2t, law = fns.values()
+    units = ["m"] * 3 + ["m/s"] * 3 + ["rad"] * 3 + ["rad/s"] * 3
+    names = ["x", "y", "z", "u", "v", "w", "phi", "theta", "psi", "p", "q", "r"]
+    assert [e[:2] for e in rhs.inputs[0].elements] == list(zip(names, units))
+    # the time derivative of each state, in that state's unit per second
+    d_units = ["m/s"] * 3 + ["m/s^2"] * 3 + ["rad/s"] * 3 + ["rad/s^2"] * 3
+    assert [e[:2] for e in rhs.outputs[0].elements] == [(f"d{n}", u) for n, u in zip(names, d_units)]
+    assert all(e[2].startswith(f"time derivative of {n} (") for e, n in zip(rhs.outputs[0].elements, names))
+    assert "NED" in rhs.inputs[0].elements[0][2] and "body frame FRD" in rhs.inputs[0].elements[3][2]
+    assert [e[2].endswith(" at t") for e in step.inputs[0].elements] == [True] * 12
+    assert [e[2].endswith(" at t + h") for e in step.outputs[0].elements] == [True] * 12
+    assert step.inputs[2].elements == [("h", "s", "step length, 0 < h <= 0.025")]
+    # rotor elements: where the rotor is and which way it spins (the vehicle file's geometry)
+    t1 = rhs.inputs[1].elements[0]
+    assert t1[:2] == ("thrust1", "N")
+    assert "rotor 1 at (0, -0.088388, 0) m body FRD, spins ccw seen from above, along -z_body" in t1[2]
+    assert "rotor 2 at (0.088388, 0, 0) m body FRD, spins cw" in rhs.inputs[1].elements[1][2]
+    assert [e[:2] for e in mixer.inputs[0].elements] == [("T", "N"), ("l", "N*m"), ("m", "N*m"), ("n", "N*m")]
+    assert [[e[:2] for e in o.elements][0] for o in mixer.outputs] == [("thrust1", "N"), ("omega1_sq", "(rad/s)^2"),
+                                                                       ("pwm1", "us")]
+    assert p2t.inputs[0].elements[3][:2] == ("pwm4", "us") and p2t.outputs[0].elements[0][:2] == ("thrust1", "N")
+    assert [d.name for d in law.inputs] == ["x", "x_ref", "u_ref"] and law.outputs[0].name == "u"
+    assert law.inputs[1].elements[6][2].endswith(" (reference state)")
+    assert law.inputs[2].elements[0] == ("T", "N", "total rotor thrust, acting along -z_body (feed-forward reference)")
+    for f in (rhs, step, mixer):
+        assert "NED inertial frame, body frame front-right-down (FRD), thrust along -z_body" in f.doc
+    assert "fpv250" in rhs.doc and "(file fpv250.toml)" in rhs.doc and "euler123 attitude" in rhs.doc
+    assert "split into 2 equal RK4 substep(s)" in step.doc
+    assert "[0, 2.35359] N" in mixer.doc and "[1000, 2000] us" in mixer.doc and "[1000, 2000] us" in p2t.doc
+    assert "u = u_ref" in law.doc and "(3.33426, 0, 0, 0)" in law.doc
+    a, b, c = ca.SX.sym("a", 12), ca.SX.sym("b", 12), ca.SX.sym("c", 4)
+    custom = ca.Function("mylaw", [a, b, c], [c])
+    assert "'mylaw'" in _fns(v, control_law=custom)["control_law"].doc
+
+
+def test_bad_choices_are_refused_with_the_valid_ones(tmp_path):
+    from quadopt.errors import QuadoptError
+    v = load_vehicle("fpv250")
+    for kw, msg in [({"control_input": "pwm"}, "unknown control input 'pwm'; valid: wrench, thrust"),
+                    ({"attitude": "euler121"}, "attitude 'euler121' is not exported; valid: euler123, quaternion"),
+                    ({"parameters": "live"}, "unknown parameters 'live'; valid: baked, runtime"),
+                    ({"target": "avr"}, "unknown target 'avr'; valid: stm32f4, host"),
+                    ({"precision": "half"}, "unknown precision 'half'; valid: float, double"),
+                    ({"controller": "pid"}, "unknown controller 'pid'; valid: lqr")]:
+        with pytest.raises(QuadoptError) as e:
+            export_model(v, tmp_path / "x", target=kw.pop("target", "host"), **kw)
+        assert str(e.value) == msg
+    for bad in (0, -1, 1.5, True, "2"):
+        with pytest.raises(QuadoptError, match="substeps must be an integer >= 1"):
+            export_model(v, tmp_path / "x", target="host", substeps=bad)
+    for bad in (0, -0.01, float("nan"), float("inf"), "0.01"):
+        with pytest.raises(QuadoptError, match="h_max must be a positive number of seconds"):
+            export_model(v, tmp_path / "x", target="host", h_max=bad)
+    with pytest.raises(TypeError, match="control_law must be None, a casadi.Function or an ExportedFunction, got int"):
+        export_model(v, tmp_path / "x", target="host", control_law=3)
+    assert not (tmp_path / "x").exists()
+    pkg = export_model(v, tmp_path / "ok", target="host", substeps=np.int64(2), h_max=1)  # numpy and int are fine
+    step_h = (pkg.out_dir / "include" / "fpv250_rk4_step.h").read_text()
+    assert "2 equal RK4 substep" in step_h and "0 < h <= 1" in step_h
+
+
+def test_package_name_is_a_c_identifier():
+    from quadopt.export import package_name_for
+    v = load_vehicle("fpv250")
+    assert package_name_for(v) == "fpv250"
+    assert package_name_for(dataclasses.replace(v, name="FPV-250 x")) == "fpv_250_x"
+    assert package_name_for(dataclasses.replace(v, name="250quad")) == "q_250quad"
+    assert package_name_for(dataclasses.replace(v, name="_q")) == "_q"
+
+
+def _c_array(text, name):
+    body = re.search(rf"\b{name}\[[A-Z0-9_]+\] = \{{([^}}]*)\}};", text).group(1)
+    return np.array([float(s.strip().rstrip("f")) for s in body.split(",")])
+
+
+@pytest.mark.parametrize("target, precision, control_input, parameters",
+                         [("host", "double", "wrench", "baked"), ("host", "float", "thrust", "runtime"),
+                          ("stm32f4", "float", "wrench", "runtime")])
+def test_example_main_starts_at_the_trim_and_compiles(tmp_path, target, precision, control_input, parameters):
+    """example/main.c: the trim state, the hover command and h = 2 ms as literals of the package's
+    real type, 500 steps through the documented chain, and it compiles under the package's strict
+    flags (-fsyntax-only: the build and run are test_example_holds_hover_...)."""
+    cc = "gcc" if target == "host" else fwm.ARM_GCC
+    _need([cc])
+    v = load_vehicle("fpv250")
+    pkg = export_model(v, tmp_path / "p", target=target, precision=precision, control_input=control_input,
+                       parameters=parameters, attitude="quaternion", measure_cost=False)
+    text = (pkg.out_dir / "example" / "main.c").read_text()
+    f = "f" if precision == "float" else ""
+    model = build_model(v, "quaternion", control_input)
+    np.testing.assert_array_equal(_c_array(text, "x"), model.x_hover())
+    np.testing.assert_array_equal(_c_array(text, "x_ref"), model.x_hover())
+    hover = model.u_hover if control_input == "thrust" else [v.weight_N, 0, 0, 0]
+    np.testing.assert_allclose(_c_array(text, "u_ref"), hover, rtol=1e-15, atol=0)
+    assert f"  {precision} x[FPV250_RK4_STEP_X_SIZE] = {{0.0{f}, " in text
+    assert f"const {precision} h = 0.002{f}; /* s */" in text and "for (k = 0; k < 500; k++)" in text
+    assert ("#include <stdio.h>" in text) == ("printf(" in text) == (target == "host")
+    par = ", &fpv250_params_default" if parameters == "runtime" else ""
+    assert f"fpv250_rk4_step(x, thrust, h{par}, x_next, &rk4_step_work) < 0" in text
+    assert (f"fpv250_mixer(u{par}, thrust, omega_sq, pwm, &mixer_work) < 0" in text) == (control_input == "wrench")
+    assert "fpv250_control_law(x, x_ref, u_ref, u, &control_law_work) < 0" in text
+    from quadopt.codegen.embedded import compile_flags
+    r = subprocess.run([cc, *compile_flags(precision, target), "-fsyntax-only", "-I", str(pkg.out_dir / "include"),
+                        "-I", str(pkg.out_dir / "src"), str(pkg.out_dir / "example" / "main.c")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
