@@ -1,9 +1,11 @@
 """The exported hover LQR (`export_model(..., controller="lqr")`) on the emulated STM32F405: the
 same pwm as quadopt.lqr's Python law over random states, the documented statuses, and the safe
-output for non-finite input."""
+output for non-finite input; and, without a compiler, the exported casadi Function, its gain
+structure, docs and guard, the random inputs and the README section."""
 import os
 import re
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -16,7 +18,6 @@ from quadopt.lqr import hover_law, hover_lqr
 from quadopt.vehicle import load_vehicle
 
 REQUIRE = bool(os.environ.get("QUADOPT_REQUIRE_EMBEDDED"))
-pytestmark = pytest.mark.embedded
 # Float tolerance: the chain is a few dozen float operations on values of order 1e3 us (float
 # resolution 1.2e-4 us there) and N (3e-7 N at the 2.35 N limit). pwm = f(sqrt(T)) has an infinite
 # slope at T = 0, so a rotor at its zero-thrust limit may differ by a fraction of a us in pwm while
@@ -60,6 +61,7 @@ def _status(pkg):
     return {k: int(v) for k, v in re.findall(rf"#define {pkg.package_name.upper()}_(\w+) \(?(-?\d+)\)?", text)}
 
 
+@pytest.mark.embedded
 def test_same_pwm_as_the_python_law_over_random_states(exported):
     v, att = exported["v"], exported["attitude"]
     model = build_model(v, att, "thrust")
@@ -87,6 +89,7 @@ def test_same_pwm_as_the_python_law_over_random_states(exported):
     assert (rcs[clear] == st["OK"]).all()
 
 
+@pytest.mark.embedded
 def test_hover_gives_the_hover_pwm_and_bad_input_gives_pwm_min(exported):
     v, att = exported["v"], exported["attitude"]
     model = build_model(v, att, "thrust")
@@ -116,3 +119,135 @@ def test_cli_rejects_a_rate_that_is_not_positive(rate, tmp_path):
                         "--controller", "lqr", "--rate", rate, "--no-cost"], capture_output=True, text=True)
     assert p.returncode == 2 and "--rate" in p.stderr and "Traceback" not in p.stderr, p.stderr
     assert not (tmp_path / "o").exists()
+
+
+# ------------------------------------------------------------------ the exported function (no compiler needed)
+#
+# The C is generated from the casadi Function of the ExportedFunction; these evaluate it in double
+# against quadopt.lqr's own Python law, and check its docs, guard and the README section.
+
+
+def _controller(attitude, rate_hz=250.0):
+    from quadopt import export
+    from quadopt.export_lqr import hover_controller
+    v = load_vehicle("fpv250")
+    m = build_model(v, attitude, "thrust")
+    return v, m, hover_controller(v, attitude, lambda what: export._state_docs(m, what), export._wrench_docs(),
+                                  lambda pattern, unit, meaning: export._rotor_docs(v, pattern, unit, meaning), rate_hz)
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_exported_law_is_the_python_law_in_double(attitude):
+    v, model, (law, res) = _controller(attitude)
+    ref, _, _, _ = hover_lqr(v, 250.0, attitude=attitude)
+    np.testing.assert_array_equal(res.K, ref.K)
+    py = hover_law(build_model(v, attitude, "pwm"), ref.K)
+    u_ref = np.asarray(propulsion.thrust_to_pwm(v, model.u_hover), float)
+    fn = law.function
+    assert fn.name() == "lqr_hover" and fn.name_in() == ["x", "x_ref", "u_ref"] and fn.name_out() == ["pwm_us", "thrust_N"]
+    x, xr, w = (np.vstack(p) for p in zip(law_inputs(model, 10, 1, 0.05), law_inputs(model, 10, 2, 3.0)))
+    for k in range(len(x)):
+        pwm, thrust = (np.asarray(o, float).ravel() for o in fn(x[k], xr[k], w[k]))
+        want = np.asarray(py(x[k], xr[k], u_ref), float).ravel()
+        t_want = np.asarray(propulsion.pwm_to_thrust(v, want), float)
+        np.testing.assert_allclose(thrust, t_want, rtol=0, atol=1e-9)
+        above = t_want > THRUST_FLOOR_N  # pwm = f(sqrt(T)): infinitely steep at T = 0
+        np.testing.assert_allclose(pwm[above], want[above], rtol=0, atol=1e-6)
+    # at the trim the error is zero: the hover thrust through eq. 2.38 and the rpm map
+    xh = model.x_hover()
+    pwm, thrust = (np.asarray(o, float).ravel() for o in fn(xh, xh, build_model(v, attitude, "wrench").u_hover))
+    np.testing.assert_allclose(thrust, v.weight_N / 4, rtol=1e-12)
+
+
+def test_gain_keeps_only_the_couplings_the_vehicle_has():
+    """The symmetric '+' frame decouples the axes: of K's 48 entries (wrench per error) the gain keeps
+    the 12 couplings (T on z and w; l on y, v, roll, p; m on x, u, pitch, q; n on yaw and r) as
+    structure and drops the round-off of the others exactly."""
+    from quadopt.export_lqr import K_ZERO, _sparse_gain
+    v, _, (law, res) = _controller("euler123")
+    G = _sparse_gain(res.K)
+    dense = np.array(ca.densify(G))
+    couplings = {0: (2, 5), 1: (1, 4, 6, 9), 2: (0, 3, 7, 10), 3: (8, 11)}  # wrench row: error columns
+    assert G.nnz() == 12 and {r: tuple(np.flatnonzero(dense[r])) for r in range(4)} == couplings
+    keep = np.abs(res.K) >= K_ZERO * np.abs(res.K).max()
+    np.testing.assert_array_equal(dense[keep], res.K[keep]) and np.testing.assert_array_equal(dense[~keep], 0)
+    assert keep.sum() == 12 and (np.abs(res.K[~keep]) < 1e-9 * np.abs(res.K).max()).all()
+    K = np.array([[1.0, 1e-10, 2e-9], [0.0, -1.0, 5e-10]])  # exactly at and around K_ZERO times max |K|
+    assert np.array(ca.densify(_sparse_gain(K))).tolist() == [[1.0, 0.0, 2e-9], [0.0, -1.0, 0.0]]
+    assert _sparse_gain(K).nnz() == 3
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_docs_and_guard_of_the_exported_law(attitude):
+    v, model, (law, res) = _controller(attitude, 200.0)
+    assert res.rate_hz == 200.0
+    idle = float(propulsion.pwm_to_thrust(v, v.pwm_min_us))
+    g = law.guard
+    assert g.safe == {"pwm_us": [v.pwm_min_us] * 4, "thrust_N": [idle] * 4}
+    assert g.saturation == ("thrust_N", v.thrust_min_N, v.thrust_max_N)
+    assert f"pwm_us = {v.pwm_min_us:g} us, thrust_N = {idle:.6g} N" in g.doc
+    assert [(d.name, d.size) for d in law.inputs] == [("x", model.nx), ("x_ref", model.nx), ("u_ref", 4)]
+    assert [(d.name, d.size) for d in law.outputs] == [("pwm_us", 4), ("thrust_N", 4)]
+    assert law.inputs[0].elements[0][2].endswith(" (current state)")
+    assert law.inputs[1].elements[0][2].endswith(" (reference state)")
+    assert law.inputs[2].elements[0][:2] == ("T", "N") and law.inputs[2].elements[3][2].endswith(" (feed-forward)")
+    assert law.outputs[0].elements[0][:2] == ("pwm1", "us") and law.outputs[1].elements[3][:2] == ("thrust4", "N")
+    assert "desaturated thrust" in law.outputs[1].elements[0][2]
+    assert "discrete LQR at 200 Hz" in law.doc and "rotor limits [0, 2.35359] N" in law.doc
+    assert "u_ref = the hover wrench (3.33426, 0, 0, 0)" in law.doc
+    assert ("rotation vector of the quaternion error" in law.doc) == (attitude == "quaternion")
+    assert ("angles wrapped" in law.doc) == (attitude == "euler123")
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_law_inputs_scatter_about_hover_as_documented(attitude):
+    v = load_vehicle("fpv250")
+    model = build_model(v, attitude, "thrust")
+    n = 4000
+    x, xr, w = law_inputs(model, n, 0, 0.5)
+    xh = model.x_hover()
+    assert x.shape == xr.shape == (n, model.nx) and w.shape == (n, 4)
+    np.testing.assert_array_equal(w, np.tile(build_model(v, attitude, "wrench").u_hover, (n, 1)))
+    nx = model.nx
+    for cols, sd in ((slice(0, 3), 0.5), (slice(3, 6), 0.5), (slice(nx - 3, nx), 0.5)):
+        np.testing.assert_allclose((x[:, cols] - xh[cols]).std(axis=0), sd, rtol=0.06)
+    if attitude == "quaternion":
+        np.testing.assert_allclose(np.linalg.norm(x[:, 6:10], axis=1), 1, atol=1e-15)
+        assert (x[:, 6] > 0).all() and x[:, 7:10].std() > 0.03
+        np.testing.assert_array_equal(xr[:, 3:], np.tile(xh[3:], (n, 1)))
+    else:
+        np.testing.assert_allclose((x[:, 6:9] - xh[6:9]).std(axis=0), 0.15, rtol=0.06)
+        assert np.abs(xr[:, 8]).max() <= 0.5 and np.abs(xr[:, 8]).max() > 0.45  # yaw of the reference
+        np.testing.assert_array_equal(xr[:, 3:8], np.tile(xh[3:8], (n, 1)))
+    off = xr[:, 0:3] - xh[0:3]
+    assert np.abs(off).max() <= 0.5 and np.abs(off).max() > 0.45  # up to min(1 m, spread)
+    big = law_inputs(model, n, 0, 3.0)[1][:, 0:3] - xh[0:3]
+    assert np.abs(big).max() <= 1.0 and np.abs(big).max() > 0.95
+    np.testing.assert_array_equal(law_inputs(model, 5, 7, 0.5)[0], law_inputs(model, 5, 7, 0.5)[0])
+    assert not np.array_equal(law_inputs(model, 5, 7, 0.5)[0], law_inputs(model, 5, 8, 0.5)[0])
+
+
+def test_readme_section_and_the_export_with_the_controller(tmp_path, monkeypatch):
+    from quadopt import export_lqr
+    from quadopt.export_lqr import readme_section
+    _, _, (_, res) = _controller("euler123")
+    text = readme_section("quad", res, None)
+    assert text.startswith("## Hover controller (LQR)") and "`quad_lqr_hover(x, x_ref, u_ref, pwm_us, thrust_N, &work)`" in text
+    assert "discrete LQR at 250 Hz" in text and "Instructions per update" not in text
+    cost = {"hover": 600, "unsaturated_max": 610, "n_unsaturated": 150, "saturated_max": 640, "n_saturated": 50,
+            "worst": 650, "n_adversarial": 1000}
+    assert ("Instructions per update on the emulated STM32F405: hover 600; no rotor saturated (max of 150 random "
+            "states near hover) 610; rotors saturated (max of 50) 640; worst over those and 1000 adversarial "
+            "inputs 650.") in readme_section("quad", res, cost)
+    # export_model measures it on a float STM32 export unless told not to, and writes the section
+    calls = []
+    monkeypatch.setattr(export_lqr, "lqr_cost", lambda *a, **k: calls.append(a[2]) or cost)
+    pkg = export_model("fpv250", tmp_path / "a", controller="lqr", controller_rate_hz=125.0)
+    readme = (pkg.out_dir / "README.md").read_text()
+    assert calls == ["euler123"] and "hover 600;" in readme and "discrete LQR at 125 Hz" in readme
+    assert pkg.symbol("fpv250_lqr_hover").function.name_in() == ["x", "x_ref", "u_ref"]
+    pkg = export_model("fpv250", tmp_path / "b", controller="lqr", measure_cost=False)
+    readme = (pkg.out_dir / "README.md").read_text()
+    assert "## Hover controller (LQR)" in readme and "Instructions per update" not in readme and len(calls) == 1
+    with pytest.raises(Exception, match="unknown controller 'mpc'; valid: lqr"):
+        export_model("fpv250", tmp_path / "c", controller="mpc", measure_cost=False)
