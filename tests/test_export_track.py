@@ -222,3 +222,176 @@ def test_the_circuit_fits_128_kib_and_its_tracked_flight_on_the_mcu_passes_every
     py.x[1:, :3] = P  # the MCU's flight, judged like the Python one
     _, passes = deviation_and_passes(py, tab.schedule, plan)
     assert passes.size == 20 and np.all(passes <= 0.3), passes
+
+
+# ------------------------------------------------------------------ tables, lookup and law (no compiler needed)
+
+
+def _varying_plan(n_steps, attitude="euler123"):
+    """A plan whose planned thrusts differ per rotor and vary in time (so the wrench column means something)."""
+    m = build_model(V, attitude, "thrust")
+    t = np.linspace(0, n_steps / RATE, 11)
+    u = m.u_hover * (1 + 0.1 * np.sin(np.outer(np.arange(10), [1.0, 2.0, 3.0, 4.0])))
+    return Plan(t, np.tile(m.x_hover((1.0, -2.0, -3.0), yaw=0.2), (11, 1)), u, m, name="wiggle")
+
+
+def test_knot_steps_and_the_bytes_they_take():
+    from quadopt.export_track import knot_steps
+    assert knot_steps(10, 3).tolist() == [0, 3, 6, 9] and knot_steps(11, 3).tolist() == [0, 3, 6, 9, 10]
+    assert knot_steps(5, 1).tolist() == [0, 1, 2, 3, 4] and knot_steps(1, 4).tolist() == [0]
+    assert knot_steps(4, 10).tolist() == [0, 3]
+    assert table_bytes(11, 12, 3) == (5 * 16 + 5 * 48) * 4 == table_bytes(11, 12, 3, 3)
+    assert table_bytes(11, 12, 3, 5) == (5 * 16 + 3 * 48) * 4
+    assert auto_spacing(10, 12, budget=10 * 64 * 4) == (1, 1)
+    assert auto_spacing(40, 12, budget=40 * 16 * 4 + 4 * 48 * 4) == (1, GAIN_EVERY)  # gains at 0, 16, 32, 39
+    with pytest.raises(QuadoptError, match="a tracking table of 40 steps does not fit 100 bytes"):
+        auto_spacing(40, 12, budget=100)
+
+
+def test_tables_hold_the_schedule_at_the_knots_with_the_planned_wrench():
+    from quadopt.lqr import flatten_gains
+    from quadopt.propulsion import mixer_matrix
+    plan = _varying_plan(30)
+    tab = track_tables(plan, RATE, every=4, gain_every=6)
+    S = 30
+    assert (tab.every, tab.gain_every, tab.n_steps, tab.rate_hz, tab.nx, tab.ref_size) == (4, 6, S, RATE, 12, 16)
+    ref_steps, gain_steps = [0, 4, 8, 12, 16, 20, 24, 28, 29], [0, 6, 12, 18, 24, 29]
+    sched = tab.schedule
+    np.testing.assert_array_equal(tab.ref_knots[:, :12], sched.x_ref[ref_steps])
+    np.testing.assert_allclose(tab.ref_knots[:, 12:], sched.u_ref[ref_steps] @ mixer_matrix(V).T, rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(tab.gain_knots, flatten_gains(sched.K)[gain_steps])
+    assert tab.bytes == (9 * 16 + 6 * 48) * 4 == table_bytes(S, 12, 4, 6)
+    ref32, gain32 = tab.stored()
+    np.testing.assert_array_equal(ref32, tab.ref_knots.astype(np.float32)) and gain32.dtype == float
+    assert np.abs(ref32 - tab.ref_knots).max() > 0  # rounded to float, as the MCU holds them
+    same = track_tables(plan, RATE, every=4)
+    assert same.gain_every == 4 and len(same.gain_knots) == 9
+    auto = track_tables(plan, RATE)  # fits: full rate
+    assert (auto.every, auto.gain_every) == (1, 1) and len(auto.ref_knots) == S
+    assert track_tables(plan, RATE, gain_every=3).gain_every == 3 and track_tables(plan, RATE, every=np.int64(2)).every == 2
+    for bad in (True, 1.5, 0):
+        with pytest.raises(QuadoptError, match=rf"the reference knot spacing must be an integer >= 1 control steps, got {bad!r}"):
+            track_tables(plan, RATE, every=bad)
+
+
+def test_step_index_takes_the_instant_just_before_a_step_as_that_step():
+    from quadopt.export_track import EARLY_S, step_index
+    assert EARLY_S == 0.01
+    period = 1 / RATE
+    t = np.array([-1.0, 0.0, 3 * period, 3 * period - 0.005 * period, 3 * period - 0.02 * period, 3.7 * period, 99.0])
+    assert step_index(t, RATE, 40).tolist() == [0, 0, 3, 3, 2, 3, 39]
+    assert step_index(0.5, RATE, 200).tolist() == 125 and step_index([39.995 * period], RATE, 40).tolist() == [39]
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_track_law_is_the_python_scheduled_law(attitude):
+    """track_law(x, x_ref, u_ref, K) evaluated in double: quadopt.lqr's scheduled law on the pwm model,
+    with a shortened x_ref quaternion (an interpolated one) renormalised first."""
+    from quadopt import export
+    from quadopt.export_track import step_index, track_functions
+    plan = _varying_plan(20, attitude)
+    tab = track_tables(plan, RATE, every=3, gain_every=4)
+    m = plan.model
+    law, glue = track_functions("quad", tab, "wiggle", lambda what: export._state_docs(m, what), export._wrench_docs(),
+                                lambda p, u, mm: export._rotor_docs(V, p, u, mm))
+    fn = law.function
+    assert fn.name() == "track_law" and fn.name_in() == ["x", "x_ref", "u_ref", "K"]
+    assert fn.name_out() == ["pwm_us", "thrust_N"]
+    py = scheduled_law(build_model(V, attitude, "pwm"))
+    rng = np.random.default_rng(2)
+    t, xs = along_flight_inputs(tab, 12, seed=3)
+    for k, x in zip(step_index(t, RATE, tab.n_steps), xs):
+        row = interpolate(tab, k)[0]
+        xr, w, K = row[:m.nx], row[m.nx:m.nx + 4], row[m.nx + 4:]
+        if attitude == "quaternion":
+            xr = xr.copy()
+            xr[6:10] *= 0.9 + 0.1 * rng.random()  # an interpolated quaternion is short of unit length
+        pwm, thrust = (np.asarray(o, float).ravel() for o in fn(x, xr, w, K))
+        xr_unit = xr.copy()
+        if attitude == "quaternion":
+            xr_unit[6:10] /= np.linalg.norm(xr_unit[6:10])
+        u_pwm = np.asarray(propulsion.thrust_to_pwm(V, np.linalg.pinv(propulsion.mixer_matrix(V)) @ w), float)
+        want = np.asarray(py(x, xr_unit, u_pwm, K), float).ravel()
+        t_want = np.asarray(propulsion.pwm_to_thrust(V, want), float)
+        np.testing.assert_allclose(thrust, t_want, rtol=0, atol=1e-9)
+        above = t_want > THRUST_FLOOR_N
+        np.testing.assert_allclose(pwm[above], want[above], rtol=0, atol=1e-6)
+    # K's 48 elements are column-major: element c is the gain of wrench c % 4 on error c // 4
+    names = [e[0] for e in law.inputs[3].elements]
+    assert names[:5] == ["K0_0", "K1_0", "K2_0", "K3_0", "K0_1"] and len(names) == 48
+    assert "wrench element 2 (T, l, m, n) on error" in law.inputs[3].elements[6][2]
+    assert sorted(glue) == ["include/quad_track_step.h", "src/quad_track_step.c"]
+
+
+def test_track_law_docs_guard_and_the_glue_tables():
+    from quadopt import export
+    from quadopt.export_track import _hex, track_functions
+    plan = _varying_plan(20, "quaternion")
+    tab = track_tables(plan, RATE, every=3, gain_every=4)
+    m = plan.model
+    law, glue = track_functions("quad", tab, "wiggle", lambda what: export._state_docs(m, what), export._wrench_docs(),
+                                lambda p, u, mm: export._rotor_docs(V, p, u, mm), "double")
+    idle = float(propulsion.pwm_to_thrust(V, V.pwm_min_us))
+    assert law.guard.safe == {"pwm_us": [V.pwm_min_us] * 4, "thrust_N": [idle] * 4}
+    assert law.guard.saturation == ("thrust_N", V.thrust_min_N, V.thrust_max_N)
+    assert law.guard.doc == f"every motor at pwm_min: pwm_us = {V.pwm_min_us:g} us, thrust_N = {idle:.6g} N."
+    assert [(d.name, d.size) for d in law.inputs] == [("x", 13), ("x_ref", 13), ("u_ref", 4), ("K", 48)]
+    assert [(d.name, d.size) for d in law.outputs] == [("pwm_us", 4), ("thrust_N", 4)]
+    assert law.inputs[2].elements[0][2].endswith(" (planned wrench)") and "renormalised" in law.doc
+    assert "rotor limits [0, 2.35359] N" in law.doc and "quad_track_step calls it" in law.doc
+    h, c = glue["include/quad_track_step.h"], glue["src/quad_track_step.c"]
+    for define in ("X_SIZE 13", "PWM_US_SIZE 4", "RATE_HZ 250", "N_STEPS 20", "EVERY 3", "N_REF_KNOTS 8", "REF_ROW 17",
+                   "GAIN_EVERY 4", "N_GAIN_KNOTS 6", "GAIN_ROW 48", f"TABLE_BYTES {tab.bytes}"):
+        assert f"#define QUAD_TRACK_STEP_{define}\n" in h, define
+    assert "the flight 'wiggle'" in h and "k = floor(t * 250 Hz + 0.01)" in h
+    # the tables, exact: every knot value as a hex literal of the package's real type
+    body = c.split("ref_table[QUAD_TRACK_STEP_N_REF_KNOTS * QUAD_TRACK_STEP_REF_ROW] = {", 1)[1].split("};", 1)[0]
+    np.testing.assert_array_equal(np.array([float.fromhex(s) for s in body.replace("\n", "").split(",") if s.strip()]),
+                                  tab.ref_knots.ravel())
+    assert "s = t * " + float(RATE).hex() + " + " + float(0.01).hex() + ";" in c
+    assert _hex(0.1) == float(np.float32(0.1)).hex() + "f" and float.fromhex(_hex(0.1, "double")) == 0.1
+
+
+def test_plan_for_refuses_another_vehicle_or_attitude():
+    from quadopt.export_track import plan_for
+    plan = _varying_plan(10)
+    assert plan_for(plan, V, "euler123") is plan
+    with pytest.raises(QuadoptError, match=r"the flight 'wiggle' was planned for vehicle 'fpv250' with attitude "
+                                           r"euler123: export it for that \(got 'fpv250', quaternion\)"):
+        plan_for(plan, V, "quaternion")
+    with pytest.raises(QuadoptError, match=r"\(got 'fpv250x', euler123\)"):
+        plan_for(plan, load_vehicle("fpv250x"), "euler123")
+
+
+def test_along_flight_inputs_and_the_readme_section(tmp_path, monkeypatch):
+    from quadopt import export_track
+    from quadopt.export_track import readme_section
+    tab = track_tables(_varying_plan(30, "quaternion"), RATE, every=4, gain_every=6)
+    t, x = along_flight_inputs(tab, 300, seed=1)
+    k = np.rint(t * RATE).astype(int)
+    on_instant = np.abs(t * RATE - np.round(t * RATE)) < 1e-9
+    assert 0.55 < on_instant.mean() < 0.75 and (t >= 0).all() and (t < 30 / RATE).all()  # every third inside a period
+    kk = np.floor(t * RATE + 1e-9).astype(int)
+    dev = x - tab.schedule.x_ref[kk]
+    np.testing.assert_allclose(dev[:, 0:3].std(), 0.1, rtol=0.15) and np.testing.assert_allclose(dev[:, 3:6].std(), 0.3, rtol=0.15)
+    np.testing.assert_allclose(dev[:, 10:13].std(), 1.0, rtol=0.15)
+    np.testing.assert_allclose(np.linalg.norm(x[:, 6:10], axis=1), 1, atol=1e-15)
+    assert len(k) == 300
+    text = readme_section("quad", tab, "wiggle", None)
+    assert "`quad_track_step(t, x, pwm_us, thrust_N, &work)` flies the plan `wiggle` (30 control steps at 250 Hz, 0.120 s)" in text
+    assert f"9 knots of x*, u* (17 floats), one every 4 control step(s), and 6 of K (48 floats), one every 6; linear in between: {tab.bytes:,} B of the 128 KiB budget" in text
+    assert f"(the full-rate schedule would be {30 * (17 + 48) * 4:,} B)" in text and "Instructions" not in text
+    assert "median 500, max 640." in readme_section("quad", tab, "wiggle", {"n": 9, "median": 500.0, "max": 640})
+    full = track_tables(_varying_plan(30), RATE)
+    assert "one every 1; linear" not in readme_section("quad", full, "w", None)
+    # export_model measures the tracker on a float STM32 export unless told not to
+    calls = []
+    monkeypatch.setattr(export_track, "track_cost", lambda pkg, tables, vehicle, d: calls.append(tables.n_steps) or
+                        {"n": 9, "median": 512.0, "max": 700})
+    pkg = export_model(V, tmp_path / "p", track=_varying_plan(30), track_every=4, track_gain_every=6)
+    readme = (pkg.out_dir / "README.md").read_text()
+    assert calls == [30] and "median 512, max 700." in readme and "one every 4 control step(s)" in readme
+    assert (pkg.out_dir / "src" / "fpv250_track_step.c").is_file() and "fpv250_track_step" in \
+        (pkg.out_dir / "firmware" / "main.c").read_text()
+    pkg = export_model(V, tmp_path / "q", track=_varying_plan(30), measure_cost=False)
+    assert "Instructions" not in (pkg.out_dir / "README.md").read_text() and calls == [30]
