@@ -522,6 +522,9 @@ def test_runtime_parameters_are_those_of_the_retuned_vehicle():
     assert [e[0] for e in par.elements] == ["mass_kg", "Ixx_kg_m2", "Iyy_kg_m2", "Izz_kg_m2", "torque_to_thrust_m",
                                             "thrust_coeff_N_per_rpm2"]
     assert [e[1] for e in par.elements] == ["kg", "kg*m^2", "kg*m^2", "kg*m^2", "m", "N/rpm^2"]
+    assert [e[2] for e in par.elements] == ["vehicle mass", "inertia about body x", "inertia about body y",
+                                            "inertia about body z", "rotor drag torque / thrust (yaw moment coefficient)",
+                                            "static thrust coefficient, T = k rpm^2"]
     for name in ("rhs", "rk4_step", "mixer", "pwm_to_thrust"):
         assert fns[name].function.name_in()[-1] == "params" and fns[name].inputs[-1] is not None
     assert fns["control_law"].function.name_in() == ["x", "x_ref", "u_ref"]
@@ -682,3 +685,48 @@ def test_example_main_starts_at_the_trim_and_compiles(tmp_path, target, precisio
                         "-I", str(pkg.out_dir / "src"), str(pkg.out_dir / "example" / "main.c")],
                        capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+
+
+def test_readme_describes_the_model_and_the_firmware_where_there_is_one(tmp_path, monkeypatch):
+    """The package README: vehicle, states, rotor and pwm limits, hover; the firmware section and
+    folder only for a float RK4 STM32 export with wrench control (what firmware/main.c runs); the
+    instruction counts measured there by default (export_cost.measure) and written as a table."""
+    from quadopt import export_cost
+    calls = []
+    counts = {n: {"hover": 1000, "typical_mean": 1000.0, "typical_max": 1000, "worst": 1100, "n_adversarial": 5}
+              for n in FUNCTIONS}
+    monkeypatch.setattr(export_cost, "measure", lambda pkg, v, att, d: calls.append(att) or counts)
+    v = load_vehicle("fpv250")
+    pkg = export_model(v, tmp_path / "s", substeps=3, attitude="quaternion")
+    readme = (pkg.out_dir / "README.md").read_text()
+    assert calls == ["quaternion"] and "| `fpv250_mixer` | 1000 | 1000 / 1000 | 1100 (5 cases) | 1122 | 1.12 |" in readme
+    assert ("Vehicle `fpv250`: FPV250 V2, seed chapter '+' model: 340 g, 5x3 in props, 240 g max thrust per motor "
+            "(file `fpv250.toml`). Attitude `quaternion`; state `x y z u v w qw qx qy qz p q r`.") in readme
+    assert "the step splits h into 3 RK4 substep(s)" in readme
+    assert "Rotor limits [0, 2.35359] N, pwm [1000, 2000] us." in readme
+    assert ("u is the wrench (T, l, m, n). Hover: u_ref = (3.33426, 0, 0, 0); per-rotor hover thrust "
+            "(0.833565, 0.833565, 0.833565, 0.833565) N.") in readme
+    assert "## Firmware: a fixed-rate loop on the STM32F405" in readme and "`fpv250_control_law` by your law" in readme
+    assert (pkg.out_dir / "firmware" / "main.c").is_file() and "\nqemu: firmware/fw.elf" in (pkg.out_dir / "Makefile").read_text()
+    assert "## Accuracy on the STM32F405" in readme
+    for i, kw in enumerate([{"target": "host"}, {"control_input": "thrust"}, {"precision": "double"},
+                            {"measure_cost": False}]):
+        pkg = export_model(v, tmp_path / str(i), **kw)
+        readme = (pkg.out_dir / "README.md").read_text()
+        firmware = "measure_cost" in kw
+        assert ("## Firmware" in readme) == (pkg.out_dir / "firmware").is_dir() == firmware, kw
+        assert ("qemu:" in (pkg.out_dir / "Makefile").read_text()) == firmware
+        float_stm32 = kw.get("target") != "host" and "precision" not in kw
+        assert ("## Accuracy on the STM32F405" in readme) == float_stm32, kw
+        assert ("Not measured at export" in readme) == float_stm32, kw
+    assert "u is the thrust (thrust1, thrust2, thrust3, thrust4)" in (tmp_path / "1" / "README.md").read_text()
+    assert calls == ["quaternion"]  # measured once: only for the rk4, wrench, float STM32 export not told otherwise
+
+
+def test_docs_are_refused_for_states_and_inputs_without_them():
+    from quadopt import export
+    model = build_model(load_vehicle("fpv250"), "euler123", "thrust")
+    with pytest.raises(ValueError, match=r"no documentation for state 'zeta'; add it to quadopt.export.STATE_DOCS"):
+        export._state_docs(dataclasses.replace(model, state_names=(*model.state_names[:-1], "zeta")))
+    with pytest.raises(ValueError, match=r"no element docs for input kind 'omega_sq'"):
+        export._input_docs(build_model(load_vehicle("fpv250"), "euler123", "omega_sq"))
