@@ -98,3 +98,15 @@ def test_literals_are_c_floats():
     lit = export_firmware._lit
     assert lit(0) == "0.0f" and lit(-0.0) == "0.0f" and lit(1.5) == "1.5f" and lit(-2) == "-2.0f"
     assert float(lit(0.1)[:-1]) == 0.1
+
+
+def test_hover_command_keeps_per_rotor_thrusts_and_cleans_round_off():
+    """u_ref is the hover command of the control model: per-rotor thrusts (0.83 N each) as they are,
+    the hover wrench's round-off moments (1e-17 N*m from the pseudo-inverse) as exact zeros."""
+    model, wm = build_model(V, "euler123", "thrust"), build_model(V, "euler123", "wrench")
+    assert np.abs(wm.u_hover[1:]).max() < 1e-12  # round-off of the pseudo-inverse at most
+    thrust_main = firmware_files("quad", model, model)["firmware/main.c"]
+    np.testing.assert_array_equal(_floats(thrust_main, "u_ref"), model.u_hover)
+    assert "/* hover thrust */" in thrust_main and "QUAD_RK4_STEP_X_SIZE" in thrust_main
+    wrench_main = firmware_files("quad", model, wm)["firmware/main.c"]
+    assert list(_floats(wrench_main, "u_ref")[1:]) == [0.0] * 3 and "0.0f, 0.0f, 0.0f}; /* hover wrench */" in wrench_main
