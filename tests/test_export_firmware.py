@@ -72,14 +72,16 @@ def test_hover_loop_main_holds_the_trim_at_the_documented_rate(tmp_path, attitud
     _compiles(pkg)
 
 
-def test_tracked_flight_main_starts_at_the_plan_and_runs_its_steps(tmp_path):
+@pytest.mark.parametrize("parameters", ["baked", "runtime"])
+def test_tracked_flight_main_starts_at_the_plan_and_runs_its_steps(tmp_path, parameters):
     _need()
     from quadopt.export_track import track_tables
     from quadopt.lqr.tvlqr import Plan
     m = build_model(V, "euler123", "thrust")
     x0 = m.x_hover((0.3, -0.1, -1.0), yaw=0.1)
     plan = Plan(np.linspace(0, 0.2, 6), np.tile(x0, (6, 1)), np.tile(m.u_hover, (5, 1)), m)
-    pkg = export_model(V, tmp_path / "p", track=plan, controller_rate_hz=249.6, measure_cost=False)
+    pkg = export_model(V, tmp_path / "p", track=plan, controller_rate_hz=249.6, parameters=parameters,
+                       measure_cost=False)
     text = (pkg.out_dir / "firmware" / "main.c").read_text()
     tab = track_tables(plan, 249.6)
     np.testing.assert_array_equal(_floats(text, "x"), np.float32(tab.schedule.x_ref[0]))
@@ -89,9 +91,10 @@ def test_tracked_flight_main_starts_at_the_plan_and_runs_its_steps(tmp_path):
     assert "#define RATE_HZ 250u" in text and f"#define SUBSTEPS {TRACK_SUBSTEPS}" in text  # rounded to whole Hz
     assert "(250 control steps" not in text and "(50 control steps at 250 Hz)" in text
     assert "fpv250_track_step((float)k / (float)RATE_HZ, x, pwm, thrust, &track_work)" in text
-    assert "fpv250_rk4_step(x, thrust, h, x_next, &step_work)" in text and "static char text[160];" in text
+    par = ", &fpv250_params_default" if parameters == "runtime" else ""
+    assert f"fpv250_rk4_step(x, thrust, h{par}, x_next, &step_work)" in text and "static char text[160];" in text
     _compiles(pkg)
-    assert firmware_files("fpv250", m, m, "", tab)["firmware/main.c"] == text
+    assert firmware_files("fpv250", m, m, par, tab)["firmware/main.c"] == text
 
 
 def test_literals_are_c_floats():
@@ -108,5 +111,8 @@ def test_hover_command_keeps_per_rotor_thrusts_and_cleans_round_off():
     thrust_main = firmware_files("quad", model, model)["firmware/main.c"]
     np.testing.assert_array_equal(_floats(thrust_main, "u_ref"), model.u_hover)
     assert "/* hover thrust */" in thrust_main and "QUAD_RK4_STEP_X_SIZE" in thrust_main
+    # without runtime parameters (the default) the calls take none
+    assert "quad_mixer(u, thrust, omega_sq, pwm, &mixer_work);" in thrust_main
+    assert "quad_rk4_step(x, thrust, h, x_next, &step_work);" in thrust_main
     wrench_main = firmware_files("quad", model, wm)["firmware/main.c"]
     assert list(_floats(wrench_main, "u_ref")[1:]) == [0.0] * 3 and "0.0f, 0.0f, 0.0f}; /* hover wrench */" in wrench_main
