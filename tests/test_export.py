@@ -676,6 +676,16 @@ def test_example_main_starts_at_the_trim_and_compiles(tmp_path, target, precisio
     assert f"  {precision} x[FPV250_RK4_STEP_X_SIZE] = {{0.0{f}, " in text
     assert f"const {precision} h = 0.002{f}; /* s */" in text and "for (k = 0; k < 500; k++)" in text
     assert ("#include <stdio.h>" in text) == ("printf(" in text) == (target == "host")
+    for name in ("x", "x_ref", "u_ref"):  # literals of the real type: no double constant in a float build
+        items = re.search(rf"\b{name}\[\w+\] = \{{([^}}]*)\}}", text).group(1).split(",")
+        assert all(i.strip().endswith("f") == (precision == "float") for i in items), (name, items)
+    if target == "host":  # the report the build-and-run test reads: pwm from the mixer, or the thrust itself
+        last = "pwm1 = %g us\\n\", 500, (double)x[0], (double)x[1], (double)x[2], (double)pwm[0]);" \
+            if control_input == "wrench" else "thrust1 = %g N\\n\", 500, (double)x[0], (double)x[1], (double)x[2], " \
+            "(double)thrust[0]);"
+        assert 'printf("after %d steps: x = %g m, y = %g m, z = %g m (NED); ' + last in text, text
+    else:
+        assert "(void)pwm;" in text
     par = ", &fpv250_params_default" if parameters == "runtime" else ""
     assert f"fpv250_rk4_step(x, thrust, h{par}, x_next, &rk4_step_work) < 0" in text
     assert (f"fpv250_mixer(u{par}, thrust, omega_sq, pwm, &mixer_work) < 0" in text) == (control_input == "wrench")
