@@ -729,6 +729,7 @@ def test_readme_describes_the_model_and_the_firmware_where_there_is_one(tmp_path
         float_stm32 = kw.get("target") != "host" and "precision" not in kw
         assert ("## Accuracy on the STM32F405" in readme) == float_stm32, kw
         assert ("Not measured at export" in readme) == float_stm32, kw
+        assert "the step splits h into 1 RK4 substep(s)" in readme  # the default: one substep
     assert "u is the thrust (thrust1, thrust2, thrust3, thrust4)" in (tmp_path / "1" / "README.md").read_text()
     assert calls == ["quaternion"]  # measured once: only for the rk4, wrench, float STM32 export not told otherwise
 
