@@ -213,14 +213,18 @@ def test_law_inputs_scatter_about_hover_as_documented(attitude):
         np.testing.assert_allclose((x[:, cols] - xh[cols]).std(axis=0), sd, rtol=0.06)
     if attitude == "quaternion":
         np.testing.assert_allclose(np.linalg.norm(x[:, 6:10], axis=1), 1, atol=1e-15)
-        assert (x[:, 6] > 0).all() and x[:, 7:10].std() > 0.03
+        # the vector part over the scalar part: the half-angle errors, 0.5 * 0.3 rad * spread * N(0, 1)
+        np.testing.assert_allclose((x[:, 7:10] / x[:, 6:7]).std(axis=0), 0.15 * 0.5, rtol=0.06)
+        assert (x[:, 6] > 0).all()
         np.testing.assert_array_equal(xr[:, 3:], np.tile(xh[3:], (n, 1)))
     else:
         np.testing.assert_allclose((x[:, 6:9] - xh[6:9]).std(axis=0), 0.15, rtol=0.06)
-        assert np.abs(xr[:, 8]).max() <= 0.5 and np.abs(xr[:, 8]).max() > 0.45  # yaw of the reference
+        assert np.abs(xr[:, 8]).max() <= 0.5 and xr[:, 8].min() < -0.45 and xr[:, 8].max() > 0.45  # reference yaw
+        np.testing.assert_allclose(xr[:, 8].std(), 1 / np.sqrt(3) * 0.5, rtol=0.06)  # uniform on [-0.5, 0.5]
         np.testing.assert_array_equal(xr[:, 3:8], np.tile(xh[3:8], (n, 1)))
     off = xr[:, 0:3] - xh[0:3]
-    assert np.abs(off).max() <= 0.5 and np.abs(off).max() > 0.45  # up to min(1 m, spread)
+    assert np.abs(off).max() <= 0.5 and off.min() < -0.45 and off.max() > 0.45  # up to min(1 m, spread)
+    np.testing.assert_allclose(off.std(axis=0), 0.5 / np.sqrt(3), rtol=0.06)  # uniform on [-0.5, 0.5] m
     big = law_inputs(model, n, 0, 3.0)[1][:, 0:3] - xh[0:3]
     assert np.abs(big).max() <= 1.0 and np.abs(big).max() > 0.95
     np.testing.assert_array_equal(law_inputs(model, 5, 7, 0.5)[0], law_inputs(model, 5, 7, 0.5)[0])
