@@ -244,8 +244,10 @@ def test_readme_section_and_the_export_with_the_controller(tmp_path, monkeypatch
             "states near hover) 610; rotors saturated (max of 50) 640; worst over those and 1000 adversarial "
             "inputs 650.") in readme_section("quad", res, cost)
     # export_model measures it on a float STM32 export unless told not to, and writes the section
+    from quadopt import export_cost
     calls = []
     monkeypatch.setattr(export_lqr, "lqr_cost", lambda *a, **k: calls.append(a[2]) or cost)
+    monkeypatch.setattr(export_cost, "measure", lambda *a, **k: None)  # the model's own counts: not here
     pkg = export_model("fpv250", tmp_path / "a", controller="lqr", controller_rate_hz=125.0)
     readme = (pkg.out_dir / "README.md").read_text()
     assert calls == ["euler123"] and "hover 600;" in readme and "discrete LQR at 125 Hz" in readme

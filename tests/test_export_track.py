@@ -385,7 +385,9 @@ def test_along_flight_inputs_and_the_readme_section(tmp_path, monkeypatch):
     full = track_tables(_varying_plan(30), RATE)
     assert "one every 1; linear" not in readme_section("quad", full, "w", None)
     # export_model measures the tracker on a float STM32 export unless told not to
+    from quadopt import export_cost
     calls = []
+    monkeypatch.setattr(export_cost, "measure", lambda *a, **k: None)  # the model's own counts: not here
     monkeypatch.setattr(export_track, "track_cost", lambda pkg, tables, vehicle, d: calls.append(tables.n_steps) or
                         {"n": 9, "median": 512.0, "max": 700})
     pkg = export_model(V, tmp_path / "p", track=_varying_plan(30), track_every=4, track_gain_every=6)
