@@ -741,3 +741,32 @@ def test_docs_are_refused_for_states_and_inputs_without_them():
         export._state_docs(dataclasses.replace(model, state_names=(*model.state_names[:-1], "zeta")))
     with pytest.raises(ValueError, match=r"no element docs for input kind 'omega_sq'"):
         export._input_docs(build_model(load_vehicle("fpv250"), "euler123", "omega_sq"))
+
+
+def test_other_integrators_and_package_names_reach_every_file(tmp_path):
+    """method: the step is that Butcher tableau (here Heun, 2 substeps), named after it in C, in the
+    example and in the README; package_name: every C name and the params struct take it."""
+    v = load_vehicle("fpv250")
+    pkg = export_model(v, tmp_path / "p", target="host", method="heun", substeps=2, package_name="quad",
+                       parameters="runtime")
+    F = pkg.symbol("quad_heun_step").function
+    x, u = np.r_[np.zeros(6), 0.5, -0.4, 0.3, 2.0, -1.0, 0.5], np.array([0.5, 1.0, 1.5, 2.0])
+    p0 = pkg.symbol("quad_heun_step").inputs[-1].default
+    ref = discretise(build_model(v).f, "heun", 2)
+    np.testing.assert_allclose(np.asarray(F(x, u, 0.02, p0), float), np.asarray(ref(x, u, 0.02), float), rtol=1e-13,
+                               atol=1e-15)
+    assert np.abs(np.asarray(F(x, u, 0.02, p0) - discretise(build_model(v).f, "rk4", 2)(x, u, 0.02))).max() > 1e-8
+    header = (pkg.out_dir / "include" / "quad_heun_step.h").read_text()
+    assert "One HEUN step" in header and "2 equal HEUN substep(s)" in header and "const quad_params_t *params" in header
+    assert "quad_heun_step(x, thrust, h, &quad_params_default, x_next, &heun_step_work)" in \
+        (pkg.out_dir / "example" / "main.c").read_text()
+    readme = (pkg.out_dir / "README.md").read_text()
+    assert "- `quad_rhs`, `quad_heun_step`: per-rotor thrust inputs (N); the step splits h into 2 HEUN substep(s)." in readme
+    assert "runs the same chain against `quad_heun_step` as a simulation." in readme
+    # the model section: a heading, then paragraphs and a list separated by blank lines (Markdown)
+    section = readme.split("\n## The model\n\n", 1)[1].split("\n## ", 1)[0]
+    paragraphs = section.strip("\n").split("\n\n")
+    assert paragraphs[0].startswith("Vehicle `fpv250`: ") and paragraphs[0].endswith("SI units.")
+    assert [ln[:9] for ln in paragraphs[1].splitlines()] == ["- `quad_r", "- `quad_m", "- `quad_c"]
+    assert paragraphs[2].startswith("A flight-controller loop: `control_law` -> `mixer` -> write `pwm_us` to the ESCs; ")
+    assert len(paragraphs) == 3 and section.endswith("as a simulation.\n")
