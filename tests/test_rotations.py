@@ -477,6 +477,16 @@ def test_row_vectors_are_read_as_columns(kind):
     np.testing.assert_allclose(np.asarray(got).ravel(), rot.euler123_rates(a, w), rtol=1e-15, atol=1e-16)
 
 
+def test_numpy_rows_columns_and_nested_lists_are_read_as_the_vector():
+    """Any vector-like: a (1, 3) or (3, 1) numpy array, or a nested list, is the vector it holds."""
+    a, w = np.array([0.3, -0.4, 1.2]), np.array([0.5, -1.0, 2.0])
+    want = rot.euler123_rates(a, w)
+    for aa, ww in ((a[None, :], w[:, None]), (a[:, None], w[None, :]), ([a.tolist()], [[v] for v in w]),
+                   ([[v] for v in a], [w.tolist()])):
+        np.testing.assert_allclose(rot.euler123_rates(aa, ww), want, rtol=1e-15, atol=1e-16)
+    np.testing.assert_allclose(rot.euler123_to_dcm([a.tolist()]), rot.euler123_to_dcm(a), rtol=1e-15, atol=1e-16)
+
+
 def test_mixed_symbols_and_floats():
     th = ca.SX.sym("theta")
     R = rot.euler123_to_dcm([0.1, th, 0.3])
