@@ -172,9 +172,9 @@ def test_gain_keeps_only_the_couplings_the_vehicle_has():
     keep = np.abs(res.K) >= K_ZERO * np.abs(res.K).max()
     np.testing.assert_array_equal(dense[keep], res.K[keep]) and np.testing.assert_array_equal(dense[~keep], 0)
     assert keep.sum() == 12 and (np.abs(res.K[~keep]) < 1e-9 * np.abs(res.K).max()).all()
-    K = np.array([[1.0, 1e-10, 2e-9], [0.0, -1.0, 5e-10]])  # exactly at and around K_ZERO times max |K|
-    assert np.array(ca.densify(_sparse_gain(K))).tolist() == [[1.0, 0.0, 2e-9], [0.0, -1.0, 0.0]]
-    assert _sparse_gain(K).nnz() == 3
+    K = np.array([[2.0, 2e-10, 2e-9, 4e-9], [0.0, -2.0, 1e-9, 1.9e-9]])  # K_ZERO * max |K| = 2e-9: below it, at it, above
+    assert np.array(ca.densify(_sparse_gain(K))).tolist() == [[2.0, 0.0, 2e-9, 4e-9], [0.0, -2.0, 0.0, 0.0]]
+    assert _sparse_gain(K).nnz() == 4
 
 
 @pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
@@ -236,13 +236,23 @@ def test_readme_section_and_the_export_with_the_controller(tmp_path, monkeypatch
     from quadopt.export_lqr import readme_section
     _, _, (_, res) = _controller("euler123")
     text = readme_section("quad", res, None)
-    assert text.startswith("## Hover controller (LQR)") and "`quad_lqr_hover(x, x_ref, u_ref, pwm_us, thrust_N, &work)`" in text
+    lines = text.split("\n")  # Markdown: the heading, a blank line, one paragraph, a blank line
+    assert lines[0] == "## Hover controller (LQR)" and lines[1] == lines[3] == "" and len(lines) == 4
+    assert "`quad_lqr_hover(x, x_ref, u_ref, pwm_us, thrust_N, &work)`" in text
     assert "discrete LQR at 250 Hz" in text and "Instructions per update" not in text
+    for sentence in ("baked in as float constants; the chain is the same casadi Functions quadopt.lqr simulates.",
+                     "Call it at that rate with the state estimate, the hover setpoint in x_ref and the hover wrench in "
+                     "u_ref; write pwm_us to the ESC timers.",
+                     "Status: OK, SATURATED (a rotor at a limit: the wrench is not met exactly), ERR_NONFINITE / "
+                     "ERR_OVERFLOW (every motor at pwm_min)."):
+        assert sentence in lines[2], sentence
     cost = {"hover": 600, "unsaturated_max": 610, "n_unsaturated": 150, "saturated_max": 640, "n_saturated": 50,
             "worst": 650, "n_adversarial": 1000}
     assert ("Instructions per update on the emulated STM32F405: hover 600; no rotor saturated (max of 150 random "
             "states near hover) 610; rotors saturated (max of 50) 640; worst over those and 1000 adversarial "
             "inputs 650.") in readme_section("quad", res, cost)
+    c = readme_section("quad", res, cost).split("\n")  # and the cost as a paragraph of its own
+    assert len(c) == 6 and c[3] == c[5] == "" and c[4].startswith("Instructions per update")
     # export_model measures it on a float STM32 export unless told not to, and writes the section
     from quadopt import export_cost
     calls = []
