@@ -240,9 +240,9 @@ def test_readme_section_and_the_export_with_the_controller(tmp_path, monkeypatch
     assert lines[0] == "## Hover controller (LQR)" and lines[1] == lines[3] == "" and len(lines) == 4
     assert "`quad_lqr_hover(x, x_ref, u_ref, pwm_us, thrust_N, &work)`" in text
     assert "discrete LQR at 250 Hz" in text and "Instructions per update" not in text
-    for sentence in ("baked in as float constants; the chain is the same casadi Functions quadopt.lqr simulates.",
-                     "Call it at that rate with the state estimate, the hover setpoint in x_ref and the hover wrench in "
-                     "u_ref; write pwm_us to the ESC timers.",
+    for sentence in ("(Bryson weights from the vehicle file), baked in as float constants; the chain is the same casadi "
+                     "Functions quadopt.lqr simulates. Call it at that rate with the state estimate, the hover setpoint "
+                     "in x_ref and the hover wrench in u_ref; write pwm_us to the ESC timers.",
                      "Status: OK, SATURATED (a rotor at a limit: the wrench is not met exactly), ERR_NONFINITE / "
                      "ERR_OVERFLOW (every motor at pwm_min)."):
         assert sentence in lines[2], sentence
