@@ -8,11 +8,14 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from four_gates import FOUR_GATES
+from quadopt.ocp.acceptance import RESIM_FAILED_STATUS
 from quadopt.ocp.grid import SegmentedGrid
 from quadopt.ocp.solve import build_problem, problem_on_grid
 from quadopt.ocp.spec import load_problem, parse_problem
@@ -131,6 +134,67 @@ def test_a_rate_bound_loosened_tenfold_is_no_slower(gates):
     assert loose.final_time_s <= tight.final_time_s * (1 + REL)
 
 
+# ---- loosening a bound never slows the flight -----------------------------------------------------
+# Every bound a waypoint problem offers (quadopt.ocp.spec): the rate boxes, the waypoint tolerance,
+# the total-time bounds, and, added to the problem just tight enough to bind (from where its flight
+# goes), a speed bound, a tracker's thrust reserve, a gate margin, attitude (qx, qy) boxes, an
+# altitude box and a lower rotor thrust limit. (tighter, looser) differ in that one bound.
+LOOSENABLE = ("rates", "tolerance", "time", "speed", "thrust_reserve", "gate_margin", "attitude", "altitude",
+              "rotor_thrust")
+
+
+def _tighter_and_looser(bound, spec, flight, folder):
+    """(tighter spec, looser spec) differing in `bound` only; one of them is `spec`, whose solved
+    `flight` shows where an added bound binds; `folder` takes a changed vehicle file."""
+    speed = float(np.max(np.linalg.norm(flight.X[:, 3:6], axis=1)))  # |body velocity| (m/s)
+    q = np.max(np.abs(flight.X[:, 7:9]), axis=0)  # largest |qx|, |qy|
+    z = [w.position_m[2] for w in spec.waypoints]  # m, NED (down)
+    if bound == "rates":
+        return spec, spec.with_changes(bounds=tuple((n, 10 * lo, 10 * hi) for n, lo, hi in spec.bounds))
+    if bound == "tolerance":
+        wider = tuple(dataclasses.replace(w, tolerance_m=w.tolerance_m + 0.1) for w in spec.waypoints)
+        return spec, spec.with_changes(waypoints=wider)
+    if bound == "time":
+        return spec, spec.with_changes(time_min_s=spec.time_min_s / 5, time_max_s=2 * spec.time_max_s)
+    if bound == "speed":
+        tight = spec.with_changes(speed_max_m_s=0.95 * speed)
+    elif bound == "thrust_reserve":
+        tight = spec.with_changes(thrust_reserve=spec.thrust_reserve + 0.1)
+    elif bound == "gate_margin":
+        tight = spec.with_changes(gate_margin_m=spec.gate_margin_m + 0.05)
+    elif bound == "attitude":
+        tight = spec.with_changes(bounds=spec.bounds + (("qx", -0.9 * q[0], 0.9 * q[0]), ("qy", -0.9 * q[1], 0.9 * q[1])))
+    elif bound == "altitude":  # no higher than the highest gate, no lower than the lowest, 5 cm spare
+        tight = spec.with_changes(bounds=spec.bounds + (("z", min(z) - 0.05, max(z) + 0.05),))
+    elif bound == "rotor_thrust":  # the same vehicle with 10 % less thrust per rotor
+        text = Path(spec.vehicle).read_text()
+        key = re.compile(r"(thrust_max_N = \{ value = )([0-9.eE+-]+)")
+        old = float(key.search(text).group(2))
+        weaker = folder / "weaker.toml"
+        weaker.write_text(key.sub(lambda m: m.group(1) + repr(0.9 * old), text, count=1))
+        tight = spec.with_changes(vehicle=str(weaker))
+    return tight, spec
+
+
+def _check_looser_is_no_slower(bound, spec, flight, folder, solve, rel):
+    tight, loose = _tighter_and_looser(bound, spec, flight, folder)
+    sols = [flight if s is spec else solve(s) for s in (tight, loose)]
+    assert all(s.success and s.all_passed for s in sols), [s.return_status for s in sols]
+    assert sols[1].objective <= sols[0].objective * (1 + rel), (bound, [s.objective for s in sols])
+
+
+# In the default run three of them (~3 s each); the rates are test_a_rate_bound_loosened_tenfold_is_no_slower's.
+CHEAP = ("tolerance", "attitude", "rotor_thrust")
+
+
+@pytest.mark.parametrize("bound", [b if b in CHEAP else pytest.param(b, marks=pytest.mark.slow)
+                                   for b in LOOSENABLE[1:]])
+def test_four_gates_with_a_bound_loosened_are_no_slower(bound, gates, tmp_path):
+    _, flight = gates
+    _check_looser_is_no_slower(bound, _spec(), flight, tmp_path,
+                               lambda s: build_problem(s, compiled=False, cache=False).solve(), REL)
+
+
 # ---- wandering ----------------------------------------------------------------------------------
 def _watch(T_max=10.0, **kw):
     return Watch(lambda x: x[0], T_max, np.zeros(1), np.zeros(1), **kw)
@@ -177,6 +241,28 @@ def test_a_wandering_solve_stops_early_with_a_one_line_reason_and_falls_back(mon
     assert [s["name"] for s in sol.stages[2:]] == ["continuation"]  # stopped as well: no solve left
 
 
+def test_the_continuation_goes_on_from_a_coarse_flight_that_failed_only_its_acceptance_check(monkeypatch):
+    """The 4-gate flight with one RK4 step per interval: at N = 48 it passes the re-simulation
+    check, at 24 it does not (RK4 too coarse). The first solve made to stop as wandering, the
+    continuation still goes 24 -> 48, the coarse flight a warm start, and solves."""
+    import quadopt.ocp.strategy as strategy
+    real, calls = strategy.watch_for, []
+
+    def first_stops(prob):
+        calls.append(prob.tr.N)
+        return (lambda i, x, g: "wandering: made to stop") if len(calls) == 1 else real(prob)
+
+    monkeypatch.setattr(strategy, "watch_for", first_stops)
+    prob = build_problem(_spec(grid={"intervals": 48, "integrator": "rk4", "substeps": 1}), compiled=False,
+                         cache=False)
+    sol = solve_flight(prob)
+    st = sol.stages
+    assert st[1]["status"] == WANDERING_STATUS and st[1]["note"] == "wandering: made to stop"
+    assert [(s["name"], s["intervals"]) for s in st[2:]] == [("continuation", 24), ("continuation", 48)]
+    assert st[2]["status"] == RESIM_FAILED_STATUS and "warm start only" in st[2]["note"], st
+    assert sol.success and sol.all_passed and len(sol.U) == 48
+
+
 def test_quadopt_solve_prints_the_stages_and_writes_them(tmp_path, capsys):
     """`quadopt solve FILE --reallocate 1` on a waypoint problem (the euler123 hop through a gate,
     compiled like the hop): a line per stage on stderr, the same stages in summary.json."""
@@ -220,6 +306,14 @@ tolerance_m = 0.3
 
 # ---- the shipped long waypoint problems (slow: N up to 1200) -------------------------------------
 HOLD = 1e-4  # "holds" as N grows: within 0.01 %, the spread of this problem's nearby local optima
+TWICE = 1e-3  # issue 14: N against 2N within 0.1 % for N >= 400
+LOOSER = 5e-4  # issue 14: loosening a bound never slows the flight by more than 0.05 %
+PROBLEMS = Path(__file__).resolve().parent.parent / "problems"
+WAYPOINT_PROBLEMS = sorted(p.stem for p in PROBLEMS.glob("*.toml") if load_problem(p).waypoints)
+
+
+def test_the_shipped_waypoint_problems_are_found():
+    assert {"circuit", "circuit-energy", "race"} <= set(WAYPOINT_PROBLEMS)
 
 
 @pytest.mark.slow
@@ -237,18 +331,42 @@ def test_lap_converges_with_the_grid(name):
         assert fine <= coarse * (1 + HOLD), laps
 
 
-@pytest.fixture(scope="module")
-def circuit_300():
-    return solve_flight(build_problem("circuit", cache=False))
+@pytest.mark.slow
+@pytest.mark.parametrize("name", WAYPOINT_PROBLEMS)
+def test_objective_and_lap_at_n_and_2n_agree_within_0_1_percent(name):
+    """Every shipped waypoint problem at N = 400 and 800: the objective (the time, or the energy of
+    circuit-energy, whose time is fixed at 1.15 x the circuit's optimum on the same grid) and the
+    last lap agree within 0.1 %."""
+    sols = [solve_flight(build_problem(name, intervals=N, cache=False)) for N in (400, 800)]
+    assert all(s.success and s.all_passed for s in sols), [s.return_status for s in sols]
+    objectives = [s.objective for s in sols]
+    laps = [s.lap_times_s[-1] for s in sols]
+    assert abs(objectives[1] - objectives[0]) <= TWICE * objectives[1], objectives
+    assert abs(laps[1] - laps[0]) <= TWICE * laps[1], laps
+
+
+_SHIPPED: dict = {}
+
+
+def _shipped(name):
+    """The shipped problem's flight at its own N (300), solved once per test session."""
+    if name not in _SHIPPED:
+        _SHIPPED[name] = solve_flight(build_problem(name, cache=False))
+    return _SHIPPED[name]
 
 
 @pytest.mark.slow
-def test_circuit_with_rate_bounds_loosened_tenfold_is_no_slower(circuit_300):
-    spec = load_problem("circuit")
-    loose = spec.with_changes(bounds=tuple((n, 10 * lo, 10 * hi) for n, lo, hi in spec.bounds))
-    sol = solve_flight(build_problem(loose, cache=False))
-    assert sol.success and circuit_300.success
-    assert sol.final_time_s <= circuit_300.final_time_s * (1 + REL)
+@pytest.mark.parametrize("bound", LOOSENABLE)
+@pytest.mark.parametrize("name", ["circuit", "race"])
+def test_a_shipped_flight_with_a_bound_loosened_is_no_slower(name, bound, tmp_path):
+    """Measured (circuit, N = 300, load ~8): 8.7612 s shipped; looser rates 8.7441, tolerance 8.6043,
+    time bounds 8.7612; tighter speed 8.7617, reserve 9.3173, margin 8.8392, attitude 8.7638,
+    rotor thrust 9.3131, altitude 8.7582: the shipped flight is 0.034 % slower than this tighter one
+    (another local optimum), inside the issue's 0.05 %. race: 12.1303 s shipped; looser 12.1184,
+    11.8230, 12.1295; tighter 12.1292 (speed: 0.009 % faster than the shipped), 12.9022, 12.2779,
+    12.1336, 12.1724, 12.8980."""
+    _check_looser_is_no_slower(bound, load_problem(name), _shipped(name), tmp_path,
+                               lambda s: solve_flight(build_problem(s, cache=False)), LOOSER)
 
 
 @pytest.mark.slow
@@ -261,18 +379,22 @@ def test_circuit_with_a_free_start_yaw_is_no_slower_than_yaw_0():
     assert free.final_time_s <= yaw0.final_time_s * (1 + REL)
 
 
+def _guess_in_time(prob, c):
+    """Fly the point-mass guess in c x its time: lengths x c, velocities and rates / c."""
+    X, U, h = prob.plan.guess
+    X = X.copy()
+    X[:, prob.model.layout.velocity] /= c
+    X[:, prob.model.layout.rates] /= c
+    prob.tr.w0 = prob.tr.pack(X, U, h * c)
+
+
 @pytest.mark.slow
 def test_circuit_from_a_far_too_short_time_guess_solves_or_stops_early():
     """The point-mass guess squeezed into 5 % of its time (0.43 s for a 8.8 s flight): without the
     watch IPOPT needed 580 iterations, wandering at infeasibility 3e2 after it had found the flight.
     Now: solved in a few hundred iterations in all, or failed with one-line reasons."""
     prob = build_problem("circuit", cache=False)
-    X, U, h = prob.plan.guess
-    c = 0.05
-    X = X.copy()
-    X[:, prob.model.layout.velocity] /= c
-    X[:, prob.model.layout.rates] /= c
-    prob.tr.w0 = prob.tr.pack(X, U, h * c)
+    _guess_in_time(prob, 0.05)
     sol = solve_flight(prob)
     assert all("\n" not in s["note"] for s in sol.stages)
     total = sum(s["iterations"] for s in sol.stages[1:])
@@ -280,3 +402,27 @@ def test_circuit_from_a_far_too_short_time_guess_solves_or_stops_early():
         assert total <= 700 and sol.all_passed, sol.stages
     else:
         assert sol.stages[1]["status"] == WANDERING_STATUS and sol.stages[1]["iterations"] <= 400
+
+
+@pytest.mark.slow
+def test_race_on_a_finer_grid_from_a_far_too_long_time_guess_stops_early_and_falls_back():
+    """Issue 14's recipe for wandering: a finer grid (N = 800, one RK4 step per interval) and the
+    guess stretched to 10 x its time (120 s, the time bound). Measured (load 11): the first solve
+    crept with the time at 89 s (the flight takes 12.1 s) and infeasibility 0.8-1.0 for 110
+    iterations, then lost it (infeasibility 5e5 to 2e7); the watch stopped it after 172 iterations (844 s
+    at that load) with one line. The continuation's N = 200 flight then converged (12.1460 s) but
+    failed the re-simulation check (one RK4 step per interval), and the fallback gave up there; now
+    a coarse flight is a warm start all the same (`strategy.WARM_START_ONLY`), and N = 400, 800 solve. Unwatched, it was still iterating after 10
+    minutes (3 min CPU), when it was stopped. (The same recipe on the circuit, guesses in 0.05,
+    0.3, 3 and 10 x the time, solved in 118-369 iterations without a stop.)"""
+    prob = build_problem(load_problem("race").with_changes(intervals=800, substeps=1), cache=False)
+    _guess_in_time(prob, 10.0)
+    sol = solve_flight(prob)
+    first = sol.stages[1]
+    assert all("\n" not in s["note"] for s in sol.stages)
+    assert sol.success and sol.all_passed, sol.stages
+    if first["status"] == WANDERING_STATUS:
+        assert first["iterations"] <= 300 and first["note"].startswith("wandering"), first
+        assert [s["name"] for s in sol.stages[2:]] == ["continuation"] * 3
+    else:
+        assert first["iterations"] <= 400, first
