@@ -36,8 +36,9 @@ K_ZERO = 1e-9  # gain entries below this times max |K| are round-off of the Ricc
 
 def _sparse_gain(K: np.ndarray) -> ca.DM:
     """K with its round-off entries as structural zeros, so the generated code multiplies only the
-    couplings the vehicle has (for a symmetric quadrotor 16 of 48; each dropped entry changes the wrench
-    by less than K_ZERO times the largest term, far below float resolution)."""
+    couplings the vehicle has (for a symmetric quadrotor 12 of 48: T on z, w; l on y, v, roll, p; m on x,
+    u, pitch, q; n on yaw, r; each dropped entry changes the wrench by less than K_ZERO times the largest
+    term, far below float resolution)."""
     K = np.asarray(K, float)
     return ca.sparsify(ca.DM(np.where(np.abs(K) < K_ZERO * np.abs(K).max(), 0.0, K)))
 
