@@ -422,3 +422,15 @@ def test_auto_compiles_with_runtime_vehicle_values_when_only_those_are_swept(tmp
     (tmp_path / "p.toml").write_text(text.replace('inputs = "thrust"', f'inputs = "{inputs}"'))
     s = load_sweep(_write(tmp_path, f'problem = "p.toml"\nsolver = "{solver}"\n[grid]\n{grid}\n'))
     assert s.compiled == expected
+
+
+@pytest.mark.parametrize("study", ["[grid]\nvehicle.mass_kg = [0.3, 0.35]\n",
+                                   "[tracking]\nrate_hz = 100.0\n[grid]\nmismatch.mass_scale = [1.1]\n"])
+def test_a_bad_problem_no_sample_changes_is_refused_before_any_task(tmp_path, study):
+    from quadopt.errors import ProblemError
+    from quadopt.ocp.spec import resolve_problem_path
+    text = open(resolve_problem_path("hop")).read()
+    assert "guess_s = 2.0" in text
+    (tmp_path / "bad.toml").write_text(text.replace("guess_s = 2.0", "guess_s = -1.0"))
+    with pytest.raises(ProblemError, match="^" + re.escape(str(tmp_path / "bad.toml")) + ".*guess_s"):
+        load_sweep(_write(tmp_path, 'problem = "bad.toml"\n' + study))

@@ -91,6 +91,11 @@ def check(base_vehicle: dict, vehicle_path: str, base_problem: dict, problem_pat
         parse_problem(problem_data(base_problem, params), problem_path)
 
 
+def check_problem(problem: dict, problem_path: str) -> None:
+    """Validate a problem table through the loader (raises its ProblemError naming file and key)."""
+    parse_problem(problem, problem_path)
+
+
 def materialise(base_vehicle: dict, vehicle_path: str, base_problem: dict, problem_path: str,
                 params: dict, folder: str | None = None) -> tuple[ProblemSpec, Vehicle | None]:
     """(spec, vehicle) of one sample. A changed vehicle is written, validated, to a content-named

@@ -274,7 +274,10 @@ def _random(table: dict, fail, known) -> tuple:
 
 
 def _check_samples(sweep: Sweep) -> None:
-    """Every sample through the loaders; one error listing the offending samples and values."""
+    """Every sample through the loaders; one error listing the offending samples and values. A
+    problem no sample changes (a vehicle sweep, a tracking study) is checked once, here too."""
+    if not any(p.startswith("problem.") for p in sweep.parameters):
+        overlay.check_problem(sweep.problem_data, sweep.problem_path)
     bad = []
     for i, s in enumerate(sweep.samples):
         try:
