@@ -80,7 +80,7 @@ def test_sweep_on_an_external_cluster(tmp_path, cluster):
     for task in sweep.tasks():  # the same solve in this process gives the same minimum time
         spec, _ = overlay.materialise(sweep.vehicle_data, sweep.vehicle_path, sweep.problem_data,
                                       sweep.problem_path, task["params"], folder=tmp_path)
-        sol = build_problem(spec, intervals=50, compiled=sweep.compiled).solve()
+        sol = build_problem(spec, intervals=50, solver=sweep.solver, compiled=sweep.compiled).solve()
         assert rows[task["params"]["vehicle.thrust_to_weight"]]["final_time_s"] == sol.final_time_s
     assert rows[2.8]["final_time_s"] < rows[2.2]["final_time_s"]  # more thrust, faster hop
     assert (out / "results.parquet").is_file()

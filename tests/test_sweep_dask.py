@@ -46,7 +46,7 @@ def test_grid_on_two_workers_equals_six_direct_solves(tmp_path, client):
     for task in sweep.tasks():  # the same six solves, one by one, in this process
         spec, _ = overlay.materialise(sweep.vehicle_data, sweep.vehicle_path, sweep.problem_data,
                                       sweep.problem_path, task["params"], folder=tmp_path / "direct")
-        sol = build_problem(spec, intervals=50, compiled=sweep.compiled).solve()
+        sol = build_problem(spec, intervals=50, solver=sweep.solver, compiled=sweep.compiled).solve()
         row = df[df["key"] == task["key"]].iloc[0]
         assert row["objective"] == sol.objective and row["final_time_s"] == sol.final_time_s
         assert row["energy_J"] == sol.energy_J
