@@ -41,6 +41,28 @@ def test_distance_to_a_polyline_is_to_its_nearest_segment_not_its_nearest_sample
     assert _polyline_distance(np.array([[1.0, 1, 1], [1.0, 1, 1]]), np.array([1.0, 1, 3])) == pytest.approx(2.0)
 
 
+def test_the_distance_to_a_single_sample_is_the_distance_between_the_points():
+    assert _polyline_distance(np.array([[1.0, 2.0, 3.0]]), np.array([1.0, 2.0, 5.0])) == pytest.approx(2.0)
+
+
+def test_a_gate_window_reaches_one_sample_beyond_each_edge_and_an_empty_one_takes_the_nearest_sample():
+    """Flown path (0,0,0) -> (1,0,0) -> (1,1,0) at t = 0, 1, 2. Each gate is judged on the samples
+    between the midpoints of the neighbouring pass times, plus one sample either side (the segments
+    reaching into its part of the flight); a part that holds no sample: the sample nearest the pass
+    and its neighbours."""
+    t = np.array([0.0, 1.0, 2.0])
+    P = np.array([[0.0, 0, 0], [1.0, 0, 0], [1.0, 1.0, 0]])
+    gates = [((0.0, 0.5, 0.0), 0.1), ((0.5, -0.25, 0.0), 0.1), ((2.0, 1.0, 0.0), 0.1), ((1.0, 1.5, 0.0), 0.1)]
+    # windows [-inf, 0.8], [0.8, 1.6], [1.6, 1.8] (no sample: t = 2 is nearest 1.7), [1.8, inf]
+    d = _passes(_traj(t, P), _plan(t, P, gates, (0.1, 1.5, 1.7, 1.9)))
+    assert d == pytest.approx([0.5, 0.25, 1.0, 0.5], abs=1e-12)
+    # a window edge on a sample (the midpoint of 0.5 and 1.5 is t = 1): the sample belongs to both
+    # windows, so each reaches one segment beyond it
+    gates = [((1.3, 0.5, 0.0), 0.1), ((0.5, 0.3, 0.0), 0.1)]
+    d = _passes(_traj(t, P), _plan(t, P, gates, (0.5, 1.5)))
+    assert d == pytest.approx([0.3, 0.3], abs=1e-12)
+
+
 def test_pass_times_are_the_closest_node_of_the_first_visit_after_the_previous_pass():
     # a path out along x and back: the gate at x = 1 is met on the way out and the way back
     xs = np.array([0.0, 0.5, 0.9, 1.0, 1.2, 2.0, 1.1, 1.0, 0.4, 0.0])
