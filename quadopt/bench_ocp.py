@@ -160,45 +160,35 @@ _COLD_SCRIPT = """
 import time, json
 t0 = time.perf_counter()
 from quadopt.ocp import build_problem
-prob = build_problem("hop")
+prob = build_problem({name!r})
 t1 = time.perf_counter()
 sol = prob.solve()
 t2 = time.perf_counter()
-print(json.dumps({"build": t1 - t0, "solve": sol.solve_time_s, "total": t2 - t0, "T": sol.final_time_s}))
+print(json.dumps({{"build": t1 - t0, "solve": sol.solve_time_s, "total": t2 - t0, "T": sol.final_time_s,
+                  "solver": sol.solver, "iterations": sol.iterations}}))
 """
+
+
+def _cold_first_solve(name: str) -> dict:
+    """build (s), solve (s), total (s), T (s), solver, iterations of problem `name`'s first solve in a
+    fresh process on an empty compile cache."""
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, QUADOPT_CACHE_DIR=cache)
+        out = subprocess.run([sys.executable, "-c", _COLD_SCRIPT.format(name=name)], env=env, capture_output=True,
+                             text=True, check=True)
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def bench_hop_cold():
     """hop N=100: first solve in a fresh process with an empty compile cache (wall time in seconds)"""
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, QUADOPT_CACHE_DIR=cache)
-        out = subprocess.run([sys.executable, "-c", _COLD_SCRIPT], env=env, capture_output=True, text=True,
-                             check=True)
-    r = json.loads(out.stdout.strip().splitlines()[-1])
+    r = _cold_first_solve("hop")
     return [{"name": "ocp.hop.cold_first_solve", "value": r["total"], "unit": "s",
              "note": f"fresh process, empty compile cache: build+compile {r['build']:.1f} s, solve {r['solve']:.3f} s; goal <= 20 s"}]
 
 
-_COLD_CIRCUIT_SCRIPT = """
-import time, json
-t0 = time.perf_counter()
-from quadopt.ocp import build_problem
-prob = build_problem("circuit")
-t1 = time.perf_counter()
-sol = prob.solve()
-t2 = time.perf_counter()
-print(json.dumps({"build": t1 - t0, "solve": sol.solve_time_s, "total": t2 - t0, "T": sol.final_time_s,
-                  "solver": sol.solver, "iterations": sol.iterations}))
-"""
-
-
 def bench_circuit_cold():
     """circuit: first solve (default solver) in a fresh process with an empty compile cache (s)"""
-    with tempfile.TemporaryDirectory() as cache:
-        env = dict(os.environ, QUADOPT_CACHE_DIR=cache)
-        out = subprocess.run([sys.executable, "-c", _COLD_CIRCUIT_SCRIPT], env=env, capture_output=True,
-                             text=True, check=True)
-    r = json.loads(out.stdout.strip().splitlines()[-1])
+    r = _cold_first_solve("circuit")
     return [{"name": "ocp.circuit.cold_first_solve", "value": r["total"], "unit": "s",
              "note": f"fresh process, empty compile cache, {r['solver']}: build+compile {r['build']:.1f} s, "
                      f"solve {r['solve']:.2f} s ({r['iterations']} iterations, T*={r['T']:.5f} s); goal <= 20 s"}]

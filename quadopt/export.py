@@ -502,25 +502,27 @@ def export_model(vehicle, out_dir, *, target: str = "stm32f4", precision: str | 
                              extra_files={**glue, **(export_firmware.firmware_files(pkg, model, control_model, par,
                                                                                      tables) if firmware else {})},
                              makefile_extra=export_firmware.MAKE_RULES if firmware else "")
+    on_target = target == "stm32f4" and precision == "float" and measure_cost is not False
+
+    def measured(cost_of, wanted: bool = True):
+        """cost_of(scratch folder) on the emulated target, or None when not measured."""
+        if not (on_target and wanted):
+            return None
+        with tempfile.TemporaryDirectory(prefix="quadopt-cost-") as tmp:
+            return cost_of(tmp)
+
+    sections = []
     if target == "stm32f4" and precision == "float":
-        costs = None
-        if measure_cost is not False and method == "rk4" and control_input == "wrench":
-            with tempfile.TemporaryDirectory(prefix="quadopt-cost-") as tmp:
-                costs = export_cost.measure(package, vehicle, attitude, tmp)
-        readme = package.out_dir / "README.md"
-        readme.write_text(readme.read_text() + "\n" + export_cost.readme_section(costs, pkg))
+        costs = measured(lambda tmp: export_cost.measure(package, vehicle, attitude, tmp),
+                         method == "rk4" and control_input == "wrench")
+        sections.append(export_cost.readme_section(costs, pkg))
     if lqr is not None:
-        cost = None
-        if target == "stm32f4" and precision == "float" and measure_cost is not False:
-            with tempfile.TemporaryDirectory(prefix="quadopt-cost-") as tmp:
-                cost = export_lqr.lqr_cost(package, vehicle, attitude, tmp)
-        readme = package.out_dir / "README.md"
-        readme.write_text(readme.read_text() + "\n" + export_lqr.readme_section(pkg, lqr, cost))
+        cost = measured(lambda tmp: export_lqr.lqr_cost(package, vehicle, attitude, tmp))
+        sections.append(export_lqr.readme_section(pkg, lqr, cost))
     if tables is not None:
-        cost = None
-        if target == "stm32f4" and precision == "float" and measure_cost is not False:
-            with tempfile.TemporaryDirectory(prefix="quadopt-cost-") as tmp:
-                cost = export_track.track_cost(package, tables, vehicle, tmp)
+        cost = measured(lambda tmp: export_track.track_cost(package, tables, vehicle, tmp))
+        sections.append(export_track.readme_section(pkg, tables, plan.name, cost))
+    if sections:
         readme = package.out_dir / "README.md"
-        readme.write_text(readme.read_text() + "\n" + export_track.readme_section(pkg, tables, plan.name, cost))
+        readme.write_text(readme.read_text() + "".join("\n" + section for section in sections))
     return package
