@@ -4,7 +4,6 @@ host in double and float and cross-compiled on an emulated STM32F405 (QEMU netdu
 
 Each package is exported and built once per session (session fixtures)."""
 import dataclasses
-import os
 import re
 import subprocess
 
@@ -20,21 +19,16 @@ from quadopt.dynamics import build_model
 from quadopt.export import export_model
 from quadopt.integrators import discretise
 from quadopt.vehicle import load_vehicle
+from toolchain_gate import need
 
 N = 128
 SUBSTEPS = 1
-REQUIRE = bool(os.environ.get("QUADOPT_REQUIRE_EMBEDDED"))
 CROSS_TOOLS = (fwm.ARM_GCC, fwm.ARM_NM, fwm.ARM_SIZE, fwm.QEMU)
 FUNCTIONS = ("rhs", "rk4_step", "mixer", "pwm_to_thrust", "control_law")
 
 
 def _need(tools):
-    tc = fwm.toolchain()
-    missing = [t for t in tools if not tc[t]]
-    if missing:
-        if REQUIRE:
-            pytest.fail(f"QUADOPT_REQUIRE_EMBEDDED is set but {missing} are missing")
-        pytest.skip(f"toolchain missing: {missing}")
+    need(*tools)
 
 
 # ------------------------------------------------------------------ references and inputs

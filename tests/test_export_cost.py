@@ -3,7 +3,6 @@ manoeuvre is the documented flight of the model's own RK4 step, the hover inputs
 equilibrium, the adversarial sweep reaches the paths its docstring names, and the README table
 gives the documented bound. The flight-grade QEMU checks are tests/test_export_flight.py; one
 small measurement on the emulated M4F here checks what `measure` returns."""
-import os
 
 import numpy as np
 import pytest
@@ -17,9 +16,9 @@ from quadopt.export_cost import (ACCURACY, BOUND_MARGIN, MANOEUVRE_H_S, adversar
                                  manoeuvre, measure, readme_section, trajectory_errors, typical_inputs)
 from quadopt.integrators import discretise
 from quadopt.vehicle import load_vehicle
+from toolchain_gate import need
 
 V = load_vehicle("fpv250")
-REQUIRE = bool(os.environ.get("QUADOPT_REQUIRE_EMBEDDED"))
 
 
 def _models(attitude="euler123"):
@@ -185,11 +184,7 @@ def test_readme_section_gives_the_accuracy_and_the_cost_table():
 
 @pytest.mark.embedded
 def test_measure_counts_instructions_on_the_emulated_m4f(tmp_path, monkeypatch):
-    missing = [t for t in (fwm.ARM_GCC, fwm.ARM_NM, fwm.QEMU) if not fwm.toolchain()[t]]
-    if missing:
-        if REQUIRE:
-            pytest.fail(f"QUADOPT_REQUIRE_EMBEDDED is set but {missing} are missing")
-        pytest.skip(f"toolchain missing: {missing}")
+    need(fwm.ARM_GCC, fwm.ARM_NM, fwm.QEMU)
     from quadopt.export import export_model
     pkg = export_model(V, tmp_path / "p", measure_cost=False)
     got = measure(pkg, V, "euler123", tmp_path / "b", n_adversarial=12, functions=("pwm_to_thrust", "mixer"))

@@ -2,7 +2,6 @@
 and a main.c whose initial state, hover command, rate and step counts are the documented ones and
 which compiles for the Cortex-M4F (arm-none-eabi-gcc -fsyntax-only). Booting it in QEMU is
 tests/test_export_flight.py (hover) and tests/test_export_track.py (a tracked flight)."""
-import os
 import re
 import subprocess
 from pathlib import Path
@@ -17,17 +16,14 @@ from quadopt.dynamics import build_model
 from quadopt.export import export_model
 from quadopt.export_firmware import CORE_HZ, MAKE_RULES, N_STEPS, RATE_HZ, TRACK_SUBSTEPS, firmware_files
 from quadopt.vehicle import load_vehicle
+from toolchain_gate import need
 
 V = load_vehicle("fpv250")
-REQUIRE = bool(os.environ.get("QUADOPT_REQUIRE_EMBEDDED"))
 BOARD = Path(export_firmware.__file__).parent / "data" / "firmware_loop"
 
 
 def _need():
-    if not fwm.toolchain()[fwm.ARM_GCC]:
-        if REQUIRE:
-            pytest.fail(f"QUADOPT_REQUIRE_EMBEDDED is set but {fwm.ARM_GCC} is missing")
-        pytest.skip(f"toolchain missing: {fwm.ARM_GCC}")
+    need(fwm.ARM_GCC)
 
 
 def _compiles(pkg):

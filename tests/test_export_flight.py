@@ -3,7 +3,6 @@ trajectory against the double model, mutations of the vehicle's constants caught
 input giving the documented status and safe output, and an adversarial sweep within the README's
 documented worst-case instruction count. Euler 123 and quaternion exports."""
 import dataclasses
-import os
 import re
 
 import casadi as ca
@@ -18,19 +17,15 @@ from quadopt.export import H_MAX_S, export_model
 from quadopt.export_cost import ACCURACY, adversarial_inputs, trajectory_errors
 from quadopt.integrators import discretise
 from quadopt.vehicle import load_vehicle
+from toolchain_gate import need
 
-REQUIRE = bool(os.environ.get("QUADOPT_REQUIRE_EMBEDDED"))
 CROSS = (fwm.ARM_GCC, fwm.ARM_NM, fwm.ARM_SIZE, fwm.QEMU)
 STEPS, H = 1000, 1e-3
 pytestmark = pytest.mark.embedded
 
 
 def _need():
-    missing = [t for t in (*CROSS, "gcc") if not fwm.toolchain()[t]]
-    if missing:
-        if REQUIRE:
-            pytest.fail(f"QUADOPT_REQUIRE_EMBEDDED is set but {missing} are missing")
-        pytest.skip(f"toolchain missing: {missing}")
+    need(*CROSS, "gcc")
 
 
 @pytest.fixture(scope="module")

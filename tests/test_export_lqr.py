@@ -2,7 +2,6 @@
 same pwm as quadopt.lqr's Python law over random states, the documented statuses, and the safe
 output for non-finite input; and, without a compiler, the exported casadi Function, its gain
 structure, docs and guard, the random inputs and the README section."""
-import os
 import re
 
 import casadi as ca
@@ -16,8 +15,8 @@ from quadopt.export import export_model
 from quadopt.export_lqr import law_inputs
 from quadopt.lqr import hover_law, hover_lqr
 from quadopt.vehicle import load_vehicle
+from toolchain_gate import need
 
-REQUIRE = bool(os.environ.get("QUADOPT_REQUIRE_EMBEDDED"))
 # Float tolerance: the chain is a few dozen float operations on values of order 1e3 us (float
 # resolution 1.2e-4 us there) and N (3e-7 N at the 2.35 N limit). pwm = f(sqrt(T)) has an infinite
 # slope at T = 0, so a rotor at its zero-thrust limit may differ by a fraction of a us in pwm while
@@ -30,11 +29,7 @@ N = 150  # random states per attitude kind, half near hover and half with rotors
 
 
 def _need():
-    missing = [t for t in (fwm.ARM_GCC, fwm.ARM_NM, fwm.QEMU) if not fwm.toolchain()[t]]
-    if missing:
-        if REQUIRE:
-            pytest.fail(f"QUADOPT_REQUIRE_EMBEDDED is set but {missing} are missing")
-        pytest.skip(f"toolchain missing: {missing}")
+    need(fwm.ARM_GCC, fwm.ARM_NM, fwm.QEMU)
 
 
 @pytest.fixture(scope="module", params=["euler123", "quaternion"])

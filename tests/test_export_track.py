@@ -2,7 +2,6 @@
 the same commands as quadopt.lqr's Python law along the flight on the emulated STM32F405, and the
 whole hop flown closed loop on the emulated MCU (exported law against the exported float model)
 against the Python closed loop."""
-import os
 import re
 import subprocess
 
@@ -21,8 +20,8 @@ from quadopt.lqr import scheduled_law
 from quadopt.lqr.tracking import track
 from quadopt.lqr.tvlqr import Plan, load_plan
 from quadopt.vehicle import load_vehicle
+from toolchain_gate import need
 
-REQUIRE = bool(os.environ.get("QUADOPT_REQUIRE_EMBEDDED"))
 V = load_vehicle("fpv250")
 RATE = 250.0
 # float tolerance as in test_export_lqr (a few dozen float operations on values of order 1e3 us and
@@ -34,11 +33,7 @@ N = 150  # random states along the flight
 
 
 def _need():
-    missing = [t for t in (fwm.ARM_GCC, fwm.ARM_NM, fwm.QEMU) if not fwm.toolchain()[t]]
-    if missing:
-        if REQUIRE:
-            pytest.fail(f"QUADOPT_REQUIRE_EMBEDDED is set but {missing} are missing")
-        pytest.skip(f"toolchain missing: {missing}")
+    need(fwm.ARM_GCC, fwm.ARM_NM, fwm.QEMU)
 
 
 @pytest.fixture(scope="module")
