@@ -764,3 +764,158 @@ def test_other_integrators_and_package_names_reach_every_file(tmp_path):
     assert [ln[:9] for ln in paragraphs[1].splitlines()] == ["- `quad_r", "- `quad_m", "- `quad_c"]
     assert paragraphs[2].startswith("A flight-controller loop: `control_law` -> `mixer` -> write `pwm_us` to the ESCs; ")
     assert len(paragraphs) == 3 and section.endswith("as a simulation.\n")
+
+
+# ------------------------------------------------------------------ the controller and the tracker, through export_model
+
+
+def _rotor_elements_ok(arg, unit, what, v):
+    """Each element of a per-rotor argument: its name, unit, and the rotor it is (the file's geometry)."""
+    for i, (name, u, meaning) in enumerate(arg.elements):
+        pos = ", ".join(f"{c:g}" for c in v.rotors[i].position_m)
+        assert (name, u) == (f"{arg.name.split('_')[0]}{i + 1}", unit) and what in meaning, arg.elements[i]
+        assert f"rotor {i + 1} at ({pos}) m body FRD, spins {v.rotors[i].spin}" in meaning, meaning
+
+
+def test_hover_controller_export_is_the_lqr_at_the_asked_rate_for_the_exported_attitude(tmp_path):
+    """export_model(controller="lqr", controller_rate_hz=125, attitude="quaternion"): <pkg>_lqr_hover is
+    quadopt.lqr's hover law with the gain designed at 125 Hz (not the 250 Hz default) on the quaternion
+    model, its elements documented with that model's 13 states and the vehicle's rotors."""
+    from quadopt.export import STATE_DOCS
+    from quadopt.lqr import hover_law, hover_lqr
+    v = load_vehicle("fpv250")
+    pkg = export_model(v, tmp_path / "p", target="host", attitude="quaternion", controller="lqr",
+                       controller_rate_hz=125.0)
+    sym = pkg.symbol("fpv250_lqr_hover")
+    model = build_model(v, "quaternion", "thrust")
+    for arg, what in zip(sym.inputs[:2], (" (current state)", " (reference state)")):
+        assert arg.elements == [(n, *STATE_DOCS[n][:1], STATE_DOCS[n][1] + what) for n in model.state_names]
+    assert [e[:2] for e in sym.inputs[2].elements] == [("T", "N"), ("l", "N*m"), ("m", "N*m"), ("n", "N*m")]
+    _rotor_elements_ok(sym.outputs[0], "us", "pwm pulse width", v)
+    _rotor_elements_ok(sym.outputs[1], "N", "thrust", v)
+    assert "[ 6] qw" in (pkg.out_dir / "include" / "fpv250_lqr_hover.h").read_text()
+    readme = (pkg.out_dir / "README.md").read_text()
+    assert "\n## Hover controller (LQR)\n" in readme and "discrete LQR at 125 Hz" in readme
+    assert "`fpv250_lqr_hover(x, x_ref, u_ref, pwm_us, thrust_N, &work)`" in readme
+    # the law itself: off hover (unsaturated), the pwm of the 125 Hz gain, which differs from 250 Hz's
+    xh = model.x_hover()
+    x = xh + 0.1 * np.r_[0.1, -0.1, 0.05, 0.2, -0.1, 0.1, np.zeros(4), 0.3, -0.2, 0.1]
+    x[6:10] /= np.linalg.norm(x[6:10])
+    w = build_model(v, "quaternion", "wrench").u_hover
+    pwm = np.asarray(sym.function(x, xh, w)[0], float).ravel()
+    pwm_model = build_model(v, "quaternion", "pwm")
+    u_ref = np.asarray(propulsion.thrust_to_pwm(v, model.u_hover), float)
+    want = {r: np.asarray(hover_law(pwm_model, hover_lqr(v, r, attitude="quaternion")[0].K)(x, xh, u_ref), float).ravel()
+            for r in (125.0, 250.0)}
+    assert (want[125.0] > v.pwm_min_us).all() and (want[125.0] < v.pwm_max_us).all()
+    np.testing.assert_allclose(pwm, want[125.0], rtol=0, atol=1e-6)
+    assert np.abs(want[125.0] - want[250.0]).max() > 1e-3
+
+
+def _wiggle(v, attitude, n_steps, rate):
+    """A plan whose per-rotor thrusts vary in time, about hover at (1, -2, -3) m, heading 0.2 rad."""
+    from quadopt.lqr.tvlqr import Plan
+    m = build_model(v, attitude, "thrust")
+    t = np.linspace(0, n_steps / rate, 11)
+    u = m.u_hover * (1 + 0.1 * np.sin(np.outer(np.arange(10), [1.0, 2.0, 3.0, 4.0])))
+    return Plan(t, np.tile(m.x_hover((1.0, -2.0, -3.0), yaw=0.2), (11, 1)), u, m, name="wiggle2")
+
+
+def _c_table(source, name):
+    body = source.split(f"{name}[", 1)[1].split("= {", 1)[1].split("};", 1)[0]
+    return [s.strip() for s in body.replace("\n", "").split(",") if s.strip()]
+
+
+@pytest.mark.parametrize("target, precision", [("host", "double"), ("stm32f4", "float")])
+def test_tracker_export_holds_the_plan_at_the_asked_spacing_in_the_package_real(tmp_path, target, precision):
+    """export_model(track=plan, controller_rate_hz=125, track_every=3, track_gain_every=5): the plan's
+    TVLQR schedule at 125 Hz as knots every 3 steps (x*, u*) and every 5 (K), each an exact literal of
+    the package's real type (float: the value rounded to float, with the f suffix), in
+    <pkg>_track_step.{h,c}; the law documented with the exported attitude's states and the rotors."""
+    from quadopt.export import STATE_DOCS
+    from quadopt.export_track import track_tables
+    v = load_vehicle("fpv250")
+    plan = _wiggle(v, "quaternion", 20, 125.0)
+    pkg = export_model(v, tmp_path / "p", target=target, precision=precision, attitude="quaternion", track=plan,
+                       controller_rate_hz=125.0, track_every=3, track_gain_every=5, measure_cost=False)
+    header = (pkg.out_dir / "include" / "fpv250_track_step.h").read_text()
+    source = (pkg.out_dir / "src" / "fpv250_track_step.c").read_text()
+    # steps 0..19: reference knots at 0, 3, ..., 18 and the last (19); gain knots at 0, 5, 10, 15, 19
+    for define in ("X_SIZE 13", "RATE_HZ 125", "N_STEPS 20", "EVERY 3", "N_REF_KNOTS 8", "GAIN_EVERY 5",
+                   "N_GAIN_KNOTS 5"):
+        assert f"#define FPV250_TRACK_STEP_{define}\n" in header, define
+    assert "the flight 'wiggle2'" in header
+    assert ("`fpv250_track_step(t, x, pwm_us, thrust_N, &work)` flies the plan `wiggle2` (20 control steps at "
+            "125 Hz, 0.160 s)") in (pkg.out_dir / "README.md").read_text()
+    tab = track_tables(plan, 125.0, 3, 5)
+    for name, knots in (("ref_table", tab.ref_knots), ("gain_table", tab.gain_knots)):
+        items = _c_table(source, name)
+        assert all(s.endswith("f") == (precision == "float") for s in items), (name, items[:3])
+        want = knots.ravel().astype(np.float32) if precision == "float" else knots.ravel()
+        np.testing.assert_array_equal([float.fromhex(s.rstrip("f")) for s in items], want)
+    sym = pkg.symbol("fpv250_track_law")
+    model = build_model(v, "quaternion", "thrust")
+    assert sym.inputs[0].elements == [(n, *STATE_DOCS[n][:1], STATE_DOCS[n][1] + " (current state)")
+                                      for n in model.state_names]
+    assert [e[:2] for e in sym.inputs[2].elements] == [("T", "N"), ("l", "N*m"), ("m", "N*m"), ("n", "N*m")]
+    _rotor_elements_ok(sym.outputs[0], "us", "pwm pulse width", v)
+    _rotor_elements_ok(sym.outputs[1], "N", "thrust", v)
+    if target == "stm32f4":  # the firmware flies the plan, and its main.c compiles under the package's flags
+        _need([fwm.ARM_GCC])
+        main = pkg.out_dir / "firmware" / "main.c"
+        assert "fpv250_track_step(" in main.read_text()
+        from quadopt.codegen.embedded import compile_flags
+        r = subprocess.run([fwm.ARM_GCC, *compile_flags(precision, target), "-fsyntax-only", "-I", str(pkg.out_dir / "include"),
+                            "-I", str(pkg.out_dir / "src"), "-I", str(pkg.out_dir / "firmware"), str(main)],
+                           capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+
+
+def test_costs_are_measured_on_the_package_written_and_reach_the_readme(tmp_path, monkeypatch):
+    """A float STM32 export measures by default the model's functions (export_cost.measure), the
+    controller (export_lqr.lqr_cost) and the tracker (export_track.track_cost): each is handed the
+    package just written, the vehicle, the attitude (the tracker: its tables) and a scratch folder
+    that exists while it measures and is removed afterwards, and its counts go into the README."""
+    from pathlib import Path
+
+    from quadopt import export_cost, export_lqr, export_track
+    v = load_vehicle("fpv250")
+    seen = {}
+
+    def fake(what, result):
+        def measure(pkg, second, third, build_dir):  # the positional arguments of the real ones
+            assert Path(build_dir).is_dir(), build_dir
+            seen[what] = (pkg, second, third, Path(build_dir))
+            return result
+        return measure
+
+    counts = {n: {"hover": 1000, "typical_mean": 1000.0, "typical_max": 1000, "worst": 1100, "n_adversarial": 5}
+              for n in FUNCTIONS}
+    lqr = {"hover": 600, "unsaturated_max": 610, "n_unsaturated": 150, "saturated_max": 640, "n_saturated": 50,
+           "worst": 650, "n_adversarial": 1000}
+    monkeypatch.setattr(export_cost, "measure", fake("model", counts))
+    monkeypatch.setattr(export_lqr, "lqr_cost", fake("lqr", lqr))
+    monkeypatch.setattr(export_track, "track_cost", fake("track", {"n": 9, "median": 512.0, "max": 700}))
+    pkg = export_model(v, tmp_path / "p", attitude="quaternion", controller="lqr",
+                       track=_wiggle(v, "quaternion", 20, 250.0))
+    assert sorted(seen) == ["lqr", "model", "track"]
+    assert seen["model"][:3] == (pkg, v, "quaternion") and seen["lqr"][:3] == (pkg, v, "quaternion")
+    assert seen["track"][0] is pkg and seen["track"][2] is v
+    assert (seen["track"][1].n_steps, seen["track"][1].rate_hz, seen["track"][1].nx) == (20, 250.0, 13)
+    assert not any(d.exists() for *_, d in seen.values())
+    readme = (pkg.out_dir / "README.md").read_text()
+    assert "| `fpv250_mixer` | 1000 | 1000 / 1000 | 1100 (5 cases) | 1122 | 1.12 |" in readme
+    assert "Instructions per update on the emulated STM32F405: hover 600;" in readme
+    assert "median 512, max 700." in readme
+
+
+def test_a_package_without_firmware_is_a_valid_makefile_for_its_own_compiler(tmp_path):
+    """The host package's Makefile (no firmware rules) is one make can read, and it builds with the
+    host's gcc; the STM32 one with the cross compiler (make -n: the commands, nothing built)."""
+    for target in ("host", "stm32f4"):
+        pkg = export_model("fpv250", tmp_path / target, target=target, measure_cost=False)
+        r = subprocess.run(["make", "-n", "-C", str(pkg.out_dir)], capture_output=True, text=True)
+        assert r.returncode == 0, r.stderr
+        compiles = [ln for ln in r.stdout.splitlines() if " -c " in ln]
+        cc = "gcc " if target == "host" else "arm-none-eabi-gcc "
+        assert compiles and all(ln.startswith(cc) for ln in compiles), compiles

@@ -35,7 +35,10 @@ def main(scratch: str, module: str, equivalents: str, pytest_args: str, *tests: 
     killed = []
     for name in survivors:
         env["MUTANT_UNDER_TEST"] = name
-        proc = subprocess.run([sys.executable, "-m", "pytest", "-x", "-q", "-p", "no:randomly", *json.loads(pytest_args),
+        # --tb=native as mutmut's workers: pytest's own tracebacks parse the mutated module's source
+        # (every mutant of it, megabytes) for each frame, a minute per failing run on a busy machine
+        proc = subprocess.run([sys.executable, "-m", "pytest", "--tb=native", "-x", "-q", "-p", "no:randomly",
+                               *json.loads(pytest_args),
                                *tests], cwd=scratch_dir / "mutants", env=env, capture_output=True, text=True)
         if proc.returncode in (1, 2):  # failed, or the tests cannot even be collected with the mutant on
             killed.append(name)
