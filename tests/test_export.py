@@ -907,6 +907,12 @@ def test_costs_are_measured_on_the_package_written_and_reach_the_readme(tmp_path
     assert "| `fpv250_mixer` | 1000 | 1000 / 1000 | 1100 (5 cases) | 1122 | 1.12 |" in readme
     assert "Instructions per update on the emulated STM32F405: hover 600;" in readme
     assert "median 512, max 700." in readme
+    # Markdown: each section a heading of its own after a blank line, in the order they were measured
+    heads = ["## The model", "## Firmware: a fixed-rate loop on the STM32F405", "## Accuracy on the STM32F405",
+             "## Hover controller (LQR)", "## Tracking a planned flight (TVLQR)"]
+    assert all(f"\n\n{h}\n\n" in readme for h in heads), [h for h in heads if f"\n\n{h}\n\n" not in readme]
+    assert [readme.index(f"\n{h}\n") for h in heads] == sorted(readme.index(f"\n{h}\n") for h in heads)
+    assert readme.endswith("max 700.\n")
 
 
 def test_a_package_without_firmware_is_a_valid_makefile_for_its_own_compiler(tmp_path):
@@ -919,3 +925,50 @@ def test_a_package_without_firmware_is_a_valid_makefile_for_its_own_compiler(tmp
         compiles = [ln for ln in r.stdout.splitlines() if " -c " in ln]
         cc = "gcc " if target == "host" else "arm-none-eabi-gcc "
         assert compiles and all(ln.startswith(cc) for ln in compiles), compiles
+
+
+def test_the_exported_euler_functions_evaluate_each_angles_sine_and_cosine_once():
+    """The model builds cos and sin of an angle once per rotation factor (5 each in rhs); the exported
+    functions are flat SX graphs with those repeats merged: 3 of each in rhs (one per Euler angle),
+    4 x 3 in the RK4 step (one per angle and stage), each a libm call on the MCU."""
+    v = load_vehicle("fpv250")
+    fns = _fns(v)
+
+    def count(f, op):
+        return sum(f.instruction_id(k) == op for k in range(f.n_instructions()))
+
+    model_f = build_model(v, "euler123", "thrust").f
+    assert count(model_f, ca.OP_COS) > 3 and count(model_f, ca.OP_SIN) > 3  # the repeats are there to merge
+    for name, n in (("rhs", 3), ("rk4_step", 12)):
+        f = fns[name].function
+        assert f.is_a("SXFunction"), f.class_name()
+        assert (count(f, ca.OP_COS), count(f, ca.OP_SIN)) == (n, n), name
+
+
+def test_control_law_docs_refusals_and_the_plugged_laws_names_and_guard():
+    """The default law's docs name the wrench (or the per-rotor thrust) and the hover command it holds;
+    a casadi law of another signature is refused with the signature it must have; a plugged casadi law
+    takes the documented C argument names; an ExportedFunction keeps its own guard."""
+    from quadopt.codegen.embedded import Guard
+    v = load_vehicle("fpv250")
+    law = _fns(v)["control_law"]
+    assert ("u is the wrench for the mixer. With u_ref = the hover wrench (3.33426, 0, 0, 0) it holds hover at the "
+            "trim state only. Replace it with export_model(..., control_law=K).") in law.doc
+    assert law.guard.doc == "u = u_ref if u_ref is finite, else the hover wrench (3.33426, 0, 0, 0)."
+    x, xr, ur = ca.SX.sym("x", 12), ca.SX.sym("xr", 12), ca.SX.sym("ur", 4)
+    for bad, got in ((ca.Function("bad", [x, xr, ur], [ur[:3]]), "(12, 12, 4) -> (3,)"),
+                     (ca.Function("bad", [x, xr, ur], [ur, ur]), "(12, 12, 4) -> (4, 4)")):
+        with pytest.raises(ValueError) as e:
+            _fns(v, control_law=bad)
+        assert str(e.value) == ("control_law 'bad' must be (x[12], x_ref[12], u_ref[4]) -> u[4] (wrench); it is "
+                                f"{got}; pass an ExportedFunction with its own docs for any other signature")
+    plugged = _fns(v, control_law=ca.Function("k", [x, xr, ur], [ur + 0.1 * (xr[:4] - x[:4])], ["a", "b", "c"], ["d"]))
+    fn = plugged["control_law"].function
+    assert (fn.name_in(), fn.name_out()) == (["x", "x_ref", "u_ref"], ["u"])
+    np.testing.assert_allclose(np.asarray(fn(np.ones(12), np.full(12, 2.0), np.arange(4.0)), float).ravel(),
+                               np.arange(4.0) + 0.1, rtol=1e-15)
+    guard = Guard(safe={"u": [1.0, 2.0, 3.0, 4.0]}, doc="u = (1, 2, 3, 4) N.")
+    custom = ExportedFunction(ca.Function("any", [x], [x[:4]]), "u = x[:4].",
+                              [ArgDoc("x", 12, [(f"x{i}", "-", "state") for i in range(12)])],
+                              [ArgDoc("u", 4, [(f"u{i}", "N", "thrust") for i in range(4)])], guard)
+    assert _fns(v, control_law=custom)["control_law"].guard == guard
