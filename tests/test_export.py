@@ -955,6 +955,10 @@ def test_control_law_docs_refusals_and_the_plugged_laws_names_and_guard():
     assert ("u is the wrench for the mixer. With u_ref = the hover wrench (3.33426, 0, 0, 0) it holds hover at the "
             "trim state only. Replace it with export_model(..., control_law=K).") in law.doc
     assert law.guard.doc == "u = u_ref if u_ref is finite, else the hover wrench (3.33426, 0, 0, 0)."
+    assert all(e[2].endswith(" (current state)") for e in law.inputs[0].elements)
+    assert [e[2] for e in law.outputs[0].elements] == [m + " (command)" for m in (
+        "total rotor thrust, acting along -z_body", "roll moment about body x (front), body frame FRD",
+        "pitch moment about body y (right), body frame FRD", "yaw moment about body z (down), body frame FRD")]
     x, xr, ur = ca.SX.sym("x", 12), ca.SX.sym("xr", 12), ca.SX.sym("ur", 4)
     for bad, got in ((ca.Function("bad", [x, xr, ur], [ur[:3]]), "(12, 12, 4) -> (3,)"),
                      (ca.Function("bad", [x, xr, ur], [ur, ur]), "(12, 12, 4) -> (4, 4)")):
