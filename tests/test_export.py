@@ -976,3 +976,15 @@ def test_control_law_docs_refusals_and_the_plugged_laws_names_and_guard():
                               [ArgDoc("x", 12, [(f"x{i}", "-", "state") for i in range(12)])],
                               [ArgDoc("u", 4, [(f"u{i}", "N", "thrust") for i in range(4)])], guard)
     assert _fns(v, control_law=custom)["control_law"].guard == guard
+
+
+def test_model_functions_alone_name_the_params_struct_after_the_vehicle_and_state_the_frames():
+    """model_functions without a package name (export_model always passes one) names the runtime
+    parameters' struct after the vehicle; each doc states the frames as a sentence of its own."""
+    v = load_vehicle("fpv250")
+    fns = _fns(v, parameters="runtime")
+    assert {fns[n].inputs[-1].struct for n in ("rhs", "rk4_step", "mixer", "pwm_to_thrust")} == {"fpv250_params_t"}
+    frames = " NED inertial frame, body frame front-right-down (FRD), thrust along -z_body."
+    assert f"(euler123 attitude, per-rotor thrust inputs).{frames} Vehicle: " in fns["rhs"].doc
+    assert f"(fixed at export).{frames} Status SINGULAR" in fns["rk4_step"].doc
+    assert f"us).{frames} Status SATURATED" in fns["mixer"].doc
