@@ -988,3 +988,36 @@ def test_model_functions_alone_name_the_params_struct_after_the_vehicle_and_stat
     assert f"(euler123 attitude, per-rotor thrust inputs).{frames} Vehicle: " in fns["rhs"].doc
     assert f"(fixed at export).{frames} Status SINGULAR" in fns["rk4_step"].doc
     assert f"us).{frames} Status SATURATED" in fns["mixer"].doc
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_docs_name_the_c_arguments_and_say_what_each_function_guards(attitude):
+    """Each documented argument is the C argument of that name (the Function's own names, in order),
+    with per-element meanings; the guards' docs say the safe output and the singular margin is the one
+    the docs state; each doc ends where its last sentence does."""
+    from quadopt.export import SINGULAR_COS
+    v = load_vehicle("fpv250")
+    for parameters in ("baked", "runtime"):
+        for f in _fns(v, attitude=attitude, parameters=parameters).values():
+            assert [d.name for d in f.inputs] == f.function.name_in(), f.function.name()
+            assert [d.name for d in f.outputs] == f.function.name_out(), f.function.name()
+    rhs, step, mixer, p2t, _ = _fns(v, attitude=attitude).values()
+    rotor = [f"rotor {i + 1} at ({', '.join(f'{c:g}' for c in r.position_m)}) m body FRD, spins {r.spin} seen from above"
+             for i, r in enumerate(v.rotors)]
+    assert [e[2] for e in step.inputs[1].elements] == [f"thrust of {r}, along -z_body, held over the step" for r in rotor]
+    assert [[e[2] for e in d.elements] for d in mixer.outputs] == [
+        [f"{what} of {r}" for r in rotor] for what in ("saturated thrust", "squared speed", "pwm pulse width")]
+    assert [e[2] for e in p2t.inputs[0].elements] == [f"pwm pulse width of {r}" for r in rotor]
+    assert [e[2] for e in p2t.outputs[0].elements] == [f"static thrust along -z_body of {r}" for r in rotor]
+    assert rhs.guard.doc == "xdot = 0." and rhs.guard.safe == {}  # the default safe output: zeros
+    assert step.guard.doc == ("x_next = x (the state held) if x is finite, else the trim state (at rest at the origin, "
+                              "level, heading 0).")
+    frames = "NED inertial frame, body frame front-right-down (FRD), thrust along -z_body."
+    assert mixer.doc.endswith(f"{frames} Status SATURATED when a rotor is at a thrust limit.")
+    if attitude == "euler123":
+        sing = " Status SINGULAR when |cos(theta)| < 0.01 (theta within 0.57 deg of +-90 deg), where the Euler rates blow up."
+        assert rhs.doc.endswith(f"(file fpv250.toml).{sing}") and step.doc.endswith(f"{frames}{sing}")
+        assert rhs.guard.singular_margin == step.guard.singular_margin == SINGULAR_COS == 0.01
+    else:
+        assert rhs.doc.endswith("(file fpv250.toml).")
+        assert step.doc.endswith(f"{frames} The quaternion of x_next is renormalised to unit length inside the step.")
