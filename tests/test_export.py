@@ -1009,6 +1009,12 @@ def test_docs_name_the_c_arguments_and_say_what_each_function_guards(attitude):
         [f"{what} of {r}" for r in rotor] for what in ("saturated thrust", "squared speed", "pwm pulse width")]
     assert [e[2] for e in p2t.inputs[0].elements] == [f"pwm pulse width of {r}" for r in rotor]
     assert [e[2] for e in p2t.outputs[0].elements] == [f"static thrust along -z_body of {r}" for r in rotor]
+    from quadopt.export import STATE_DOCS
+    model = build_model(v, attitude, "thrust")
+    assert [e[2] for e in rhs.inputs[0].elements] == [STATE_DOCS[n][1] for n in model.state_names]
+    assert [e[2] for e in rhs.inputs[1].elements] == [f"thrust of {r}, along -z_body" for r in rotor]
+    assert p2t.doc.endswith("mapped to rpm linearly (an assumption of the vehicle file) and to thrust by eq. 2.38 at "
+                            "zero airspeed.")
     assert rhs.guard.doc == "xdot = 0." and rhs.guard.safe == {}  # the default safe output: zeros
     assert step.guard.doc == ("x_next = x (the state held) if x is finite, else the trim state (at rest at the origin, "
                               "level, heading 0).")
@@ -1021,3 +1027,13 @@ def test_docs_name_the_c_arguments_and_say_what_each_function_guards(attitude):
     else:
         assert rhs.doc.endswith("(file fpv250.toml).")
         assert step.doc.endswith(f"{frames} The quaternion of x_next is renormalised to unit length inside the step.")
+
+
+def test_clean_zeroes_round_off_relative_to_the_largest_element_at_least_one():
+    """Round-off zeros (below 1e-12 of the largest magnitude, or of 1 for small vectors) shown as 0."""
+    from quadopt.export import _clean
+    np.testing.assert_array_equal(_clean([3.3, 1e-17, -2e-13, 0.5]), [3.3, 0.0, 0.0, 0.5])
+    np.testing.assert_array_equal(_clean([1e6, 1e-7, -2e-5]), [1e6, 0.0, -2e-5])  # 1e-6 here
+    np.testing.assert_array_equal(_clean([1.0, 1.5e-12]), [1.0, 1.5e-12])  # the floor of 1: 1e-12 here
+    np.testing.assert_array_equal(_clean([0.5, 5e-13]), [0.5, 0.0])
+    assert _clean([]).shape == (0,)
