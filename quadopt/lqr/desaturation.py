@@ -30,14 +30,15 @@ def desaturation_function(vehicle: Vehicle) -> ca.Function:
     """casadi Function `desaturate(wrench[4]) -> (thrust_N[n_rotors], unallocated[4])`."""
     M = propulsion.mixer_matrix(vehicle)
     A = propulsion.allocation_matrix(vehicle)
+    # round-off entries of the pseudo-inverse as structural zeros (the generated C skips them), before the
+    # checks: a zero share whose round-off came out positive would pass them and be divided by below
+    A = np.where(np.abs(A) < _ROUND_OFF * np.abs(A).max(), 0.0, A)
     if np.any(A[:, 0] <= 0):
         raise ValueError(f"vehicle {vehicle.name!r}: prioritised desaturation needs every rotor to share "
                          "the collective thrust (positive allocation of T)")
     if np.any(np.abs(A[:, 3]) <= _ROUND_OFF * np.abs(A[:, 3]).max()):
         raise ValueError(f"vehicle {vehicle.name!r}: prioritised desaturation needs every rotor to take part "
                          "in the yaw moment")
-    # round-off entries of the pseudo-inverse as structural zeros: the generated C skips them
-    A = np.where(np.abs(A) < _ROUND_OFF * np.abs(A).max(), 0.0, A)
     lo, hi = vehicle.thrust_min_N, vehicle.thrust_max_N
     w = ca.SX.sym("wrench", 4)
     a_T = ca.DM(A[:, 0])
