@@ -257,7 +257,9 @@ def test_tables_hold_the_schedule_at_the_knots_with_the_planned_wrench():
     np.testing.assert_array_equal(tab.gain_knots, flatten_gains(sched.K)[gain_steps])
     assert tab.bytes == (9 * 16 + 6 * 48) * 4 == table_bytes(S, 12, 4, 6)
     ref32, gain32 = tab.stored()
-    np.testing.assert_array_equal(ref32, tab.ref_knots.astype(np.float32)) and gain32.dtype == float
+    np.testing.assert_array_equal(ref32, tab.ref_knots.astype(np.float32))
+    np.testing.assert_array_equal(gain32, tab.gain_knots.astype(np.float32))
+    assert ref32.dtype == gain32.dtype == np.float64
     assert np.abs(ref32 - tab.ref_knots).max() > 0  # rounded to float, as the MCU holds them
     same = track_tables(plan, RATE, every=4)
     assert same.gain_every == 4 and len(same.gain_knots) == 9
@@ -368,7 +370,8 @@ def test_along_flight_inputs_and_the_readme_section(tmp_path, monkeypatch):
     assert 0.55 < on_instant.mean() < 0.75 and (t >= 0).all() and (t < 30 / RATE).all()  # every third inside a period
     kk = np.floor(t * RATE + 1e-9).astype(int)
     dev = x - tab.schedule.x_ref[kk]
-    np.testing.assert_allclose(dev[:, 0:3].std(), 0.1, rtol=0.15) and np.testing.assert_allclose(dev[:, 3:6].std(), 0.3, rtol=0.15)
+    np.testing.assert_allclose(dev[:, 0:3].std(), 0.1, rtol=0.15)
+    np.testing.assert_allclose(dev[:, 3:6].std(), 0.3, rtol=0.15)
     np.testing.assert_allclose(dev[:, 10:13].std(), 1.0, rtol=0.15)
     np.testing.assert_allclose(np.linalg.norm(x[:, 6:10], axis=1), 1, atol=1e-15)
     assert len(k) == 300
@@ -392,3 +395,281 @@ def test_along_flight_inputs_and_the_readme_section(tmp_path, monkeypatch):
         (pkg.out_dir / "firmware" / "main.c").read_text()
     pkg = export_model(V, tmp_path / "q", track=_varying_plan(30), measure_cost=False)
     assert "Instructions" not in (pkg.out_dir / "README.md").read_text() and calls == [30]
+
+
+def _small_export(tmp_path, plan, every=4, gain_every=6):
+    return export_model(V, tmp_path / "pkg", attitude=plan.model.attitude, track=plan, track_every=every,
+                        track_gain_every=gain_every, measure_cost=False)
+
+
+def test_step_symbol_names_the_lookup_with_its_inputs_and_files(tmp_path):
+    """The harness's view of `<pkg>_track_step`: t (1) and x (nx) in, pwm_us and thrust_N (a value per
+    rotor) out, the glue's header and source; its reference function is the law (the lookup is C)."""
+    plan = _varying_plan(30, "quaternion")
+    pkg = _small_export(tmp_path, plan)
+    tab = track_tables(plan, RATE, 4, 6)
+    sym = step_symbol(pkg, tab, V)
+    law = pkg.symbol("fpv250_track_law")
+    assert sym.c_name == "fpv250_track_step" and sym.function is law.function
+    assert [(a.name, a.size) for a in sym.inputs] == [("t", 1), ("x", 13)]
+    assert [(a.name, a.size) for a in sym.outputs] == [("pwm_us", 4), ("thrust_N", 4)]
+    assert sym.header == pkg.out_dir / "include" / "fpv250_track_step.h" and sym.header.is_file()
+    assert sym.source == pkg.out_dir / "src" / "fpv250_track_step.c" and sym.source.is_file()
+    assert (sym.core_name, sym.sz_w, sym.guard) == (law.core_name, law.sz_w, law.guard)  # the law's work
+
+
+def _fake_harness(monkeypatch, insns_of):
+    """fwm's build and run with the cross tools present, recording what track_cost asks for and
+    counting insns_of(t, x) instructions per call."""
+    seen = {}
+
+    def build(package, suites, build_dir, **kw):
+        seen.update(package=package, suites=suites, build_dir=build_dir, **kw)
+        return build_dir / "fw.elf"
+
+    def run(elf, **kw):
+        seen.update(elf=elf, run=kw)
+        (suite,) = seen["suites"]
+        t, x = suite["inputs"]
+        res = fwm.HarnessResult(0, 0, 0)
+        res.suites[suite["label"]] = fwm.SuiteResult(suite["label"], np.zeros((len(t), 8)), np.zeros(len(t), int), 0, 4,
+                                                     insns=np.asarray(insns_of(t[:, 0], x), np.int64))
+        return res
+    monkeypatch.setattr(fwm, "toolchain", lambda: {fwm.ARM_GCC: "gcc", fwm.ARM_NM: "nm", fwm.ARM_SIZE: "size",
+                                                   fwm.QEMU: "qemu", "gcc": "gcc"})
+    monkeypatch.setattr(fwm, "build_harness", build)
+    monkeypatch.setattr(fwm, "run_harness", run)
+    return seen
+
+
+def test_track_cost_counts_random_states_along_the_flight_and_splits_knots_from_between(tmp_path, monkeypatch):
+    """The statistics of the counted calls: max, mean, median over all; at_knot_max over the calls whose
+    step carries a knot of both tables (no interpolation, the lookup's early return), between_max over
+    the rest. The inputs are along_flight_inputs rounded to float, as the MCU receives them."""
+    from quadopt.export_track import knot_steps, step_index, track_cost
+    plan = _varying_plan(30, "quaternion")
+    pkg = _small_export(tmp_path, plan)
+    tab = track_tables(plan, RATE, 4, 6)
+    S = tab.n_steps
+    both = set(knot_steps(S, 4).tolist()) & set(knot_steps(S, 6).tolist())
+    assert both == {0, 12, 24, 29}
+    step = lambda t: step_index(t, RATE, S)  # noqa: E731
+    seen = _fake_harness(monkeypatch, lambda t, x: 1000 + 7 * step(t) + np.isin(step(t), list(both)) * 500)
+    cost = track_cost(pkg, tab, V, tmp_path / "b", n=60, seed=3)
+    (suite,) = seen["suites"]
+    t, x = along_flight_inputs(tab, 60, 3)
+    np.testing.assert_array_equal(suite["inputs"][0], np.asarray(t, np.float32).astype(float)[:, None])
+    np.testing.assert_array_equal(suite["inputs"][1], np.asarray(x, np.float32).astype(float))
+    assert suite["symbol"].c_name == "fpv250_track_step" and suite["expected"].shape == (60, 8)
+    assert seen["platform"] == "qemu" and seen["run"]["platform"] == "qemu" and seen["run"]["count"] is True
+    assert seen["package"] is pkg and seen["build_dir"] == tmp_path / "b" and seen["elf"] == tmp_path / "b" / "fw.elf"
+    k = step(np.asarray(t, np.float32))
+    ins = 1000 + 7 * k + np.isin(k, list(both)) * 500
+    on = np.isin(k, list(both))
+    assert 0 < on.sum() < 60
+    assert cost == {"max": int(ins.max()), "mean": float(ins.mean()), "median": float(np.median(ins)),
+                    "at_knot_max": int(ins[on].max()), "between_max": int(ins[~on].max()), "n": 60}
+    assert isinstance(cost["max"], int) and isinstance(cost["at_knot_max"], int) and isinstance(cost["n"], int)
+    # the defaults: 200 calls, seed 0
+    track_cost(pkg, tab, V, tmp_path / "c")
+    np.testing.assert_array_equal(seen["suites"][0]["inputs"][0][:, 0],
+                                  np.asarray(along_flight_inputs(tab, 200, 0)[0], np.float32).astype(float))
+    # at full rate every step is a knot: nothing between
+    full = track_tables(plan, RATE, 1, 1)
+    assert track_cost(pkg, full, V, tmp_path / "d", n=30)["between_max"] is None
+
+
+@pytest.mark.parametrize("missing", [fwm.ARM_GCC, fwm.ARM_NM, fwm.QEMU])
+def test_track_cost_is_none_without_the_cross_tools(tmp_path, monkeypatch, missing):
+    from quadopt.export_track import track_cost
+    plan = _varying_plan(10)
+    tab = track_tables(plan, RATE, 2, 2)
+    seen = _fake_harness(monkeypatch, lambda t, x: np.ones(len(t)))
+    tools = {fwm.ARM_GCC: "gcc", fwm.ARM_NM: "nm", fwm.ARM_SIZE: "size", fwm.QEMU: "qemu", "gcc": "gcc", missing: None}
+    monkeypatch.setattr(fwm, "toolchain", lambda: tools)
+    assert track_cost(object(), tab, V, tmp_path) is None and not seen
+
+
+def _turning_plan(n_steps):
+    """A quaternion hover plan whose heading turns 1.5 rad over the flight: x* between knots a few
+    steps apart is a chord of the unit quaternions, shorter than 1."""
+    m = build_model(V, "quaternion", "thrust")
+    t = np.linspace(0, n_steps / RATE, 11)
+    x = np.array([m.x_hover((1.0, -2.0, -3.0), yaw=0.15 * j) for j in range(11)])
+    return Plan(t, x, np.tile(m.u_hover, (10, 1)), m, name="turn")
+
+
+def test_fly_tables_at_full_rate_is_quadopt_track_of_the_plan():
+    """The full-rate tables are the schedule rounded to float: flying them (wrench model) gives the
+    closed loop of quadopt.lqr.tracking.track (thrust model, double schedule) to float round-off, with
+    the same mismatch."""
+    from quadopt.export_track import fly_tables
+    from quadopt.lqr.plant import Mismatch
+    plan = _varying_plan(30)
+    tab = track_tables(plan, RATE)
+    flights = []
+    for mm in (Mismatch(), Mismatch(mass_scale=1.2, wind_N=(0.3, 0.0, 0.0))):
+        got = fly_tables(plan, tab, mm, compiled=False)
+        want = track(plan, RATE, mm, compiled=False).closed
+        np.testing.assert_allclose(got.t, want.t, rtol=0, atol=1e-15)
+        assert got.t[-1] == pytest.approx(30 / RATE)
+        np.testing.assert_allclose(got.x, want.x, rtol=0, atol=1e-5)
+        flights.append(got)
+    assert np.abs(flights[1].x[-1, :3] - flights[0].x[-1, :3]).max() > 1e-3  # the mismatch matters
+
+
+def test_fly_tables_flies_the_interpolated_tables_with_a_unit_quaternion():
+    """Knots 10 steps apart on a turning plan: the loop's reference is the stored knots, linear in
+    between (np.interp per column here), with x*'s quaternion renormalised as the C law does; the
+    mismatch and the substeps reach the loop."""
+    from quadopt.export_track import fly_tables, knot_steps
+    from quadopt.lqr.closedloop import closed_loop
+    from quadopt.lqr.hover import wrench_model
+    from quadopt.lqr.plant import Mismatch
+    plan = _turning_plan(30)
+    tab = track_tables(plan, RATE, every=10, gain_every=7)
+    S, k = tab.n_steps, np.arange(tab.n_steps)
+    ref, gain = tab.stored()
+    lin = lambda knots, D: np.column_stack([np.interp(k, knot_steps(S, D), c) for c in knots.T])  # noqa: E731
+    rows = np.hstack([lin(ref, 10), lin(gain, 7)])
+    q = rows[:, 6:10]
+    assert np.linalg.norm(q, axis=1).min() < 0.999  # the premise: the chords are short
+    rows[:, 6:10] = q / np.linalg.norm(q, axis=1)[:, None]
+    wm = wrench_model(plan.model)
+    law = scheduled_law(wm)
+    want = closed_loop(wm, law, plan.x[0], S / RATE, RATE, rows)
+    got = fly_tables(plan, tab)
+    np.testing.assert_allclose(got.x, want.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.u, want.u, rtol=0, atol=1e-9)
+    mm = Mismatch(mass_scale=1.2, motor_tau_s=0.02)  # a lag: substeps of RK4 show
+    want = closed_loop(wm, law, plan.x[0], S / RATE, RATE, rows, mm, 1, False)
+    other = closed_loop(wm, law, plan.x[0], S / RATE, RATE, rows, mm, 4, False)
+    assert np.abs(want.x - other.x).max() > 1e-8  # the premise
+    np.testing.assert_allclose(fly_tables(plan, tab, mm, 1, False).x, want.x, rtol=0, atol=1e-13)
+
+
+def test_the_gains_are_the_riccati_recursion_with_the_weights_given():
+    """Custom Q, R reach the schedule: on a hover plan (the same error dynamics of one control period
+    A, B at every step) the gains are the backward Riccati recursion from P = Q written out here,
+    K_k = (R + B'P B)^-1 B'P A, P <- Q + A'P (A - B K_k), and they approach the infinite-horizon gain
+    (scipy's discrete algebraic Riccati solution) at the start. Without weights the vehicle file's
+    Bryson limits for tracking are used."""
+    import scipy.linalg
+    from quadopt.lqr import bryson_from_vehicle, flatten_gains
+    from quadopt.lqr.hover import wrench_model
+    from quadopt.lqr.linearise import discrete_error_dynamics
+    S = 100
+    plan = _hover_plan(S)
+    m = plan.model
+    Q = np.diag([40.0, 40.0, 300.0, 2.0, 2.0, 5.0, 30.0, 30.0, 8.0, 0.5, 0.5, 0.3])
+    R = np.diag([0.5, 300.0, 300.0, 900.0])
+    tab = track_tables(plan, RATE, every=1, Q=Q, R=R)
+    wrench = propulsion.mixer_matrix(V) @ m.u_hover
+    A, B = (np.array(M) for M in discrete_error_dynamics(wrench_model(m), 1 / RATE)(m.x_hover((1.0, -2.0, -3.0)), wrench))
+    K = tab.gain_knots.reshape(-1, 12, 4).transpose(0, 2, 1)  # rows are column-major 4 x 12
+    P = Q
+    for k in range(S - 1, -1, -1):
+        Kk = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        np.testing.assert_allclose(K[k], Kk, rtol=0, atol=1e-9 * np.abs(Kk).max())
+        P = Q + A.T @ P @ (A - B @ Kk)
+    P_inf = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    K_inf = np.linalg.solve(R + B.T @ P_inf @ B, B.T @ P_inf @ A)
+    gap = lambda Kk: np.abs(Kk - K_inf).max() / np.abs(K_inf).max()  # noqa: E731
+    assert gap(K[0]) < 0.2 * gap(K[-1])
+    b = bryson_from_vehicle(V, "tracking")
+    short = _hover_plan(20)
+    np.testing.assert_array_equal(track_tables(short, RATE).gain_knots, track_tables(short, RATE, Q=b.Q, R=b.R).gain_knots)
+    assert np.abs(track_tables(short, RATE, Q=Q, R=R).gain_knots - track_tables(short, RATE).gain_knots).max() > 1e-3
+    np.testing.assert_array_equal(flatten_gains(tab.schedule.K), tab.gain_knots)
+
+
+def test_auto_spacing_always_fits_and_is_full_rate_exactly_when_that_fits():
+    for S, nx in ((40, 12), (40, 13), (97, 12)):
+        full = table_bytes(S, nx, 1, 1)
+        assert full == S * (nx + 4 + 48) * 4
+        for budget in range(full - 3000, full + 200, 97):
+            if budget < table_bytes(S, nx, S, S):
+                with pytest.raises(QuadoptError, match=f"a tracking table of {S} steps does not fit {budget} bytes"):
+                    auto_spacing(S, nx, budget=budget)
+                continue
+            D, G = auto_spacing(S, nx, budget=budget)
+            assert table_bytes(S, nx, D, G) <= budget and ((D, G) == (1, 1)) == (full <= budget)
+            if (D, G) != (1, 1):
+                assert G == max(D, GAIN_EVERY) and (D == 1 or table_bytes(S, nx, D - 1, max(D - 1, GAIN_EVERY)) > budget)
+    # the coarsest there is: the first and the last step alone, for both tables
+    assert table_bytes(40, 12, 39, 39) == 2 * (16 + 48) * 4 == 512
+    assert auto_spacing(40, 12, budget=512) == (39, 39)
+
+
+def test_track_tables_takes_both_spacings_from_auto_spacing_when_none_is_given(monkeypatch):
+    from quadopt import export_track
+    plan = _varying_plan(60)
+    real = export_track.auto_spacing
+    budget = table_bytes(60, 12, 5, GAIN_EVERY)
+    monkeypatch.setattr(export_track, "auto_spacing", lambda S, nx: real(S, nx, budget=budget))
+    assert real(60, 12, budget=budget) == (5, GAIN_EVERY)  # the premise: a coarse pair
+    tab = track_tables(plan, RATE)
+    assert (tab.every, tab.gain_every) == (5, GAIN_EVERY) and tab.bytes <= budget
+    assert (track_tables(plan, RATE, gain_every=3).every, track_tables(plan, RATE, gain_every=3).gain_every) == (5, 3)
+    monkeypatch.undo()
+    default = track_tables(plan)  # 250 Hz unless told
+    assert default.rate_hz == 250.0 and default.n_steps == 60
+
+
+def test_step_index_is_an_integer_step_in_double_arithmetic():
+    from quadopt.export_track import step_index
+    S = 40
+    k = step_index(np.arange(S) / RATE, RATE, S)
+    assert np.issubdtype(k.dtype, np.integer) and k.tolist() == list(range(S))
+    assert _hover_plan(S).x[k[:3]].shape == (3, 13)  # a step indexes arrays
+    # float t: the product in double, not in float (where 2.99 + 0.01 rounds up to the next step)
+    t = np.float32(2.99 / RATE)
+    assert np.float32(t) * np.float32(RATE) + np.float32(0.01) >= np.float32(3.0)  # the premise, in float
+    assert float(t) * RATE + 0.01 < 3.0 and step_index(np.array([t]), RATE, S).tolist() == [2]
+
+
+def test_interpolate_at_the_last_step_is_the_last_knot():
+    """Whatever the spacing, the last step is a knot: a last interval of one step (28 -> 29), a spacing
+    that lands on it (every 29 and every 1), or none of these."""
+    plan = _varying_plan(30)
+    for every, gain_every in ((4, 4), (29, 1), (1, 29), (7, 3), (2, 2)):
+        tab = track_tables(plan, RATE, every, gain_every)
+        knots = (tab.ref_knots, tab.gain_knots)
+        last = interpolate(tab, 29, knots)[0]
+        want = np.concatenate([tab.ref_knots[-1], tab.gain_knots[-1]])
+        np.testing.assert_allclose(last, want, rtol=1e-14, atol=1e-14 * np.abs(want).max())
+        # whole numbers as floats are the same steps
+        np.testing.assert_array_equal(interpolate(tab, np.arange(30.0), knots), interpolate(tab, np.arange(30), knots))
+    tab = track_tables(plan, RATE, 4, 4)
+    np.testing.assert_array_equal(interpolate(tab, [28], (tab.ref_knots, tab.gain_knots))[0, :16], tab.ref_knots[7])
+
+
+def _result_folder(path, plan, problem="wiggle"):
+    """What `quadopt solve` writes, as load_plan reads it: solution.npz and summary.json."""
+    import json
+    path.mkdir()
+    m = plan.model
+    np.savez(path / "solution.npz", t=plan.t, X=plan.x, U=plan.u, input_names=np.array(m.input_names),
+             state_names=np.array(m.state_names))
+    (path / "summary.json").write_text(json.dumps({"model": "fpv250", "attitude": m.attitude, "problem": problem}))
+    return path
+
+
+def test_plan_for_reads_a_result_folder_and_a_solution(tmp_path):
+    from types import SimpleNamespace
+    from quadopt.export_track import plan_for
+    plan = _varying_plan(10)
+    for track_arg in (_result_folder(tmp_path / "r", plan), str(tmp_path / "r")):
+        got = plan_for(track_arg, V, "euler123")
+        assert got.name == "wiggle" and got.model.attitude == "euler123"
+        np.testing.assert_array_equal(got.x, plan.x)
+        np.testing.assert_array_equal(got.u, plan.u)
+        np.testing.assert_array_equal(got.t, plan.t)
+    sol = SimpleNamespace(t=plan.t, X=plan.x, U=plan.u, model_file="fpv250", attitude="euler123",
+                          input_names=plan.model.input_names, problem="from-solution")
+    got = plan_for(sol, V, "euler123")
+    assert got.name == "from-solution"
+    np.testing.assert_array_equal(got.x, plan.x)
+    np.testing.assert_array_equal(got.u, plan.u)
+    with pytest.raises(QuadoptError, match=r"planned for vehicle 'fpv250' with attitude euler123"):
+        plan_for(sol, V, "quaternion")
