@@ -425,6 +425,8 @@ def _fake_harness(monkeypatch, insns_of):
 
     def build(package, suites, build_dir, **kw):
         seen.update(package=package, suites=suites, build_dir=build_dir, **kw)
+        # what the real build writes first: the cases and the tolerance they are checked against
+        seen["cases"] = fwm._cases_source(package, suites, kw["rtol"], kw["atol"])
         return build_dir / "fw.elf"
 
     def run(elf, **kw):
@@ -470,6 +472,8 @@ def test_track_cost_counts_random_states_along_the_flight_and_splits_knots_from_
     assert cost == {"max": int(ins.max()), "mean": float(ins.mean()), "median": float(np.median(ins)),
                     "at_knot_max": int(ins[on].max()), "between_max": int(ins[~on].max()), "n": 60}
     assert isinstance(cost["max"], int) and isinstance(cost["at_knot_max"], int) and isinstance(cost["n"], int)
+    # the expected outputs are placeholders (zeros): the harness's check must accept any command
+    assert seen["atol"] + seen["rtol"] * 0.0 >= 10 * V.pwm_max_us and "qh_atol" in seen["cases"]
     # the defaults: 200 calls, seed 0
     track_cost(pkg, tab, V, tmp_path / "c")
     np.testing.assert_array_equal(seen["suites"][0]["inputs"][0][:, 0],
@@ -477,6 +481,11 @@ def test_track_cost_counts_random_states_along_the_flight_and_splits_knots_from_
     # at full rate every step is a knot: nothing between
     full = track_tables(plan, RATE, 1, 1)
     assert track_cost(pkg, full, V, tmp_path / "d", n=30)["between_max"] is None
+    # and a draw with no call on a knot of both tables: nothing at a knot
+    seed = next(s for s in range(100) if not np.isin(step(np.asarray(along_flight_inputs(tab, 4, s)[0], np.float32)),
+                                                     list(both)).any())
+    few = track_cost(pkg, tab, V, tmp_path / "e", n=4, seed=seed)
+    assert few["at_knot_max"] is None and few["between_max"] == few["max"] > 0
 
 
 @pytest.mark.parametrize("missing", [fwm.ARM_GCC, fwm.ARM_NM, fwm.QEMU])
@@ -537,11 +546,11 @@ def test_fly_tables_flies_the_interpolated_tables_with_a_unit_quaternion():
     rows[:, 6:10] = q / np.linalg.norm(q, axis=1)[:, None]
     wm = wrench_model(plan.model)
     law = scheduled_law(wm)
-    want = closed_loop(wm, law, plan.x[0], S / RATE, RATE, rows)
-    got = fly_tables(plan, tab)
+    mm = Mismatch(mass_scale=1.2, motor_tau_s=0.02)  # a lag: substeps of RK4 show
+    want = closed_loop(wm, law, plan.x[0], S / RATE, RATE, rows, mm)  # its defaults: 4 substeps, compiled
+    got = fly_tables(plan, tab, mm)
     np.testing.assert_allclose(got.x, want.x, rtol=0, atol=1e-12)
     np.testing.assert_allclose(got.u, want.u, rtol=0, atol=1e-9)
-    mm = Mismatch(mass_scale=1.2, motor_tau_s=0.02)  # a lag: substeps of RK4 show
     want = closed_loop(wm, law, plan.x[0], S / RATE, RATE, rows, mm, 1, False)
     other = closed_loop(wm, law, plan.x[0], S / RATE, RATE, rows, mm, 4, False)
     assert np.abs(want.x - other.x).max() > 1e-8  # the premise
