@@ -49,8 +49,8 @@ def test_arrays_inline_tables_and_their_nesting_read_back():
             "nested": [[1, 2], [], ["x"]], "inline": {"a": 1, "b": [0.5, {"c": "d"}]},
             "matrix": [[1.0, 0.0], [0.0, 1.0]],
             "rotors": [{"position_m": [0.1, -0.1, 0.0], "spin": -1, "name": "front"},
-                       {"position_m": [-0.1, 0.1, 0.0], "spin": 1, "name": "back", "extra": {"k": 2}}],
-            "table": {"x": 1.5, "sub": {"y": [1, 2]}, "list": [{"a": 1}], "s": "v"}}
+                       {"position_m": [-0.1, 0.1, 0.0], "spin": 1, "name": "back", "extra": {"k": 2, "m": [1, {"n": 0.5, "o": "p"}]}}],
+            "table": {"x": 1.5, "sub": {"y": [1, 2], "z": {"a": -1, "b": "c", "nan": math.nan}}, "list": [{"a": 1}], "s": "v"}}
     out = back(data)
     assert same(out, data)
     assert same(out["rotors"], data["rotors"]) and same(out["table"], data["table"])

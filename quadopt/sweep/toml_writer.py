@@ -5,7 +5,6 @@ is checked by parsing it back (`tomllib`) in the tests."""
 from __future__ import annotations
 
 import json
-import math
 
 INT64 = (-2**63, 2**63 - 1)  # TOML's integers (a parser must refuse what it cannot hold losslessly)
 
@@ -33,8 +32,8 @@ def _value(v) -> str:
         if not INT64[0] <= v <= INT64[1]:
             raise ValueError(f"cannot write {v} as TOML: integers are 64-bit")
         return str(v)
-    if isinstance(v, float):  # float(): numpy's float64 has another repr
-        return "nan" if math.isnan(v) else ("inf" if v > 0 else "-inf") if math.isinf(v) else repr(float(v))
+    if isinstance(v, float):  # Python's nan, inf, -inf are TOML's too; float(): numpy's float64 has another repr
+        return repr(float(v))
     if isinstance(v, str):
         return _string(v)
     if isinstance(v, (list, tuple)):
