@@ -40,15 +40,16 @@ def run_task(task: dict) -> dict:
                              cache=False)
         w0 = task.get("w0")
         sol = prob.solve() if w0 is None else prob.solve(w0)
-        row["status"] = "solved" if sol.success else "failed"
         row["return_status"] = str(sol.return_status)
-        row["error"] = "" if sol.success else f"solver: {sol.return_status}"
         for name in task["outputs"]:
             row[name] = float(getattr(sol, name))
         row["iterations"] = int(sol.iterations)
         row["solve_time_s"] = float(sol.solve_time_s)
         if task.get("keep_solution") and sol.success:
             row["w"] = [float(v) for v in _solution_vector(prob, sol)]
+        # last: a task that raised on the way (an output it cannot give) stays an "error" row
+        row["status"] = "solved" if sol.success else "failed"
+        row["error"] = "" if sol.success else f"solver: {sol.return_status}"
     except Exception as e:  # a failed task is a row, not a crash of the sweep
         row["error"] = f"{type(e).__name__}: {e}".splitlines()[0]
     row["wall_time_s"] = time.perf_counter() - t0
