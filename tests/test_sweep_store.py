@@ -128,10 +128,11 @@ def test_the_table_is_written_as_parquet_with_its_columns_only(tmp_path):
     pd.testing.assert_frame_equal(pd.read_parquet(path), df)
     assert pq.read_table(path).column_names == list(df.columns)  # no index column for other readers
     assert sorted(p.name for p in tmp_path.iterdir()) == ["results.parquet", "tasks"]
-    part = df[df["status"] == "failed"]  # a table whose index is not 0..n-1: still no index column
+    four = pd.concat([df, df.assign(key=["d", "c"], status=["solved", "solved"])], ignore_index=True)
+    part = four[four["key"] != "a"]  # rows 0, 2, 3: an index that is no range, still no index column
     s.write_table(part)
     assert pq.read_table(path).column_names == list(df.columns)
-    assert pd.read_parquet(path)["key"].tolist() == ["a"]
+    assert pd.read_parquet(path)["key"].tolist() == ["b", "d", "c"]
 
 
 def test_without_pyarrow_the_table_is_written_as_csv(tmp_path, monkeypatch):
