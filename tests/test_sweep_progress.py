@@ -126,3 +126,25 @@ def test_say_prints_name_and_text_and_nothing_without_a_stream(clock):
     quiet.say("nothing")
     quiet.update({"status": "solved"})  # no stream, no error
     assert quiet.done == 1
+
+
+def test_the_rate_within_the_first_second(clock):
+    p = progress.Progress(10, stream=None)
+    clock.t += 0.5
+    p.update({"status": "solved"})
+    assert p.rate_per_min() == pytest.approx(120.0)  # one task in half a second
+
+
+def test_only_differences_of_the_clock_count(monkeypatch):
+    # perf_counter's zero is undefined (only differences are valid): a clock far below zero behaves the same
+    c = Clock(t=-1000.0)
+    monkeypatch.setattr(progress, "time", c)
+    s = Stream()
+    p = progress.Progress(3, stream=s, every_s=2.0)
+    p.update({"status": "solved"})
+    assert s.getvalue().count("\n") == 1
+    c.t += 1.0
+    p.update({"status": "solved"})
+    assert s.getvalue().count("\n") == 1
+    c.t += 1.0
+    assert p.rate_per_min() == pytest.approx(60.0)
