@@ -158,7 +158,7 @@ def test_each_task_has_a_dask_key_of_its_own_per_run_and_is_retried(tmp_path, st
 def test_without_warm_starts_every_task_is_in_flight_at_once_and_none_keeps_its_solution(tmp_path, stand):
     client = Client(n_workers=2)
     df = runner.run(_sweep(tmp_path), client, out=tmp_path / "o", plot=False)
-    assert client.most_in_flight == 6
+    assert client.most_in_flight == 6 and stand == []  # plot=False: no plot
     assert all("keep_solution" not in t and "w0" not in t for _, t, _ in client.submitted)
     assert set(df["warm_from"]) == {""} and "w" not in df.columns
 

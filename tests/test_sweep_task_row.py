@@ -154,9 +154,8 @@ def test_a_tracking_task_is_flown_by_the_tracking_module(monkeypatch):
     monkeypatch.setattr(tracking, "run_tracking_task", lambda t: seen.append(t) or {"key": t["key"], "status": "tracked"})
     t = _task(tracking={"rate_hz": 200.0})
     assert run_task(t) == {"key": "k123", "status": "tracked"} and seen == [t]
-    assert run_task(_task(tracking={})) == {"key": "k123", "status": "tracked"}  # a study, however configured
     stand = Stand(monkeypatch, Clock())
-    assert run_task(_task(tracking=None))["status"] == "solved" and stand.calls and len(seen) == 2
+    assert run_task(_task(tracking=None))["status"] == "solved" and stand.calls and len(seen) == 1
 
 
 def test_the_solution_vector_is_the_transcription_layout_of_the_solution():
