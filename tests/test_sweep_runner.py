@@ -471,3 +471,30 @@ def test_the_runner_on_a_real_in_process_dask_client(tmp_path, monkeypatch):
         df = runner.run(sweep, c, out=tmp_path / "out", plot=False)
     assert list(df["key"]) == [t["key"] for t in sweep.tasks()] and set(df["status"]) == {"solved"}
     assert (df["warm_from"] != "").sum() == 5  # one worker: only the first starts cold
+
+
+def test_without_a_client_the_run_connects_to_the_scheduler_or_starts_a_local_cluster(tmp_path, stand, monkeypatch):
+    made, clusters = [], []
+
+    class DaskClient(Client):  # dask.distributed.Client(address or cluster), a context manager
+        def __init__(self, target):
+            super().__init__()
+            self.target, self.closed = target, False
+            made.append(self)
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            self.closed = True
+    monkeypatch.setattr(dask.distributed, "Client", DaskClient)
+    monkeypatch.setattr(runner, "local_cluster", lambda workers: clusters.append(workers) or Recorder(workers))
+    sweep = _sweep(tmp_path)
+    runner.run(sweep, scheduler="tcp://10.0.0.5:8786", workers=7, out=tmp_path / "a", plot=False)
+    assert [c.target for c in made] == ["tcp://10.0.0.5:8786"] and clusters == []  # the user's cluster as it is
+    assert len(made[0].submitted) == 6 and made[0].closed
+    runner.run(sweep, workers=3, out=tmp_path / "b", plot=False)
+    assert clusters == [3] and isinstance(made[1].target, Recorder) and made[1].target.args == (3,)
+    assert len(made[1].submitted) == 6 and made[1].closed and made[1].target.closed
+    runner.run(sweep, out=tmp_path / "c", plot=False)
+    assert clusters == [3, None]  # the default: one worker per core (quadopt.sweep.runner.local_cluster)
