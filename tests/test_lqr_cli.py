@@ -34,12 +34,45 @@ def test_lqr_json_has_the_documented_keys_and_a_stable_loop(capsys):
     (["track", "hop", "--rate", "0"], "--rate: expected a control rate > 0"),
     (["track", "hop", "--wind-N", "1,2"], "--wind-N: expected 3"),
     (["track", "hop", "--mass-scale", "0"], "mass-scale must be a number > 0"),
+    (["track", "hop", "--gate-margin", "0.05"], "--gate-margin: applies to waypoint problems; hop has no"),
+    # circuit.toml: every tolerance_m is 0.3 m, less the 2 cm re-simulation margin leaves 0.28 m
+    (["track", "circuit", "--gate-margin", "0.28"], "--gate-margin: expected a margin in [0, 0.28) m"),
+    (["track", "circuit", "--gate-margin", "-0.01"], "--gate-margin: expected a margin in [0, 0.28) m"),
+    (["track", "circuit", "--gate-margin", "nan"], "--gate-margin: expected a margin in [0, 0.28) m"),
     (["simulate", "hover-step", "--controller", "lqr", "--rate", "0"], "rate must be > 0"),
 ])
 def test_bad_input_is_one_line_and_exit_2(capsys, argv, message, tmp_path):
     code, out, err = _run(capsys, *argv, *(["--out", str(tmp_path / "o")] if argv[0] != "lqr" else []))
     assert code == 2
     assert message in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_track_gate_margin_reaches_the_planned_problem_and_not_a_result_folder(capsys, monkeypatch, tmp_path):
+    import importlib
+
+    ocp_solve = importlib.import_module("quadopt.ocp.solve")  # the module: quadopt.ocp.solve is also a function
+
+    planned = []
+
+    class _Unsolved:
+        success, return_status = False, "Infeasible_Problem_Detected"
+
+    class _Problem:
+        def __init__(self, spec, **_):
+            planned.append(spec)
+
+        def solve(self):
+            return _Unsolved()
+
+    monkeypatch.setattr(ocp_solve, "build_problem", _Problem)
+    code, _, err = _run(capsys, "track", "circuit", "--gate-margin", "0.1", "--json", "--out", str(tmp_path / "o"))
+    assert code == 1 and "not solved (Infeasible_Problem_Detected)" in err
+    assert [s.gate_margin_m for s in planned] == [0.1] and planned[0].name == "circuit"
+    folder = tmp_path / "res"
+    folder.mkdir()
+    (folder / "solution.npz").write_bytes(b"")
+    code, _, err = _run(capsys, "track", str(folder), "--gate-margin", "0.1", "--out", str(tmp_path / "o"))
+    assert code == 2 and "--gate-margin: applies to a problem that is solved here, not to a result folder" in err
 
 
 def test_track_refuses_a_corrupt_result_folder(capsys, tmp_path):

@@ -21,7 +21,9 @@ def register(sub) -> None:
                               "  quadopt track hop --reserve 0.15 --mass-scale 1.1 --plot\n"
                               "      solve the hop with a 15 % thrust reserve, fly it 10 % heavier\n"
                               "  quadopt track results/solve/hop --wind-N 0,0.5,0 --motor-tau-s 0.02 --json\n"
-                              "      a saved `quadopt solve` result, in a 0.5 N wind with a motor lag\n\n"
+                              "      a saved `quadopt solve` result, in a 0.5 N wind with a motor lag\n"
+                              "  quadopt track circuit --reserve 0.15 --gate-margin 0.05\n"
+                              "      plan every gate 5 cm inside its tolerance, room for the tracker\n\n"
                               "exit codes: 0 tracked (every waypoint passed in closed loop); 1 the solve failed or "
                               "the closed loop missed a waypoint; 2 bad input",
                        formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -33,6 +35,9 @@ def register(sub) -> None:
     p.add_argument("--motor-tau-s", type=float, default=0.0, help="first-order motor lag in s (default 0: none)")
     p.add_argument("--reserve", type=float, default=None,
                    help="thrust reserve for the plan, replacing the problem's thrust_reserve (problems only)")
+    p.add_argument("--gate-margin", type=float, default=None, metavar="M",
+                   help="plan every waypoint pass M metres inside its tolerance_m (room for the tracker), "
+                        "replacing the problem's gate_margin_m (waypoint problems only)")
     p.add_argument("--out", default=None, help="output folder (default results/track/NAME)")
     p.add_argument("--plot", action="store_true", help="write tracking_path/error/rotors.png")
     p.add_argument("--json", action="store_true", help="print one JSON summary object")
@@ -62,8 +67,9 @@ def _plan(args):
 
     path = Path(args.flight)
     if path.is_dir() or (path.suffix != ".toml" and (path / "solution.npz").exists()):
-        if args.reserve is not None:
-            raise QuadoptError("--reserve: applies to a problem that is solved here, not to a result folder")
+        for option, value in (("--reserve", args.reserve), ("--gate-margin", args.gate_margin)):
+            if value is not None:
+                raise QuadoptError(f"{option}: applies to a problem that is solved here, not to a result folder")
         return load_plan(path, waypoints_from_problem=True), None
     if path.suffix != ".toml" and ("/" in args.flight or args.flight.startswith(".")):
         raise QuadoptError(f"{path}: result folder not found")
@@ -72,10 +78,29 @@ def _plan(args):
         if not 0 <= args.reserve < 0.5:
             raise QuadoptError(f"--reserve: expected a number in [0, 0.5), got {args.reserve}")
         spec = spec.with_changes(thrust_reserve=args.reserve)
+    if args.gate_margin is not None:
+        spec = _with_gate_margin(spec, args.gate_margin)
     sol = build_problem(spec, progress=not args.json).solve()
     if not sol.success:
         return None, f"{spec.name} not solved ({sol.return_status}); nothing to track"
     return plan_from_solution(sol), None
+
+
+def _with_gate_margin(spec, margin_m: float):
+    """`spec` planned with waypoint passes `margin_m` (m) inside their tolerance (QuadoptError naming
+    --gate-margin if the problem has no waypoints or a tolerance leaves no room for it)."""
+    import math
+
+    from ..errors import QuadoptError
+    from ..ocp.constraints import planning_margin_m
+
+    if not spec.waypoints:
+        raise QuadoptError(f"--gate-margin: applies to waypoint problems; {spec.name} has no [[waypoints]]")
+    room_m = min(w.tolerance_m for w in spec.waypoints) - planning_margin_m(spec.with_changes(gate_margin_m=0.0))
+    if not (math.isfinite(margin_m) and 0 <= margin_m < room_m):
+        raise QuadoptError(f"--gate-margin: expected a margin in [0, {room_m:g}) m (the smallest waypoint "
+                           f"tolerance_m less the re-simulation's margin), got {margin_m:g}")
+    return spec.with_changes(gate_margin_m=margin_m)
 
 
 def _run(args) -> int:
