@@ -9,7 +9,7 @@
 # ---
 
 # %% [markdown]
-# # 7. STM32 export: export, build, run on the emulated STM32F405, compare
+# # 7. STM32 export: export, build, run on the emulated STM32F405, compare, track a solved flight
 #
 # `quadopt.export.export_model` writes the vehicle's model as a C99 package for the Cortex-M4F in
 # single precision (the same CasADi functions the Python side simulates, through CasADi's code
@@ -162,6 +162,55 @@ ax.grid(alpha=0.3)
 assert res_c.exit_code == 0
 assert gap <= 2e-5  # float on the MCU against double in Python: the same law
 assert 0 < saturated.sum() < len(x)  # both paths of the desaturation were taken
+
+# %% [markdown]
+# ## A solved flight, tracked on the target
+#
+# `export_model(..., track=RESULT)` (`quadopt export-c --track RESULT_DIR`) bakes the time-varying LQR
+# schedule of a solved flight into the package as float tables and adds
+# `fpv250_track_step(t, x) -> (pwm, thrust)`. Its `make qemu` flies the whole flight on the emulated
+# STM32F405: the exported tracker at 250 Hz against the exported float model (4 RK4 substeps per
+# control period). Here the hop, planned with a 15 % thrust reserve, flown on the MCU against the
+# same closed loop in Python (`quadopt.lqr.tracking.track`, double, the full-rate schedule):
+
+# %%
+import re
+import subprocess
+
+from quadopt.lqr.tracking import track
+from quadopt.lqr.tvlqr import load_plan
+from quadopt.ocp import solve
+from quadopt.ocp.spec import load_problem
+
+sol = solve(load_problem("hop").with_changes(thrust_reserve=0.15), progress=False)
+assert sol.success
+plan = load_plan(sol.save(work / "hop"))
+trk_pkg = export_model(vehicle, work / "fpv250_track", track=work / "hop", measure_cost=False)
+make = subprocess.run(["make", "-s", "qemu"], cwd=trk_pkg.out_dir, capture_output=True, text=True, timeout=300)
+assert make.returncode == 0, make.stdout[-2000:] + make.stderr
+loop = re.search(r"track: (\d+) ticks at 250 Hz in (\d+) ticks, overruns (\d+), errors (\d+)", make.stdout)
+print(loop.group(0))
+P_mcu = np.array([[float(v) for v in ln.split()[2:]] for ln in make.stdout.splitlines() if ln.startswith("p ")])
+py = track(plan, 250.0).closed
+gap = np.linalg.norm(P_mcu - py.x[1:, :3], axis=1)
+print(f"{len(P_mcu)} control steps: MCU against Python, largest position gap {gap.max() * 1e3:.3f} mm, "
+      f"final {gap[-1] * 1e3:.3f} mm; the MCU ends at x = {P_mcu[-1, 0]:.4f} m (the hop is 10 m)")
+
+fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True, constrained_layout=True)
+a1.plot(py.t[1:], py.x[1:, 0], lw=3, alpha=0.4, label="x, Python closed loop (double)")
+a1.plot(py.t[1:], -py.x[1:, 2], lw=3, alpha=0.4, label="altitude -z, Python closed loop")
+a1.plot(py.t[1:], P_mcu[:, 0], "k:", lw=1, label="STM32F405 (float, QEMU)")
+a1.plot(py.t[1:], -P_mcu[:, 2], "k:", lw=1)
+a1.set_ylabel("position (m, NED)")
+a1.legend(fontsize=8)
+a2.semilogy(py.t[1:], np.maximum(gap, 1e-9))
+a2.set_xlabel("t (s)")
+a2.set_ylabel("|MCU - Python| position (m)")
+for a in (a1, a2):
+    a.grid(alpha=0.3, which="both")
+assert loop.group(3) == "0" and loop.group(4) == "0"  # no overrun, no error status on the way
+assert P_mcu.shape == (len(py.t) - 1, 3) and gap.max() < 0.01  # the same flight, to float round-off
+assert abs(P_mcu[-1, 0] - 10.0) < 0.01  # and it is the hop: 10 m forward
 
 # %% [markdown]
 # The package above lived in a temporary folder; `quadopt export-c fpv250 --out DIR` writes the
