@@ -79,9 +79,10 @@ def test_no_trim_for_a_vehicle_too_heavy_to_hover_or_a_fixed_tilt():
     """Thrust-to-weight 2.8: three times the mass cannot hover; a fixed 30 deg roll at rest cannot be steady."""
     assert 4 * V.thrust_max_N / V.weight_N < 3
     heavy = plant_model(build_model(V, "euler123", "thrust"), Mismatch(mass_scale=3.0))
-    with pytest.raises(QuadoptError, match=r"^no trim of 'fpv250' within the input limits for states .* at velocity "
+    with pytest.raises(QuadoptError, match=r"^no trim of 'fpv250' within the input limits for states \{'x': 0.0, "
+                                           r"'y': 0.0, 'z': 0.0, 'phi': 0.0, 'theta': 0.0, 'psi': 0.0\} at velocity "
                                            r"\[0.0, 0.0, 0.0\] m/s \(residual "):
-        hover_trim(heavy)
+        hover_trim(heavy)  # the states held read as numbers, not as numpy reprs
     m = build_model(V, "euler123", "thrust")
     with pytest.raises(QuadoptError, match=r"no trim of 'fpv250'.*'phi': 0.5.* at velocity \[1.0, 0.0, 0.0\] m/s"):
         trim(m, {"x": 0.0, "y": 0.0, "z": 0.0, "phi": 0.5, "p": 0.0, "q": 0.0, "r": 0.0}, (1.0, 0.0, 0.0))

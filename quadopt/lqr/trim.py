@@ -73,7 +73,7 @@ def trim(model: Model, fixed: dict | None = None, velocity_ned_m_s=(0.0, 0.0, 0.
 def hover_trim(model: Model, position=(0.0, 0.0, 0.0), yaw: float = 0.0) -> Trim:
     """Hover at `position` (m, NED) with heading `yaw` (rad) for any input kind of `model`."""
     x_hover = model.x_hover(position, yaw)
-    fixed = {n: x_hover[model.index(n)] for n in ("x", "y", "z", *model.attitude_kind.state_names)}
+    fixed = {n: float(x_hover[model.index(n)]) for n in ("x", "y", "z", *model.attitude_kind.state_names)}
     return trim(model, fixed)
 
 
