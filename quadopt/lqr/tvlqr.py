@@ -12,7 +12,6 @@ import json
 from dataclasses import dataclass
 from pathlib import Path
 
-import casadi as ca
 import numpy as np
 
 from ..dynamics import INPUT_KINDS, Model, build_model
@@ -150,7 +149,6 @@ def resample(plan: Plan, rate_hz: float, substeps: int = 4) -> tuple[np.ndarray,
         raise QuadoptError(f"the control rate {rate_hz} Hz gives no step within the {T:.3g} s plan")
     tk = plan.t[0] + np.arange(S) / rate_hz
     xk = plan_states(plan, tk, substeps)
-    i = np.clip(np.searchsorted(plan.t, tk, side="right") - 1, 0, len(plan.u) - 1)
     # u*_k: the plan's input averaged over the control period (its integral is piecewise linear),
     # so a switch inside a period is held for the right share of it
     cum = np.vstack([np.zeros(plan.u.shape[1]), np.cumsum(plan.u * np.diff(plan.t)[:, None], axis=0)])
