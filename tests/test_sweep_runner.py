@@ -451,7 +451,8 @@ def test_local_cluster_is_on_loopback_with_single_threaded_workers_and_the_worke
     mine = {"distributed.admin.tick.interval": "7s"}
     own = runner.local_cluster(1, config=mine)
     assert own.config["distributed.admin.tick.interval"] == "7s"
-    assert own.config["distributed.worker.profile.enabled"] != False  # noqa: E712  Dask's own, not WORKER_CONFIG's
+    # the other settings are Dask's own, not WORKER_CONFIG's
+    assert own.config["distributed.worker.profile.enabled"] == dask.config.get("distributed.worker.profile.enabled")
 
 
 def test_the_worker_config_values_are_dask_settings():
