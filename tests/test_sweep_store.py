@@ -76,7 +76,9 @@ def test_a_failed_write_leaves_the_old_row_and_no_partial_file(tmp_path, monkeyp
 
 @pytest.mark.parametrize("content", [b"", b'{"key": "k", "status": "sol', b"\xff\xfe not utf-8", b"[1, 2]",
                                      b'"k"', b"null", b'{"status": "solved"}', b'{"key": "other", "status": "solved"}',
-                                     b'{"key": null}'])
+                                     b'{"key": null}'],
+                         # ids without backslashes (mutmut passes them back to pytest)
+                         ids=["empty", "cut", "not-utf8", "list", "string", "null", "no-key", "other-key", "null-key"])
 def test_a_half_written_foreign_or_unreadable_file_is_no_row(tmp_path, content):
     s = ResultStore(tmp_path)
     s.path("k").write_bytes(content)
