@@ -342,11 +342,6 @@ def test_every_loader_message_of_the_top_table_in_full(tmp_path):
                  "random.samples", "an integer >= 1")
     _sweep_fails(tmp_path, 'problem = "hop"\n[random]\nseed = 1\nsamples = 2\nvehicle.mass_kg = 0.3\n',
                  "random.vehicle.mass_kg", "{ uniform = [low, high] } or { normal = [mean, std] }")
-    # an unknown name does not end the dotted path, so its distribution table is read as more of it
-    _sweep_fails(tmp_path, 'problem = "hop"\n[random]\nseed = 1\nsamples = 2\nvehicle.mass = { uniform = [0.3, 0.4] }\n',
-                 "random.vehicle.mass.uniform", "a parameter among vehicle.mass_kg, vehicle.thrust_max_N, vehicle.torque_to_thrust_m, "
-                 "vehicle.inertia_scale, vehicle.arm_length_m, vehicle.thrust_to_weight, problem.time_fixed_s, "
-                 "problem.waypoint_tolerance_m")
     one = load_sweep(_write(tmp_path, 'problem = "hop"\n[random]\nseed = 1\nsamples = 1\n'
                                       'vehicle.mass_kg = { uniform = [0.3, 0.4] }\n'))
     assert len(one.samples) == 1  # one sample is a sweep
@@ -434,3 +429,33 @@ def test_a_bad_problem_no_sample_changes_is_refused_before_any_task(tmp_path, st
     (tmp_path / "bad.toml").write_text(text.replace("guess_s = 2.0", "guess_s = -1.0"))
     with pytest.raises(ProblemError, match="^" + re.escape(str(tmp_path / "bad.toml")) + ".*guess_s"):
         load_sweep(_write(tmp_path, 'problem = "bad.toml"\n' + study))
+
+
+VEHICLE_AND_PROBLEM = ("vehicle.mass_kg, vehicle.thrust_max_N, vehicle.torque_to_thrust_m, vehicle.inertia_scale, "
+                       "vehicle.arm_length_m, vehicle.thrust_to_weight, problem.time_fixed_s, problem.waypoint_tolerance_m")
+MISMATCH = ("mismatch.mass_scale, mismatch.inertia_scale, mismatch.wind_north_N, mismatch.wind_east_N, "
+            "mismatch.wind_down_N, mismatch.motor_tau_s (a tracking study varies the mismatch only)")
+RANDOM = 'problem = "hop"\n[random]\nseed = 1\nsamples = 2\n'
+
+
+@pytest.mark.parametrize("text, key, expected", [
+    # an unknown parameter with a distribution is named as written, however TOML spells the key
+    (RANDOM + '"vehicle.mass" = { uniform = [0.3, 0.4] }\n', "random.vehicle.mass", VEHICLE_AND_PROBLEM),
+    (RANDOM + 'vehicle.mass = { normal = [0.3, 0.01] }\n', "random.vehicle.mass", VEHICLE_AND_PROBLEM),
+    (RANDOM + '[random.vehicle]\nmass = { uniform = [0.3, 0.4] }\n', "random.vehicle.mass", VEHICLE_AND_PROBLEM),
+    (RANDOM + 'vehicle.mass_kg = { uniform = [0.3, 0.4] }\nvehicle.mas_kg = { uniform = [0.3, 0.4] }\n',
+     "random.vehicle.mas_kg", VEHICLE_AND_PROBLEM),
+    ('problem = "hop"\n[tracking]\n[random]\nseed = 1\nsamples = 2\nmismatch.mass = { uniform = [0.9, 1.1] }\n',
+     "random.mismatch.mass", MISMATCH),
+    # the grid names its unknown parameters the same way, also one given a distribution by mistake
+    ('problem = "hop"\n[grid]\n"vehicle.mass" = [0.3]\n', "grid.vehicle.mass", VEHICLE_AND_PROBLEM),
+    ('problem = "hop"\n[grid.vehicle]\nmass = [0.3]\n', "grid.vehicle.mass", VEHICLE_AND_PROBLEM),
+    ('problem = "hop"\n[grid]\nvehicle.mass = { uniform = [0.3, 0.4] }\n', "grid.vehicle.mass", VEHICLE_AND_PROBLEM),
+])
+def test_an_unknown_parameter_is_named_as_written_with_the_known_ones(tmp_path, text, key, expected):
+    _sweep_fails(tmp_path, text, key, f"a parameter among {expected}")
+
+
+def test_a_known_parameter_given_a_distribution_in_a_grid_is_asked_for_a_list(tmp_path):
+    _sweep_fails(tmp_path, 'problem = "hop"\n[grid]\nvehicle.mass_kg = { uniform = [0.3, 0.4] }\n',
+                 "grid.vehicle.mass_kg", "a non-empty list of numbers")

@@ -133,7 +133,9 @@ def _flatten(table: dict, prefix: str = "") -> dict:
     out = {}
     for k, v in table.items():
         name = f"{prefix}{k}"
-        if isinstance(v, dict) and name not in overlay.PARAMETERS + tracking.PARAMETERS:  # a known name ends the path
+        # a known name ends the path, and so does a distribution: an unknown name is then named as written
+        if (isinstance(v, dict) and name not in overlay.PARAMETERS + tracking.PARAMETERS
+                and not set(v) & set(_DISTRIBUTIONS)):
             out.update(_flatten(v, f"{name}."))
         else:
             out[name] = v
