@@ -168,8 +168,9 @@ def test_materialise_writes_the_changed_vehicle_to_a_content_named_file_once(tmp
     vehicle, vehicle_path = fpv250
     problem, problem_path = _problem("hop-energy")
     params = {"vehicle.mass_kg": 0.5, "problem.time_fixed_s": 2.5}
-    spec, v = overlay.materialise(vehicle, vehicle_path, problem, problem_path, params, folder=str(tmp_path / "v"))
-    files = list((tmp_path / "v").iterdir())
+    folder = tmp_path / "new" / "v"  # its parent is new too
+    spec, v = overlay.materialise(vehicle, vehicle_path, problem, problem_path, params, folder=str(folder))
+    files = list(folder.iterdir())
     assert len(files) == 1 and spec.vehicle == str(files[0])
     f = files[0]
     assert re.fullmatch(r"fpv250-[0-9a-f]{16}", f.stem) and f.suffix == ".toml"
@@ -179,11 +180,11 @@ def test_materialise_writes_the_changed_vehicle_to_a_content_named_file_once(tmp
     assert spec.time_fixed_s == 2.5 and spec == parse_problem(overlay.problem_data(problem, params), problem_path).with_changes(
         vehicle=str(f))
     stat = os.stat(f)
-    again, _ = overlay.materialise(vehicle, vehicle_path, problem, problem_path, params, folder=str(tmp_path / "v"))
+    again, _ = overlay.materialise(vehicle, vehicle_path, problem, problem_path, params, folder=str(folder))
     assert again.vehicle == str(f) and (os.stat(f).st_ino, os.stat(f).st_mtime_ns) == (stat.st_ino, stat.st_mtime_ns)
     other, _ = overlay.materialise(vehicle, vehicle_path, problem, problem_path, {"vehicle.mass_kg": 0.6},
-                                   folder=str(tmp_path / "v"))
-    assert other.vehicle != str(f) and len(list((tmp_path / "v").iterdir())) == 2
+                                   folder=str(folder))
+    assert other.vehicle != str(f) and len(list(folder.iterdir())) == 2
 
 
 def test_materialise_defaults_to_the_temp_folder_and_keeps_the_problems_vehicle_when_none_is_swept(tmp_path, monkeypatch,
