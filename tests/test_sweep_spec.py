@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from cli_inprocess import run_cli
+from quadopt.errors import QuadoptError
 from quadopt.sweep import SweepError, load_sweep
 from quadopt.sweep import overlay, toml_writer
 from quadopt.sweep.task import run_task
@@ -459,3 +460,78 @@ def test_an_unknown_parameter_is_named_as_written_with_the_known_ones(tmp_path, 
 def test_a_known_parameter_given_a_distribution_in_a_grid_is_asked_for_a_list(tmp_path):
     _sweep_fails(tmp_path, 'problem = "hop"\n[grid]\nvehicle.mass_kg = { uniform = [0.3, 0.4] }\n',
                  "grid.vehicle.mass_kg", "a non-empty list of numbers")
+
+
+def _problem_and_vehicle(tmp_path, problem_edit=lambda t: t, vehicle_edit=lambda t: t):
+    """hop-energy beside a copy of the fpv250 file (p.toml, v.toml), each text edited."""
+    from quadopt.ocp.spec import resolve_problem_path
+    text = resolve_problem_path("hop-energy").read_text()
+    assert 'vehicle = "fpv250"' in text
+    (tmp_path / "v.toml").write_text(vehicle_edit(open(load_vehicle("fpv250").path).read()))
+    (tmp_path / "p.toml").write_text(problem_edit(text.replace('vehicle = "fpv250"', 'vehicle = "v.toml"')))
+
+
+@pytest.mark.parametrize("inputs, grid, expected", [
+    # thrust or wrench inputs: the thrust limit only bounds u, a runtime value of the C code
+    ("wrench", "vehicle.thrust_to_weight = [2.0]", "vehicle-parameters"),
+    ("wrench", "vehicle.thrust_max_N = [2.0]", "vehicle-parameters"),
+    (None, "vehicle.thrust_to_weight = [2.0]", "vehicle-parameters"),  # no `inputs` key: thrust, the default
+    # rotor-speed inputs: the thrust limit sets the rpm range in code
+    ("pwm", "vehicle.thrust_max_N = [2.0]", False),
+    ("omega_sq", "vehicle.thrust_max_N = [2.0]", False),
+    ("omega_sq", "vehicle.mass_kg = [0.3]\nvehicle.inertia_scale = [1.1]\nvehicle.torque_to_thrust_m = [0.01]",
+     "vehicle-parameters"),  # every runtime value at once
+    ("thrust", "vehicle.mass_kg = [0.3]\nvehicle.inertia_scale = [1.1]\nvehicle.torque_to_thrust_m = [0.01]\n"
+     "vehicle.thrust_max_N = [2.0]\nvehicle.thrust_to_weight = [2.0]", "vehicle-parameters"),
+])
+def test_auto_compiled_by_the_problems_inputs(tmp_path, inputs, grid, expected):
+    def edit(text):
+        assert 'inputs = "thrust"\n' in text
+        return text.replace('inputs = "thrust"\n', f'inputs = "{inputs}"\n' if inputs else "")
+    _problem_and_vehicle(tmp_path, edit)
+    assert load_sweep(_write(tmp_path, f'problem = "p.toml"\n[grid]\n{grid}\n')).compiled == expected
+
+
+def test_auto_keeps_an_inertia_with_products_on_the_vm_when_it_is_scaled(tmp_path):
+    """The runtime inputs are the inertia's diagonal: a vehicle with products of inertia scaled by a
+    sweep needs its off-diagonal terms in code, so 'auto' picks the VM; a diagonal one, or one not
+    scaled, keeps the runtime inputs."""
+    diagonal = "[321862.60e-9, 305825.42e-9, 576255.87e-9]"
+    full = "[[321862.60e-9, 1e-6, 0.0], [1e-6, 305825.42e-9, 0.0], [0.0, 0.0, 576255.87e-9]]"
+
+    def compiled(inertia, grid):
+        _problem_and_vehicle(tmp_path, vehicle_edit=lambda t: t.replace(diagonal, inertia))
+        s = load_sweep(_write(tmp_path, f'problem = "p.toml"\n[grid]\n{grid}\n'))
+        assert np.asarray(parse_vehicle(s.vehicle_data, s.vehicle_path).inertia_kg_m2)[0, 1] == (
+            1e-6 if inertia == full else 0.0)
+        return s.compiled
+    assert compiled(full, "vehicle.inertia_scale = [1.1]") is False
+    assert compiled(full, "vehicle.inertia_scale = [1.1]\nvehicle.mass_kg = [0.3]") is False
+    assert compiled(full, "vehicle.mass_kg = [0.3]") == "vehicle-parameters"  # the inertia is not swept
+    assert compiled(diagonal, "vehicle.inertia_scale = [1.1]") == "vehicle-parameters"
+
+
+def test_a_bad_vehicle_file_of_an_inertia_sweep_is_refused_naming_the_file_and_key(tmp_path):
+    _problem_and_vehicle(tmp_path, vehicle_edit=lambda t: t.replace("electrical_efficiency = { value = 0.7",
+                                                                    "electrical_efficiency = { value = 1.7"))
+    with pytest.raises(QuadoptError) as err:
+        load_sweep(_write(tmp_path, 'problem = "p.toml"\n[grid]\nvehicle.inertia_scale = [1.1]\n'))
+    assert f"{tmp_path / 'v.toml'}: key 'motor.electrical_efficiency'" in str(err.value)
+
+
+def test_a_problem_key_every_sample_replaces_is_not_checked_as_written(tmp_path):
+    # hop-energy's time is fixed at a factor of the hop's optimum: a bad factor, but each sample sets the time
+    _problem_and_vehicle(tmp_path, lambda t: t.replace("factor = 2.0", "factor = -2.0"))
+    from quadopt.errors import ProblemError
+    with pytest.raises(ProblemError, match="factor"):
+        load_sweep(_write(tmp_path, 'problem = "p.toml"\n[grid]\nvehicle.mass_kg = [0.3]\n'))  # as written: refused
+    s = load_sweep(_write(tmp_path, 'problem = "p.toml"\n[grid]\nproblem.time_fixed_s = [2.0, 3.0]\n'))
+    assert [x["problem.time_fixed_s"] for x in s.samples] == [2.0, 3.0]
+
+
+def test_a_toml_date_in_a_value_every_sample_replaces_still_gives_task_keys(tmp_path):
+    # TOML dates are not JSON: the key hashes them as text rather than failing on a value no task uses
+    _problem_and_vehicle(tmp_path, lambda t: t.replace("factor = 2.0", "factor = 1979-05-27"))
+    s = load_sweep(_write(tmp_path, 'problem = "p.toml"\n[grid]\nproblem.time_fixed_s = [2.0]\nvehicle.mass_kg = [0.3]\n'))
+    keys = [t["key"] for t in s.tasks()]
+    assert len(keys) == 1 and re.fullmatch("[0-9a-f]{20}", keys[0])
