@@ -197,3 +197,24 @@ def test_materialise_defaults_to_the_temp_folder_and_keeps_the_problems_vehicle_
     spec, v = overlay.materialise({}, "", problem, problem_path, {"problem.time_fixed_s": 2.5}, folder=str(tmp_path / "n"))
     assert v is None and spec == parse_problem(overlay.problem_data(problem, {"problem.time_fixed_s": 2.5}), problem_path)
     assert spec.vehicle == str(load_vehicle("fpv250").path) and not (tmp_path / "n").exists()  # nothing written
+
+
+def test_a_value_the_overlay_reads_missing_or_malformed_is_named_by_the_loader(fpv250):
+    """A sample scales or reads a key of the file (the inertia, the gravity, the rotor positions, the
+    waypoints): when that key is missing or malformed, the loader's message names it, not a KeyError."""
+    vehicle, vehicle_path = fpv250
+    problem, problem_path = _problem("race")
+
+    def refused(error, key, vehicle=vehicle, problem=problem, **params):
+        params = {k.replace("__", "."): v for k, v in params.items()}
+        with pytest.raises(error, match="^" + re.escape(f"{problem_path if error is ProblemError else vehicle_path}: key '{key}")):
+            overlay.check(vehicle, vehicle_path, problem, problem_path, params)
+    no_inertia, no_gravity, short_rotor = copy.deepcopy(vehicle), copy.deepcopy(vehicle), copy.deepcopy(vehicle)
+    del no_inertia["body"]["inertia_kg_m2"]
+    del no_gravity["body"]["gravity_m_s2"]
+    short_rotor["rotors"][2]["position_m"] = [0.1, 0.0]
+    refused(VehicleError, "body.inertia_kg_m2", vehicle=no_inertia, vehicle__inertia_scale=1.1)  # a KeyError
+    refused(VehicleError, "body.gravity_m_s2", vehicle=no_gravity, vehicle__thrust_to_weight=2.0)
+    refused(VehicleError, "rotors[3]", vehicle=short_rotor, vehicle__arm_length_m=0.1)  # a ValueError (unpacking)
+    not_a_table = dict(problem, waypoints=[3] + problem["waypoints"][1:])
+    refused(ProblemError, "waypoints[0]", problem=not_a_table, problem__waypoint_tolerance_m=0.2)  # a TypeError

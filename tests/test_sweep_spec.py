@@ -535,3 +535,14 @@ def test_a_toml_date_in_a_value_every_sample_replaces_still_gives_task_keys(tmp_
     s = load_sweep(_write(tmp_path, 'problem = "p.toml"\n[grid]\nproblem.time_fixed_s = [2.0]\nvehicle.mass_kg = [0.3]\n'))
     keys = [t["key"] for t in s.tasks()]
     assert len(keys) == 1 and re.fullmatch("[0-9a-f]{20}", keys[0])
+
+
+def test_a_vehicle_without_the_inertia_a_sweep_scales_is_one_error_naming_the_key(tmp_path):
+    # compiled = false and a problem value swept: the samples' check is the first to read the vehicle
+    _problem_and_vehicle(tmp_path, vehicle_edit=lambda t: re.sub(r"inertia_kg_m2 = .*\n", "", t))
+    p = _write(tmp_path, 'problem = "p.toml"\ncompiled = false\n[grid]\nvehicle.inertia_scale = [1.1]\n'
+                         'problem.time_fixed_s = [2.0]\n')
+    with pytest.raises(SweepError) as err:
+        load_sweep(p)
+    assert str(err.value).startswith(f"{p}: [grid]: 1 of 1 samples are invalid: sample 0 vehicle.inertia_scale=1.1, "
+                                     f"problem.time_fixed_s=2; first reason: {tmp_path / 'v.toml'}: key 'body.inertia_kg_m2'")

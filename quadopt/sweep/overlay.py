@@ -83,12 +83,21 @@ def problem_data(base: dict, params: dict) -> dict:
     return data
 
 
+def _applied(apply, base: dict, params: dict) -> dict:
+    """`apply(base, params)`, or `base` as written when a value the overlay reads is missing or
+    malformed (a file without an inertia scaled by the sweep): the loader then names that key."""
+    try:
+        return apply(base, params)
+    except (KeyError, TypeError, ValueError):
+        return base
+
+
 def check(base_vehicle: dict, vehicle_path: str, base_problem: dict, problem_path: str, params: dict) -> None:
     """Validate one sample through the loaders; raises their VehicleError / ProblemError."""
     if any(k.startswith("vehicle.") for k in params):
-        parse_vehicle(vehicle_data(base_vehicle, params), vehicle_path)
+        parse_vehicle(_applied(vehicle_data, base_vehicle, params), vehicle_path)
     if any(k.startswith("problem.") for k in params):
-        parse_problem(problem_data(base_problem, params), problem_path)
+        parse_problem(_applied(problem_data, base_problem, params), problem_path)
 
 
 def check_problem(problem: dict, problem_path: str) -> None:
