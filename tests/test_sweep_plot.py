@@ -15,6 +15,12 @@ from quadopt.sweep import plot  # noqa: E402
 PNG = b"\x89PNG\r\n\x1a\n"
 
 
+def _png_size(path):
+    """(width, height) in pixels from the PNG header (IHDR)."""
+    head = path.read_bytes()[:24]
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
+
+
 @pytest.fixture
 def figures(monkeypatch):
     """The figures plot_sweep saves, kept open for a look at their axes (closed after the test)."""
@@ -48,6 +54,7 @@ def test_a_two_parameter_grid_is_one_line_per_value_of_the_second(tmp_path, figu
     out = plot.plot_sweep(df, ("vehicle.mass_kg", "vehicle.thrust_to_weight"), "final_time_s", tmp_path / "f.png",
                           title="hop: final_time_s")
     assert out == tmp_path / "f.png" and out.read_bytes().startswith(PNG)
+    assert _png_size(out) == (660, 440)  # 6 x 4 in at save_figure's 110 dpi
     (fig,) = figures
     (ax,) = fig.axes[:1]
     assert len([a for a in fig.axes if a.lines]) == 1
@@ -57,6 +64,7 @@ def test_a_two_parameter_grid_is_one_line_per_value_of_the_second(tmp_path, figu
     assert set(lines) == {"vehicle.thrust_to_weight = 2", "vehicle.thrust_to_weight = 3"}
     assert [t.get_text() for t in ax.get_legend().get_texts()] == ["vehicle.thrust_to_weight = 2",
                                                                    "vehicle.thrust_to_weight = 3"]
+    assert {t.get_fontsize() for t in ax.get_legend().get_texts()} == {8.0}  # small: it must not hide the lines
     two, three = lines["vehicle.thrust_to_weight = 2"], lines["vehicle.thrust_to_weight = 3"]
     np.testing.assert_array_equal(two.get_xdata(), [0.30, 0.35, 0.40])  # sorted by mass, a line from left to right
     np.testing.assert_allclose(two.get_ydata(), [1.5, 1.75, 2.0], rtol=1e-15)
