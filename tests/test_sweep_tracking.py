@@ -6,6 +6,7 @@ import math
 import os
 import re
 import socket
+import time
 from types import SimpleNamespace
 
 import numpy as np
@@ -186,6 +187,7 @@ def test_tracking_table_defaults_values_and_each_message_in_full(tmp_path):
     t = sweep("thrust_reserve = 0\nrate_hz = 50\nwithin_m = 1\n").tracking
     assert t == {"thrust_reserve": 0.0, "rate_hz": 50.0, "within_m": 1.0} and all(type(v) is float for v in t.values())
     assert sweep("thrust_reserve = 0.499\n").tracking["thrust_reserve"] == 0.499
+    assert sweep("rate_hz = 0.5\n").tracking["rate_hz"] == 0.5  # any rate > 0 Hz
 
     def fails(text, key, expected):
         p = _write(tmp_path, 'problem = "hop"\n' + text + '[grid]\nmismatch.mass_scale = [1.0]\n')
@@ -229,7 +231,10 @@ def test_a_hover_task_row_is_newtons_sink_open_loop_and_less_closed_loop(monkeyp
     assert {k: row[k] for k in ("key", "mismatch.mass_scale", "mismatch.wind_down_N", "return_status", "warm_from")} == {
         "key": "abc", **params, "return_status": "", "warm_from": ""}
     assert row["worker"] == f"{socket.gethostname()}:{os.getpid()}"
-    assert row["wall_time_s"] > 0 and 0 <= row["cpu_time_s"] and all(type(row[o]) is float for o in OUTPUTS_ALL)
+    assert all(type(row[o]) is float for o in OUTPUTS_ALL)
+    # the row's columns: the store's table (key, the sample, status and messages, outputs, times)
+    assert set(row) == {"key", *params, "status", "return_status", "error", "warm_from", "worker", *OUTPUTS_ALL,
+                        "wall_time_s", "cpu_time_s"}
     # the wind up that holds the heavier vehicle exactly: no sink at all
     row = run_tracking_task(_task({"mismatch.mass_scale": 1.2, "mismatch.wind_down_N": -0.2 * 0.340 * 9.80665},
                                   _hover_plan(), outputs=["open_loop_max_deviation_m"]))
@@ -270,9 +275,11 @@ def test_a_diverged_loop_is_a_failed_row_and_a_bad_task_an_error_row():
     row = run_tracking_task(_task({"mismatch.mass_scale": 1.0}, None))
     assert row["status"] == "error" and row["error"] == "QuadoptError: no plan in the task (run it through quadopt.sweep.run)"
     assert all(math.isnan(row[o]) for o in OUTPUTS_ALL) and row["key"] == "abc" and row["mismatch.mass_scale"] == 1.0
+    wall, cpu = time.perf_counter(), time.thread_time()
     row = run_tracking_task(_task({"mismatch.mass_scale": -1.0}, _hover_plan()))
+    wall, cpu = time.perf_counter() - wall, time.thread_time() - cpu
     assert row["status"] == "error" and row["error"] == "QuadoptError: mass-scale must be a number > 0, got -1.0"
-    assert row["wall_time_s"] >= 0 and row["cpu_time_s"] >= 0
+    assert 0 < row["wall_time_s"] <= wall and 0 <= row["cpu_time_s"] <= cpu  # the task's own time, within the call's
 
 
 def test_to_plan_carries_the_plan_data():
@@ -391,3 +398,34 @@ def test_a_plan_that_is_not_solved_is_refused_and_its_last_iterate_kept(tmp_path
     (out / "plan.json").write_text(json.dumps(dict(kept, key=None)))  # never read back as a plan
     with pytest.raises(PlanFailed):
         plan_for(sweep, out)
+
+
+def test_the_plan_is_named_by_the_solution_and_its_vehicle_found_beside_the_problem(tmp_path, solver):
+    from quadopt.ocp.spec import resolve_problem_path
+    from quadopt.sweep.tracking import plan_for
+    from quadopt.vehicle import load_vehicle
+    (tmp_path / "v.toml").write_text(open(load_vehicle("fpv250").path).read())
+    (tmp_path / "p.toml").write_text(resolve_problem_path("hop").read_text().replace('vehicle = "fpv250"',
+                                                                                     'vehicle = "v.toml"'))
+    solver.sol = _Sol(problem="the solution's name")
+    sweep = load_sweep(_write(tmp_path, 'problem = "p.toml"\n[tracking]\n[grid]\nmismatch.mass_scale = [1.0]\n'))
+    out = tmp_path / "out"
+    out.mkdir()
+    assert plan_for(sweep, out)["name"] == "the solution's name"
+    assert solver.builds[0][0].vehicle == str(tmp_path / "v.toml")  # relative to the problem file, not the cwd
+
+
+def test_plan_keys_ignore_key_order_and_hash_any_toml_value(tmp_path):
+    from quadopt.sweep.tracking import plan_key
+    s = _study(tmp_path)
+
+    def reordered(value):
+        if isinstance(value, dict):
+            return {k: reordered(value[k]) for k in reversed(list(value))}
+        return [reordered(v) for v in value] if isinstance(value, list) else value
+    same = SimpleNamespace(**{**s.__dict__, "problem_data": reordered(s.problem_data),
+                              "vehicle_data": reordered(s.vehicle_data)})
+    assert list(same.problem_data) != list(s.problem_data) and plan_key(same) == plan_key(s)
+    import datetime
+    dated = SimpleNamespace(**{**s.__dict__, "vehicle_data": dict(s.vehicle_data, built=datetime.date(2024, 5, 1))})
+    assert re.fullmatch("[0-9a-f]{20}", plan_key(dated)) and plan_key(dated) != plan_key(s)  # a TOML date is a value
