@@ -63,7 +63,8 @@ def test_a_key_the_file_lacks_is_added_saying_where_it_comes_from(fpv250):
     v = parse_vehicle(data, path)
     assert v.torque_to_thrust_m == 0.02 and v.provenance["motor.torque_to_thrust_m"] == "ASSUMPTION: set by a sweep"
     # a section the dict lacks altogether is created
-    assert overlay.vehicle_data({}, {"vehicle.mass_kg": 1}) == {"body": {"mass_kg": {"value": 1.0, "assumption": "set by a sweep"}}}
+    assert overlay.vehicle_data({}, {"vehicle.mass_kg": 1}) == {
+        "body": {"mass_kg": {"value": 1.0, "assumption": "set by a sweep"}}}
     assert overlay.vehicle_data({}, {"vehicle.thrust_max_N": 2}) == {
         "motor": {"thrust_max_N": {"value": 2.0, "assumption": "set by a sweep"}}}
 
@@ -177,8 +178,8 @@ def test_materialise_writes_the_changed_vehicle_to_a_content_named_file_once(tmp
     assert f.stem.endswith(hashlib.sha256(f.read_bytes()).hexdigest()[:16])  # named by its content
     assert tomllib.loads(f.read_text()) == overlay.vehicle_data(vehicle, params)  # the file is the overlaid data
     assert v == load_vehicle(f) and v.mass_kg == 0.5 and v.path == str(f)
-    assert spec.time_fixed_s == 2.5 and spec == parse_problem(overlay.problem_data(problem, params), problem_path).with_changes(
-        vehicle=str(f))
+    assert spec.time_fixed_s == 2.5
+    assert spec == parse_problem(overlay.problem_data(problem, params), problem_path).with_changes(vehicle=str(f))
     stat = os.stat(f)
     again, _ = overlay.materialise(vehicle, vehicle_path, problem, problem_path, params, folder=str(folder))
     assert again.vehicle == str(f) and (os.stat(f).st_ino, os.stat(f).st_mtime_ns) == (stat.st_ino, stat.st_mtime_ns)
@@ -207,7 +208,8 @@ def test_a_value_the_overlay_reads_missing_or_malformed_is_named_by_the_loader(f
 
     def refused(error, key, vehicle=vehicle, problem=problem, **params):
         params = {k.replace("__", "."): v for k, v in params.items()}
-        with pytest.raises(error, match="^" + re.escape(f"{problem_path if error is ProblemError else vehicle_path}: key '{key}")):
+        path = problem_path if error is ProblemError else vehicle_path
+        with pytest.raises(error, match="^" + re.escape(f"{path}: key '{key}")):
             overlay.check(vehicle, vehicle_path, problem, problem_path, params)
     no_inertia, no_gravity, short_rotor = copy.deepcopy(vehicle), copy.deepcopy(vehicle), copy.deepcopy(vehicle)
     del no_inertia["body"]["inertia_kg_m2"]

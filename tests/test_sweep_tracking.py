@@ -340,8 +340,9 @@ def test_the_plan_is_solved_once_and_read_back_while_its_key_matches(tmp_path, s
     assert json.loads((out / "plan.json").read_text()) == plan and not (out / "plan_failed.json").exists()
     assert plan_for(sweep, out) == plan and len(solver.builds) == 1  # cached: read back, not solved again
     # another sweep of the same plan (other samples, rate, tolerance) reuses it too
-    other = load_sweep(_write(tmp_path, 'problem = "hop"\nintervals = 30\nsolver = "fatrop"\n[tracking]\nthrust_reserve = 0.15\n'
-                                        'rate_hz = 50\nwithin_m = 0.3\n[grid]\nmismatch.wind_east_N = [0.1]\n', "other.toml"))
+    other = load_sweep(_write(tmp_path, 'problem = "hop"\nintervals = 30\nsolver = "fatrop"\n[tracking]\n'
+                                        'thrust_reserve = 0.15\nrate_hz = 50\nwithin_m = 0.3\n'
+                                        '[grid]\nmismatch.wind_east_N = [0.1]\n', "other.toml"))
     assert plan_key(other) == plan_key(sweep) and plan_for(other, out) == plan and len(solver.builds) == 1
 
 
