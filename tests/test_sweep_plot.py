@@ -59,7 +59,7 @@ def test_a_two_parameter_grid_is_one_line_per_value_of_the_second(tmp_path, figu
     (ax,) = fig.axes[:1]
     assert len([a for a in fig.axes if a.lines]) == 1
     assert ax.get_xlabel() == "vehicle.mass_kg" and ax.get_ylabel() == "final_time_s"
-    assert fig._suptitle.get_text() == "hop: final_time_s"
+    assert [t.get_text() for t in fig.texts] == ["hop: final_time_s"]  # the suptitle
     lines = {line.get_label(): line for line in ax.get_lines()}
     assert set(lines) == {"vehicle.thrust_to_weight = 2", "vehicle.thrust_to_weight = 3"}
     assert [t.get_text() for t in ax.get_legend().get_texts()] == ["vehicle.thrust_to_weight = 2",
@@ -72,7 +72,7 @@ def test_a_two_parameter_grid_is_one_line_per_value_of_the_second(tmp_path, figu
     np.testing.assert_allclose(three.get_ydata(), [3.5 / 3, 4.0 / 3], rtol=1e-15)
     for line in (two, three):
         assert line.get_marker() == "o" and line.get_linestyle() == "-"
-    assert ax.xaxis._major_tick_kw["gridOn"] and ax.yaxis._major_tick_kw["gridOn"]
+    assert ax.get_xgridlines()[0].get_visible() and ax.get_ygridlines()[0].get_visible()
     assert ax.get_xgridlines()[0].get_alpha() == 0.3
 
 
@@ -80,7 +80,7 @@ def test_a_legend_value_has_four_significant_digits(tmp_path, figures):
     df = pd.DataFrame({"a": [1.0, 2.0], "b": [0.123456, 0.123456], "y": [1.0, 2.0], "status": "solved"})
     plot.plot_sweep(df, ("a", "b"), "y", tmp_path / "f.png")
     assert [line.get_label() for line in figures[0].axes[0].get_lines()] == ["b = 0.1235"]
-    assert figures[0]._suptitle.get_text() == "y"  # no title: the output names the figure
+    assert [t.get_text() for t in figures[0].texts] == ["y"]  # no title: the output names the figure
 
 
 def test_random_samples_are_one_scatter_panel_per_parameter(tmp_path, figures):
@@ -98,7 +98,7 @@ def test_random_samples_are_one_scatter_panel_per_parameter(tmp_path, figures):
         np.testing.assert_array_equal(line.get_xdata(), solved[p])  # the samples as they are: no order
         np.testing.assert_array_equal(line.get_ydata(), solved["energy_J"])
         assert line.get_marker() == "o" and line.get_linestyle() == "None" and line.get_markersize() == 4
-        assert ax.xaxis._major_tick_kw["gridOn"]
+        assert ax.get_xgridlines()[0].get_visible()
 
 
 def test_one_parameter_is_one_line_and_three_are_three_panels(tmp_path, figures):
