@@ -220,3 +220,38 @@ def test_a_value_the_overlay_reads_missing_or_malformed_is_named_by_the_loader(f
     refused(VehicleError, "rotors[3]", vehicle=short_rotor, vehicle__arm_length_m=0.1)  # a ValueError (unpacking)
     not_a_table = dict(problem, waypoints=[3] + problem["waypoints"][1:])
     refused(ProblemError, "waypoints[0]", problem=not_a_table, problem__waypoint_tolerance_m=0.2)  # a TypeError
+
+
+def test_an_inertia_given_as_text_is_refused_by_the_loader_before_any_task(fpv250):
+    """TOML text is not a number, though numpy reads "3e-4" as one: the vehicle loader refuses it,
+    so a sweep scaling it is refused at its check, naming the key (not one error row per task)."""
+    vehicle, vehicle_path = fpv250
+    problem, problem_path = _problem("hop")
+    text = copy.deepcopy(vehicle)
+    text["body"]["inertia_kg_m2"]["value"] = [str(v) for v in vehicle["body"]["inertia_kg_m2"]["value"]]
+    for params in ({"vehicle.inertia_scale": 1.1}, {"vehicle.mass_kg": 0.5}):
+        with pytest.raises(VehicleError, match="^" + re.escape(f"{vehicle_path}: key 'body.inertia_kg_m2': expected "
+                                                               "3 diagonal entries or a 3x3 matrix of numbers")):
+            overlay.check(text, vehicle_path, problem, problem_path, params)
+
+
+def test_an_overlay_that_fails_on_a_file_the_loader_accepts_names_the_file_and_the_swept_values():
+    def apply(base, params):
+        raise KeyError("inertia_kg_m2")
+
+    def accept(base, path):
+        return None
+
+    with pytest.raises(VehicleError) as e:
+        overlay._applied(apply, accept, VehicleError, {}, "v.toml",
+                         {"vehicle.mass_kg": 1, "vehicle.inertia_scale": 2, "problem.time_fixed_s": 3}, "vehicle.")
+    assert str(e.value) == ("v.toml: the swept vehicle.inertia_scale, vehicle.mass_kg cannot be applied to this file "
+                            "(KeyError: 'inertia_kg_m2')")
+
+    def refuse(base, path):
+        raise ProblemError(f"{path}: key 'time': expected a table")
+
+    with pytest.raises(ProblemError, match=r"^p.toml: key 'time': expected a table$"):
+        overlay._applied(apply, refuse, ProblemError, {}, "p.toml", {"problem.time_fixed_s": 3}, "problem.")
+    assert overlay._applied(lambda b, p: {"applied": p}, refuse, ProblemError, {}, "p.toml", {"x": 1}, "x") == \
+        {"applied": {"x": 1}}

@@ -276,6 +276,11 @@ def test_a_full_inertia_matrix_is_kept_and_its_checks_have_their_limits():
         ([1e-4, "heavy", 1e-4], "3 diagonal entries or a 3x3 matrix of numbers"),
         ([1e-4, float("nan"), 1e-4], "3 diagonal entries or a 3x3 matrix of numbers"),
         ([[1e-4, 0], [0, 1e-4, 0]], "3 diagonal entries or a 3x3 matrix of numbers"),  # ragged
+        # numeric text and booleans are not numbers in TOML, though numpy would read them as floats
+        (["3e-4", "3e-4", "5e-4"], "3 diagonal entries or a 3x3 matrix of numbers"),
+        ([[3e-4, 0, 0], [0, 3e-4, "0"], [0, "0", 5e-4]], "3 diagonal entries or a 3x3 matrix of numbers"),
+        ([3e-4, True, 5e-4], "3 diagonal entries or a 3x3 matrix of numbers"),
+        ([[[3e-4, 3e-4, 5e-4]]], "3 diagonal entries or a 3x3 matrix of numbers"),
     ]:
         _expect(_mutate(("body", "inertia_kg_m2"), {"value": bad, "source": "x"}), key, expected)
     # An asymmetry at rounding level (one unit in the last place) is still a symmetric matrix.
