@@ -197,3 +197,123 @@ def test_measure_counts_instructions_on_the_emulated_m4f(tmp_path, monkeypatch):
     assert got["mixer"]["hover"] > got["pwm_to_thrust"]["hover"]  # the mixer maps pwm and more
     monkeypatch.setattr(fwm, "toolchain", lambda: {t: None for t in (fwm.ARM_GCC, fwm.ARM_NM, fwm.ARM_SIZE, fwm.QEMU)})
     assert measure(pkg, V, "euler123", tmp_path / "c", n_adversarial=3) is None
+
+
+# ------------------------------------------------------------------ measure without the emulator
+#
+# tests/fake_m4f.py stands in for the cross compiler and QEMU: the suites `measure` prepares are
+# checked against the module doc (hover, typical, adversarial per function, in the package's
+# precision) and the counts it reads back are made up per case, so that each figure of the result
+# follows here from its definition.
+
+FUNCTIONS = ("rhs", "rk4_step", "mixer", "pwm_to_thrust", "control_law")
+
+
+def _cost_counts(label, k):
+    name, kind = label.split(":")
+    return 1000 * (1 + FUNCTIONS.index(name)) + {"hover": 0, "typical": 100, "adversarial": 300}[kind] + (5 * k) % 17
+
+
+def _rounded(arrays, dtype):
+    return [np.asarray(a, dtype).astype(float) for a in arrays]
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_measure_runs_the_three_input_sets_of_every_function(attitude, tmp_path, monkeypatch):
+    import fake_m4f
+    from quadopt.export import export_model
+    pkg = export_model(V, tmp_path / "p", attitude=attitude, measure_cost=False)
+    rec = fake_m4f.install(monkeypatch, _cost_counts)
+    got = measure(pkg, V, attitude, tmp_path / "b", n_adversarial=20, seed=4)
+    (b,), (r,) = rec["builds"], rec["runs"]
+    # one build of all suites for the emulated STM32 (counts only: no comparison can fail), one counting run
+    assert b["package"] is pkg and b["build_dir"] == tmp_path / "b" and b["platform"] == "qemu"
+    assert b["rtol"] >= 1e30 and b["atol"] >= 1e30 and (tmp_path / "b" / "cases.c").is_file()
+    assert r["exe"] == b["exe"] and r["platform"] == "qemu" and r["count"] is True and r["timeout"] >= 60
+    model, wm = _models(attitude)
+    sets = {"hover": hover_inputs(model, wm), "typical": typical_inputs(model, wm),
+            "adversarial": adversarial_inputs(model, wm, 20, 4)}
+    assert [st["label"] for st in b["suites"]] == [f"{f}:{k}" for f in FUNCTIONS for k in sets]
+    for st in b["suites"]:
+        name, kind = st["label"].split(":")
+        assert st["symbol"] is pkg.symbol(f"{pkg.package_name}_{name}")
+        want = _rounded(sets[kind][name], np.float32)  # a float package: what the MCU sees
+        assert len(st["inputs"]) == len(want)
+        for a, w in zip(st["inputs"], want):
+            np.testing.assert_array_equal(a, w)
+    n = {"hover": 1, "typical": 200, "adversarial": 20}
+    counts = {(f, k): np.array([_cost_counts(f"{f}:{k}", i) for i in range(n[k])]) for f in FUNCTIONS for k in n}
+    assert got == {f: {"hover": int(counts[f, "hover"][0]),
+                       "typical_mean": pytest.approx(counts[f, "typical"].mean(), rel=1e-12),
+                       "typical_max": int(counts[f, "typical"].max()), "worst": int(counts[f, "adversarial"].max()),
+                       "n_adversarial": 20} for f in FUNCTIONS}
+    assert all(type(v) is int for c in got.values() for k, v in c.items() if k != "typical_mean")
+    assert all(type(c["typical_mean"]) is float for c in got.values())
+
+
+def test_measure_in_double_with_runtime_parameters(tmp_path, monkeypatch):
+    """A double package gets its inputs unrounded; with runtime parameters each function that takes
+    them gets the file's values at hover and along the manoeuvre, and values scaled by 1e-3..1e3
+    (per case and parameter) in the adversarial sweep."""
+    import fake_m4f
+    from quadopt.export import export_model
+    pkg = export_model(V, tmp_path / "p", precision="double", parameters="runtime", measure_cost=False)
+    rec = fake_m4f.install(monkeypatch, _cost_counts)
+    got = measure(pkg, V, "euler123", tmp_path / "b", n_adversarial=400, seed=2,
+                  functions=("mixer", "rk4_step", "control_law"))
+    assert sorted(got) == ["control_law", "mixer", "rk4_step"]
+    suites = {st["label"]: st for st in rec["builds"][0]["suites"]}
+    assert list(suites) == [f"{f}:{k}" for f in ("mixer", "rk4_step", "control_law")
+                            for k in ("hover", "typical", "adversarial")]
+    model, wm = _models()
+    adv = adversarial_inputs(model, wm, 400, 2)
+    p0 = build_model(V, "euler123", "thrust", symbolic_params=True).p0
+    assert len(p0) > 3
+    for name in ("mixer", "rk4_step"):
+        sym = pkg.symbol(f"{pkg.package_name}_{name}")
+        assert sym.inputs[-1].struct  # the parameters, the last input
+        st = suites[f"{name}:adversarial"]
+        assert len(st["inputs"]) == len(adv[name]) + 1
+        for a, w in zip(st["inputs"], adv[name]):
+            np.testing.assert_array_equal(a, w)  # in double: not rounded
+        assert (st["inputs"][0] != np.asarray(adv[name][0], np.float32)).any()
+        scale = st["inputs"][-1] / p0
+        assert scale.shape == (400, len(p0))
+        assert 1e-3 <= scale.min() and scale.max() <= 1e3
+        assert np.log10(scale).min() < -2.9 and np.log10(scale).max() > 2.9 and abs(np.log10(scale).mean()) < 0.2
+        assert np.log10(scale).std(axis=1).min() > 0  # each parameter scaled on its own
+        assert len({tuple(row) for row in scale}) == 400
+        for kind, k in (("hover", 1), ("typical", 200)):
+            np.testing.assert_array_equal(suites[f"{name}:{kind}"]["inputs"][-1], np.tile(p0, (k, 1)))
+    law = suites["control_law:adversarial"]  # no parameters: the law's own three inputs
+    assert len(law["inputs"]) == 3 and not any(d.struct for d in pkg.symbol(f"{pkg.package_name}_control_law").inputs)
+    # a second sweep of the same seed scales the parameters alike, another seed does not
+    measure(pkg, V, "euler123", tmp_path / "c", n_adversarial=400, seed=2, functions=("mixer",))
+    measure(pkg, V, "euler123", tmp_path / "d", n_adversarial=400, seed=3, functions=("mixer",))
+    again, other = (rec["builds"][i]["suites"][2]["inputs"][-1] for i in (1, 2))
+    np.testing.assert_array_equal(again, suites["mixer:adversarial"]["inputs"][-1])
+    assert not np.array_equal(other, again)
+
+
+def test_measure_leaves_out_a_law_of_another_signature_and_needs_the_tools(tmp_path, monkeypatch):
+    import casadi as ca
+
+    import fake_m4f
+    from quadopt.codegen.embedded import ArgDoc, ExportedFunction
+    from quadopt.export import export_model
+    x, xr, ur, k = ca.SX.sym("x", 12), ca.SX.sym("x_ref", 12), ca.SX.sym("u_ref", 4), ca.SX.sym("K", 48)
+    fn = ca.Function("gain_law", [x, xr, ur, k], [ur - ca.mtimes(ca.reshape(k, 4, 12), x - xr)])
+    doc = lambda name, n: ArgDoc(name, n, [(f"{name}{i}", "-", "element") for i in range(n)])  # noqa: E731
+    law = ExportedFunction(fn, "u = u_ref - K (x - x_ref), K an input",
+                           [doc("x", 12), doc("x_ref", 12), doc("u_ref", 4), doc("K", 48)], [doc("u", 4)])
+    pkg = export_model(V, tmp_path / "p", control_law=law, measure_cost=False)
+    rec = fake_m4f.install(monkeypatch, _cost_counts)
+    got = measure(pkg, V, "euler123", tmp_path / "b", n_adversarial=5, functions=("control_law", "mixer"))
+    assert list(got) == ["mixer"] and got["mixer"]["n_adversarial"] == 5
+    assert [st["label"] for st in rec["builds"][0]["suites"]] == ["mixer:hover", "mixer:typical", "mixer:adversarial"]
+    for missing in (fwm.ARM_GCC, fwm.ARM_NM, fwm.QEMU):
+        tools = dict.fromkeys(fake_m4f.TOOLS, "/usr/bin/true")
+        tools[missing] = None
+        monkeypatch.setattr(fwm, "toolchain", lambda tools=tools: tools)
+        assert measure(pkg, V, "euler123", tmp_path / "c", n_adversarial=5, functions=("mixer",)) is None
+    assert len(rec["builds"]) == 1

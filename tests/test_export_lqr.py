@@ -262,3 +262,116 @@ def test_readme_section_and_the_export_with_the_controller(tmp_path, monkeypatch
     assert "## Hover controller (LQR)" in readme and "Instructions per update" not in readme and len(calls) == 1
     with pytest.raises(Exception, match="unknown controller 'mpc'; valid: lqr"):
         export_model("fpv250", tmp_path / "c", controller="mpc", measure_cost=False)
+
+
+# ------------------------------------------------------------------ lqr_cost without the emulator
+#
+# tests/fake_m4f.py stands in for the cross compiler and QEMU: the suites lqr_cost prepares are
+# checked against its docstring, and the counts it reads back are made up per case, so that every
+# figure of the result can be worked out here from its definition.
+
+
+def _lqr_package(tmp_path, attitude="euler123"):
+    return export_model("fpv250", tmp_path / "pkg", attitude=attitude, controller="lqr", measure_cost=False)
+
+
+def _lqr_counts(label, k):
+    """Made-up instruction counts, distinct per suite and case (the adversarial set the largest)."""
+    base = {"lqr_hover:hover": 600, "lqr_hover:small": 620, "lqr_hover:large": 700, "lqr_hover:adversarial": 900}
+    return base[label] + (7 * k) % 31
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_lqr_cost_runs_the_documented_inputs_and_reads_the_counts(attitude, tmp_path, monkeypatch):
+    import fake_m4f
+    from quadopt import export_cost
+    from quadopt.export_lqr import lqr_cost
+    v = load_vehicle("fpv250")
+    pkg = _lqr_package(tmp_path, attitude)
+    rec = fake_m4f.install(monkeypatch, _lqr_counts)
+    n, seed = 9, 3
+    got = lqr_cost(pkg, v, attitude, tmp_path / "build", n=n, seed=seed)
+    # one build of every suite for the emulated STM32 (counts only: no comparison can fail), one counting run
+    (b,), (r,) = rec["builds"], rec["runs"]
+    assert b["package"] is pkg and b["build_dir"] == tmp_path / "build" and b["platform"] == "qemu"
+    assert b["rtol"] >= 1e30 and b["atol"] >= 1e30
+    assert r["exe"] == b["exe"] and r["platform"] == "qemu" and r["count"] is True and r["timeout"] >= 60
+    suites = {st["label"]: st for st in b["suites"]}
+    assert list(suites) == ["lqr_hover:hover", "lqr_hover:small", "lqr_hover:large", "lqr_hover:adversarial"]
+    sym = pkg.symbol(f"{pkg.package_name}_lqr_hover")
+    assert all(st["symbol"] is sym for st in suites.values())
+    model = build_model(v, attitude, "thrust")
+    wm = build_model(v, attitude, "wrench")
+    f32 = lambda arrays: [np.asarray(a, np.float32).astype(float) for a in arrays]  # noqa: E731  what the MCU sees
+    want = {"hover": f32([[model.x_hover()], [model.x_hover()], [wm.u_hover]]),
+            "small": f32(law_inputs(model, n, seed, 0.05)), "large": f32(law_inputs(model, n, seed + 1, 3.0)),
+            "adversarial": f32(export_cost.adversarial_inputs(model, wm, 1000, seed)["control_law"])}
+    for kind, arrays in want.items():
+        st = suites[f"lqr_hover:{kind}"]
+        assert len(st["inputs"]) == 3
+        for a, w in zip(st["inputs"], arrays):
+            np.testing.assert_array_equal(a, w)
+        np.testing.assert_array_equal(st["expected"], fwm.reference_outputs(sym, st["inputs"]))
+    assert (b["build_dir"] / "cases.c").is_file()
+    # the counts: hover its one case; the random states split by the status the wrapper returns
+    rcs = {k: fake_m4f.status_of(sym, suites[f"lqr_hover:{k}"]["expected"]) for k in ("small", "large")}
+    counts = {k: np.array([_lqr_counts(f"lqr_hover:{k}", i) for i in range(n)]) for k in ("small", "large")}
+    ok = np.concatenate([counts[k][rcs[k] == 0] for k in ("small", "large")])
+    sat = np.concatenate([counts[k][rcs[k] == 1] for k in ("small", "large")])
+    assert 0 < len(ok) < 2 * n and len(sat) == 2 * n - len(ok)  # both statuses occur
+    assert got == {"hover": 600, "unsaturated_max": int(ok.max()), "unsaturated_mean": pytest.approx(ok.mean(), rel=1e-12),
+                   "n_unsaturated": len(ok), "saturated_max": int(sat.max()), "n_saturated": len(sat),
+                   "worst": 900 + 30, "n_adversarial": 1000}
+    assert all(type(got[k]) is int for k in got if k != "unsaturated_mean") and type(got["unsaturated_mean"]) is float
+
+
+def test_lqr_cost_worst_case_and_the_missing_status(tmp_path, monkeypatch):
+    """The worst case is over the random and the adversarial states (here the large ones cost most);
+    with no state of a status its max and mean are None; without the cross tools nothing is measured."""
+    import fake_m4f
+    from quadopt.export_lqr import lqr_cost
+    v = load_vehicle("fpv250")
+    pkg = _lqr_package(tmp_path)
+    rec = fake_m4f.install(monkeypatch, lambda label, k: {"lqr_hover:hover": 500, "lqr_hover:small": 510 + k,
+                                                          "lqr_hover:large": 2000 + k}.get(label, 800))
+    got = lqr_cost(pkg, v, "euler123", tmp_path / "b", n=4, seed=0)
+    assert got["worst"] == 2003 and got["hover"] == 500
+    # a fake that reports every state OK, or every one SATURATED
+    for rc, empty in ((0, "saturated"), (1, "unsaturated")):
+        monkeypatch.setattr(fake_m4f, "status_of", lambda sym, out, rc=rc: np.full(len(out), rc))
+        got = lqr_cost(pkg, v, "euler123", tmp_path / f"d{rc}", n=3, seed=0)
+        assert got[f"{empty}_max"] is None and got[f"n_{empty}"] == 0
+        other = "unsaturated" if empty == "saturated" else "saturated"
+        assert got[f"n_{other}"] == 6 and got[f"{other}_max"] == 2002
+        assert (got["unsaturated_mean"] is None) == (empty == "unsaturated")
+    for missing in (fwm.ARM_GCC, fwm.ARM_NM, fwm.QEMU):
+        n_builds = len(rec["builds"])
+        tools = dict.fromkeys(fake_m4f.TOOLS, "/usr/bin/true")
+        tools[missing] = None
+        monkeypatch.setattr(fwm, "toolchain", lambda tools=tools: tools)
+        assert lqr_cost(pkg, v, "euler123", tmp_path / "e", n=3) is None
+        assert len(rec["builds"]) == n_builds
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_law_doc_names_the_attitude_error_and_the_rotor_elements(attitude):
+    v, _, (law, _) = _controller(attitude)
+    kind = "rotation vector of the quaternion error" if attitude == "quaternion" else "angles wrapped"
+    assert f"(12 errors: position, body velocity, attitude ({kind}), body rates) -> wrench" in law.doc
+    for i in range(4):
+        where = f"of rotor {i + 1} at ("
+        assert law.outputs[0].elements[i][2].startswith(f"pwm pulse width {where}")
+        assert law.outputs[1].elements[i][2].startswith(f"desaturated thrust {where}")
+
+
+def test_law_doc_gives_a_hover_wrench_below_1_N():
+    """A light vehicle (80 g: 0.78 N of weight) documents its own hover thrust, not a rounded zero."""
+    import dataclasses
+
+    from quadopt import export
+    from quadopt.export_lqr import hover_controller
+    v = dataclasses.replace(load_vehicle("fpv250"), mass_kg=0.08)
+    m = build_model(v, "euler123", "thrust")
+    law, _ = hover_controller(v, "euler123", lambda what: export._state_docs(m, what), export._wrench_docs(),
+                              lambda pattern, unit, meaning: export._rotor_docs(v, pattern, unit, meaning))
+    assert f"u_ref = the hover wrench ({0.08 * v.gravity_m_s2:.6g}, 0, 0, 0)" in law.doc
