@@ -40,6 +40,8 @@ def manoeuvre(model: Model, n_steps: int = MANOEUVRE_STEPS, h: float = MANOEUVRE
     """An aggressive 1 s flight from hover, in double: collective thrust swinging by +-50 % of hover
     at 2 Hz, and each rotor by a further +-15 % of its range at 3-7 Hz out of phase, so the
     vehicle climbs and drops while rolling, pitching and yawing (tens of degrees, several rad/s).
+    Rotor i (0-based) of n_rot at time t: clip(T_hover (1 + 0.5 sin(2 pi 2 t)) + 0.15 (T_max - T_min)
+    sin(2 pi f_i t + pi i / (n_rot - 1)), T_min, T_max), f = 3, 4.3, 5.1, 6.7 Hz.
     Returns (x0, U (n, n_rot), X (n + 1, nx)), X[k + 1] = F(X[k], U[k], h) by the model's RK4 step
     (the double reference)."""
     v = model.vehicle
@@ -80,7 +82,8 @@ def typical_inputs(model: Model, wrench_model: Model, n: int = 200) -> dict:
 
 
 def _wild(rng, shape, top=30):
-    """Finite values of every magnitude: sign * 10^U(-45, top), with zeros and subnormals."""
+    """Finite values of every magnitude: sign * 10^U(-45, top) (top 30: up to 1e30), either sign
+    equally often, 5 % zeros, subnormals, clipped to +-3e38 (finite in float)."""
     mag = 10.0 ** rng.uniform(-45, top, shape)
     out = np.where(rng.random(shape) < 0.5, -mag, mag)
     out[rng.random(shape) < 0.05] = 0.0
@@ -88,7 +91,10 @@ def _wild(rng, shape, top=30):
 
 
 def _angles(rng, n):
-    """Angles on the data-dependent paths of the trig reduction and near the Euler singularity."""
+    """Angles on the data-dependent paths of the trig reduction and near the Euler singularity, a
+    fifth each (either sign equally often): 1e-7..1e-1 rad (log-uniform) on either side of k pi/4,
+    -10500 <= k < 10500 (octants up to past the clamp); within 5 rad of the clamp
+    TRIG_ACCURATE_RAD; within 0.02 rad of pi/2; wound up, 10^U(0, 30) rad; and U(-pi, pi)."""
     k = rng.integers(-10500, 10500, n)  # octants up to past the clamp
     near_octant = k * np.pi / 4 + rng.choice([-1, 1], n) * 10.0 ** rng.uniform(-7, -1, n)
     near_clamp = rng.choice([-1, 1], n) * (TRIG_ACCURATE_RAD + rng.uniform(-5, 5, n))
@@ -101,7 +107,12 @@ def _angles(rng, n):
 
 def adversarial_inputs(model: Model, wrench_model: Model, n: int = 1000, seed: int = 0) -> dict:
     """n finite cases per function on the expensive and the unusual paths (see the module doc): angles
-    (rad) wound up to 1e30, steps from 1e-30 s past h_max, thrusts (N) far outside the rotor limits."""
+    (rad) wound up to 1e30, steps from 1e-30 s past h_max, thrusts (N) far outside the rotor limits.
+    The defaults are measure's sweep. Per group of positions, velocities and rates: half the cases
+    U(-20, 20) (m, m/s, rad/s), half wild up to 1e30 (`_wild`); Euler angles from `_angles`;
+    quaternions N(0, I4) * 10^U(-20, 20) (any length). 70 % of the thrusts U(-1, 2) T_max, of the
+    wrench components U(-3, 3) (|upper bound| + 1e-3), of the pwm U(0, 3000) us and of the steps
+    U(1e-6, 0.06) s; the rest wild (steps 10^U(-30, 3) s). x_ref: the states of other cases."""
     rng = np.random.default_rng(seed)
     v = model.vehicle
     nx, nr = model.nx, v.n_rotors

@@ -108,7 +108,9 @@ def law_inputs(model, n: int, seed: int, spread: float) -> list:
 def lqr_cost(pkg, vehicle: Vehicle, attitude: str, build_dir, n: int = 200, seed: int = 0) -> dict | None:
     """Instructions of one `lqr_hover` update on the emulated STM32F405: {"hover", "unsaturated_max"
     (random states with status OK), "saturated_max" (status SATURATED), "worst" (both and the
-    adversarial sweep of quadopt.export_cost), counts of each}, or None without the cross tools."""
+    adversarial sweep of quadopt.export_cost), counts of each}, or None without the cross tools.
+    The random states: n each of `law_inputs` near hover (spread 0.05, seed) and far out (spread 3,
+    seed + 1); the sweep: export_cost's 1000 adversarial cases of that seed."""
     from . import export_cost
     from .codegen import firmware as fwm
 

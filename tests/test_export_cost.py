@@ -317,3 +317,186 @@ def test_measure_leaves_out_a_law_of_another_signature_and_needs_the_tools(tmp_p
         monkeypatch.setattr(fwm, "toolchain", lambda tools=tools: tools)
         assert measure(pkg, V, "euler123", tmp_path / "c", n_adversarial=5, functions=("mixer",)) is None
     assert len(rec["builds"]) == 1
+
+
+# ------------------------------------------------------------------ the documented inputs, in detail
+
+
+def test_manoeuvre_clips_each_rotor_to_its_limits_by_the_documented_formula():
+    """On a vehicle whose limits the flight reaches (0.3..1.2 N per rotor, hover 0.83 N), each rotor
+    is the documented sum of sines clipped to [T_min, T_max]."""
+    import dataclasses
+    v = dataclasses.replace(V, thrust_min_N=0.3, thrust_max_N=1.2)
+    model = build_model(v, "euler123", "thrust")
+    _, U, X = manoeuvre(model, n_steps=400)
+    t = np.arange(400) * MANOEUVRE_H_S
+    hover = v.weight_N / 4
+    f = np.array([3.0, 4.3, 5.1, 6.7])
+    want = hover * (1 + 0.5 * np.sin(2 * np.pi * 2.0 * t))[:, None] + 0.15 * (1.2 - 0.3) * np.sin(
+        2 * np.pi * f * t[:, None] + np.pi * np.arange(4) / 3)
+    np.testing.assert_allclose(U, np.clip(want, 0.3, 1.2), rtol=0, atol=1e-12)
+    assert (U == 0.3).any() and (U == 1.2).any()  # both limits reached
+    step = discretise(model.f, "rk4", 1)
+    np.testing.assert_allclose(X[400], np.asarray(step(X[399], U[399], MANOEUVRE_H_S), float).ravel(),
+                               rtol=1e-12, atol=1e-12)
+
+
+def test_trajectory_errors_assign_every_column_to_its_group():
+    for nx in (12, 13):
+        groups = ["position_m"] * 3 + ["velocity_m_s"] * 3 + ["attitude"] * (nx - 9) + ["rates_rad_s"] * 3
+        for c in range(nx):
+            got = np.zeros((3, nx))
+            got[1, c] = -2.0
+            e = trajectory_errors(got, np.zeros((3, nx)), nx)
+            assert e == {g: (2.0 if g == groups[c] else 0.0) for g in ACCURACY}, (nx, c)
+
+
+def test_readme_section_is_the_documented_text():
+    model, wm = _models()
+    assert len(typical_inputs(model, wm)["rhs"][0]) == 200  # "Typical: 200 calls along a 1 s ... manoeuvre"
+    assert len(manoeuvre(model)[1]) * MANOEUVRE_H_S == pytest.approx(1.0)
+    head = ["## Accuracy on the STM32F405", "",
+            "1000 steps at 1000 Hz of an aggressive manoeuvre (collective thrust +-50 %, each rotor +-15 % of its "
+            "range at 3-7 Hz; the vehicle flips, rates to 14 rad/s), the float step fed its own output on the "
+            "emulated M4F, agree with the double model within: position 8 um, velocity 8e-05 m/s, attitude 5e-05 "
+            "(rad, or quaternion units), body rates 5e-05 rad/s (the test suite checks this on every run).", "",
+            "## Cost (instructions per call on the STM32F405)", ""]
+    assert readme_section(None, "quad").split("\n") == head + [
+        "Not measured at export (needs arm-none-eabi-gcc, qemu-system-arm and a host C compiler); "
+        "`quadopt bench stm32` measures it.", ""]
+    assert readme_section({}, "quad") == readme_section(None, "quad")
+    costs = {"rhs": {"hover": 1000, "typical_mean": 1010.4, "typical_max": 1020, "worst": 1100, "n_adversarial": 7},
+             "mixer": {"hover": 200, "typical_mean": 200.5, "typical_max": 201, "worst": 250, "n_adversarial": 9}}
+    assert readme_section(costs, "quad").split("\n") == head + [
+        "Exact guest instructions per call on QEMU netduinoplus2 (a Cortex-M4F; QEMU is not cycle-accurate: "
+        "cycles on a real M4 are roughly 1.5-2x). Hover: the trim. Typical: 200 calls along a 1 s aggressive "
+        "manoeuvre. Worst: the largest count over a sweep of finite adversarial inputs (angles wound to 1e30 rad "
+        "and at the trig reduction's octant boundaries and clamp, theta near +-90 deg, rates, speeds and "
+        "positions to 1e30, subnormals, steps and thrusts out of range). The code has no data-dependent loop, "
+        "so its paths are few; the documented bound is 1.02 x the sweep's worst, rounded up (goal: at most "
+        "1.3 x hover).", "",
+        "| function | hover | typical (mean / max) | worst in sweep | bound | bound / hover |",
+        "|---|---|---|---|---|---|",
+        "| `quad_rhs` | 1000 | 1010 / 1020 | 1100 (7 cases) | 1122 | 1.12 |",
+        "| `quad_mixer` | 200 | 200 / 201 | 250 (9 cases) | 255 | 1.27 |", ""]
+
+
+def test_wild_values_span_every_magnitude_as_documented():
+    from quadopt.export_cost import _wild
+    v = _wild(np.random.default_rng(1), (50000, 2))
+    assert v.shape == (50000, 2) and np.isfinite(v).all()
+    assert abs((v == 0).mean() - 0.05) < 0.005  # 5 % zeros
+    nz = v[v != 0]
+    assert abs((nz < 0).mean() - 0.5) < 0.01  # either sign
+    e = np.log10(np.abs(nz))
+    assert e.min() >= -45 and e.max() <= 30 and e.min() < -44.9 and e.max() > 29.9  # 10^U(-45, 30)
+    assert abs(e.mean() + 7.5) < 0.2 and abs(e.std() - 75 / np.sqrt(12)) < 0.2
+    assert (np.abs(nz) < 1.17e-38).any()  # float subnormals (and below)
+    big = _wild(np.random.default_rng(2), 20000, top=45)  # clipped to the float range
+    assert big.max() == 3e38 and big.min() == -3e38 and (np.abs(big) == 3e38).mean() > 0.05
+
+
+def _in(a, lo, hi):
+    return (a >= lo) & (a <= hi)
+
+
+def test_angles_take_the_five_documented_families():
+    from quadopt.export_cost import _angles
+    n = 1000000
+    a = _angles(np.random.default_rng(3), n)
+    assert a.shape == (n,) and np.isfinite(a).all()
+    s = np.abs(a)
+    # U(-pi, pi): the only family below 1 rad (but for octant k = 0, 1 in 21000)
+    small = a[s < 1]
+    assert abs(len(small) / n - 0.2 / np.pi) < 0.003
+    assert abs(small.mean()) < 0.02 and abs(small.std() - 1 / np.sqrt(3)) < 0.02
+    # wound up: 10^U(0, 30), the only family past the octants' 10500 pi / 4 = 8247 rad
+    wound = a[s > 8300]
+    assert abs(len(wound) / n - 0.2 * (30 - np.log10(8300)) / 30) < 0.0025
+    e = np.log10(np.abs(wound))
+    assert e.max() <= 30 and e.max() > 29.9 and abs(e.mean() - (30 + np.log10(8300)) / 2) < 0.15
+    assert abs((wound < 0).mean() - 0.5) < 0.02
+    # within 0.02 rad of +-pi/2 (theta near +-90 deg), either sign, spread over the band
+    for sign in (-1, 1):
+        off = a[np.abs(a - sign * np.pi / 2) <= 0.02] - sign * np.pi / 2
+        assert abs(len(off) / n - 0.1) < 0.005
+        assert abs(off.mean()) < 0.001 and abs(off.std() - 0.04 / np.sqrt(12)) < 0.001
+    # within 5 rad of +-TRIG_ACCURATE_RAD, either sign, spread over the band, and not beyond
+    for sign in (-1, 1):
+        off = a[np.abs(a - sign * TRIG_ACCURATE_RAD) <= 6] - sign * TRIG_ACCURATE_RAD
+        near = off[np.abs(off) <= 5]
+        assert abs(len(near) / n - 0.1) < 0.005
+        assert abs(near.mean()) < 0.1 and abs(near.std() - 10 / np.sqrt(12)) < 0.1
+        assert (np.abs(off) > 5).sum() < 100  # 5..6 rad away: only octant cases (about 12 per rad here)
+    # next to k pi/4 (4 rad < |a| < the clamp band): 1e-7..1e-1 rad away (log-uniform), either side,
+    # every octant residue k mod 8 alike
+    mid = a[(s > 4) & (s < TRIG_ACCURATE_RAD - 6)]
+    k = np.round(mid / (np.pi / 4))
+    d = mid - k * np.pi / 4
+    octant = np.abs(d) <= 0.1
+    assert abs(octant.sum() / n - 0.2 * (TRIG_ACCURATE_RAD - 10) / 8247) < 0.01
+    dd = d[octant]
+    for side in (dd < 0, dd > 0):
+        e = np.log10(np.abs(dd[side]))
+        assert abs(side.mean() - 0.5) < 0.02
+        assert e.min() >= -7 - 1e-9 and e.min() < -6.9 and e.max() > -1.05
+        assert abs(np.median(e) + 4) < 0.15
+    res = np.bincount((k[octant] % 8).astype(int), minlength=8) / octant.sum()
+    assert np.abs(res - 1 / 8).max() < 0.01
+    assert len(np.unique(k[octant])) > 10000  # many octants, up to the clamp
+    assert (mid[octant] < 0).mean() == pytest.approx(0.5, abs=0.02)
+    # the octants end at -10500 <= k < 10500 (about 10 cases per octant here; no other family there)
+    for k_end, present in ((-10501, False), (-10500, True), (10499, True), (10500, False)):
+        assert (np.abs(a - k_end * np.pi / 4) <= 0.1).any() == present, k_end
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_adversarial_sweep_has_the_documented_shares_and_ranges(attitude):
+    model, wm = _models(attitude)
+    n = 20000
+    inp = adversarial_inputs(model, wm, n, seed=0)
+    x, u = inp["rhs"]
+    nx = model.nx
+    for c in (0, 1, 2, 3, 4, 5, nx - 3, nx - 2, nx - 1):  # positions, velocities, rates
+        v = x[:, c]
+        assert np.abs(v).max() <= 1e30 and np.abs(v).max() > 1e29
+        ordinary = v[_in(np.abs(v), 1, 20)]  # the physical half, U(-20, 20) (and 1 % of the wild ones)
+        assert abs(len(ordinary) / n - 0.5 * 19 / 20) < 0.02, c
+        assert abs(ordinary.mean()) < 0.5 and abs(ordinary.std() - np.sqrt((20 ** 3 - 1) / 57)) < 0.3
+        assert (_in(np.abs(v), 20 + 1e-9, 21)).mean() < 0.003  # not beyond 20
+    if attitude == "euler123":
+        for c in (6, 7, 8):  # each angle from _angles: wound up, and at the clamp
+            a = np.abs(x[:, c])
+            assert a.max() > 1e28 and abs(_in(a, TRIG_ACCURATE_RAD - 5, TRIG_ACCURATE_RAD + 5).mean() - 0.2) < 0.02
+    else:
+        q = x[:, 6:10]
+        norm = np.linalg.norm(q, axis=1)
+        assert -20.7 < np.log10(norm).min() < -19 and 19 < np.log10(norm).max() < 20.8  # 10^+-20 times N(0, I4)'s
+        d = q / norm[:, None]
+        np.testing.assert_allclose(d.mean(axis=0), 0, atol=0.02)  # any direction
+        np.testing.assert_allclose((d ** 2).mean(axis=0), 0.25, atol=0.01)
+    T = V.thrust_max_N
+    for col in u.T:  # thrusts: 70 % U(-1, 2) T_max
+        ordinary = col[_in(np.abs(col), T / 1000, 2 * T)]
+        assert abs(len(ordinary) / n - 0.71) < 0.02 and ordinary.max() > 1.99 * T and ordinary.min() < -0.99 * T
+        assert abs((ordinary < 0).mean() - 1 / 3) < 0.02
+        assert _in(col, 2 * T + 1e-9, 3 * T).mean() < 0.005 and _in(col, -2 * T, -T - 1e-9).mean() < 0.005
+    h = inp["rk4_step"][2][:, 0]  # steps: 70 % U(1e-6, 0.06) s, the rest 10^U(-30, 3) s
+    assert h.min() >= 1e-30 and h.max() <= 1e3 and h.min() < 1e-29 and h.max() > 900
+    ordinary = h[_in(h, 1e-3, 0.06)]
+    assert abs(len(ordinary) / n - 0.704) < 0.02 and abs(ordinary.std() - 0.059 / np.sqrt(12)) < 0.001
+    w = inp["mixer"][0]  # wrench components: 70 % U(-3, 3) (|upper bound| + 1e-3)
+    r = w / (np.abs(wm.u_ub) + 1e-3)
+    for col in r.T:
+        ordinary = col[_in(np.abs(col), 1e-2, 3)]
+        assert abs(len(ordinary) / n - 0.7) < 0.02 and ordinary.max() > 2.99 and ordinary.min() < -2.99
+        assert abs(ordinary.mean()) < 0.05 and abs(ordinary.std() - np.sqrt(3)) < 0.05
+        assert _in(np.abs(col), 3 + 1e-9, 4).mean() < 0.003
+    pwm = inp["pwm_to_thrust"][0]  # pwm: 70 % U(0, 3000) us
+    for col in pwm.T:
+        ordinary = col[_in(col, 1, 3000)]
+        assert abs(len(ordinary) / n - 0.707) < 0.02 and abs(ordinary.std() - 3000 / np.sqrt(12)) < 20
+    # the defaults are measure's sweep: 1000 cases of seed 0
+    for name, args in adversarial_inputs(model, wm).items():
+        for a, b in zip(args, adversarial_inputs(model, wm, 1000, 0)[name]):
+            np.testing.assert_array_equal(a, b)

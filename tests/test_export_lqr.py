@@ -319,9 +319,9 @@ def test_lqr_cost_runs_the_documented_inputs_and_reads_the_counts(attitude, tmp_
     ok = np.concatenate([counts[k][rcs[k] == 0] for k in ("small", "large")])
     sat = np.concatenate([counts[k][rcs[k] == 1] for k in ("small", "large")])
     assert 0 < len(ok) < 2 * n and len(sat) == 2 * n - len(ok)  # both statuses occur
-    assert got == {"hover": 600, "unsaturated_max": int(ok.max()), "unsaturated_mean": pytest.approx(ok.mean(), rel=1e-12),
-                   "n_unsaturated": len(ok), "saturated_max": int(sat.max()), "n_saturated": len(sat),
-                   "worst": 900 + 30, "n_adversarial": 1000}
+    assert got == {"hover": 600, "unsaturated_max": int(ok.max()),
+                   "unsaturated_mean": pytest.approx(ok.mean(), rel=1e-12), "n_unsaturated": len(ok),
+                   "saturated_max": int(sat.max()), "n_saturated": len(sat), "worst": 900 + 30, "n_adversarial": 1000}
     assert all(type(got[k]) is int for k in got if k != "unsaturated_mean") and type(got["unsaturated_mean"]) is float
 
 
@@ -336,6 +336,13 @@ def test_lqr_cost_worst_case_and_the_missing_status(tmp_path, monkeypatch):
                                                           "lqr_hover:large": 2000 + k}.get(label, 800))
     got = lqr_cost(pkg, v, "euler123", tmp_path / "b", n=4, seed=0)
     assert got["worst"] == 2003 and got["hover"] == 500
+    # by default 200 states of each spread, seeds 0 and 1
+    got = lqr_cost(pkg, v, "euler123", tmp_path / "b0")
+    model = build_model(v, "euler123", "thrust")
+    small, large = (rec["builds"][-1]["suites"][i]["inputs"] for i in (1, 2))
+    for a, b in zip(small + large, law_inputs(model, 200, 0, 0.05) + law_inputs(model, 200, 1, 3.0)):
+        np.testing.assert_array_equal(a, np.asarray(b, np.float32).astype(float))
+    assert got["n_unsaturated"] + got["n_saturated"] == 400 and got["worst"] == 2199
     # a fake that reports every state OK, or every one SATURATED
     for rc, empty in ((0, "saturated"), (1, "unsaturated")):
         monkeypatch.setattr(fake_m4f, "status_of", lambda sym, out, rc=rc: np.full(len(out), rc))
@@ -375,3 +382,19 @@ def test_law_doc_gives_a_hover_wrench_below_1_N():
     law, _ = hover_controller(v, "euler123", lambda what: export._state_docs(m, what), export._wrench_docs(),
                               lambda pattern, unit, meaning: export._rotor_docs(v, pattern, unit, meaning))
     assert f"u_ref = the hover wrench ({0.08 * v.gravity_m_s2:.6g}, 0, 0, 0)" in law.doc
+
+
+@pytest.mark.embedded
+def test_lqr_cost_counts_instructions_on_the_emulated_m4f(tmp_path):
+    """The real measurement (the fake above stands in for it in the other tests): an update costs about
+    600 instructions, the same order on every path (no data-dependent loop)."""
+    _need()
+    from quadopt.export_lqr import lqr_cost
+    v = load_vehicle("fpv250")
+    got = lqr_cost(_lqr_package(tmp_path), v, "euler123", tmp_path / "b", n=20)
+    assert sorted(got) == sorted(["hover", "unsaturated_max", "unsaturated_mean", "n_unsaturated", "saturated_max",
+                                  "n_saturated", "worst", "n_adversarial"])
+    assert got["n_unsaturated"] > 0 and got["n_saturated"] > 0 and got["n_unsaturated"] + got["n_saturated"] == 40
+    assert got["n_adversarial"] == 1000
+    assert 300 < got["hover"] < 1200 and got["unsaturated_mean"] <= got["unsaturated_max"]
+    assert max(got["unsaturated_max"], got["saturated_max"]) <= got["worst"] < 2 * got["hover"]
