@@ -500,3 +500,15 @@ def test_adversarial_sweep_has_the_documented_shares_and_ranges(attitude):
     for name, args in adversarial_inputs(model, wm).items():
         for a, b in zip(args, adversarial_inputs(model, wm, 1000, 0)[name]):
             np.testing.assert_array_equal(a, b)
+
+
+def test_measure_sweeps_the_default_adversarial_inputs_by_default(tmp_path, monkeypatch):
+    import fake_m4f
+    from quadopt.export import export_model
+    pkg = export_model(V, tmp_path / "p", measure_cost=False)
+    rec = fake_m4f.install(monkeypatch, _cost_counts)
+    got = measure(pkg, V, "euler123", tmp_path / "b", functions=("mixer",))
+    assert got["mixer"]["n_adversarial"] == 1000
+    model, wm = _models()
+    np.testing.assert_array_equal(rec["builds"][0]["suites"][2]["inputs"][0],
+                                  _rounded(adversarial_inputs(model, wm)["mixer"], np.float32)[0])
