@@ -257,7 +257,9 @@ def test_tables_hold_the_schedule_at_the_knots_with_the_planned_wrench():
     np.testing.assert_array_equal(tab.gain_knots, flatten_gains(sched.K)[gain_steps])
     assert tab.bytes == (9 * 16 + 6 * 48) * 4 == table_bytes(S, 12, 4, 6)
     ref32, gain32 = tab.stored()
-    np.testing.assert_array_equal(ref32, tab.ref_knots.astype(np.float32)) and gain32.dtype == float
+    np.testing.assert_array_equal(ref32, tab.ref_knots.astype(np.float32))
+    np.testing.assert_array_equal(gain32, tab.gain_knots.astype(np.float32))
+    assert ref32.dtype == gain32.dtype == np.float64
     assert np.abs(ref32 - tab.ref_knots).max() > 0  # rounded to float, as the MCU holds them
     same = track_tables(plan, RATE, every=4)
     assert same.gain_every == 4 and len(same.gain_knots) == 9
@@ -368,7 +370,8 @@ def test_along_flight_inputs_and_the_readme_section(tmp_path, monkeypatch):
     assert 0.55 < on_instant.mean() < 0.75 and (t >= 0).all() and (t < 30 / RATE).all()  # every third inside a period
     kk = np.floor(t * RATE + 1e-9).astype(int)
     dev = x - tab.schedule.x_ref[kk]
-    np.testing.assert_allclose(dev[:, 0:3].std(), 0.1, rtol=0.15) and np.testing.assert_allclose(dev[:, 3:6].std(), 0.3, rtol=0.15)
+    np.testing.assert_allclose(dev[:, 0:3].std(), 0.1, rtol=0.15)
+    np.testing.assert_allclose(dev[:, 3:6].std(), 0.3, rtol=0.15)
     np.testing.assert_allclose(dev[:, 10:13].std(), 1.0, rtol=0.15)
     np.testing.assert_allclose(np.linalg.norm(x[:, 6:10], axis=1), 1, atol=1e-15)
     assert len(k) == 300
@@ -392,3 +395,450 @@ def test_along_flight_inputs_and_the_readme_section(tmp_path, monkeypatch):
         (pkg.out_dir / "firmware" / "main.c").read_text()
     pkg = export_model(V, tmp_path / "q", track=_varying_plan(30), measure_cost=False)
     assert "Instructions" not in (pkg.out_dir / "README.md").read_text() and calls == [30]
+
+
+def _small_export(tmp_path, plan, every=4, gain_every=6):
+    return export_model(V, tmp_path / "pkg", attitude=plan.model.attitude, track=plan, track_every=every,
+                        track_gain_every=gain_every, measure_cost=False)
+
+
+def test_step_symbol_names_the_lookup_with_its_inputs_and_files(tmp_path):
+    """The harness's view of `<pkg>_track_step`: t (1) and x (nx) in, pwm_us and thrust_N (a value per
+    rotor) out, the glue's header and source; its reference function is the law (the lookup is C)."""
+    plan = _varying_plan(30, "quaternion")
+    pkg = _small_export(tmp_path, plan)
+    tab = track_tables(plan, RATE, 4, 6)
+    sym = step_symbol(pkg, tab, V)
+    law = pkg.symbol("fpv250_track_law")
+    assert sym.c_name == "fpv250_track_step" and sym.function is law.function
+    assert [(a.name, a.size) for a in sym.inputs] == [("t", 1), ("x", 13)]
+    assert [(a.name, a.size) for a in sym.outputs] == [("pwm_us", 4), ("thrust_N", 4)]
+    assert sym.header == pkg.out_dir / "include" / "fpv250_track_step.h" and sym.header.is_file()
+    assert sym.source == pkg.out_dir / "src" / "fpv250_track_step.c" and sym.source.is_file()
+    assert (sym.core_name, sym.sz_w, sym.guard) == (law.core_name, law.sz_w, law.guard)  # the law's work
+
+
+def _fake_harness(monkeypatch, insns_of):
+    """fwm's build and run with the cross tools present, recording what track_cost asks for and
+    counting insns_of(t, x) instructions per call."""
+    seen = {}
+
+    def build(package, suites, build_dir, **kw):
+        seen.update(package=package, suites=suites, build_dir=build_dir, **kw)
+        # what the real build writes first: the cases and the tolerance they are checked against
+        seen["cases"] = fwm._cases_source(package, suites, kw["rtol"], kw["atol"])
+        return build_dir / "fw.elf"
+
+    def run(elf, **kw):
+        seen.update(elf=elf, run=kw)
+        (suite,) = seen["suites"]
+        t, x = suite["inputs"]
+        res = fwm.HarnessResult(0, 0, 0)
+        res.suites[suite["label"]] = fwm.SuiteResult(suite["label"], np.zeros((len(t), 8)), np.zeros(len(t), int), 0, 4,
+                                                     insns=np.asarray(insns_of(t[:, 0], x), np.int64))
+        return res
+    monkeypatch.setattr(fwm, "toolchain", lambda: {fwm.ARM_GCC: "gcc", fwm.ARM_NM: "nm", fwm.ARM_SIZE: "size",
+                                                   fwm.QEMU: "qemu", "gcc": "gcc"})
+    monkeypatch.setattr(fwm, "build_harness", build)
+    monkeypatch.setattr(fwm, "run_harness", run)
+    return seen
+
+
+def test_track_cost_counts_random_states_along_the_flight_and_splits_knots_from_between(tmp_path, monkeypatch):
+    """The statistics of the counted calls: max, mean, median over all; at_knot_max over the calls whose
+    step carries a knot of both tables (no interpolation, the lookup's early return), between_max over
+    the rest. The inputs are along_flight_inputs rounded to float, as the MCU receives them."""
+    from quadopt.export_track import knot_steps, step_index, track_cost
+    plan = _varying_plan(30, "quaternion")
+    pkg = _small_export(tmp_path, plan)
+    tab = track_tables(plan, RATE, 4, 6)
+    S = tab.n_steps
+    both = set(knot_steps(S, 4).tolist()) & set(knot_steps(S, 6).tolist())
+    assert both == {0, 12, 24, 29}
+    step = lambda t: step_index(t, RATE, S)  # noqa: E731
+    seen = _fake_harness(monkeypatch, lambda t, x: 1000 + 7 * step(t) + np.isin(step(t), list(both)) * 500)
+    cost = track_cost(pkg, tab, V, tmp_path / "b", n=60, seed=3)
+    (suite,) = seen["suites"]
+    t, x = along_flight_inputs(tab, 60, 3)
+    np.testing.assert_array_equal(suite["inputs"][0], np.asarray(t, np.float32).astype(float)[:, None])
+    np.testing.assert_array_equal(suite["inputs"][1], np.asarray(x, np.float32).astype(float))
+    assert suite["symbol"].c_name == "fpv250_track_step" and suite["expected"].shape == (60, 8)
+    assert seen["platform"] == "qemu" and seen["run"]["platform"] == "qemu" and seen["run"]["count"] is True
+    assert seen["package"] is pkg and seen["build_dir"] == tmp_path / "b" and seen["elf"] == tmp_path / "b" / "fw.elf"
+    k = step(np.asarray(t, np.float32))
+    ins = 1000 + 7 * k + np.isin(k, list(both)) * 500
+    on = np.isin(k, list(both))
+    assert 0 < on.sum() < 60
+    assert cost == {"max": int(ins.max()), "mean": float(ins.mean()), "median": float(np.median(ins)),
+                    "at_knot_max": int(ins[on].max()), "between_max": int(ins[~on].max()), "n": 60}
+    assert isinstance(cost["max"], int) and isinstance(cost["at_knot_max"], int) and isinstance(cost["n"], int)
+    # the expected outputs are placeholders (zeros): the harness's check must accept any command
+    assert seen["atol"] + seen["rtol"] * 0.0 >= 10 * V.pwm_max_us and "qh_atol" in seen["cases"]
+    # the defaults: 200 calls, seed 0
+    track_cost(pkg, tab, V, tmp_path / "c")
+    np.testing.assert_array_equal(seen["suites"][0]["inputs"][0][:, 0],
+                                  np.asarray(along_flight_inputs(tab, 200, 0)[0], np.float32).astype(float))
+    # at full rate every step is a knot: nothing between
+    full = track_tables(plan, RATE, 1, 1)
+    assert track_cost(pkg, full, V, tmp_path / "d", n=30)["between_max"] is None
+    # and a draw with no call on a knot of both tables: nothing at a knot
+    seed = next(s for s in range(100) if not np.isin(step(np.asarray(along_flight_inputs(tab, 4, s)[0], np.float32)),
+                                                     list(both)).any())
+    few = track_cost(pkg, tab, V, tmp_path / "e", n=4, seed=seed)
+    assert few["at_knot_max"] is None and few["between_max"] == few["max"] > 0
+
+
+@pytest.mark.parametrize("missing", [fwm.ARM_GCC, fwm.ARM_NM, fwm.QEMU])
+def test_track_cost_is_none_without_the_cross_tools(tmp_path, monkeypatch, missing):
+    from quadopt.export_track import track_cost
+    plan = _varying_plan(10)
+    tab = track_tables(plan, RATE, 2, 2)
+    seen = _fake_harness(monkeypatch, lambda t, x: np.ones(len(t)))
+    tools = {fwm.ARM_GCC: "gcc", fwm.ARM_NM: "nm", fwm.ARM_SIZE: "size", fwm.QEMU: "qemu", "gcc": "gcc", missing: None}
+    monkeypatch.setattr(fwm, "toolchain", lambda: tools)
+    assert track_cost(object(), tab, V, tmp_path) is None and not seen
+
+
+def _turning_plan(n_steps):
+    """A quaternion hover plan whose heading turns 1.5 rad over the flight: x* between knots a few
+    steps apart is a chord of the unit quaternions, shorter than 1."""
+    m = build_model(V, "quaternion", "thrust")
+    t = np.linspace(0, n_steps / RATE, 11)
+    x = np.array([m.x_hover((1.0, -2.0, -3.0), yaw=0.15 * j) for j in range(11)])
+    return Plan(t, x, np.tile(m.u_hover, (10, 1)), m, name="turn")
+
+
+def test_fly_tables_at_full_rate_is_quadopt_track_of_the_plan():
+    """The full-rate tables are the schedule rounded to float: flying them (wrench model) gives the
+    closed loop of quadopt.lqr.tracking.track (thrust model, double schedule) to float round-off, with
+    the same mismatch."""
+    from quadopt.export_track import fly_tables
+    from quadopt.lqr.plant import Mismatch
+    plan = _varying_plan(30)
+    tab = track_tables(plan, RATE)
+    flights = []
+    for mm in (Mismatch(), Mismatch(mass_scale=1.2, wind_N=(0.3, 0.0, 0.0))):
+        got = fly_tables(plan, tab, mm, compiled=False)
+        want = track(plan, RATE, mm, compiled=False).closed
+        np.testing.assert_allclose(got.t, want.t, rtol=0, atol=1e-15)
+        assert got.t[-1] == pytest.approx(30 / RATE)
+        np.testing.assert_allclose(got.x, want.x, rtol=0, atol=1e-5)
+        flights.append(got)
+    assert np.abs(flights[1].x[-1, :3] - flights[0].x[-1, :3]).max() > 1e-3  # the mismatch matters
+
+
+def test_fly_tables_flies_the_interpolated_tables_with_a_unit_quaternion():
+    """Knots 10 steps apart on a turning plan: the loop's reference is the stored knots, linear in
+    between (np.interp per column here), with x*'s quaternion renormalised as the C law does; the
+    mismatch and the substeps reach the loop."""
+    from quadopt.export_track import fly_tables, knot_steps
+    from quadopt.lqr.closedloop import closed_loop
+    from quadopt.lqr.hover import wrench_model
+    from quadopt.lqr.plant import Mismatch
+    plan = _turning_plan(30)
+    tab = track_tables(plan, RATE, every=10, gain_every=7)
+    S, k = tab.n_steps, np.arange(tab.n_steps)
+    ref, gain = tab.stored()
+    lin = lambda knots, D: np.column_stack([np.interp(k, knot_steps(S, D), c) for c in knots.T])  # noqa: E731
+    rows = np.hstack([lin(ref, 10), lin(gain, 7)])
+    q = rows[:, 6:10]
+    assert np.linalg.norm(q, axis=1).min() < 0.999  # the premise: the chords are short
+    rows[:, 6:10] = q / np.linalg.norm(q, axis=1)[:, None]
+    wm = wrench_model(plan.model)
+    law = scheduled_law(wm)
+    mm = Mismatch(mass_scale=1.2, motor_tau_s=0.02)  # a lag: substeps of RK4 show
+    want = closed_loop(wm, law, plan.x[0], S / RATE, RATE, rows, mm)  # its defaults: 4 substeps, compiled
+    got = fly_tables(plan, tab, mm)
+    np.testing.assert_allclose(got.x, want.x, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got.u, want.u, rtol=0, atol=1e-9)
+    want = closed_loop(wm, law, plan.x[0], S / RATE, RATE, rows, mm, 1, False)
+    other = closed_loop(wm, law, plan.x[0], S / RATE, RATE, rows, mm, 4, False)
+    assert np.abs(want.x - other.x).max() > 1e-8  # the premise
+    np.testing.assert_allclose(fly_tables(plan, tab, mm, 1, False).x, want.x, rtol=0, atol=1e-13)
+
+
+def test_the_gains_are_the_riccati_recursion_with_the_weights_given():
+    """Custom Q, R reach the schedule: on a hover plan (the same error dynamics of one control period
+    A, B at every step) the gains are the backward Riccati recursion from P = Q written out here,
+    K_k = (R + B'P B)^-1 B'P A, P <- Q + A'P (A - B K_k), and they approach the infinite-horizon gain
+    (scipy's discrete algebraic Riccati solution) at the start. Without weights the vehicle file's
+    Bryson limits for tracking are used."""
+    import scipy.linalg
+    from quadopt.lqr import bryson_from_vehicle, flatten_gains
+    from quadopt.lqr.hover import wrench_model
+    from quadopt.lqr.linearise import discrete_error_dynamics
+    S = 100
+    plan = _hover_plan(S)
+    m = plan.model
+    Q = np.diag([40.0, 40.0, 300.0, 2.0, 2.0, 5.0, 30.0, 30.0, 8.0, 0.5, 0.5, 0.3])
+    R = np.diag([0.5, 300.0, 300.0, 900.0])
+    tab = track_tables(plan, RATE, every=1, Q=Q, R=R)
+    wrench = propulsion.mixer_matrix(V) @ m.u_hover
+    A, B = (np.array(M) for M in discrete_error_dynamics(wrench_model(m), 1 / RATE)(m.x_hover((1.0, -2.0, -3.0)), wrench))
+    K = tab.gain_knots.reshape(-1, 12, 4).transpose(0, 2, 1)  # rows are column-major 4 x 12
+    P = Q
+    for k in range(S - 1, -1, -1):
+        Kk = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+        np.testing.assert_allclose(K[k], Kk, rtol=0, atol=1e-9 * np.abs(Kk).max())
+        P = Q + A.T @ P @ (A - B @ Kk)
+    P_inf = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    K_inf = np.linalg.solve(R + B.T @ P_inf @ B, B.T @ P_inf @ A)
+    gap = lambda Kk: np.abs(Kk - K_inf).max() / np.abs(K_inf).max()  # noqa: E731
+    assert gap(K[0]) < 0.2 * gap(K[-1])
+    b = bryson_from_vehicle(V, "tracking")
+    short = _hover_plan(20)
+    np.testing.assert_array_equal(track_tables(short, RATE).gain_knots, track_tables(short, RATE, Q=b.Q, R=b.R).gain_knots)
+    assert np.abs(track_tables(short, RATE, Q=Q, R=R).gain_knots - track_tables(short, RATE).gain_knots).max() > 1e-3
+    np.testing.assert_array_equal(flatten_gains(tab.schedule.K), tab.gain_knots)
+
+
+def test_auto_spacing_always_fits_and_is_full_rate_exactly_when_that_fits():
+    for S, nx in ((40, 12), (40, 13), (97, 12)):
+        full = table_bytes(S, nx, 1, 1)
+        assert full == S * (nx + 4 + 48) * 4
+        for budget in range(full - 3000, full + 200, 97):
+            if budget < table_bytes(S, nx, S, S):
+                with pytest.raises(QuadoptError, match=f"a tracking table of {S} steps does not fit {budget} bytes"):
+                    auto_spacing(S, nx, budget=budget)
+                continue
+            D, G = auto_spacing(S, nx, budget=budget)
+            assert table_bytes(S, nx, D, G) <= budget and ((D, G) == (1, 1)) == (full <= budget)
+            if (D, G) != (1, 1):
+                assert G == max(D, GAIN_EVERY) and (D == 1 or table_bytes(S, nx, D - 1, max(D - 1, GAIN_EVERY)) > budget)
+    # the coarsest there is: the first and the last step alone, for both tables
+    assert table_bytes(40, 12, 39, 39) == 2 * (16 + 48) * 4 == 512
+    assert auto_spacing(40, 12, budget=512) == (39, 39)
+
+
+def test_track_tables_takes_both_spacings_from_auto_spacing_when_none_is_given(monkeypatch):
+    from quadopt import export_track
+    plan = _varying_plan(60)
+    real = export_track.auto_spacing
+    budget = table_bytes(60, 12, 5, GAIN_EVERY)
+    monkeypatch.setattr(export_track, "auto_spacing", lambda S, nx: real(S, nx, budget=budget))
+    assert real(60, 12, budget=budget) == (5, GAIN_EVERY)  # the premise: a coarse pair
+    tab = track_tables(plan, RATE)
+    assert (tab.every, tab.gain_every) == (5, GAIN_EVERY) and tab.bytes <= budget
+    assert (track_tables(plan, RATE, gain_every=3).every, track_tables(plan, RATE, gain_every=3).gain_every) == (5, 3)
+    monkeypatch.undo()
+    default = track_tables(plan)  # 250 Hz unless told
+    assert default.rate_hz == 250.0 and default.n_steps == 60
+
+
+def test_step_index_is_an_integer_step_in_double_arithmetic():
+    from quadopt.export_track import step_index
+    S = 40
+    k = step_index(np.arange(S) / RATE, RATE, S)
+    assert np.issubdtype(k.dtype, np.integer) and k.tolist() == list(range(S))
+    assert _hover_plan(S).x[k[:3]].shape == (3, 13)  # a step indexes arrays
+    # float t: the product in double, not in float (where 2.99 + 0.01 rounds up to the next step)
+    t = np.float32(2.99 / RATE)
+    assert np.float32(t) * np.float32(RATE) + np.float32(0.01) >= np.float32(3.0)  # the premise, in float
+    assert float(t) * RATE + 0.01 < 3.0 and step_index(np.array([t]), RATE, S).tolist() == [2]
+
+
+def test_interpolate_at_the_last_step_is_the_last_knot():
+    """Whatever the spacing, the last step is a knot: a last interval of one step (28 -> 29), a spacing
+    that lands on it (every 29 and every 1), or none of these."""
+    plan = _varying_plan(30)
+    for every, gain_every in ((4, 4), (29, 1), (1, 29), (7, 3), (2, 2)):
+        tab = track_tables(plan, RATE, every, gain_every)
+        knots = (tab.ref_knots, tab.gain_knots)
+        last = interpolate(tab, 29, knots)[0]
+        want = np.concatenate([tab.ref_knots[-1], tab.gain_knots[-1]])
+        np.testing.assert_allclose(last, want, rtol=1e-14, atol=1e-14 * np.abs(want).max())
+        # whole numbers as floats are the same steps
+        np.testing.assert_array_equal(interpolate(tab, np.arange(30.0), knots), interpolate(tab, np.arange(30), knots))
+    tab = track_tables(plan, RATE, 4, 4)
+    np.testing.assert_array_equal(interpolate(tab, [28], (tab.ref_knots, tab.gain_knots))[0, :16], tab.ref_knots[7])
+
+
+def _result_folder(path, plan, problem="wiggle"):
+    """What `quadopt solve` writes, as load_plan reads it: solution.npz and summary.json."""
+    import json
+    path.mkdir()
+    m = plan.model
+    np.savez(path / "solution.npz", t=plan.t, X=plan.x, U=plan.u, input_names=np.array(m.input_names),
+             state_names=np.array(m.state_names))
+    (path / "summary.json").write_text(json.dumps({"model": "fpv250", "attitude": m.attitude, "problem": problem}))
+    return path
+
+
+def test_plan_for_reads_a_result_folder_and_a_solution(tmp_path):
+    from types import SimpleNamespace
+    from quadopt.export_track import plan_for
+    plan = _varying_plan(10)
+    for track_arg in (_result_folder(tmp_path / "r", plan), str(tmp_path / "r")):
+        got = plan_for(track_arg, V, "euler123")
+        assert got.name == "wiggle" and got.model.attitude == "euler123"
+        np.testing.assert_array_equal(got.x, plan.x)
+        np.testing.assert_array_equal(got.u, plan.u)
+        np.testing.assert_array_equal(got.t, plan.t)
+    sol = SimpleNamespace(t=plan.t, X=plan.x, U=plan.u, model_file="fpv250", attitude="euler123",
+                          input_names=plan.model.input_names, problem="from-solution")
+    got = plan_for(sol, V, "euler123")
+    assert got.name == "from-solution"
+    np.testing.assert_array_equal(got.x, plan.x)
+    np.testing.assert_array_equal(got.u, plan.u)
+    with pytest.raises(QuadoptError, match=r"planned for vehicle 'fpv250' with attitude euler123"):
+        plan_for(sol, V, "quaternion")
+
+
+def _law_and_glue(plan, every=3, gain_every=4, **kw):
+    from quadopt import export
+    from quadopt.export_track import track_functions
+    m = plan.model
+    tab = track_tables(plan, RATE, every=every, gain_every=gain_every)
+    law, glue = track_functions("quad", tab, plan.name, lambda what: export._state_docs(m, what), export._wrench_docs(),
+                                lambda p, u, mm: export._rotor_docs(V, p, u, mm), **kw)
+    return tab, law, glue
+
+
+@pytest.mark.parametrize("attitude", ["euler123", "quaternion"])
+def test_track_law_documents_its_chain_and_every_argument(attitude):
+    """The law's doc (the header comment of track_law) names the chain in its order and the rotor
+    limits; every element of x, x_ref, K and of the outputs is documented with its unit."""
+    from quadopt.export import STATE_DOCS
+    from quadopt.lqr.errorstate import ERROR_NAMES
+    tab, law, _ = _law_and_glue(_varying_plan(20, attitude))
+    renorm = ", x_ref's quaternion renormalised first" if attitude == "quaternion" else ""
+    assert law.doc == ("TVLQR tracking law at one control step: delta = error of x from x_ref (12 errors" + renorm
+                       + ") -> wrench = u_ref - K delta -> prioritised desaturation (roll and pitch first, then thrust, "
+                       "then yaw; rotor limits [0, 2.35359] N) -> rotor thrust -> pwm. quad_track_step calls it with "
+                       "the tables of the exported flight; call it yourself for another reference.")
+    names = tab.model.state_names
+    assert law.inputs[0].elements == [(n, STATE_DOCS[n][0], STATE_DOCS[n][1] + " (current state)") for n in names]
+    assert law.inputs[1].elements == [(n, STATE_DOCS[n][0], STATE_DOCS[n][1] + " (reference state)") for n in names]
+    assert [e[1] for e in law.inputs[2].elements] == ["N", "N*m", "N*m", "N*m"]
+    wrench = "T, l, m, n"
+    assert law.inputs[3].elements == [(f"K{c % 4}_{c // 4}", "N or N*m per error unit",
+                                       f"gain of wrench element {c % 4} ({wrench}) on error {ERROR_NAMES[c // 4]}")
+                                      for c in range(48)]
+    assert len(set(ERROR_NAMES)) == 12
+    rotor = [f"rotor {i + 1} at ({', '.join(f'{c:g}' for c in r.position_m)}) m body FRD, spins {r.spin} seen from above"
+             for i, r in enumerate(V.rotors)]
+    assert law.outputs[0].elements == [(f"pwm{i + 1}", "us", f"pwm pulse width of {rotor[i]}") for i in range(4)]
+    assert law.outputs[1].elements == [(f"thrust{i + 1}", "N", f"desaturated thrust of {rotor[i]}") for i in range(4)]
+
+
+def _comment(text):
+    """The first /* ... */ block of C text as words: its lines without the leading ' * '."""
+    lines = text.split("*/", 1)[0].split("/*", 1)[1].rstrip().split("\n")
+    assert all(ln.startswith(" *") for ln in lines[1:]), lines  # a well-formed block comment
+    return " ".join(ln[3:] if ln.startswith(" * ") else ln.strip(" *") for ln in lines).split()
+
+
+def test_track_step_header_documents_the_call():
+    tab, _, glue = _law_and_glue(_varying_plan(20, "quaternion"))
+    h = glue["include/quad_track_step.h"]
+    want = ("quad_track_step.h -- the TVLQR tracker of the flight 'wiggle', generated by quadopt. "
+            "quad_track_step(t, x, pwm_us, thrust_N, &work): one control update at time t (s from the start of the plan) "
+            "from the state estimate x (13 states, the model's order and units). It picks the control step "
+            "k = floor(t * 250 Hz + 0.01) (clamped to the plan's 20 steps: before the start the first, after the end "
+            "the last is held), interpolates the reference x*, u* (planned wrench) and the gain K_k linearly between "
+            "the knots around k (a reference knot every 3 step(s), a gain knot every 4) and calls quad_track_law. "
+            "Call it at 250 Hz; write pwm_us to the ESC timers. Returns the status of quad_track_law; "
+            "QUAD_ERR_NONFINITE (and the safe output: every motor at pwm_min) for a non-finite t; QUAD_ERR_WORK for a "
+            "NULL work.")
+    assert _comment(h) == want.split()
+    assert h.split("\n")[1] == " *" and h.endswith("\n#endif /* QUAD_TRACK_STEP_H */\n")
+
+
+def test_track_step_source_documents_the_lookup_and_holds_float_literals():
+    """The default real type is float: every literal of the tables, the rate, EARLY_S and the safe
+    output is a float hex literal of the value rounded to float."""
+    from quadopt.export_track import EARLY_S
+    tab, _, glue = _law_and_glue(_varying_plan(20, "quaternion"))
+    c = glue["src/quad_track_step.c"]
+    assert _comment(c) == ("quad_track_step.c -- generated by quadopt: the tracker's tables (knots of [x*, u*] and of K, "
+                           "float) and their lookup; the law itself is the generated track_law.").split()
+    lookup = c.split("*/\n", 2)[1].rsplit("/*", 1)[1]
+    assert lookup.split() == ("the row of step k of a table with a knot every `every` steps (and at the last step): "
+                              "the knot itself on a knot, else written into out, linear between the knots around k").split()
+    f = lambda v: float(np.float32(v)).hex() + "f"  # noqa: E731
+    assert f"s = t * {f(RATE)} + {f(EARLY_S)};" in c and f"k = s <= {f(0.0)} ? 0 :" in c
+    assert f"pwm_us[i] = {f(V.pwm_min_us)}; thrust_N[i] = {f(0.0)};" in c
+    for name, knots in (("ref", tab.ref_knots), ("gain", tab.gain_knots)):
+        body = c.split(f"{name}_table[", 1)[1].split("= {", 1)[1].split("};", 1)[0]
+        lits = [s.strip() for s in body.replace("\n", "").split(",") if s.strip()]
+        assert all(s.endswith("f") for s in lits)
+        np.testing.assert_array_equal([float.fromhex(s[:-1]) for s in lits], knots.astype(np.float32).ravel())
+
+
+@pytest.mark.parametrize("precision", ["float", "double"])
+def test_the_exported_glue_compiles(tmp_path, precision):
+    """gcc -fsyntax-only of the track step's source and header in the exported package, with the
+    package's own warning flags (-Werror): the lookup and the tables are C."""
+    import shutil
+    cc = shutil.which("gcc")
+    if cc is None:
+        pytest.skip("no gcc")
+    plan = _varying_plan(20, "quaternion")
+    pkg = export_model(V, tmp_path / "p", target="host", precision=precision, attitude="quaternion", track=plan,
+                       track_every=3, track_gain_every=4, measure_cost=False)
+    src = pkg.out_dir / "src" / "fpv250_track_step.c"
+    r = subprocess.run([cc, *pkg.cflags("host"), "-fsyntax-only", str(src)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    probe = tmp_path / "probe.c"  # the package header (which includes it), then the header again: its guard
+    probe.write_text('#include "fpv250.h"\n#include "fpv250_track_step.h"\nint probe(void);\n'
+                     "int probe(void) { fpv250_track_step_work_t w; return (int)sizeof w.ref + FPV250_TRACK_STEP_N_STEPS; }\n")
+    r = subprocess.run([cc, *pkg.cflags("host"), "-fsyntax-only", str(probe)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+
+
+def test_readme_section_says_what_the_tables_hold():
+    plan = _varying_plan(30, "quaternion")
+    from quadopt.export_track import readme_section
+    head = ("`quad_track_step(t, x, pwm_us, thrust_N, &work)` flies the plan `wiggle` (30 control steps at 250 Hz, 0.120 s): "
+            "it looks up the reference state x*, the planned wrench u* and the TVLQR gain K_k of the control step "
+            "holding t (`quadopt track`'s schedule: the plan linearised in error coordinates at every step, the discrete "
+            "Riccati equation recursed backwards) and calls `quad_track_law`: state error -> wrench = u* - K delta -> "
+            "prioritised desaturation -> rotor thrust -> pwm. Call it at that rate with t counted from the start of the plan.")
+    full = 30 * (17 + 48) * 4
+    for D, G, between in ((2, 2, "; linear in between"), (1, 1, ""), (1, 3, "; linear in between")):
+        tab = track_tables(plan, RATE, D, G)
+        nr, ng = -(-29 // D) + 1, -(-29 // G) + 1
+        tables = (f"Tables (`src/quad_track_step.c`, const float in flash): {nr} knots of x*, u* (17 floats), one every "
+                  f"{D} control step(s), and {ng} of K (48 floats), one every {G}{between}: {(nr * 17 + ng * 48) * 4:,} B "
+                  f"of the 128 KiB budget (the full-rate schedule would be {full:,} B).")
+        assert readme_section("quad", tab, "wiggle", None) == "\n".join(
+            ["## Tracking a planned flight (TVLQR)", "", head, "", tables, ""])
+    cost = {"n": 9, "median": 500.4, "max": 640}
+    assert readme_section("quad", tab, "wiggle", cost) == "\n".join(
+        ["## Tracking a planned flight (TVLQR)", "", head, "", tables, "",
+         "Instructions per `quad_track_step` on the emulated STM32F405 (9 random states along the flight): "
+         "median 500, max 640.", ""])
+
+
+def _moving_plan(n_steps):
+    """An euler123 plan flying north at 10 m/s (4 cm per control step) and turning at body rates
+    (0.5, -0.3, 0.2) rad/s: x* differs from step to step."""
+    m = build_model(V, "euler123", "thrust")
+    t = np.linspace(0, n_steps / RATE, 11)
+    x = np.array([m.x_hover((10.0 * tj, 0.0, -3.0)) for tj in t])
+    x[:, 3], x[:, 9:12] = 10.0, [0.5, -0.3, 0.2]
+    return Plan(t, x, np.tile(m.u_hover, (10, 1)), m, name="north")
+
+
+def test_along_flight_inputs_are_small_perturbations_of_the_step_each_time_is_in():
+    """Each t lies on a random step (all of them drawn), every third inside its period (between 5 %
+    and 95 % of it, each its own); x is x* of that step plus spread times N(0, (0.1 m, 0.3 m/s, 0.1 rad,
+    1 rad/s)); the same seed gives the same inputs."""
+    tab = track_tables(_moving_plan(30), RATE, 4, 6)
+    t, x = along_flight_inputs(tab, 300, seed=7, spread=0.01)
+    s = t * RATE
+    k = np.floor(s + 1e-9).astype(int)
+    frac = s - k
+    assert set(k.tolist()) == set(range(30))
+    assert np.all(np.abs(frac[np.arange(300) % 3 != 0]) < 1e-9)
+    inside = frac[::3]
+    assert np.all((inside >= 0.05 - 1e-9) & (inside < 0.95)) and len(np.unique(np.round(inside, 12))) == 100
+    dev = x - tab.schedule.x_ref[k]
+    assert np.abs(dev[:, :3]).max() < 0.01  # 10 sigma; the neighbouring steps are 4 cm away
+    for cols, sigma in ((slice(0, 3), 0.1), (slice(3, 6), 0.3), (slice(6, 9), 0.1), (slice(9, 12), 1.0)):
+        np.testing.assert_allclose(dev[:, cols].std(), 0.01 * sigma, rtol=0.15)
+        assert np.abs(dev[:, cols].mean()) < 0.01 * sigma * 0.2
+    t2, x2 = along_flight_inputs(tab, 300, seed=7, spread=0.01)
+    np.testing.assert_array_equal(t2, t)
+    np.testing.assert_array_equal(x2, x)
+    assert np.abs(along_flight_inputs(tab, 300, seed=8, spread=0.01)[1] - x).max() > 1e-3
