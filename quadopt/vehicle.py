@@ -226,9 +226,8 @@ def _is_number(x) -> bool:
 
 
 def _inertia(v, fail) -> np.ndarray:
-    # numbers only: numpy would also read "0.1" and true as floats
-    rows = v if isinstance(v, list) else [v]
-    if not all(_is_number(x) for row in rows for x in (row if isinstance(row, list) else [row])):
+    # numbers only: numpy would also read "0.1" and true as floats (v is a list: the schema checked it)
+    if not all(_is_number(x) for row in v for x in (row if isinstance(row, list) else [row])):
         raise fail("3 diagonal entries or a 3x3 matrix of numbers")
     try:
         a = np.array(v, dtype=float)

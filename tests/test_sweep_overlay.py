@@ -235,23 +235,17 @@ def test_an_inertia_given_as_text_is_refused_by_the_loader_before_any_task(fpv25
             overlay.check(text, vehicle_path, problem, problem_path, params)
 
 
-def test_an_overlay_that_fails_on_a_file_the_loader_accepts_names_the_file_and_the_swept_values():
+def test_an_overlay_that_fails_on_a_file_the_loader_accepts_is_a_defect_and_raises_as_one():
+    """The loader names a missing or malformed key; if it accepts the file the overlay could not
+    read, that is a defect of the overlay: its own exception, not a message blaming the file."""
     def apply(base, params):
         raise KeyError("inertia_kg_m2")
-
-    def accept(base, path):
-        return None
-
-    with pytest.raises(VehicleError) as e:
-        overlay._applied(apply, accept, VehicleError, {}, "v.toml",
-                         {"vehicle.mass_kg": 1, "vehicle.inertia_scale": 2, "problem.time_fixed_s": 3}, "vehicle.")
-    assert str(e.value) == ("v.toml: the swept vehicle.inertia_scale, vehicle.mass_kg cannot be applied to this file "
-                            "(KeyError: 'inertia_kg_m2')")
 
     def refuse(base, path):
         raise ProblemError(f"{path}: key 'time': expected a table")
 
     with pytest.raises(ProblemError, match=r"^p.toml: key 'time': expected a table$"):
-        overlay._applied(apply, refuse, ProblemError, {}, "p.toml", {"problem.time_fixed_s": 3}, "problem.")
-    assert overlay._applied(lambda b, p: {"applied": p}, refuse, ProblemError, {}, "p.toml", {"x": 1}, "x") == \
-        {"applied": {"x": 1}}
+        overlay._applied(apply, refuse, {}, "p.toml", {"problem.time_fixed_s": 3})
+    with pytest.raises(KeyError, match="inertia_kg_m2"):
+        overlay._applied(apply, lambda base, path: None, {}, "v.toml", {"vehicle.mass_kg": 1})
+    assert overlay._applied(lambda b, p: {"applied": p}, refuse, {}, "p.toml", {"x": 1}) == {"applied": {"x": 1}}

@@ -283,6 +283,9 @@ def test_a_full_inertia_matrix_is_kept_and_its_checks_have_their_limits():
         ([[[3e-4, 3e-4, 5e-4]]], "3 diagonal entries or a 3x3 matrix of numbers"),
     ]:
         _expect(_mutate(("body", "inertia_kg_m2"), {"value": bad, "source": "x"}), key, expected)
+    # TOML integers are numbers too, and the inertia is a float matrix whatever the file wrote
+    ints = parse_vehicle(_mutate(("body", "inertia_kg_m2"), {"value": [[3, 0, 0], [0, 3, 0], [0, 0, 5]], "source": "x"}))
+    assert ints.inertia_kg_m2.dtype == np.float64 and np.array_equal(ints.inertia_kg_m2, np.diag([3.0, 3.0, 5.0]))
     # An asymmetry at rounding level (one unit in the last place) is still a symmetric matrix.
     ulp = [[3e-4, 1e-5, 0], [np.nextafter(1e-5, 1), 3e-4, 0], [0, 0, 5e-4]]
     parse_vehicle(_mutate(("body", "inertia_kg_m2"), {"value": ulp, "source": "x"}))

@@ -22,7 +22,6 @@ import math
 import tempfile
 from pathlib import Path
 
-from ..errors import ProblemError, VehicleError
 from ..fileio import atomic_write
 from ..ocp.spec import ProblemSpec, parse_problem
 from ..vehicle import Vehicle, parse_vehicle
@@ -84,26 +83,22 @@ def problem_data(base: dict, params: dict) -> dict:
     return data
 
 
-def _applied(apply, parse, error, base: dict, path: str, params: dict, prefix: str) -> dict:
+def _applied(apply, parse, base: dict, path: str, params: dict) -> dict:
     """`apply(base, params)`; when a value the overlay reads is missing or malformed (a file without
-    the inertia the sweep scales), the loader names that key (`parse(base, path)` raises), else
-    `error` names the file and the swept parameters."""
+    the inertia the sweep scales), `parse(base, path)` raises the loader's error naming that key."""
     try:
         return apply(base, params)
-    except (KeyError, TypeError, ValueError) as e:
+    except (KeyError, TypeError, ValueError):
         parse(base, path)
-        swept = ", ".join(sorted(k for k in params if k.startswith(prefix)))
-        raise error(f"{path}: the swept {swept} cannot be applied to this file ({type(e).__name__}: {e})") from None
+        raise  # the loader accepts what the overlay cannot read: a defect here, not the user's mistake
 
 
 def check(base_vehicle: dict, vehicle_path: str, base_problem: dict, problem_path: str, params: dict) -> None:
     """Validate one sample through the loaders; raises their VehicleError / ProblemError."""
     if any(k.startswith("vehicle.") for k in params):
-        parse_vehicle(_applied(vehicle_data, parse_vehicle, VehicleError, base_vehicle, vehicle_path, params,
-                               "vehicle."), vehicle_path)
+        parse_vehicle(_applied(vehicle_data, parse_vehicle, base_vehicle, vehicle_path, params), vehicle_path)
     if any(k.startswith("problem.") for k in params):
-        parse_problem(_applied(problem_data, parse_problem, ProblemError, base_problem, problem_path, params,
-                               "problem."), problem_path)
+        parse_problem(_applied(problem_data, parse_problem, base_problem, problem_path, params), problem_path)
 
 
 def check_problem(problem: dict, problem_path: str) -> None:
