@@ -3,6 +3,7 @@ states, R = diag(1 / limit^2) over [T, l, m, n], degrees converted to radians; e
 the file and the key. Cheap (no model)."""
 
 import math
+import re
 import tomllib
 from pathlib import Path
 
@@ -114,3 +115,14 @@ def test_a_vehicle_parsed_from_a_table_has_no_file_to_read_the_control_table_fro
         bryson_from_vehicle(v)
     assert str(err.value) == ("<dict>: key 'control': expected a vehicle file with a [control] table "
                               "(or give Q and R explicitly)")
+
+
+def test_a_vehicle_file_broken_since_it_was_loaded_is_named(tmp_path):
+    """The [control] table is read from the file when the design needs it: a file that is no longer
+    TOML is a VehicleError naming it (not a crash)."""
+    path = tmp_path / "v.toml"
+    path.write_text((MODELS / "fpv250.toml").read_text())
+    v = parse_vehicle(tomllib.loads(path.read_text()), str(path))
+    path.write_text("[control\n")
+    with pytest.raises(VehicleError, match="^" + re.escape(f"{path}: ")):
+        bryson_from_vehicle(v)
