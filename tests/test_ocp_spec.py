@@ -519,3 +519,41 @@ def test_rotation_and_guess_keys_are_named_with_their_table():
     _whole(_with(**q, rotation={"p_deg": "360"}), "rotation.p_deg", "a finite number (deg), got '360'")
     _whole(_with(guess={"yaw_turns": 1.0}), "guess.yaw_turns", "one of ['pitch_turns', 'roll_turns'] (unknown key)")
     _whole(_with(guess={"roll_turns": "1"}), "guess.roll_turns", "a finite number, got '1'")
+
+
+@pytest.mark.parametrize("kind_name", ["euler123", "euler121", "quaternion"])
+def test_boundary_attitudes_are_the_euler_123_rotation_in_each_kinds_states(kind_name):
+    """A fully given boundary attitude (roll, pitch, yaw) becomes the states of the kind whose DCM
+    is the Euler 123 one; a free angle (None) stays a free state only where one state is that angle
+    alone (Euler 123); elsewhere it frees no single state: None."""
+    import numpy as np
+
+    from quadopt.attitude import attitude_kind
+    from quadopt.ocp.spec import attitude_states
+    from quadopt.rotations import euler123_to_dcm
+
+    kind = attitude_kind(kind_name)
+    for e in [(0.1, -0.4, 2.5), (0, 0, 0), (-1.2, 0.3, -3.0)]:
+        a = attitude_states(kind, e)
+        assert a is not None and a.shape == (kind.size,) and a.dtype == np.float64
+        np.testing.assert_allclose(np.asarray(kind.dcm(a), float), np.asarray(euler123_to_dcm(e), float), atol=1e-12)
+    partial = [(0.1, None, 0.3), (None, None, None), (None, 0.2, 0.3), (0.1, 0.2, None)]
+    for e in partial:
+        a = attitude_states(kind, e)
+        if kind_name == "euler123":  # each state is one angle: free exactly where the angle is
+            assert np.array_equal(np.isnan(a), [v is None for v in e])
+            assert all(a[i] == v for i, v in enumerate(e) if v is not None)
+        if a is None:
+            continue
+        # the states it fixes are those no value of the free angles changes, and it frees the others
+        for fill in (-1.0, 0.4, 2.0):
+            full = attitude_states(kind, [fill if v is None else v for v in e])
+            np.testing.assert_allclose(a[~np.isnan(a)], full[~np.isnan(a)], atol=1e-12)
+    if kind_name == "quaternion":  # every component depends on every angle
+        assert all(attitude_states(kind, e) is None for e in partial)
+    if kind_name == "euler121":  # its angles all depend on the yaw
+        assert attitude_states(kind, (0.1, 0.2, None)) is None and attitude_states(kind, (None,) * 3) is None
+
+
+def test_the_gate_margin_is_read_from_the_file():
+    assert parse_problem(_with(gate_margin_m=0.07), "p.toml").gate_margin_m == 0.07
