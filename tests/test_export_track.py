@@ -784,6 +784,10 @@ def test_the_exported_glue_compiles(tmp_path, precision):
                      "int probe(void) { fpv250_track_step_work_t w; return (int)sizeof w.ref + FPV250_TRACK_STEP_N_STEPS; }\n")
     r = subprocess.run([cc, *pkg.cflags("host"), "-fsyntax-only", str(probe)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
+    for header in sorted((pkg.out_dir / "include").glob("*.h")):  # each header alone: self-contained
+        probe.write_text(f'#include "{header.name}"\nint probe(void);\nint probe(void) {{ return 0; }}\n')
+        r = subprocess.run([cc, *pkg.cflags("host"), "-fsyntax-only", str(probe)], capture_output=True, text=True)
+        assert r.returncode == 0, (header.name, r.stderr)
 
 
 def test_readme_section_says_what_the_tables_hold():
