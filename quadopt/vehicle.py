@@ -16,7 +16,7 @@ import numpy as np
 from . import datafiles, naming
 from .errors import VehicleError
 from .propulsion import mixer_matrix, rpm_max, rpm_pwm_slope, thrust_coeff_N_per_rpm2
-from .schema import Checker, Field
+from .schema import Checker, Field, is_number
 
 SCHEMA_VERSION = 1
 SPINS = ("ccw", "cw")  # seen from above; ccw rotors push the body's yaw along +z (down)
@@ -221,13 +221,9 @@ def parse_vehicle(data: dict, path: str = "<dict>") -> Vehicle:
     return vehicle
 
 
-def _is_number(x) -> bool:
-    return isinstance(x, (int, float)) and not isinstance(x, bool)
-
-
 def _inertia(v, fail) -> np.ndarray:
     # numbers only: numpy would also read "0.1" and true as floats (v is a list: the schema checked it)
-    if not all(_is_number(x) for row in v for x in (row if isinstance(row, list) else [row])):
+    if not all(is_number(x) for row in v for x in (row if isinstance(row, list) else [row])):
         raise fail("3 diagonal entries or a 3x3 matrix of numbers")
     try:
         a = np.array(v, dtype=float)

@@ -29,3 +29,9 @@ class RawResult:
     # set when this result replaces a failed solve (the default's fallback to IPOPT, or fatrop's retry
     # after a stall): {"from": solver, "status", "iterations", "solve_time_s" (s) of the failed solve}
     fallback: dict | None = None
+
+
+def failed_attempt(solver: str, status: str, iterations: int, solve_time_s: float, **extra) -> dict:
+    """The `fallback` entry of a result that replaces a failed solve: the failed solver, its status,
+    iterations and wall time (s), and `extra` (e.g. the options of the retry)."""
+    return {"from": solver, "status": status, "iterations": iterations, "solve_time_s": solve_time_s, **extra}

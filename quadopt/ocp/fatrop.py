@@ -71,7 +71,7 @@ from ..errors import ProblemError
 from .. import interrupt
 from ..naming import c_identifier
 from . import fatrop_run, objectives
-from .backend import RawResult
+from .backend import RawResult, failed_attempt
 from .interval import OPT_FLAGS, library_path, step_functions
 from .transcription import _Scatter, scatter_step_hessian, scatter_step_jacobian
 
@@ -453,8 +453,8 @@ class FatropBackend:
             told = ", ".join(f"{k} = {v:g}" for k, v in STALL_RETRY_OPTIONS.items())
             print(f"quadopt: fatrop stalled in iteration {out.iterations} of {self.spec.name} (its inertia "
                   f"correction loops); solving it again with {told}", file=sys.stderr, flush=True)
-            first = {"from": self.name, "status": fatrop_run.STALLED_STATUS, "iterations": out.iterations,
-                     "solve_time_s": time.perf_counter() - t0, "retry_options": dict(STALL_RETRY_OPTIONS)}
+            first = failed_attempt(self.name, fatrop_run.STALLED_STATUS, out.iterations, time.perf_counter() - t0,
+                                   retry_options=dict(STALL_RETRY_OPTIONS))
             out, progress = self._run(self._retry_solver(), args)
         else:
             first = None

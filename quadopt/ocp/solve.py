@@ -22,6 +22,7 @@ from ..errors import ProblemError
 from ..vehicle import load_vehicle
 from . import constraints, guess, objectives, waypoints
 from .acceptance import MISSED_STATUS, RESIM_FAILED_STATUS, RESIM_SUBSTEPS
+from .backend import failed_attempt
 from .fatrop import FatropBackend
 from .grid import UniformGrid
 from .ipopt import IPOPT_OPTIONS, WAYPOINT_OVERRIDES, IpoptBackend
@@ -99,8 +100,7 @@ class Problem:
                 self._fallback = _ipopt_backend(self.tr, self.spec, self.options)
             first = raw
             raw = self._fallback.run(w0)
-            raw.fallback = {"from": first.solver, "status": first.status, "iterations": first.iterations,
-                            "solve_time_s": first.solve_time_s}
+            raw.fallback = failed_attempt(first.solver, first.status, first.iterations, first.solve_time_s)
             raw.solve_time_s += first.solve_time_s  # the caller waited for both
         return make_solution(self, raw)
 
